@@ -1,0 +1,75 @@
+"""`python -m analyzer.bench`: splitter and decode throughput on a generated capture.
+
+Not a test: numbers depend on the machine. Reports frames/s and MB/s for the
+splitter alone and for the full decode to JSON lines and to text, on one core.
+"""
+from __future__ import annotations
+
+import argparse
+import io
+import resource
+import time
+
+from .framing import split
+from .model import Chunk
+from .output.jsonl import JsonlSink
+from .output.text import TextSink
+from .pipeline import char_ns, decode
+from .synth import polling
+
+
+class _Discard(io.TextIOBase):
+    def write(self, s: str) -> int:
+        return len(s)
+
+
+def _best(fn, repeat: int) -> float:
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m analyzer.bench", description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=200_000, help="frames in the generated capture (default 200000)")
+    ap.add_argument("--repeat", type=int, default=3, help="runs of each measurement; the best is reported")
+    args = ap.parse_args(argv)
+
+    servos = (0, 1, 2, 3)
+    cycles = max(1, args.frames // (2 * len(servos)))
+    reads = list(polling(servos, cycles))  # one chunk per frame, as serial reads or pcapng blocks
+    data = b"".join(c.data for c in reads)
+    blocks = [Chunk(None, data[i : i + 65536]) for i in range(0, len(data), 65536)]  # a raw file
+    frames = len(reads)
+    mb = len(data) / 1e6
+    print(f"capture: {frames} frames, {len(data)} bytes (polling {len(servos)} servos)")
+
+    def count(items) -> int:
+        return sum(1 for _ in items)
+
+    assert count(split(blocks)) == frames
+    rows = [
+        ("split, 64 KiB blocks", lambda: count(split(blocks))),
+        ("split, one read per frame", lambda: count(split(reads, char_ns=char_ns(115200)))),
+        ("decode to JSON lines", lambda: _sink(JsonlSink(_Discard()), reads)),
+        ("decode to text", lambda: _sink(TextSink(_Discard()), reads)),
+    ]
+    for name, fn in rows:
+        s = _best(fn, args.repeat)
+        print(f"{name:28} {frames / s:>10,.0f} frames/s {mb / s:>7.2f} MB/s")
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(f"peak RSS {rss:.0f} MiB (the generated capture is held in memory; the pipeline keeps bounded state)")
+    print("a saturated 1 Mbaud bus is about 7,000 frames/s")
+    return 0
+
+
+def _sink(sink, chunks) -> None:
+    for item in decode(chunks):
+        sink.write(item)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

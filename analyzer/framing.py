@@ -1,0 +1,295 @@
+"""The resynchronising splitter: a byte stream in, Frames and Junk out.
+
+Frame layout (section 3)::
+
+    +-------+-------+--------+--------+-------------+----------+
+    | 12 4C | cmd_id| length | [lo hi]| content ... | checksum |   command
+    | 05 1C |       |        |        |             |          |   response
+    +-------+-------+--------+--------+-------------+----------+
+    checksum = sum(every byte before it) % 256; length 0xFF announces a u16
+    length in the next two bytes (the extended form, for large sync packets).
+
+A candidate frame at a header is taken at once when it is complete, its checksum
+is good and its length is one its command can have. Anything else is judged on
+evidence, and the hunt goes on one byte after the header, never after the
+claimed length, so no real frame hidden inside is ever lost.
+
+Recovery cases:
+
+- Junk before a frame: bytes up to the next header become one Junk record.
+- A false header whose claimed length would swallow a real frame: a good frame
+  starts inside the candidate, so the candidate's bytes up to it are junk (or a
+  truncated frame when its header is a plausible one: a frame cut short by the
+  next one).
+- Headers inside payloads (position 0x4C12 is ``12 4C`` on the wire): a good
+  frame is consumed whole, so headers inside it are never hunted.
+- A lone first header byte at the end of the input: kept until the next byte
+  tells whether it starts a header.
+- A corrupted checksum followed by a good frame (or by the end of the capture):
+  reported as a Frame with ``checksum_ok = False``; followed by anything else,
+  its bytes are junk.
+- A length no command of that id can have, with a good checksum and a good
+  frame (or the end) after it: reported as a Frame, which the dissector marks
+  malformed; otherwise junk. The extended length form is believed only where
+  the command allows it.
+- An unknown cmd_id with a good checksum: a Frame like any other.
+- A frame cut off at the end of the capture: a Frame with ``truncated = True``
+  and ``checksum_ok = None``, never dropped.
+
+Contract: every input byte ends in exactly one Frame or Junk, in stream order;
+the output does not depend on how the input is cut into chunks (each decision
+waits until the bytes it needs are there, or the capture has ended); junk runs
+are cut at MAX_JUNK bytes so memory stays bounded on a silent wrong-baud line.
+"""
+from __future__ import annotations
+
+import re
+from bisect import bisect_right
+from collections.abc import Callable, Iterable, Iterator
+from itertools import count
+
+from dissectors import REGISTRY
+
+from .model import COMMAND, RESPONSE, Chunk, Frame, Junk
+
+HEADER = re.compile(b"\x12\x4c|\x05\x1c")
+FIRST_HEADER_BYTES = (0x12, 0x05)
+MAX_JUNK = 4096
+UNKNOWN_MAX_LENGTH = 0xFE
+
+# (kind byte, cmd_id) -> (longest believable length, allowed lengths or None, extended form allowed)
+_LIMITS = {
+    (0x12 if kind == COMMAND else 0x05, cmd): (spec.max_length, spec.lengths, spec.extended)
+    for (kind, cmd), spec in REGISTRY.items()
+}
+_KIND = {0x12: COMMAND, 0x05: RESPONSE}
+# The same longest lengths as flat tables for the fast path: [header byte][cmd_id], -1 unknown.
+_LONGEST = {b: [-1] * 256 for b in (0x12, 0x05)}
+for (_b, _cmd), (_longest, _, _ext) in _LIMITS.items():
+    _LONGEST[_b][_cmd] = -1 if _ext else _longest  # extended forms take the careful path
+
+# Outcomes of looking at a header.
+NEED, GOOD, SUSPECT, CUT, FALSE = range(5)
+
+
+class Splitter:
+    """Streaming splitter for one channel. Feed chunks, then `flush` at the end."""
+
+    def __init__(self, *, char_ns: int = 0, channel: int = 0, numbers: Iterator[int] | None = None):
+        self.char_ns = char_ns  # one character on the wire, for back-computing byte times
+        self.channel = channel
+        self._numbers = numbers if numbers is not None else count(1)
+        self._buf = bytearray()
+        self._base = 0  # stream offset of _buf[0]
+        self._pos = 0  # where the hunt goes on, in _buf
+        self._junk: int | None = None  # start of the pending junk run, in _buf
+        self._ends: list[int] = []  # stream offset after each chunk still in _buf
+        self._times: list[int | None] = []  # each such chunk's t_ns
+        self._out: list[Frame | Junk] = []
+
+    # -- input -------------------------------------------------------------
+    def feed(self, data: bytes, t_ns: int | None = None) -> list[Frame | Junk]:
+        if data:
+            self._buf += data
+            self._ends.append(self._base + len(self._buf))
+            self._times.append(t_ns)
+            self._run(final=False)
+        return self._take()
+
+    def flush(self) -> list[Frame | Junk]:
+        """The capture has ended: decide everything still pending."""
+        self._run(final=True)
+        self._emit_junk(len(self._buf))
+        return self._take()
+
+    def _take(self) -> list[Frame | Junk]:
+        out, self._out = self._out, []
+        self._trim()
+        return out
+
+    # -- the hunt ----------------------------------------------------------
+    def _run(self, final: bool) -> None:
+        buf = self._buf
+        while True:
+            m = HEADER.search(buf, self._pos)
+            if m is None:
+                end = len(buf)
+                if not final and end > self._pos and buf[-1] in FIRST_HEADER_BYTES:
+                    end -= 1  # maybe the first byte of a header
+                self._skip_to(end)
+                return
+            h = m.start()
+            self._skip_to(h)
+            # Fast path: a complete, believable frame with a good checksum.
+            if h + 4 <= len(buf):
+                length = buf[h + 3]
+                end = h + 5 + length
+                if end <= len(buf) and length <= _LONGEST[buf[h]][buf[h + 2]] \
+                        and sum(buf[h : end - 1]) & 0xFF == buf[end - 1]:
+                    self._frame(h, end, buf[h + 2], length, True)
+                    continue
+            if not self._at_header(h, final):
+                return
+
+    def _at_header(self, h: int, final: bool) -> bool:
+        """Decide the candidate at h; False when more bytes are needed first."""
+        state, end, cmd, length, ok = self._look(h, final)
+        if state == NEED:
+            return False
+        if state == GOOD:
+            self._frame(h, end, cmd, length, True)
+            return True
+        if state == FALSE:
+            self._skip_to(h + 1)
+            return True
+        # SUSPECT (complete but doubtful) or CUT (the capture ends inside it):
+        # a good frame starting inside wins.
+        inner = self._inner(h, end if state == SUSPECT else len(self._buf), final)
+        if inner is None:
+            return False
+        if inner >= 0:
+            if self._plausible(h, cmd, length):
+                self._frame(h, inner, cmd, length, None, truncated=True)
+            else:
+                self._skip_to(inner)
+            return True
+        if state == CUT:
+            self._frame(h, len(self._buf), cmd, length, None, truncated=True)
+            return True
+        after = self._next_is_frame(end, final)
+        if after is None:
+            return False
+        if after:
+            self._frame(h, end, cmd, length, ok)
+        else:
+            self._skip_to(h + 1)
+        return True
+
+    def _look(self, h: int, final: bool) -> tuple[int, int, int | None, int | None, bool]:
+        """(state, end, cmd_id, length, checksum_ok) of the candidate at h."""
+        buf = self._buf
+        n = len(buf)
+        if h + 4 > n:
+            if not final:
+                return NEED, 0, None, None, False
+            return (CUT if n - h >= 2 else FALSE), n, (buf[h + 2] if n - h > 2 else None), None, False
+        cmd, length = buf[h + 2], buf[h + 3]
+        longest, _, extended = _LIMITS.get((buf[h], cmd), (UNKNOWN_MAX_LENGTH, None, False))
+        head = 4
+        if length == 0xFF and extended:
+            if h + 6 > n:
+                return (CUT if final else NEED), n, cmd, None, False
+            length, head = buf[h + 4] | buf[h + 5] << 8, 6
+        end = h + head + length + 1
+        if end > n:
+            if not final:
+                return NEED, end, cmd, length, False
+            return (CUT if length <= longest else FALSE), end, cmd, length, False
+        ok = (sum(buf[h : end - 1]) & 0xFF) == buf[end - 1]
+        return (GOOD if ok and length <= longest else SUSPECT), end, cmd, length, ok
+
+    def _plausible(self, h: int, cmd: int | None, length: int | None) -> bool:
+        """Does the header at h look like a real frame's (for calling a cut frame truncated)?"""
+        if cmd is None or length is None:
+            return True
+        limits = _LIMITS.get((self._buf[h], cmd))
+        if limits is None:
+            return False
+        longest, lengths, _ = limits
+        return length in lengths if lengths is not None else length <= longest
+
+    def _inner(self, h: int, end: int, final: bool) -> int | None:
+        """The first good frame starting in (h, end): its offset, -1 for none, None to wait."""
+        buf = self._buf
+        pos = h + 1
+        while (m := HEADER.search(buf, pos, end)) is not None:
+            g = m.start()
+            state = self._look(g, final)[0]
+            if state == NEED:
+                return None
+            if state == GOOD:
+                return g
+            pos = g + 1
+        return -1
+
+    def _next_is_frame(self, end: int, final: bool) -> bool | None:
+        """Does a good frame (or the end of the capture) follow at `end`? None to wait."""
+        buf = self._buf
+        if end >= len(buf) - 1:
+            if not final:
+                return None
+            return end == len(buf)
+        if HEADER.match(buf, end) is None:
+            return False
+        state = self._look(end, final)[0]
+        return None if state == NEED else state == GOOD
+
+    # -- output ------------------------------------------------------------
+    def _skip_to(self, pos: int) -> None:
+        """Bytes from the hunt position to `pos` are junk."""
+        if pos > self._pos:
+            if self._junk is None:
+                self._junk = self._pos
+            self._pos = pos
+            while self._pos - self._junk >= MAX_JUNK:
+                self._emit_junk(self._junk + MAX_JUNK)
+
+    def _emit_junk(self, upto: int) -> None:
+        start = self._junk
+        if start is None:
+            return
+        raw = bytes(self._buf[start:upto])
+        reason = "false_header" if HEADER.match(raw) else "noise"
+        self._out.append(
+            Junk(next(self._numbers), self._time(start), self._time(upto - 1), raw, reason, self.channel)
+        )
+        self._junk = upto if upto < self._pos else None
+
+    def _frame(self, h: int, end: int, cmd: int | None, length: int | None, ok: bool | None,
+               truncated: bool = False) -> None:
+        if self._junk is not None:
+            self._emit_junk(h)
+        buf = self._buf
+        self._out.append(
+            Frame(next(self._numbers), self._time(h), self._time(end - 1), bytes(buf[h:end]),
+                  _KIND[buf[h]], cmd, length, ok, self.channel, truncated)
+        )
+        self._pos = end
+
+    def _time(self, i: int) -> int | None:
+        """Time of byte i of _buf: its chunk's time, less a character per later byte."""
+        a = self._base + i
+        k = bisect_right(self._ends, a)
+        t = self._times[k]
+        if t is None:
+            return None
+        return t - (self._ends[k] - 1 - a) * self.char_ns
+
+    def _trim(self) -> None:
+        keep = self._pos if self._junk is None else self._junk
+        if keep:
+            del self._buf[:keep]
+            self._base += keep
+            self._pos -= keep
+            if self._junk is not None:
+                self._junk -= keep
+            drop = bisect_right(self._ends, self._base)
+            if drop:
+                del self._ends[:drop]
+                del self._times[:drop]
+
+
+def split(chunks: Iterable[Chunk], *, char_ns: int = 0,
+          on_splitter: Callable[[Splitter], None] | None = None) -> Iterator[Frame | Junk]:
+    """Frames and junk of a whole capture; one splitter per channel, numbered in one sequence."""
+    numbers = count(1)
+    splitters: dict[int, Splitter] = {}
+    for chunk in chunks:
+        sp = splitters.get(chunk.channel)
+        if sp is None:
+            sp = splitters[chunk.channel] = Splitter(char_ns=char_ns, channel=chunk.channel, numbers=numbers)
+            if on_splitter:
+                on_splitter(sp)
+        yield from sp.feed(chunk.data, chunk.t_ns)
+    for sp in splitters.values():
+        yield from sp.flush()

@@ -1,0 +1,82 @@
+"""The records that flow through the pipeline (DESIGN "Data model").
+
+Times are integer nanoseconds, or None when the capture has no time. Records
+are immutable NamedTuples: a frozen dataclass costs about 1 us more to create,
+and the splitter makes one or two per frame on the hot path.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+COMMAND = "command"  # header 12 4C, master to servo
+RESPONSE = "response"  # header 05 1C, servo to master
+
+# Timing quality of a capture: sample-clock sources, serial reads, files without time.
+EXACT, ESTIMATED, NONE = "exact", "estimated", "none"
+
+
+class Chunk(NamedTuple):
+    """Bytes as a source delivered them.
+
+    `t_ns` is the time of the last byte (the host time of the read); earlier
+    bytes of the chunk are placed one character time apart before it.
+    """
+
+    t_ns: int | None
+    data: bytes
+    channel: int = 0
+
+
+class Frame(NamedTuple):
+    """One packet cut from the stream. `n` counts from 1 over frames and junk."""
+
+    n: int
+    t_ns: int | None
+    t_end_ns: int | None
+    raw: bytes
+    kind: str  # COMMAND or RESPONSE
+    cmd_id: int | None  # None when the capture ends inside the header
+    length: int | None  # content length from the length byte(s)
+    checksum_ok: bool | None  # None when the frame is truncated
+    channel: int = 0
+    truncated: bool = False
+
+    @property
+    def content(self) -> bytes:
+        """The content bytes: everything between the length byte(s) and the checksum."""
+        if self.truncated or self.length is None:
+            return b""
+        return self.raw[len(self.raw) - 1 - self.length : -1]
+
+
+class Junk(NamedTuple):
+    """Bytes that belong to no frame; numbered in the same sequence as frames."""
+
+    n: int
+    t_ns: int | None
+    t_end_ns: int | None
+    raw: bytes
+    reason: str
+    channel: int = 0
+
+
+class Finding(NamedTuple):
+    """An expert-info item: a rule that fired on some frames."""
+
+    rule: str
+    severity: str
+    frames: tuple[int, ...]
+    message: str
+    section: str = ""
+
+
+class Decoded(NamedTuple):
+    """A frame with what its dissector made of it."""
+
+    frame: Frame
+    name: str  # stable snake_case command name, "unknown" when not in the registry
+    servo: int | None  # addressed or answering servo; None for sync, async, unknown
+    fields: dict  # raw wire values under the document's field names
+    units: dict  # engineering units derived beside them
+    documented: bool = True
+    malformed: str | None = None  # why the content does not fit its layout

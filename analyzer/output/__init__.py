@@ -1,0 +1,1 @@
+"""Sinks: what a decoded stream becomes (text, JSON lines, JSON, CSV)."""

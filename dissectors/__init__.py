@@ -1,0 +1,152 @@
+"""Dissectors: the registry from (kind, cmd_id) to Spec, and frame dissection and building.
+
+Pure: no IO, no clock. `dissect` never raises; what does not fit its layout is
+decoded as far as it goes and marked malformed.
+"""
+from __future__ import annotations
+
+import struct
+
+from construct import ConstructError, Container, ListContainer
+
+from analyzer.model import COMMAND, RESPONSE, Decoded, Frame
+
+from . import basic, modes, position, syncasync, vendor
+from .common import EXTENDED, Spec, envelope
+from .units import derive
+
+REGISTRY: dict[tuple[str, int], Spec] = {
+    (spec.kind, spec.cmd_id): spec
+    for module in (basic, position, modes, syncasync, vendor)
+    for spec in module.SPECS
+}
+BY_NAME: dict[str, int] = {spec.name: spec.cmd_id for spec in REGISTRY.values()}
+UNKNOWN = "unknown"
+
+
+def lookup(kind: str, cmd_id: int) -> Spec | None:
+    return REGISTRY.get((kind, cmd_id))
+
+
+def _plain(value):
+    """construct's containers as plain JSON-ready values; bytes as lowercase hex."""
+    if isinstance(value, Container):
+        return {k: _plain(v) for k, v in value.items() if not k.startswith("_")}
+    if isinstance(value, ListContainer):
+        return [_plain(v) for v in value]
+    if isinstance(value, bytes):
+        return value.hex()
+    return value
+
+
+def _prefix(spec: Spec, content: bytes) -> dict:
+    """The leading fields of a flat layout that fit in a short or long content."""
+    st, names = spec.flat
+    fmt, fields, offset = st.format[1:], {}, 0
+    for code, name in zip(fmt, names):
+        size = struct.calcsize("<" + code)
+        if offset + size > len(content):
+            break
+        fields[name] = struct.unpack_from("<" + code, content, offset)[0]
+        offset += size
+    return fields
+
+
+def parse_content(spec: Spec, content: bytes) -> tuple[dict, str | None]:
+    """(fields, malformed reason or None) for `content` under `spec`."""
+    n = len(content)
+    if spec.flat is not None:
+        st, names = spec.flat
+        if n == st.size:
+            return dict(zip(names, st.unpack(content))), None
+        return _prefix(spec, content), f"length {n}, expected {st.size}"
+    try:
+        fields = _plain(spec.compiled.parse(content, length=n))
+    except (ConstructError, ValueError, KeyError) as e:
+        return {}, f"content does not parse: {type(e).__name__}"
+    if spec.lengths is not None and n not in spec.lengths:
+        return fields, f"length {n}, expected one of {sorted(spec.lengths)}"
+    if spec.check is not None:
+        return fields, spec.check(fields, n)
+    return fields, None
+
+
+def _dissect(kind: str, cmd_id: int, content: bytes, truncated: bool):
+    spec = REGISTRY.get((kind, cmd_id))
+    if spec is None:
+        return UNKNOWN, None, {}, {}, False, "unknown command"
+    fields, malformed = parse_content(spec, content)
+    if truncated:
+        malformed = "truncated"
+    servo = fields.get("servo_id")
+    return spec.name, servo, fields, spec.units(fields), spec.documented, malformed
+
+
+# raw frame -> dissection. A polling master sends the same frames over and over;
+# the cached dicts are shared, so consumers must not change them.
+_cache: dict[bytes, tuple] = {}
+_CACHE_SIZE = 8192
+
+
+def dissect(frame: Frame) -> Decoded:
+    if frame.truncated:
+        if frame.cmd_id is None:
+            return Decoded(frame, UNKNOWN, None, {}, {}, True, "truncated")
+        content = frame.raw[header_length(frame):]
+        return Decoded(frame, *_dissect(frame.kind, frame.cmd_id, content, True))
+    hit = _cache.get(frame.raw)
+    if hit is None:
+        if len(_cache) >= _CACHE_SIZE:
+            _cache.clear()
+        hit = _cache[frame.raw] = _dissect(frame.kind, frame.cmd_id, frame.content, False)
+    return Decoded(frame, *hit)
+
+
+_EXTENDED = frozenset(key for key, spec in REGISTRY.items() if spec.extended)
+
+
+def header_length(frame: Frame) -> int:
+    """Bytes before the content: 4, or 6 in the extended length form."""
+    raw = frame.raw
+    if len(raw) > 3 and raw[3] == EXTENDED and (frame.kind, frame.cmd_id) in _EXTENDED:
+        return 6
+    return 4
+
+
+def build(kind: str, cmd: int | str, fields: dict | None = None, /, **kw) -> bytes:
+    """A whole frame for `cmd` (id or name) from its fields: the inverse of `dissect`."""
+    cmd_id = BY_NAME[cmd] if isinstance(cmd, str) else cmd
+    spec = REGISTRY[(kind, cmd_id)]
+    values = {**(fields or {}), **kw}
+    length = spec.content_length(values) if spec.content_length else None
+    content = spec.struct.build(values, length=length)
+    return envelope(kind, cmd_id, content)
+
+
+def field_names() -> set[str]:
+    """Every field and unit name a dissector can produce (for the display filter)."""
+    names: set[str] = set()
+
+    def walk(con) -> None:
+        for sc in getattr(con, "subcons", ()):
+            if getattr(sc, "name", None):
+                names.add(sc.name)
+            walk(sc)
+        for attr in ("subcon", "thensubcon", "elsesubcon"):
+            if (inner := getattr(con, attr, None)) is not None:
+                walk(inner)
+        for case in getattr(con, "cases", {}).values():
+            walk(case)
+
+    for spec in REGISTRY.values():
+        walk(spec.struct)
+    return names | UNIT_NAMES
+
+
+UNIT_NAMES = frozenset({
+    "position_deg", "speed_deg_s", "voltage_v", "temperature_c", "status_flags", "mode_name",
+    "action_name", "result_name", "data_name", "value_v", "value_c", "value_deg", "baud",
+    "clockwise", "method_name", "records",
+})
+
+__all__ = ["COMMAND", "RESPONSE", "REGISTRY", "Spec", "build", "derive", "dissect", "lookup", "parse_content"]

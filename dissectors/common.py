@@ -1,0 +1,135 @@
+"""What every dissector shares: the packet envelope, the checksum, the Spec record.
+
+Packet (section 3): header(2) cmd_id(1) length(1) content(length) checksum(1),
+checksum = sum of every byte before it, mod 256. A length byte of 0xFF is
+followed by the real length as u16 little endian (ERRATA "Beyond the document").
+"""
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass, field
+from typing import Callable
+
+from construct import Construct, FormatField, Int8ul, Int16sl, Int16ul, Int32sl, Int32ul, Renamed, Struct
+
+from .units import derive
+
+COMMAND_HEADER = b"\x12\x4c"
+RESPONSE_HEADER = b"\x05\x1c"
+HEADERS = {"command": COMMAND_HEADER, "response": RESPONSE_HEADER}
+EXTENDED = 0xFF  # length byte announcing a u16 length
+
+# Field types, by the document's names for them (section 4).
+u8, u16, i16, u32, i32 = Int8ul, Int16ul, Int16sl, Int32ul, Int32sl
+
+
+def checksum(data: bytes) -> int:
+    return sum(data) & 0xFF
+
+
+def envelope(kind: str, cmd_id: int, content: bytes, *, extended: bool | None = None) -> bytes:
+    """A whole frame around `content`; the extended length form when it is needed or asked for."""
+    n = len(content)
+    if extended or (extended is None and n >= EXTENDED):
+        head = HEADERS[kind] + bytes((cmd_id, EXTENDED)) + struct.pack("<H", n)
+    else:
+        head = HEADERS[kind] + bytes((cmd_id, n))
+    body = head + content
+    return body + bytes((checksum(body),))
+
+
+def _flat(st: Struct) -> tuple[struct.Struct, tuple[str, ...]] | None:
+    """A struct.Struct equal to `st` when it is a plain row of fixed integer fields.
+
+    construct's compiled parser builds Containers field by field; for the common
+    flat layouts one struct.unpack gives the same values several times faster.
+    """
+    codes, names = ["<"], []
+    for sc in st.subcons:
+        inner = sc.subcon if isinstance(sc, Renamed) else None
+        if not isinstance(inner, FormatField) or inner.fmtstr[0] != "<":
+            return None
+        codes.append(inner.fmtstr[1:])
+        names.append(sc.name)
+    return struct.Struct("".join(codes)), tuple(names)
+
+
+@dataclass(frozen=True)
+class Spec:
+    """One side (command or response) of one cmd_id."""
+
+    kind: str  # "command" | "response"
+    cmd_id: int
+    name: str  # stable snake_case name, e.g. "read_position"
+    title: str  # the document's name, e.g. "Read Single-Turn Current Position"
+    section: str  # document section, e.g. "9.2"
+    struct: Construct
+    lengths: frozenset[int] | None  # allowed content lengths; None: any (checked by `check`)
+    documented: bool = True
+    response: str = "none"  # on command specs: "fixed" | "optional" | "none" (section 2)
+    extended: bool = False  # may use the FF lo hi length form
+    max_length: int = 0  # longest content the splitter believes
+    # content length for building, from the fields (for layouts whose size is not fixed)
+    content_length: Callable[[dict], int] | None = field(default=None, compare=False)
+    # a layout-specific consistency check of parsed fields and content length -> reason or None
+    check: Callable[[dict, int], str | None] | None = field(default=None, compare=False)
+    # engineering units for parsed fields
+    units: Callable[[dict], dict] = field(default=derive, compare=False)
+    flat: tuple[struct.Struct, tuple[str, ...]] | None = field(default=None, compare=False)
+    compiled: Construct | None = field(default=None, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "flat", _flat(self.struct) if isinstance(self.struct, Struct) else None)
+        object.__setattr__(self, "compiled", self.struct.compile())
+        if not self.max_length:
+            longest = max(self.lengths) if self.lengths else (0xFFFF if self.extended else 0xFE)
+            object.__setattr__(self, "max_length", longest)
+
+
+def flat_size(spec: Spec) -> int | None:
+    return spec.flat[0].size if spec.flat else None
+
+
+def ack_struct() -> Struct:
+    """The optional action response of section 6.3: id, result (0x01 success, 0x00 failure)."""
+    return Struct("servo_id" / u8, "result" / u8)
+
+
+def pair(
+    cmd_id: int,
+    name: str,
+    title: str,
+    section: str,
+    request: Construct,
+    response: Construct | None,
+    *,
+    response_type: str,
+    response_section: str | None = None,
+    documented: bool = True,
+    request_lengths: frozenset[int] | None = None,
+    response_lengths: frozenset[int] | None = None,
+    **extra,
+) -> list[Spec]:
+    """The command Spec of `cmd_id` and, when it has one, its response Spec.
+
+    Flat layouts get their one allowed length from the layout itself.
+    """
+
+    def lengths(st: Construct, given: frozenset[int] | None) -> frozenset[int] | None:
+        if given is not None:
+            return given
+        flat = _flat(st) if isinstance(st, Struct) else None
+        return frozenset((flat[0].size,)) if flat else None
+
+    req_extra = {k: v for k, v in extra.items() if not k.startswith("response_")}
+    specs = [
+        Spec("command", cmd_id, name, title, section, request, lengths(request, request_lengths),
+             documented, response_type, **req_extra)
+    ]
+    if response is not None:
+        resp_extra = {k[len("response_"):]: v for k, v in extra.items() if k.startswith("response_")}
+        specs.append(
+            Spec("response", cmd_id, name, title, response_section or section, response,
+                 lengths(response, response_lengths), documented, **resp_extra)
+        )
+    return specs

@@ -1,0 +1,130 @@
+"""Engineering units derived beside the raw wire values (ERRATA "Units").
+
+Raw values stay integers in `fields`; this module adds `units` entries such as
+`position_deg`, `voltage_v`, `temperature_c`, `status_flags`, `data_name`, `baud`.
+"""
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+# Appendix A, data_id 5: bit i set means STATUS_BITS[i].
+STATUS_BITS = (
+    "executing",
+    "execution_error",
+    "stall",
+    "overvoltage",
+    "undervoltage",
+    "overcurrent",
+    "overpower",
+    "overtemperature",
+)
+
+# Appendix B, data_id 36.
+BAUD_CODES = {1: 9600, 2: 19200, 3: 38400, 4: 57600, 5: 115200, 6: 250000, 7: 500000, 8: 1000000}
+
+STOP_MODES = {0x10: "release", 0x11: "hold", 0x12: "damping"}  # section 14.2
+ASYNC_ACTIONS = {0: "execute", 1: "cancel"}  # section 20.2
+RESULTS = {0: "failure", 1: "success"}  # section 6.3
+
+
+class DataId(NamedTuple):
+    name: str
+    size: int  # bytes on the wire
+    signed: bool
+    unit: str  # "mV", "mA", "mW", "adc_temp", "0.1deg", "ms", "baud_code", "status", "switch", "id", ""
+    writable: bool
+    documented: bool = True
+    low: int | None = None  # config range for writes, inclusive
+    high: int | None = None
+
+
+# Appendix A (status, read-only) and B (configuration), plus ERRATA's vendor-only ids.
+DATA_IDS: dict[int, DataId] = {
+    1: DataId("voltage", 2, False, "mV", False),
+    2: DataId("current", 2, False, "mA", False),
+    3: DataId("power", 2, False, "mW", False),
+    4: DataId("temperature", 2, False, "adc_temp", False),
+    5: DataId("status", 1, False, "status", False),
+    6: DataId("model", 2, False, "", False, False),
+    7: DataId("firmware_version", 2, False, "", False, False),
+    8: DataId("serial_number", 4, False, "", False, False),
+    33: DataId("response_switch", 1, False, "switch", True, True, 0, 1),
+    34: DataId("servo_id", 1, False, "id", True, True, 0, 254),
+    35: DataId("control_mode", 1, False, "", True, False),
+    36: DataId("baud_rate", 1, False, "baud_code", True, True, 1, 8),
+    37: DataId("stall_protection_switch", 1, False, "switch", True, True, 0, 1),
+    38: DataId("stall_power_limit", 2, False, "mW", True),
+    39: DataId("voltage_lower_limit", 2, False, "mV", True),
+    40: DataId("voltage_upper_limit", 2, False, "mV", True),
+    41: DataId("temperature_threshold", 2, False, "adc_temp", True, True, 1, 4095),
+    42: DataId("power_protection", 2, False, "mW", True),
+    43: DataId("current_protection", 2, False, "mA", True),
+    44: DataId("accel_switch", 1, False, "switch", True, False, 0, 1),
+    45: DataId("brake_speed", 2, False, "", True, False),
+    46: DataId("power_on_hold_switch", 1, False, "switch", True, True, 0, 1),
+    47: DataId("wheel_brake", 1, False, "", True, False),
+    48: DataId("angle_limit_switch", 1, False, "switch", True, True, 0, 1),
+    49: DataId("soft_start_switch", 1, False, "switch", True, True, 0, 1),
+    50: DataId("soft_start_time", 2, False, "ms", True),
+    51: DataId("angle_upper_limit", 2, True, "0.1deg", True, True, -1800, 1800),
+    52: DataId("angle_lower_limit", 2, True, "0.1deg", True, True, -1800, 1800),
+    53: DataId("angle_mid_offset", 2, True, "0.1deg", True, False),
+}
+SIGNED_DATA_IDS = frozenset(k for k, d in DATA_IDS.items() if d.signed)
+
+
+def temperature_c(adc: int) -> float | None:
+    """NTC divider, B = 3435, 25 C reference, 12-bit ADC (ERRATA "Units")."""
+    if not 0 < adc < 4096:
+        return None
+    return round(1 / (math.log(adc / (4096 - adc)) / 3435 + 1 / 298.15) - 273.15, 2)
+
+
+def status_flags(status: int) -> list[str]:
+    return [name for bit, name in enumerate(STATUS_BITS) if status >> bit & 1]
+
+
+def _data_units(data_id: int, value: int | None, out: dict) -> None:
+    info = DATA_IDS.get(data_id)
+    out["data_name"] = info.name if info else f"unknown_{data_id}"
+    if info is None or value is None:
+        return
+    unit = info.unit
+    if unit == "mV":
+        out["value_v"] = value / 1000
+    elif unit == "adc_temp":
+        out["value_c"] = temperature_c(value)
+    elif unit == "0.1deg":
+        out["value_deg"] = value / 10
+    elif unit == "baud_code":
+        out["baud"] = BAUD_CODES.get(value)
+    elif unit == "status":
+        out["status_flags"] = status_flags(value)
+
+
+def derive(fields: dict) -> dict:
+    """Units for a parsed content, keyed by the document's field names."""
+    out: dict = {}
+    get = fields.get
+    if (v := get("position")) is not None:
+        out["position_deg"] = v / 10
+    if (v := get("speed")) is not None:
+        out["speed_deg_s"] = v / 10
+    if (v := get("voltage")) is not None:
+        out["voltage_v"] = v / 1000
+    if (v := get("temperature")) is not None:
+        out["temperature_c"] = temperature_c(v)
+    if (v := get("status")) is not None:
+        out["status_flags"] = status_flags(v)
+    if (v := get("mode")) is not None:
+        out["mode_name"] = STOP_MODES.get(v, f"unknown_0x{v:02x}")
+    if (v := get("action")) is not None:
+        out["action_name"] = ASYNC_ACTIONS.get(v, f"unknown_{v}")
+    if (v := get("result")) is not None:
+        out["result_name"] = RESULTS.get(v, f"unknown_{v}")
+    if (v := get("data_id")) is not None:
+        _data_units(v, get("value"), out)
+    if (records := get("records")) is not None:
+        out["records"] = [derive(r) if isinstance(r, dict) else {} for r in records]
+    return out

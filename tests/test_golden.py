@@ -1,0 +1,47 @@
+"""The bundled captures decode exactly as their reviewed expected outputs say.
+
+`pytest tests/test_golden.py --regen-golden` rewrites the expected files; review the diff.
+"""
+import json
+
+import pytest
+
+from conftest import ROOT
+
+CAPTURES = ROOT / "captures"
+EXPECTED = CAPTURES / "expected"
+NAMES = sorted(p.name for p in CAPTURES.iterdir() if p.suffix in (".txt", ".pcapng", ".bin", ".csv"))
+CASES = [(name, fmt, ()) for name in NAMES for fmt in ("text", "jsonl")] + [
+    ("noisy.bin", "text", ("-V", "-x")),
+]
+
+
+@pytest.mark.parametrize("name,fmt,extra", CASES, ids=lambda v: " ".join(v) if isinstance(v, tuple) else v)
+def test_decode_matches_golden(cli, regen, name, fmt, extra):
+    result = cli("decode", f"captures/{name}", "--format", fmt, *extra)
+    assert result.returncode == 0, result.stderr
+    suffix = ".txt" if fmt == "text" else ".jsonl"
+    expected = EXPECTED / (name + "".join(extra).replace("-", ".") + suffix)
+    if regen:
+        EXPECTED.mkdir(exist_ok=True)
+        expected.write_bytes(result.stdout)
+    assert result.stdout.decode() == expected.read_text()
+
+
+def test_bundled_captures_cover_every_format():
+    from analyzer.sources import open_capture
+
+    assert {open_capture(str(CAPTURES / n)).format for n in NAMES} == {"hex", "pcapng", "raw", "saleae"}
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_jsonl_accounts_for_every_byte(name):
+    """The raw hex of all records, in order, is the capture's bytes."""
+    from analyzer.sources import open_capture
+
+    capture = open_capture(str(CAPTURES / name))
+    wire = b"".join(c.data for c in capture.chunks)
+    lines = (EXPECTED / f"{name}.jsonl").read_text().splitlines()
+    records = [json.loads(line) for line in lines]
+    assert bytes.fromhex("".join(r["raw"] for r in records)) == wire
+    assert [r["n"] for r in records] == list(range(1, len(records) + 1))
