@@ -1,0 +1,456 @@
+"""Display filters: a small Wireshark-style language for selecting records.
+
+A filter is compiled once into nested closures and applied to each record
+(the JSON-lines object printed for a frame or junk run).
+
+Grammar (EBNF)::
+
+    filter   = or ;
+    or       = and , { ( "||" | "or" ) , and } ;
+    and      = not , { ( "&&" | "and" ) , not } ;
+    not      = ( "!" | "not" ) , not | primary ;
+    primary  = "(" , or , ")" | test ;
+    test     = name , [ relation , value | "contains" , value | "in" , set ] ;
+    relation = "==" | "!=" | "<" | "<=" | ">" | ">="
+             | "eq" | "ne" | "lt" | "le" | "gt" | "ge" ;
+    set      = "{" , element , { [ "," ] , element } , "}" ;
+    element  = value | number , ".." , number ;
+    value    = number | string | "true" | "false" | word ;
+    number   = [ "-" ] , ( "0x" , hexdigit , { hexdigit }
+                         | digit , { digit } , [ "." , digit , { digit } ]
+                           , [ ( "e" | "E" ) , [ "+" | "-" ] , digit , { digit } ] ) ;
+    string   = '"' , { character | '\\"' | '\\\\' } , '"' ;
+    name     = word , { "." , word } ;         (* not starting with a digit *)
+    word     = ( letter | digit | "_" ) , { letter | digit | "_" | "-" } ;
+
+Semantics:
+
+- A name `x` is the record's top-level key `x` (other than the containers
+  `fields` and `units`), else `fields.x`, else `units.x`; `fields.x` and
+  `units.x` name a container explicitly.
+- `frame`, `junk`, `command`, `response` and `finding` are record tests: the
+  record's type, its direction, and a non-empty `findings` list.
+- Any other bare name is true when the value is present and truthy. `!x` is
+  true when `x` is present and falsy (null counts as present), so
+  `!checksum_ok` selects bad checksums and never matches junk.
+- A comparison on a missing field is false, `!=` included. Values compare only
+  with their own kind: numbers with numbers, strings with strings, booleans
+  with booleans; anything else is false (`cmd == 22`, `checksum_ok == 1`).
+  `true` and `false` are booleans; other bare words are strings
+  (`cmd == read_position`); keywords such as `and` or `in` need quotes.
+- `contains` is a substring test on strings and a membership test on lists.
+  Against strings an unquoted value is taken as written, so `raw contains 0012`
+  matches the hex text.
+- `in {...}` is set membership; `a..b` inside a set is an inclusive range.
+- `!` on a comparison or a combination is its plain negation, as in
+  Wireshark: `!(servo == 3)` matches junk.
+"""
+from __future__ import annotations
+
+import difflib
+import operator
+import re
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from typing import Any
+
+Record = dict[str, Any]
+Predicate = Callable[[Record], bool]
+
+# Top-level keys a record may carry; always accepted as names.
+RECORD_KEYS = frozenset(
+    "type n t t_end dir cmd_id cmd servo length raw checksum_ok truncated malformed "
+    "documented reason channel findings request_in response_in latency_s".split()
+)
+
+RECORD_TESTS: dict[str, Predicate] = {
+    "frame": lambda r: r.get("type") == "frame",
+    "junk": lambda r: r.get("type") == "junk",
+    "command": lambda r: r.get("dir") == "command",
+    "response": lambda r: r.get("dir") == "response",
+    "finding": lambda r: bool(r.get("findings")),
+}
+
+_CONTAINERS = ("fields", "units")
+_OR, _AND, _NOT = ("||", "or"), ("&&", "and"), ("!", "not")
+_RELATIONS: dict[str, Callable[[Any, Any], bool]] = {
+    "==": operator.eq, "!=": operator.ne, "<": operator.lt,
+    "<=": operator.le, ">": operator.gt, ">=": operator.ge,
+}
+_WORD_RELATIONS = {"eq": "==", "ne": "!=", "lt": "<", "le": "<=", "gt": ">", "ge": ">="}
+_KEYWORDS = frozenset({"or", "and", "not", "contains", "in", *_WORD_RELATIONS})
+
+# Exact types, so that bools never pass for numbers (True == 1 in Python).
+_NUM = frozenset({int, float})
+_STR = frozenset({str})
+_BOOL = frozenset({bool})
+
+_TOKEN = re.compile(
+    r"""
+    (?P<space>\s+)
+  | (?P<number>-?(?:0[xX][0-9a-fA-F]+|\d+(?:\.\d+)?(?:[eE][-+]?\d+)?)(?![\w-]|\.\w))
+  | (?P<word>\w[\w-]*(?:\.\w[\w-]*)*)
+  | (?P<op>&&|\|\||==|!=|<=|>=|\.\.|[<>!(){},])
+  | (?P<string>")
+  | (?P<bad>.)
+    """,
+    re.VERBOSE | re.DOTALL,
+)
+_BAD_OPERATORS = {"=": "==", "&": "&&", "|": "||"}
+
+
+class FilterError(ValueError):
+    """A filter that does not parse; `column` is 1-based into the filter text."""
+
+    def __init__(self, message: str, column: int) -> None:
+        super().__init__(f"{message} at column {column}")
+        self.message = message
+        self.column = column
+
+
+class _Missing:
+    """The value of an absent field: falsy, and of no comparable type."""
+
+    __slots__ = ()
+
+    def __bool__(self) -> bool:
+        return False
+
+
+_MISSING = _Missing()
+
+
+@dataclass(frozen=True, slots=True)
+class _Token:
+    kind: str  # "op", "word", "number", "string" or "end"
+    text: str  # as written
+    column: int
+    value: Any = None
+
+
+@dataclass(frozen=True, slots=True)
+class _Literal:
+    value: Any
+    text: str  # what `contains` looks for in a string
+    column: int
+
+
+@dataclass(frozen=True, slots=True)
+class _Node:
+    """A compiled test with its negation, so `!x` can differ from `not x`."""
+
+    test: Predicate
+    negated: Predicate
+
+
+def _plain(test: Predicate) -> _Node:
+    return _Node(test, lambda r: not test(r))
+
+
+def _number(text: str) -> int | float:
+    if "x" in text or "X" in text:
+        return int(text, 16)
+    if any(c in text for c in ".eE"):
+        return float(text)
+    return int(text)
+
+
+def _scan_string(text: str, start: int) -> tuple[str, int]:
+    """The decoded string opening at `start`, and the index just past its closing quote."""
+    out: list[str] = []
+    i = start + 1
+    while i < len(text):
+        c = text[i]
+        if c == '"':
+            return "".join(out), i + 1
+        if c == "\\":
+            escaped = text[i + 1 : i + 2]
+            if not escaped:
+                break
+            if escaped not in ('"', "\\"):
+                raise FilterError(f"invalid escape '\\{escaped}'; only \\\" and \\\\ are allowed", i + 1)
+            c = escaped
+            i += 1
+        out.append(c)
+        i += 1
+    raise FilterError("unterminated string", start + 1)
+
+
+def _tokenize(text: str) -> list[_Token]:
+    tokens: list[_Token] = []
+    pos = 0
+    while pos < len(text):
+        m = _TOKEN.match(text, pos)
+        assert m is not None  # the "bad" alternative matches any character
+        kind, column = m.lastgroup, pos + 1
+        if kind == "string":
+            value, pos = _scan_string(text, pos)
+            tokens.append(_Token("string", text[column - 1 : pos], column, value))
+            continue
+        if kind == "bad":
+            char = m.group()
+            if char in _BAD_OPERATORS:
+                raise FilterError(f"unknown operator '{char}'; did you mean '{_BAD_OPERATORS[char]}'?", column)
+            raise FilterError(f"unexpected character '{char}'", column)
+        if kind == "number":
+            tokens.append(_Token(kind, m.group(), column, _number(m.group())))
+        elif kind != "space":
+            tokens.append(_Token(kind, m.group(), column, m.group()))
+        pos = m.end()
+    tokens.append(_Token("end", "", len(text) + 1))
+    return tokens
+
+
+def _getter(name: str) -> Callable[[Record], Any]:
+    container, dot, key = name.partition(".")
+    if dot and container in _CONTAINERS:
+
+        def get_in(r: Record) -> Any:
+            c = r.get(container)
+            return c.get(key, _MISSING) if type(c) is dict else _MISSING
+
+        return get_in
+    top = name not in _CONTAINERS
+
+    def get(r: Record) -> Any:
+        v = r.get(name, _MISSING) if top else _MISSING
+        if v is _MISSING:
+            f = r.get("fields")
+            if f:
+                v = f.get(name, _MISSING)
+            if v is _MISSING:
+                u = r.get("units")
+                if u:
+                    v = u.get(name, _MISSING)
+        return v
+
+    return get
+
+
+def _kind(value: Any) -> frozenset[type]:
+    return _BOOL if type(value) is bool else _NUM if type(value) in _NUM else _STR
+
+
+def _compare(get: Callable[[Record], Any], op: str, lit: _Literal) -> Predicate:
+    rel, want, types = _RELATIONS[op], lit.value, _kind(lit.value)
+
+    def test(r: Record) -> bool:
+        v = get(r)
+        return type(v) in types and rel(v, want)
+
+    return test
+
+
+def _contains(get: Callable[[Record], Any], lit: _Literal) -> Predicate:
+    want, text, types = lit.value, lit.text, _kind(lit.value)
+
+    def matches(e: Any) -> bool:
+        return e == text if type(e) is str else type(e) in types and e == want
+
+    def test(r: Record) -> bool:
+        v = get(r)
+        if type(v) is str:
+            return text in v
+        if type(v) is list:
+            return any(matches(e) for e in v)
+        return False
+
+    return test
+
+
+def _member(get: Callable[[Record], Any], values: list[_Literal], ranges: list[tuple[float, float]]) -> Predicate:
+    # One set per kind, so that {1} never holds True.
+    nums = {v.value for v in values if _kind(v.value) is _NUM}
+    strs = {v.value for v in values if _kind(v.value) is _STR}
+    bools = {v.value for v in values if _kind(v.value) is _BOOL}
+
+    def test(r: Record) -> bool:
+        v = get(r)
+        t = type(v)
+        if t is str:
+            return v in strs
+        if t is bool:
+            return v in bools
+        if t in _NUM:
+            return v in nums or any(lo <= v <= hi for lo, hi in ranges)
+        return False
+
+    return test
+
+
+def _truthy(get: Callable[[Record], Any]) -> _Node:
+    def falsy(r: Record) -> bool:
+        v = get(r)
+        return v is not _MISSING and not v
+
+    return _Node(lambda r: bool(get(r)), falsy)
+
+
+def _or(a: _Node, b: _Node) -> _Node:
+    at, bt = a.test, b.test
+    return _plain(lambda r: at(r) or bt(r))
+
+
+def _and(a: _Node, b: _Node) -> _Node:
+    at, bt = a.test, b.test
+    return _plain(lambda r: at(r) and bt(r))
+
+
+class _Parser:
+    def __init__(self, text: str, known: frozenset[str] | None) -> None:
+        self.tokens = _tokenize(text)
+        self.pos = 0
+        self.known = known
+
+    def parse(self) -> Predicate:
+        if self._peek().kind == "end":
+            raise FilterError("empty filter", 1)
+        node = self._or(None)
+        tok = self._peek()
+        if tok.kind != "end":
+            if self._at(")"):
+                raise FilterError("unmatched ')'", tok.column)
+            raise FilterError(f"expected '&&', '||' or end of filter, found '{tok.text}'", tok.column)
+        return node.test
+
+    def _peek(self) -> _Token:
+        return self.tokens[self.pos]
+
+    def _advance(self) -> _Token:
+        tok = self.tokens[self.pos]
+        self.pos += 1
+        return tok
+
+    def _at(self, *spellings: str) -> bool:
+        tok = self.tokens[self.pos]
+        return tok.kind in ("op", "word") and tok.text in spellings
+
+    def _expected(self, what: str, after: _Token | None) -> FilterError:
+        tok = self._peek()
+        message = f"expected {what}"
+        if after is not None:
+            message += f" after '{after.text}'"
+        if tok.kind != "end":
+            message += f", found '{tok.text}'"
+        return FilterError(message, tok.column)
+
+    def _or(self, after: _Token | None) -> _Node:
+        node = self._and(after)
+        while self._at(*_OR):
+            op = self._advance()
+            node = _or(node, self._and(op))
+        return node
+
+    def _and(self, after: _Token | None) -> _Node:
+        node = self._not(after)
+        while self._at(*_AND):
+            op = self._advance()
+            node = _and(node, self._not(op))
+        return node
+
+    def _not(self, after: _Token | None) -> _Node:
+        if self._at(*_NOT):
+            op = self._advance()
+            inner = self._not(op)
+            return _Node(inner.negated, inner.test)
+        return self._primary(after)
+
+    def _primary(self, after: _Token | None) -> _Node:
+        if not self._at("("):
+            return self._test(after)
+        lparen = self._advance()
+        node = self._or(lparen)
+        tok = self._peek()
+        if tok.kind == "end":
+            raise FilterError("unclosed '('", lparen.column)
+        if not self._at(")"):
+            raise FilterError(f"expected '&&', '||' or ')', found '{tok.text}'", tok.column)
+        self._advance()
+        return node
+
+    def _test(self, after: _Token | None) -> _Node:
+        tok = self._peek()
+        if tok.kind != "word" or tok.text in _KEYWORDS or tok.text in ("true", "false") or tok.text[0].isdigit():
+            raise self._expected("a test", after)
+        name = self._advance().text
+        if name in RECORD_TESTS:
+            if self._at(*_RELATIONS, *_WORD_RELATIONS, "contains", "in"):
+                raise FilterError(f"'{name}' is a record test and cannot be compared", self._peek().column)
+            return _plain(RECORD_TESTS[name])
+        self._check_name(name, tok.column)
+        get = _getter(name)
+        if self._at(*_RELATIONS, *_WORD_RELATIONS):
+            op = self._advance()
+            return _plain(_compare(get, _WORD_RELATIONS.get(op.text, op.text), self._value(op)))
+        if self._at("contains"):
+            op = self._advance()
+            return _plain(_contains(get, self._value(op)))
+        if self._at("in"):
+            return _plain(self._set(get, self._advance()))
+        return _truthy(get)
+
+    def _check_name(self, name: str, column: int) -> None:
+        if self.known is None:
+            return
+        container, dot, key = name.partition(".")
+        if dot and container in _CONTAINERS:
+            if key in self.known:
+                return
+            candidates = [f"{container}.{k}" for k in self.known]
+        else:
+            if name in self.known or name in RECORD_KEYS:
+                return
+            candidates = [*self.known, *RECORD_KEYS, *RECORD_TESTS]
+        message = f"unknown field '{name}'"
+        close = difflib.get_close_matches(name, candidates, n=1)
+        if close:
+            message += f"; did you mean '{close[0]}'?"
+        raise FilterError(message, column)
+
+    def _value(self, after: _Token | None) -> _Literal:
+        tok = self._peek()
+        if tok.kind in ("number", "string"):
+            self._advance()
+            return _Literal(tok.value, tok.value if tok.kind == "string" else tok.text, tok.column)
+        if tok.kind == "word" and tok.text not in _KEYWORDS:
+            self._advance()
+            value = {"true": True, "false": False}.get(tok.text, tok.text)
+            return _Literal(value, tok.text, tok.column)
+        raise self._expected("a value", after)
+
+    def _set(self, get: Callable[[Record], Any], in_tok: _Token) -> Predicate:
+        if not self._at("{"):
+            raise self._expected("'{'", in_tok)
+        brace = self._advance()
+        values: list[_Literal] = []
+        ranges: list[tuple[float, float]] = []
+        after: _Token | None = brace
+        while True:
+            lo = self._value(after)
+            if self._at(".."):
+                dots = self._advance()
+                hi = self._value(dots)
+                for bound in (lo, hi):
+                    if _kind(bound.value) is not _NUM:
+                        raise FilterError("range bounds must be numbers", bound.column)
+                if lo.value > hi.value:
+                    raise FilterError(f"empty range {lo.text}..{hi.text}", lo.column)
+                ranges.append((lo.value, hi.value))
+            else:
+                values.append(lo)
+            if self._at("}"):
+                self._advance()
+                return _member(get, values, ranges)
+            if self._peek().kind == "end":
+                raise FilterError("unclosed '{'", brace.column)
+            after = self._advance() if self._at(",") else None
+
+
+def compile_filter(text: str, known_fields: Iterable[str] | None = None) -> Predicate:
+    """A predicate over records for the display filter `text`.
+
+    With `known_fields`, names that are neither known fields, record keys nor
+    record tests are rejected, with the closest match suggested.
+    """
+    known = None if known_fields is None else frozenset(known_fields)
+    return _Parser(text, known).parse()
