@@ -21,10 +21,10 @@ def add_subparser(subparsers) -> None:
     p = subparsers.add_parser(
         "decode",
         help="decode a capture: one line a frame",
-        description="Decode a capture of the servo bus: every frame and every run of junk bytes, "
-        f"in order. Capture formats ({fmts}) are recognised by their content, then their suffix; "
-        "'-' reads standard input.",
-        epilog="examples:\n  servoshark decode captures/polling.txt\n"
+        description="Decode a capture of the servo bus: every frame and every run of junk bytes,\n"
+        f"in order. Capture formats ({fmts}) are recognised by their\n"
+        "content, then their suffix; '-' reads standard input.",
+        epilog="examples:\n  servoshark decode captures/polling.pcapng\n"
         "  servoshark decode bus.pcapng -Y 'servo == 1 && cmd == data_monitor' -V\n"
         "  servoshark decode bus.bin --format jsonl | jq .units",
         formatter_class=argparse.RawDescriptionHelpFormatter,

@@ -1,0 +1,186 @@
+"""Capture files: one reader module per format, and the registry that picks one.
+
+A format is chosen by its magic bytes first, then by the file's suffix. Every
+reader streams: it yields `Chunk`s as it reads and never holds a whole file.
+"""
+from __future__ import annotations
+
+import io
+import sys
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from decimal import Decimal, InvalidOperation
+from pathlib import Path
+from types import ModuleType
+from typing import BinaryIO
+
+from analyzer.model import Chunk
+
+
+class CaptureError(Exception):
+    """A capture cannot be read; str(e) is one line for the user, e.g. "capture.bin: no such file"."""
+
+
+def seconds_to_ns(text: str) -> int:
+    """Decimal seconds to integer ns, exactly (a float loses ns on epoch times). ValueError if not a time."""
+    try:
+        seconds = Decimal(text)
+    except InvalidOperation:
+        raise ValueError(text) from None
+    if not seconds.is_finite():
+        raise ValueError(text)
+    return round(seconds * 1_000_000_000)
+
+
+# The format modules use CaptureError and seconds_to_ns, so they come after them.
+from analyzer.sources import hextext, pcapng, raw, saleae  # noqa: E402
+
+_LISTED = (raw, hextext, pcapng, saleae)
+# Strong magic first; raw's sniff (a header anywhere) is weak and yields to a suffix.
+_SNIFFED = (pcapng, saleae, hextext)
+HEAD_SIZE = 64 * 1024
+
+
+def _ignore(message: str) -> None:
+    pass
+
+
+@dataclass
+class Capture:
+    name: str  # the path as given, or "-" for stdin
+    format: str  # a format's NAME
+    timing: str  # model.EXACT | model.ESTIMATED | model.NONE
+    chunks: Iterator[Chunk]  # lazily read; the file is closed when they run out
+    _stream: BinaryIO | None = field(default=None, repr=False, compare=False)
+
+    def close(self) -> None:
+        """Close the file early (stdin is left open)."""
+        if self._stream is not None:
+            self._stream.close()
+
+    def __enter__(self) -> Capture:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def formats() -> list[tuple[str, str]]:
+    """(name, one-line description) of every capture format."""
+    return [(m.NAME, m.DESCRIPTION) for m in _LISTED]
+
+
+def open_capture(path: str, *, warn: Callable[[str], None] = _ignore) -> Capture:
+    """Open a capture file, or stdin for "-", and pick its format. Raises CaptureError."""
+    label = "<stdin>" if path == "-" else path
+    if path == "-":
+        if sys.stdin is None:
+            raise CaptureError(f"{label}: there is no standard input")
+        file: BinaryIO = sys.stdin.buffer
+    else:
+        try:
+            file = open(path, "rb")
+        except OSError as e:
+            raise CaptureError(f"{label}: {_os_reason(e)}") from None
+    try:
+        head, stream = _take_head(file)
+        module = _pick(head, path, label)
+        # A hex file has time only when its lines carry timestamps.
+        timing = hextext.timing(head) if module is hextext else module.TIMING
+        chunks = module.read(stream, warn, name=label)
+    except BaseException as e:
+        if path != "-":
+            file.close()
+        if isinstance(e, OSError):
+            raise CaptureError(f"{label}: {_os_reason(e)}") from None
+        raise
+    # Closing the reader's stream closes the file under it; stdin stays open.
+    owned = None if path == "-" else stream
+    return Capture(path, module.NAME, timing, _guarded(chunks, owned, label), owned)
+
+
+def _pick(head: bytes, path: str, label: str) -> ModuleType:
+    if not head:
+        return raw
+    for module in _SNIFFED:
+        if module.sniff(head):
+            return module
+    suffix = Path(path).suffix.lower() if path != "-" else ""
+    for module in _LISTED:
+        if suffix in module.SUFFIXES:
+            return module
+    if raw.sniff(head):
+        return raw
+    names = ", ".join(m.NAME for m in _LISTED)
+    raise CaptureError(f"{label}: not a capture of any known format ({names})")
+
+
+def _take_head(stream: BinaryIO) -> tuple[bytes, BinaryIO]:
+    """Read up to HEAD_SIZE bytes to sniff, and a stream that starts again at them.
+
+    Reads only until some format recognises the head, so a live pipe is not held
+    up waiting for 64 KiB.
+    """
+    read1 = getattr(stream, "read1", stream.read)
+    head = b""
+    while len(head) < HEAD_SIZE:
+        more = read1(HEAD_SIZE - len(head))
+        if not more:
+            break
+        head += more
+        if raw.sniff(head) or any(m.sniff(head) for m in _SNIFFED):
+            break
+    if stream.seekable():
+        stream.seek(-len(head), io.SEEK_CUR)
+        return head, stream
+    return head, io.BufferedReader(_Prefixed(head, stream), HEAD_SIZE)
+
+
+class _Prefixed(io.RawIOBase):
+    """A pipe with its already-read head put back in front."""
+
+    def __init__(self, head: bytes, stream: BinaryIO) -> None:
+        self._head = memoryview(head)
+        self._stream = stream
+        self._read1 = getattr(stream, "read1", stream.read)
+
+    def readable(self) -> bool:
+        return True
+
+    def readinto(self, buffer) -> int:
+        if self._head:
+            n = min(len(buffer), len(self._head))
+            buffer[:n] = self._head[:n]
+            self._head = self._head[n:]
+            return n
+        data = self._read1(len(buffer))
+        buffer[: len(data)] = data
+        return len(data)
+
+    def close(self) -> None:
+        super().close()
+        self._stream.close()
+
+
+def _guarded(chunks: Iterator[Chunk], stream: BinaryIO | None, label: str) -> Iterator[Chunk]:
+    try:
+        yield from chunks
+    except OSError as e:
+        raise CaptureError(f"{label}: {_os_reason(e)}") from None
+    finally:
+        _close(stream)
+
+
+def _close(stream: BinaryIO | None) -> None:
+    if stream is not None:
+        stream.close()
+
+
+def _os_reason(e: OSError) -> str:
+    if isinstance(e, FileNotFoundError):
+        return "no such file"
+    if isinstance(e, IsADirectoryError):
+        return "is a directory"
+    if isinstance(e, PermissionError):
+        return "permission denied"
+    return e.strerror or str(e)

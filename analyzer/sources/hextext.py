@@ -1,0 +1,90 @@
+"""Hex text: the protocol document's `0x12 0x4c 0x01 ...` form, or plain `12 4c 01 ...`.
+
+One line is one chunk (the splitter cuts frames). A line may start with a
+timestamp in seconds (`0.001250`, `12.5:`, `3s`); `#` starts a comment.
+"""
+from __future__ import annotations
+
+import re
+from collections.abc import Callable, Iterator
+from typing import BinaryIO
+
+from analyzer.model import ESTIMATED, NONE, Chunk
+from analyzer.sources import CaptureError, seconds_to_ns
+
+NAME = "hex"
+DESCRIPTION = "hex text, '0x12 0x4c ...' or '12 4c ...' a line, optional leading timestamp in seconds"
+SUFFIXES = (".txt", ".hex")
+TIMING = ESTIMATED  # at best: timing(head) tells for one file
+
+MAX_LINE = 1024 * 1024
+_BOM = "\ufeff"
+# One byte as 0xNN, or a run of bare hex pairs.
+_HEX = re.compile(r"0x([0-9a-f]{1,2})|((?:[0-9a-f]{2})+)", re.IGNORECASE)
+
+
+def sniff(head: bytes) -> bool:
+    line = _first_data_line(head)
+    if line is None:
+        return False
+    try:
+        return bool(_parse(line)[1])
+    except ValueError:
+        return False
+
+
+def timing(head: bytes) -> str:
+    """ESTIMATED when the first data line has a timestamp, else NONE."""
+    line = _first_data_line(head)
+    try:
+        return ESTIMATED if line is not None and _parse(line)[0] is not None else NONE
+    except ValueError:
+        return NONE
+
+
+def read(stream: BinaryIO, warn: Callable[[str], None], name: str = "-") -> Iterator[Chunk]:
+    lineno = 0
+    while line := stream.readline(MAX_LINE + 1):
+        lineno += 1
+        if len(line) > MAX_LINE:
+            raise CaptureError(f"{name}:{lineno}: line longer than {MAX_LINE} bytes")
+        text = line.decode("utf-8", "replace")
+        if lineno == 1:
+            text = text.removeprefix(_BOM)
+        try:
+            t_ns, data = _parse(text)
+        except ValueError as e:
+            raise CaptureError(f"{name}:{lineno}: {e}") from None
+        if data:
+            yield Chunk(t_ns, data)
+
+
+def _first_data_line(head: bytes) -> str | None:
+    # split("\n"), not splitlines(): 0x1c, a header byte, is a line break to splitlines.
+    for line in head.decode("utf-8", "replace").removeprefix(_BOM).split("\n"):
+        if _tokens(line):
+            return line
+    return None
+
+
+def _tokens(line: str) -> list[str]:
+    return line.split("#", 1)[0].replace(",", " ").split()
+
+
+def _parse(line: str) -> tuple[int | None, bytes]:
+    """(t_ns or None, bytes) of one line; ValueError names the bad token."""
+    tokens = _tokens(line)
+    t_ns = None
+    if tokens and ("." in tokens[0] or tokens[0].endswith((":", "s"))):
+        stamp = tokens.pop(0)
+        try:
+            t_ns = seconds_to_ns(stamp.rstrip(":").removesuffix("s"))
+        except ValueError:
+            raise ValueError(f"not a timestamp: {stamp!r}") from None
+    data = bytearray()
+    for token in tokens:
+        match = _HEX.fullmatch(token)
+        if match is None:
+            raise ValueError(f"not a hex byte: {token!r}")
+        data += bytes.fromhex(match[1].zfill(2) if match[1] else match[2])
+    return t_ns, bytes(data)

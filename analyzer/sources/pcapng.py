@@ -1,0 +1,233 @@
+"""pcapng: one packet per serial read, on LINKTYPE_USER0 or Wireshark's upper-PDU link type.
+
+The reader takes any section byte order, several sections, per-interface
+timestamp resolution and offset, and stops with a warning (not an error) where
+a file is cut off, since that is how a recording that was killed ends. The
+writer is what `record` and `export` write.
+"""
+from __future__ import annotations
+
+import struct
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from typing import BinaryIO
+
+from analyzer.model import ESTIMATED, Chunk
+from analyzer.sources import CaptureError
+
+NAME = "pcapng"
+DESCRIPTION = "pcapng, link type USER0 (147) or Wireshark upper-PDU (252), one packet a serial read"
+SUFFIXES = (".pcapng", ".pcap")
+TIMING = ESTIMATED  # a packet's time is that of its read; the splitter places the bytes before it
+
+LINKTYPE_USER0 = 147
+LINKTYPE_WIRESHARK_UPPER_PDU = 252
+_LINKTYPES = (LINKTYPE_USER0, LINKTYPE_WIRESHARK_UPPER_PDU)
+
+_SHB, _IDB, _SPB, _EPB = 0x0A0D0D0A, 1, 3, 6
+_SHB_MAGIC = b"\x0a\x0d\x0d\x0a"
+_BYTE_ORDERS = {b"\x4d\x3c\x2b\x1a": "<", b"\x1a\x2b\x3c\x4d": ">"}
+_CLASSIC_MAGICS = {bytes.fromhex(m) for m in ("a1b2c3d4", "d4c3b2a1", "a1b23c4d", "4d3cb2a1")}
+_OPT_END, _IF_NAME, _IF_TSRESOL, _IF_TSOFFSET = 0, 2, 9, 14
+_MAX_BLOCK = 16 * 1024 * 1024  # Wireshark's own limit; a longer length is corruption
+_NS = 1_000_000_000
+
+
+def sniff(head: bytes) -> bool:
+    # Classic pcap is claimed too, so that read() can say how to convert it.
+    return head[:4] == _SHB_MAGIC or head[:4] in _CLASSIC_MAGICS
+
+
+def read(stream: BinaryIO, warn: Callable[[str], None], name: str = "-") -> Iterator[Chunk]:
+    """Check the file's start now, then yield its packets lazily."""
+    magic = stream.read(4)
+    if magic in _CLASSIC_MAGICS:
+        raise CaptureError(f"{name}: classic pcap is not supported; convert with: editcap -F pcapng IN OUT")
+    if magic != _SHB_MAGIC:
+        raise CaptureError(f"{name}: not a pcapng file")
+    return _packets(stream, magic, warn, name)
+
+
+class _Broken(Exception):
+    """The file ends inside the block at `offset`, or the block's framing is wrong."""
+
+    def __init__(self, offset: int) -> None:
+        super().__init__(offset)
+        self.offset = offset
+
+
+@dataclass
+class _Interface:
+    linktype: int
+    per_second: int = 10**6  # timestamp units per second; pcapng's default is microseconds
+    offset_s: int = 0
+    warned: bool = False
+
+
+def _packets(stream: BinaryIO, magic: bytes, warn: Callable[[str], None], name: str) -> Iterator[Chunk]:
+    interfaces: list[_Interface] = []
+    count = 0
+    try:
+        for offset, order, btype, body in _blocks(stream, magic):
+            chunk = None
+            try:
+                if btype == _SHB:
+                    interfaces = []  # interface ids restart in each section
+                elif btype == _IDB:
+                    interfaces.append(_interface(order, body))
+                elif btype in (_EPB, _SPB):
+                    chunk = _packet(order, btype, body, interfaces, offset, warn, name)
+            except struct.error:
+                raise _Broken(offset) from None  # a body too short for its fields
+            if chunk is not None:
+                count += 1
+                yield chunk
+    except _Broken as e:
+        warn(f"{name}: cut off in the middle of a block at byte {e.offset}; "
+             f"decoded the {count} packets before it")
+
+
+def _blocks(stream: BinaryIO, magic: bytes) -> Iterator[tuple[int, str, int, bytes]]:
+    """(offset, byte order, block type, body) of each whole block; _Broken at the first that is not."""
+    offset, order, pending = 0, "<", magic
+    while True:
+        head = pending + stream.read(8 - len(pending))
+        pending = b""
+        if not head:
+            return
+        if len(head) < 8:
+            raise _Broken(offset)
+        prefix = b""
+        if head[:4] == _SHB_MAGIC:
+            # The byte-order magic after the length says how to read the length.
+            prefix = stream.read(4)
+            if prefix not in _BYTE_ORDERS:
+                raise _Broken(offset)
+            order = _BYTE_ORDERS[prefix]
+        btype, length = struct.unpack(order + "II", head)
+        smallest = 28 if btype == _SHB else 12
+        if length % 4 or not smallest <= length <= _MAX_BLOCK:
+            raise _Broken(offset)
+        rest = stream.read(length - 8 - len(prefix))
+        if len(rest) < length - 8 - len(prefix) or struct.unpack(order + "I", rest[-4:])[0] != length:
+            raise _Broken(offset)
+        yield offset, order, btype, prefix + rest[:-4]
+        offset += length
+
+
+def _options(order: str, body: bytes, start: int) -> Iterator[tuple[int, bytes]]:
+    pos = start
+    while pos + 4 <= len(body):
+        code, length = struct.unpack_from(order + "HH", body, pos)
+        if code == _OPT_END:
+            return
+        yield code, body[pos + 4 : pos + 4 + length]
+        pos += 4 + (length + 3) // 4 * 4
+
+
+def _interface(order: str, body: bytes) -> _Interface:
+    linktype, _reserved, _snaplen = struct.unpack_from(order + "HHI", body)
+    interface = _Interface(linktype)
+    for code, value in _options(order, body, 8):
+        if code == _IF_TSRESOL and value:
+            # High bit set: a negative power of 2; clear: a negative power of 10.
+            exponent = value[0] & 0x7F
+            interface.per_second = 2**exponent if value[0] & 0x80 else 10**exponent
+        elif code == _IF_TSOFFSET and len(value) == 8:
+            (interface.offset_s,) = struct.unpack(order + "q", value)
+    return interface
+
+
+def _packet(order: str, btype: int, body: bytes, interfaces: list[_Interface], offset: int,
+            warn: Callable[[str], None], name: str) -> Chunk | None:
+    if btype == _EPB:
+        iface_id, high, low, captured = struct.unpack_from(order + "IIII", body)
+        data = body[20 : 20 + captured]
+        if len(data) < captured:
+            raise _Broken(offset)
+    else:  # a simple packet: interface 0, no time
+        iface_id, high, low = 0, None, None
+        (original,) = struct.unpack_from(order + "I", body)
+        data = body[4 : 4 + original]  # the rest is padding, or the snap length cut it
+    if iface_id >= len(interfaces):
+        raise _Broken(offset)  # a packet on an interface no IDB described
+    interface = interfaces[iface_id]
+    if interface.linktype not in _LINKTYPES:
+        if not interface.warned:
+            interface.warned = True
+            warn(f"{name}: pcapng interface {iface_id} has link type {interface.linktype}, skipped")
+        return None
+    if interface.linktype == LINKTYPE_WIRESHARK_UPPER_PDU:
+        payload = _upper_pdu_payload(data)
+        if payload is None:
+            warn(f"{name}: the packet at byte {offset} has broken exported-PDU tags, skipped")
+            return None
+        data = payload
+    t_ns = None
+    if high is not None:
+        ticks = high << 32 | low
+        t_ns = (ticks * _NS + interface.per_second // 2) // interface.per_second + interface.offset_s * _NS
+    return Chunk(t_ns, data, iface_id)
+
+
+def _upper_pdu_payload(data: bytes) -> bytes | None:
+    """The PDU after Wireshark's exported-PDU tags (big-endian tag, length, value; tag 0 ends)."""
+    pos = 0
+    while pos + 4 <= len(data):
+        tag, length = struct.unpack_from(">HH", data, pos)
+        pos += 4 + length
+        if tag == 0:
+            return data[pos:] if pos <= len(data) else None
+    return None
+
+
+class PcapngWriter:
+    """Writes one section: a little-endian SHB, one IDB per interface (ns resolution), then EPBs.
+
+    Each block goes out in one write, so a file cut at a block boundary is a
+    whole capture.
+    """
+
+    def __init__(self, stream: BinaryIO, interfaces: Sequence[str] = ("bus",),
+                 linktype: int = LINKTYPE_USER0) -> None:
+        self._stream = stream
+        self._interfaces = len(interfaces)
+        # Version 1.0, section length unknown (-1): the file is written as it goes.
+        stream.write(_block(_SHB, struct.pack("<IHHq", 0x1A2B3C4D, 1, 0, -1)))
+        for interface in interfaces:
+            options = _option(_IF_NAME, interface.encode()) + _option(_IF_TSRESOL, b"\x09")
+            stream.write(_block(_IDB, struct.pack("<HHI", linktype, 0, 0) + options + _option(_OPT_END, b"")))
+
+    def write(self, chunk: Chunk) -> None:
+        """One EPB on interface `chunk.channel`; a chunk with no time gets timestamp 0."""
+        if not 0 <= chunk.channel < self._interfaces:
+            raise ValueError(f"channel {chunk.channel} has no interface (there are {self._interfaces})")
+        ticks = chunk.t_ns or 0
+        size = len(chunk.data)
+        header = struct.pack("<IIIII", chunk.channel, ticks >> 32, ticks & 0xFFFFFFFF, size, size)
+        self._stream.write(_block(_EPB, header + _padded(chunk.data)))
+
+    def flush(self) -> None:
+        self._stream.flush()
+
+    def close(self) -> None:
+        self._stream.close()
+
+    def __enter__(self) -> PcapngWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _block(btype: int, body: bytes) -> bytes:
+    length = 12 + len(body)
+    return struct.pack("<II", btype, length) + body + struct.pack("<I", length)
+
+
+def _option(code: int, value: bytes) -> bytes:
+    return struct.pack("<HH", code, len(value)) + _padded(value)
+
+
+def _padded(data: bytes) -> bytes:
+    return data + b"\x00" * (-len(data) % 4)

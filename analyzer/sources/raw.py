@@ -1,0 +1,26 @@
+"""Raw binary: the bytes as they were on the wire, with no time."""
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from typing import BinaryIO
+
+from analyzer.model import NONE, Chunk
+
+NAME = "raw"
+DESCRIPTION = "raw binary, the bytes as they were on the wire (no time)"
+SUFFIXES = (".bin", ".raw")
+TIMING = NONE
+
+BLOCK = 64 * 1024
+
+
+def sniff(head: bytes) -> bool:
+    """A frame header somewhere in the head. The registry asks last, so text formats win."""
+    return b"\x12\x4c" in head or b"\x05\x1c" in head
+
+
+def read(stream: BinaryIO, warn: Callable[[str], None], name: str = "-") -> Iterator[Chunk]:
+    # read1 returns full blocks from a file and whatever has arrived from a pipe.
+    read1 = getattr(stream, "read1", stream.read)
+    while block := read1(BLOCK):
+        yield Chunk(None, block)

@@ -1,0 +1,145 @@
+"""The command line as a user meets it: real child processes, real files."""
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from analyzer.model import Chunk
+from analyzer.sources.pcapng import PcapngWriter
+from dissectors import build
+
+from conftest import ROOT
+
+PING = build("command", "ping", servo_id=1)
+PONG = build("response", "ping", servo_id=1)
+
+
+def one_error_line(result) -> str:
+    err = result.stderr.decode()
+    assert result.returncode == 2, err
+    assert "Traceback" not in err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith("servoshark: error: ")
+    return lines[0]
+
+
+@pytest.mark.parametrize("args,expect", [
+    (["decode", "no/such/file.bin"], "no/such/file.bin"),
+    (["decode", "captures"], "directory"),
+    (["decode", "captures/noisy.bin", "--format", "xml"], "invalid choice"),
+    (["decode", "captures/noisy.bin", "--bogus"], "unrecognized arguments: --bogus"),
+    (["decode"], "CAPTURE"),
+    (["decode", "captures/noisy.bin", "--baud", "fast"], "not a baud rate"),
+    (["decode", "captures/noisy.bin", "-Y", "servo == && cmd"], "column 10"),
+    (["decode", "captures/noisy.bin", "-Y", "postion > 3"], "did you mean 'position'"),
+    (["nosuchcommand"], "invalid choice"),
+])
+def test_bad_input_is_one_line_and_exit_2(cli, args, expect):
+    assert expect in one_error_line(cli(*args))
+
+
+def test_unknown_format_is_an_error(cli, tmp_path):
+    path = tmp_path / "notes.doc"
+    path.write_text("hello, this is not a capture\n")
+    assert "known format" in one_error_line(cli("decode", str(path)))
+
+
+def test_debug_shows_the_traceback(cli):
+    result = cli("--debug", "decode", "no/such/file.bin")
+    assert result.returncode != 0
+    assert b"Traceback" in result.stderr
+
+
+def test_empty_capture_is_zero_frames(cli, tmp_path):
+    path = tmp_path / "empty.bin"
+    path.write_bytes(b"")
+    for fmt in ("text", "jsonl"):
+        result = cli("decode", str(path), "--format", fmt)
+        assert result.returncode == 0 and result.stdout == b"" and result.stderr == b""
+    result = cli("decode", str(path), "--format", "json")
+    assert result.returncode == 0 and json.loads(result.stdout) == []
+
+
+def test_cut_pcapng_decodes_every_whole_block_and_warns(cli, tmp_path):
+    path = tmp_path / "cut.pcapng"
+    with open(path, "wb") as f:
+        w = PcapngWriter(f)
+        for i in range(10):
+            w.write(Chunk(1_000_000_000 + i * 10_000_000, PING if i % 2 == 0 else PONG))
+    data = path.read_bytes()
+    path.write_bytes(data[:-7])  # the last block is cut
+    result = cli("decode", str(path), "--format", "jsonl")
+    assert result.returncode == 0
+    records = [json.loads(line) for line in result.stdout.splitlines()]
+    assert len(records) == 9 and all(r["checksum_ok"] for r in records)
+    err = result.stderr.decode()
+    assert err.startswith("servoshark: warning: ") and "cut off" in err and "Traceback" not in err
+
+
+def test_stdin(cli):
+    result = cli("decode", "-", "--format", "jsonl", input=b"\x00" + PING + PONG)
+    assert result.returncode == 0, result.stderr
+    records = [json.loads(line) for line in result.stdout.splitlines()]
+    assert [(r["type"], r.get("cmd")) for r in records] == [("junk", None), ("frame", "ping"), ("frame", "ping")]
+
+
+def test_filter_selects_frames(cli):
+    result = cli("decode", "captures/noisy.bin", "--format", "jsonl", "-Y", "!checksum_ok || junk")
+    records = [json.loads(line) for line in result.stdout.splitlines()]
+    assert records and all(r["type"] == "junk" or r["checksum_ok"] is not True for r in records)
+    result = cli("decode", "captures/polling.pcapng", "-Y", "servo == 1 && cmd == read_position && response")
+    lines = result.stdout.decode().splitlines()
+    assert lines and all("rsp    1  read_position" in line for line in lines)
+
+
+def test_json_and_csv_formats(cli):
+    jsonl = [json.loads(x) for x in cli("decode", "captures/logic2.csv", "--format", "jsonl").stdout.splitlines()]
+    array = json.loads(cli("decode", "captures/logic2.csv", "--format", "json").stdout)
+    assert array == jsonl
+    rows = cli("decode", "captures/logic2.csv", "--format", "csv").stdout.decode().splitlines()
+    assert rows[0].startswith("n,type,t,t_end,dir,cmd_id,cmd,servo")
+    assert len(rows) == len(jsonl) + 1
+
+
+def test_jsonl_contract_keys(cli):
+    records = [json.loads(x) for x in cli("decode", "captures/noisy.bin", "--format", "jsonl").stdout.splitlines()]
+    frame_keys = ["type", "n", "t", "t_end", "dir", "cmd_id", "cmd", "servo", "length", "raw", "checksum_ok",
+                  "truncated", "malformed", "documented", "fields", "units"]
+    junk_keys = ["type", "n", "t", "t_end", "length", "raw", "reason"]
+    for r in records:
+        assert list(r) == (frame_keys if r["type"] == "frame" else junk_keys)
+
+
+def test_help_explains(cli):
+    result = cli("decode", "--help")
+    out = result.stdout.decode()
+    assert result.returncode == 0
+    for word in ("-Y", "--format", "jsonl", "pcapng", "saleae", "--baud"):
+        assert word in out
+
+
+def test_output_into_a_closed_pipe_is_quiet(tmp_path):
+    big = tmp_path / "big.bin"
+    big.write_bytes((PING + PONG) * 20000)
+    proc = subprocess.Popen([sys.executable, "-m", "analyzer", "decode", str(big)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, cwd=ROOT)
+    proc.stdout.readline()
+    proc.stdout.close()
+    err = proc.stderr.read()
+    proc.wait(timeout=60)
+    assert b"Traceback" not in err
+
+
+@pytest.mark.skipif(shutil.which("servoshark") is None and not (Path(sys.executable).parent / "servoshark").exists(),
+                    reason="the console script is not installed")
+def test_console_script():
+    exe = shutil.which("servoshark") or str(Path(sys.executable).parent / "servoshark")
+    result = subprocess.run([exe, "decode", "captures/document-examples.txt"], capture_output=True, cwd=ROOT,
+                            env={**os.environ})
+    assert result.returncode == 0
+    assert len(result.stdout.splitlines()) == 25

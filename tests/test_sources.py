@@ -1,0 +1,580 @@
+"""Capture-file readers and the registry, on real files in tmp_path."""
+from __future__ import annotations
+
+import io
+import os
+import shutil
+import struct
+import subprocess
+import sys
+import threading
+from types import SimpleNamespace
+
+import pytest
+
+from analyzer.model import ESTIMATED, EXACT, NONE, Chunk
+from analyzer.sources import CaptureError, formats, open_capture
+from analyzer.sources.pcapng import PcapngWriter
+
+PING = bytes.fromhex("124c01010060")
+PONG = bytes.fromhex("051c01010021")
+
+
+def read_all(path, **kw):
+    """(capture, chunks, warnings) of a capture read to its end."""
+    warnings: list[str] = []
+    capture = open_capture(str(path), warn=warnings.append, **kw)
+    with capture:
+        chunks = list(capture.chunks)
+    return capture, chunks, warnings
+
+
+def read_until_error(path):
+    """(chunks before the error, the CaptureError)."""
+    capture = open_capture(str(path))
+    chunks = []
+    with pytest.raises(CaptureError) as info:
+        for chunk in capture.chunks:
+            chunks.append(chunk)
+    return chunks, str(info.value)
+
+
+# pcapng blocks built by hand with struct, independent of PcapngWriter.
+
+def block(order, btype, body):
+    body += b"\x00" * (-len(body) % 4)
+    length = 12 + len(body)
+    return struct.pack(order + "II", btype, length) + body + struct.pack(order + "I", length)
+
+
+def option(order, code, value):
+    return struct.pack(order + "HH", code, len(value)) + value + b"\x00" * (-len(value) % 4)
+
+
+def shb(order="<"):
+    return block(order, 0x0A0D0D0A, struct.pack(order + "IHHq", 0x1A2B3C4D, 1, 0, -1))
+
+
+def idb(order="<", linktype=147, *options):
+    opts = b"".join(option(order, code, value) for code, value in options)
+    if opts:
+        opts += option(order, 0, b"")
+    return block(order, 1, struct.pack(order + "HHI", linktype, 0, 0) + opts)
+
+
+def epb(order, interface, ticks, data):
+    header = struct.pack(order + "IIIII", interface, ticks >> 32, ticks & 0xFFFFFFFF, len(data), len(data))
+    return block(order, 6, header + data)
+
+
+def spb(order, data):
+    return block(order, 3, struct.pack(order + "I", len(data)) + data)
+
+
+# raw
+
+def test_raw_streams_64k_blocks(tmp_path):
+    data = (PING + PONG + bytes(range(256))) * 600  # ~160 KiB
+    path = tmp_path / "bus.bin"
+    path.write_bytes(data)
+    capture, chunks, warnings = read_all(path)
+    assert (capture.name, capture.format, capture.timing) == (str(path), "raw", NONE)
+    assert [len(c.data) for c in chunks] == [65536, 65536, len(data) - 131072]
+    assert b"".join(c.data for c in chunks) == data
+    assert all(c.t_ns is None and c.channel == 0 for c in chunks)
+    assert warnings == []
+
+
+def test_raw_by_magic_whatever_the_suffix(tmp_path):
+    path = tmp_path / "capture.dat"
+    path.write_bytes(b"\xff\x00" + PING)
+    capture, chunks, _ = read_all(path)
+    assert capture.format == "raw"
+    assert chunks == [Chunk(None, b"\xff\x00" + PING)]
+
+
+def test_raw_by_suffix_without_a_header(tmp_path):
+    path = tmp_path / "noise.raw"
+    path.write_bytes(b"\x00\x01\x02")
+    capture, chunks, _ = read_all(path)
+    assert capture.format == "raw"
+    assert chunks == [Chunk(None, b"\x00\x01\x02")]
+
+
+def test_empty_file_is_raw_with_no_chunks(tmp_path):
+    for name in ("empty.bin", "empty.pcapng", "empty"):
+        path = tmp_path / name
+        path.write_bytes(b"")
+        capture, chunks, warnings = read_all(path)
+        assert (capture.format, capture.timing, chunks, warnings) == ("raw", NONE, [], [])
+
+
+# hex text
+
+def test_hex_forms_timestamps_and_comments(tmp_path):
+    path = tmp_path / "polling.txt"
+    path.write_text(
+        "# ping and answer, from the document\n"
+        "\n"
+        "0.001250 0x12 0x4c 0x01 0x01 0x00 0x60\n"
+        "12.5: 05 1C 01 01 00 21   # plain, upper case\n"
+        "3s 124c01010060\n"
+        "1.5s 0x12,0x4C, 0x1\n"
+        "   \n"
+        "051c 0101 0021\n"
+        "1700000000.123456789 ff\n"
+        "7.0   # a timestamp alone is no chunk\n"
+    )
+    capture, chunks, warnings = read_all(path)
+    assert (capture.format, capture.timing) == ("hex", ESTIMATED)
+    assert chunks == [
+        Chunk(1_250_000, PING),
+        Chunk(12_500_000_000, PONG),
+        Chunk(3_000_000_000, PING),
+        Chunk(1_500_000_000, b"\x12\x4c\x01"),
+        Chunk(None, PONG),
+        Chunk(1_700_000_000_123_456_789, b"\xff"),
+    ]
+    assert warnings == []
+
+
+def test_hex_without_timestamps_has_no_timing(tmp_path):
+    path = tmp_path / "frames.hex"
+    path.write_bytes(b"\xef\xbb\xbf12 4c 01 01 00 60\r\n05 1c 01 01 00 21\r\n")
+    capture, chunks, _ = read_all(path)
+    assert (capture.format, capture.timing) == ("hex", NONE)
+    assert chunks == [Chunk(None, PING), Chunk(None, PONG)]
+
+
+def test_hex_by_magic_whatever_the_suffix(tmp_path):
+    path = tmp_path / "frames.bin"
+    path.write_text("0x12 0x4c 0x01 0x01 0x00 0x60\n")
+    capture, chunks, _ = read_all(path)
+    assert capture.format == "hex"
+    assert chunks == [Chunk(None, PING)]
+
+
+def test_hex_bad_token_after_the_lines_before_it(tmp_path):
+    path = tmp_path / "bad.txt"
+    path.write_text("12 4c 01 01 00 60\n# fine\n05 1c 01 zz 00 21\n12 4c\n")
+    chunks, message = read_until_error(path)
+    assert chunks == [Chunk(None, PING)]
+    assert message == f"{path}:3: not a hex byte: 'zz'"
+
+
+def test_hex_odd_bare_hex_and_bad_timestamp(tmp_path):
+    path = tmp_path / "odd.txt"
+    path.write_text("124c0\n")
+    assert read_until_error(path) == ([], f"{path}:1: not a hex byte: '124c0'")
+    path.write_text("12 4c\n1.2.3 05 1c\n")
+    assert read_until_error(path) == ([Chunk(None, b"\x12\x4c")], f"{path}:2: not a timestamp: '1.2.3'")
+
+
+def test_hex_by_suffix_reports_the_first_line(tmp_path):
+    path = tmp_path / "notes.txt"
+    path.write_text("hello world\n")
+    capture = open_capture(str(path))
+    assert capture.format == "hex"
+    with pytest.raises(CaptureError, match=r"notes\.txt:1: not a hex byte: 'hello'"):
+        list(capture.chunks)
+
+
+# Saleae Logic 2 CSV
+
+SALEAE_HEADER = "name,type,start_time,duration,data\n"
+
+
+def test_saleae_one_analyzer_every_data_form(tmp_path):
+    path = tmp_path / "export.csv"
+    path.write_bytes(
+        b"\xef\xbb\xbf"
+        b'name,type,start_time,duration,data,error\n'
+        b'"Async Serial",data,0.000123,8.68e-05,0x12,\n'
+        b'"Async Serial",data,0.000210,8.68e-05,0b01001100,\n'
+        b'"Async Serial",data,1700000000.123456789,8.68e-05,1,\n'
+        b'"Async Serial",error,2.5e-3,8.68e-05,0x01,framing\n'
+        b'"Async Serial",error,0.003,8.68e-05,,framing\n'
+        b'"Async Serial",data,0.004,8.68e-05,\'A\',\n'
+        b'"Async Serial",data,0.005,8.68e-05,"\\n",\n'
+        b'"Async Serial",data,0.006,8.68e-05,",",\n'
+        b'"Async Serial",data,0.007,8.68e-05," ",\n'
+        b'\n'
+        b'"Async Serial",data,0.008,8.68e-05,255,\n'
+    )
+    capture, chunks, warnings = read_all(path)
+    assert (capture.format, capture.timing) == ("saleae", EXACT)
+    assert chunks == [
+        Chunk(123_000, b"\x12"),
+        Chunk(210_000, b"\x4c"),
+        Chunk(1_700_000_000_123_456_789, b"\x01"),
+        Chunk(2_500_000, b"\x01"),
+        Chunk(4_000_000, b"A"),
+        Chunk(5_000_000, b"\n"),
+        Chunk(6_000_000, b","),
+        Chunk(7_000_000, b" "),
+        Chunk(8_000_000, b"\xff"),
+    ]
+    assert warnings == []
+
+
+def test_saleae_columns_by_name_and_analyzers_numbered(tmp_path):
+    rows = ["data,start_time,type,name"]
+    rows += [f"0x12,{i / 1000},data,master" for i in range(3000)]  # the servo answers late
+    rows += ["0x05,3.5,data,servo", "0x1c,3.6,data,master", "0x1c,3.7,data,servo"]
+    path = tmp_path / "tap.csv"
+    path.write_text("\n".join(rows) + "\n")
+    capture, chunks, warnings = read_all(path)
+    assert capture.format == "saleae"
+    assert {c.channel for c in chunks[:3000]} == {1}
+    assert chunks[3000:] == [Chunk(3_500_000_000, b"\x05", 2), Chunk(3_600_000_000, b"\x1c", 1),
+                             Chunk(3_700_000_000, b"\x1c", 2)]
+    assert warnings == []
+
+
+@pytest.mark.parametrize(("row", "error"), [
+    ('"Async Serial",data,0.002,8.68e-05,0x123', "data is not a byte: '0x123'"),
+    ('"Async Serial",data,0.002,8.68e-05,AB', "data is not a byte: 'AB'"),
+    ('"Async Serial",data,2023-01-01T00:00:00Z,8.68e-05,0x12', "start_time is not in seconds: "),
+    ('"Async Serial",data,0.002', "3 columns, the header has 5"),
+])
+def test_saleae_bad_row_after_the_rows_before_it(tmp_path, row, error):
+    path = tmp_path / "bad.csv"
+    path.write_text(SALEAE_HEADER + '"Async Serial",data,0.001,8.68e-05,0x12\n' + row + "\n")
+    chunks, message = read_until_error(path)
+    assert chunks == [Chunk(1_000_000, b"\x12")]
+    assert message.startswith(f"{path}:3: {error}")
+
+
+def test_saleae_suffix_without_header(tmp_path):
+    path = tmp_path / "other.csv"
+    path.write_text("Time [s],Channel 0\n0.0,1\n")
+    with pytest.raises(CaptureError, match="other.csv: not a Saleae CSV export"):
+        open_capture(str(path))
+
+
+# pcapng written by PcapngWriter
+
+def test_pcapng_writer_round_trip(tmp_path):
+    sent = [
+        Chunk(1_700_000_000_123_456_789, PING, 1),
+        Chunk(1_700_000_000_124_000_000, PONG, 2),
+        Chunk(5, b"\x12", 0),
+        Chunk(6, b"", 1),
+        *(Chunk(10 + n, bytes(range(n)), 0) for n in range(1, 9)),  # every padding
+    ]
+    path = tmp_path / "record.pcapng"
+    with PcapngWriter(open(path, "wb"), ["bus", "master", "servo"]) as writer:
+        for chunk in sent:
+            writer.write(chunk)
+        writer.flush()
+    capture, chunks, warnings = read_all(path)
+    assert (capture.format, capture.timing) == ("pcapng", ESTIMATED)
+    assert chunks == sent
+    assert warnings == []
+
+
+def test_pcapng_writer_time_none_is_zero_and_channel_checked(tmp_path):
+    stream = io.BytesIO()
+    writer = PcapngWriter(stream)
+    writer.write(Chunk(None, PING))
+    with pytest.raises(ValueError, match="channel 1 has no interface"):
+        writer.write(Chunk(1, PING, 1))
+    path = tmp_path / "w.pcapng"
+    path.write_bytes(stream.getvalue())
+    assert read_all(path)[1] == [Chunk(0, PING)]
+
+
+def test_pcapng_cut_at_any_byte(tmp_path):
+    stream = io.BytesIO()
+    writer = PcapngWriter(stream, ["bus", "servo"])
+    sent = [Chunk(1000 * n, PING[: n + 1], n % 2) for n in range(5)]
+    for chunk in sent:
+        writer.write(chunk)
+    data = stream.getvalue()
+    blocks = []  # (start, end, is a packet) of every block, walked with the lengths
+    while (start := blocks[-1][1] if blocks else 0) < len(data):
+        btype, length = struct.unpack_from("<II", data, start)
+        blocks.append((start, start + length, btype == 6))
+    path = tmp_path / "cut.pcapng"
+    for cut in range(4, len(data) + 1):  # fewer than 4 bytes is no pcapng at all
+        path.write_bytes(data[:cut])
+        _, chunks, warnings = read_all(path)
+        whole = sum(1 for _, end, packet in blocks if packet and end <= cut)
+        assert chunks == sent[:whole], cut
+        inside = [start for start, end, _ in blocks if start < cut < end]
+        if inside:
+            assert warnings == [f"{path}: cut off in the middle of a block at byte {inside[0]}; "
+                                f"decoded the {whole} packets before it"], cut
+        else:
+            assert warnings == [], cut
+
+
+@pytest.mark.parametrize("damage", ["length not a multiple of 4", "length too small", "trailing length"])
+def test_pcapng_broken_block_framing(tmp_path, damage):
+    good = shb() + idb() + epb("<", 0, 1, PING)
+    bad = bytearray(epb("<", 0, 2, PONG))
+    if damage == "length not a multiple of 4":
+        bad[4:8] = struct.pack("<I", len(bad) - 2)
+    elif damage == "length too small":
+        bad[4:8] = struct.pack("<I", 8)
+    else:
+        bad[-4:] = struct.pack("<I", len(bad) + 4)
+    path = tmp_path / "broken.pcapng"
+    path.write_bytes(good + bytes(bad) + epb("<", 0, 3, PING))
+    _, chunks, warnings = read_all(path)
+    assert chunks == [Chunk(1000, PING)]
+    assert warnings == [f"{path}: cut off in the middle of a block at byte {len(good)}; "
+                        "decoded the 1 packets before it"]
+
+
+def test_pcapng_packet_on_undescribed_interface_stops_there(tmp_path):
+    good = shb() + idb() + epb("<", 0, 1, PING)
+    path = tmp_path / "iface.pcapng"
+    path.write_bytes(good + epb("<", 3, 2, PONG))
+    _, chunks, warnings = read_all(path)
+    assert chunks == [Chunk(1000, PING)]
+    assert warnings == [f"{path}: cut off in the middle of a block at byte {len(good)}; "
+                        "decoded the 1 packets before it"]
+
+
+# pcapng built by hand
+
+def test_pcapng_big_endian_ms_resolution_and_offset(tmp_path):
+    path = tmp_path / "be.pcapng"
+    path.write_bytes(
+        shb(">")
+        + idb(">", 147, (9, b"\x03"), (14, struct.pack(">q", 100)))
+        + epb(">", 0, 5, PING)
+        + epb(">", 0, (1 << 32) + 7, PONG)
+    )
+    _, chunks, warnings = read_all(path)
+    assert chunks == [Chunk(100_005_000_000, PING), Chunk(100_000_000_000 + ((1 << 32) + 7) * 1_000_000, PONG)]
+    assert warnings == []
+
+
+def test_pcapng_power_of_two_and_default_resolution(tmp_path):
+    path = tmp_path / "res.pcapng"
+    path.write_bytes(
+        shb()
+        + idb("<", 147, (2, b"bus\x00"), (9, b"\x8a"))  # 2^-10 s
+        + idb("<", 147)  # no if_tsresol: microseconds
+        + epb("<", 0, 1024, PING)
+        + epb("<", 0, 1, PING)
+        + epb("<", 1, 7, PONG)
+    )
+    _, chunks, _ = read_all(path)
+    assert chunks == [Chunk(1_000_000_000, PING, 0), Chunk(976_563, PING, 0), Chunk(7_000, PONG, 1)]
+
+
+def test_pcapng_sections_restart_interfaces_and_byte_order(tmp_path):
+    path = tmp_path / "sections.pcapng"
+    path.write_bytes(
+        shb("<") + idb("<", 147, (9, b"\x09")) + epb("<", 0, 42, PING)
+        + shb(">") + idb(">", 147, (9, b"\x00")) + epb(">", 0, 2, PONG)
+    )
+    _, chunks, _ = read_all(path)
+    assert chunks == [Chunk(42, PING), Chunk(2_000_000_000, PONG)]
+
+
+def test_pcapng_simple_packets_and_skipped_blocks(tmp_path):
+    nrb = block("<", 4, struct.pack("<HH", 0, 0))
+    isb = block("<", 5, struct.pack("<III", 0, 0, 0))
+    custom = block("<", 0x00000BAD, struct.pack("<I", 32473) + b"anything")
+    unknown = block("<", 0x12345678, b"\x12\x4c\x05\x1c")
+    path = tmp_path / "spb.pcapng"
+    path.write_bytes(shb() + idb() + nrb + spb("<", PING + b"\x00") + isb + custom + unknown
+                     + epb("<", 0, 9, PONG))
+    _, chunks, warnings = read_all(path)
+    assert chunks == [Chunk(None, PING + b"\x00"), Chunk(9_000, PONG)]
+    assert warnings == []
+
+
+def test_pcapng_upper_pdu_tags(tmp_path):
+    tags = (struct.pack(">HH", 12, 12) + b"servoshark\x00\x00"  # dissector name, padded
+            + struct.pack(">HH", 0x9999, 3) + b"abc"  # an unknown tag, odd length
+            + struct.pack(">HH", 0, 0))
+    broken = struct.pack(">HH", 12, 40) + b"short"
+    path = tmp_path / "upper.pcapng"
+    first = shb() + idb("<", 252, (9, b"\x09"))
+    path.write_bytes(first + epb("<", 0, 1, tags + PING) + epb("<", 0, 2, broken) + epb("<", 0, 3, tags + PONG))
+    _, chunks, warnings = read_all(path)
+    assert chunks == [Chunk(1, PING), Chunk(3, PONG)]
+    second = len(first) + len(epb("<", 0, 1, tags + PING))
+    assert warnings == [f"{path}: the packet at byte {second} has broken exported-PDU tags, skipped"]
+
+
+def test_pcapng_other_link_type_warned_once_and_skipped(tmp_path):
+    path = tmp_path / "mixed.pcapng"
+    path.write_bytes(
+        shb() + idb("<", 147) + idb("<", 1)
+        + epb("<", 1, 1, b"ethernet") + epb("<", 0, 2, PING) + epb("<", 1, 3, b"more") + epb("<", 0, 4, PONG)
+    )
+    _, chunks, warnings = read_all(path)
+    assert chunks == [Chunk(2_000, PING), Chunk(4_000, PONG)]
+    assert warnings == [f"{path}: pcapng interface 1 has link type 1, skipped"]
+
+
+def test_pcapng_pcap_suffix_and_magic_without_suffix(tmp_path):
+    content = shb() + idb() + epb("<", 0, 1, PING)
+    for name in ("bus.pcap", "bus.capture"):
+        path = tmp_path / name
+        path.write_bytes(content)
+        capture, chunks, _ = read_all(path)
+        assert capture.format == "pcapng" and chunks == [Chunk(1000, PING)]
+
+
+def test_pcapng_suffix_on_another_file(tmp_path):
+    path = tmp_path / "fake.pcapng"
+    path.write_bytes(b"\x00\x00\x00\x00" + PING)  # a header inside, but no SHB
+    with pytest.raises(CaptureError) as info:
+        open_capture(str(path))
+    assert str(info.value) == f"{path}: not a pcapng file"
+
+
+@pytest.mark.parametrize("magic", ["a1b2c3d4", "d4c3b2a1", "a1b23c4d", "4d3cb2a1"])
+def test_classic_pcap_is_refused(tmp_path, magic):
+    for name in ("old.pcap", "old.dat"):
+        path = tmp_path / name
+        path.write_bytes(bytes.fromhex(magic) + bytes(20) + PING)
+        with pytest.raises(CaptureError) as info:
+            open_capture(str(path))
+        assert str(info.value) == f"{path}: classic pcap is not supported; convert with: editcap -F pcapng IN OUT"
+
+
+# registry
+
+def test_formats_list():
+    assert [name for name, _ in formats()] == ["raw", "hex", "pcapng", "saleae"]
+    assert all(description and "\n" not in description for _, description in formats())
+
+
+def test_saleae_sniffed_before_hex_and_suffix(tmp_path):
+    path = tmp_path / "export.txt"
+    path.write_text(SALEAE_HEADER + "uart,data,0.5,8.68e-05,0x12\n")
+    capture, chunks, _ = read_all(path)
+    assert capture.format == "saleae" and chunks == [Chunk(500_000_000, b"\x12")]
+
+
+def test_missing_file(tmp_path):
+    path = tmp_path / "capture.bin"
+    with pytest.raises(CaptureError) as info:
+        open_capture(str(path))
+    assert str(info.value) == f"{path}: no such file"
+
+
+def test_directory(tmp_path):
+    with pytest.raises(CaptureError) as info:
+        open_capture(str(tmp_path))
+    assert str(info.value) == f"{tmp_path}: is a directory"
+
+
+def test_unknown_format(tmp_path):
+    path = tmp_path / "x.foo"
+    path.write_text("hello\n")
+    with pytest.raises(CaptureError) as info:
+        open_capture(str(path))
+    assert str(info.value) == f"{path}: not a capture of any known format (raw, hex, pcapng, saleae)"
+
+
+def test_stdin_bytesio(monkeypatch):
+    monkeypatch.setattr(sys, "stdin", SimpleNamespace(buffer=io.BytesIO(b"0.5 12 4c 01 01 00 60\n")))
+    capture = open_capture("-")
+    assert (capture.name, capture.format, capture.timing) == ("-", "hex", ESTIMATED)
+    assert list(capture.chunks) == [Chunk(500_000_000, PING)]
+
+
+def test_stdin_unknown_format(monkeypatch):
+    monkeypatch.setattr(sys, "stdin", SimpleNamespace(buffer=io.BytesIO(b"hello\n")))
+    with pytest.raises(CaptureError, match=r"^<stdin>: not a capture of any known format"):
+        open_capture("-")
+
+
+def run_with_timeout(function, seconds=10):
+    """Run function in a thread; fail instead of hanging when it blocks."""
+    result: list = []
+    thread = threading.Thread(target=lambda: result.append(function()), daemon=True)
+    thread.start()
+    thread.join(seconds)
+    assert not thread.is_alive(), "blocked"
+    return result[0]
+
+
+def test_stdin_pipe_is_streamed(monkeypatch):
+    """A live pipe: the first packet comes out before the writer is done."""
+    head = io.BytesIO()
+    writer = PcapngWriter(head)
+    writer.write(Chunk(1, PING))
+    read_end, write_end = os.pipe()
+    os.write(write_end, head.getvalue())
+    pipe = open(read_end, "rb")
+    monkeypatch.setattr(sys, "stdin", SimpleNamespace(buffer=pipe))
+    try:
+        capture = run_with_timeout(lambda: open_capture("-"))
+        assert capture.format == "pcapng"
+        assert run_with_timeout(lambda: next(capture.chunks)) == Chunk(1, PING)
+        os.write(write_end, epb("<", 0, 2, PONG))
+        os.close(write_end)
+        assert run_with_timeout(lambda: list(capture.chunks)) == [Chunk(2, PONG)]
+    finally:
+        pipe.close()
+
+
+def test_stdin_pipe_saleae_cannot_scan_ahead(monkeypatch):
+    read_end, write_end = os.pipe()
+    os.write(write_end, (SALEAE_HEADER + "tx,data,0.1,0,0x12\nrx,data,0.2,0,0x05\n").encode())
+    os.close(write_end)
+    with open(read_end, "rb") as pipe:
+        monkeypatch.setattr(sys, "stdin", SimpleNamespace(buffer=pipe))
+        warnings: list[str] = []
+        capture = open_capture("-", warn=warnings.append)
+        assert list(capture.chunks) == [Chunk(100_000_000, b"\x12", 0), Chunk(200_000_000, b"\x05", 2)]
+    assert warnings == ["<stdin>:3: a second analyzer 'rx' in a stream that cannot be scanned ahead: "
+                        "it is channel 2, the first stays channel 0"]
+
+
+def test_capture_close_before_reading(tmp_path):
+    path = tmp_path / "bus.bin"
+    path.write_bytes(PING)
+    with open_capture(str(path)) as capture:
+        assert capture.format == "raw"
+
+
+# Wireshark's own tools, when installed
+
+@pytest.mark.skipif(shutil.which("tshark") is None, reason="tshark is not installed")
+def test_tshark_reads_pcapng_writer_output(tmp_path):
+    sent = [Chunk(1_700_000_000_123_456_789, PING, 0), Chunk(1_700_000_000_125_000_001, PONG, 1),
+            Chunk(1_700_000_001_000_000_000, bytes(range(7)), 0)]
+    path = tmp_path / "record.pcapng"
+    with PcapngWriter(open(path, "wb"), ["master", "servo"]) as writer:
+        for chunk in sent:
+            writer.write(chunk)
+    out = subprocess.run(
+        ["tshark", "-r", str(path), "-T", "fields", "-e", "frame.time_epoch", "-e", "frame.interface_id",
+         "-e", "data"],
+        capture_output=True, text=True, check=True,
+    ).stdout
+    rows = [line.split("\t") for line in out.splitlines()]
+    assert rows == [[f"{c.t_ns // 10**9}.{c.t_ns % 10**9:09d}", str(c.channel), c.data.hex()] for c in sent]
+
+
+@pytest.mark.skipif(shutil.which("text2pcap") is None or shutil.which("tshark") is None,
+                    reason="text2pcap and tshark are not installed")
+def test_text2pcap_output_matches_tshark(tmp_path):
+    dump = tmp_path / "dump.txt"
+    dump.write_text("0000  12 4c 01 01 00 60\n\n0000  05 1c 01 01 00 21\n\n0000  05\n")
+    path = tmp_path / "t2p.pcapng"
+    subprocess.run(["text2pcap", "-q", "-l", "147", "-n", str(dump), str(path)],
+                   check=True, capture_output=True)
+    out = subprocess.run(["tshark", "-r", str(path), "-T", "fields", "-e", "frame.time_epoch", "-e", "data"],
+                         capture_output=True, text=True, check=True).stdout
+    expected = []
+    for line in out.splitlines():
+        epoch, data = line.split("\t")
+        seconds, fraction = epoch.split(".")
+        expected.append(Chunk(int(seconds) * 10**9 + int(fraction.ljust(9, "0")), bytes.fromhex(data)))
+    capture, chunks, warnings = read_all(path)
+    assert capture.format == "pcapng"
+    assert [c.data for c in chunks] == [PING, PONG, b"\x05"]
+    assert chunks == expected
+    assert warnings == []
