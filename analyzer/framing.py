@@ -63,10 +63,12 @@ _LIMITS = {
     for (kind, cmd), spec in REGISTRY.items()
 }
 _KIND = {0x12: COMMAND, 0x05: RESPONSE}
-# The same longest lengths as flat tables for the fast path: [header byte][cmd_id], -1 unknown.
-_LONGEST = {b: [-1] * 256 for b in (0x12, 0x05)}
-for (_b, _cmd), (_longest, _, _ext) in _LIMITS.items():
-    _LONGEST[_b][_cmd] = -1 if _ext else _longest  # extended forms take the careful path
+# The same limits as flat tables for the fast path: [header byte][cmd_id] -> the lengths
+# taken at once; empty for unknown commands and extended forms, which take the careful path.
+_TAKEN = {b: [frozenset()] * 256 for b in (0x12, 0x05)}
+for (_b, _cmd), (_longest, _lengths, _ext) in _LIMITS.items():
+    if not _ext:
+        _TAKEN[_b][_cmd] = _lengths if _lengths is not None else frozenset(range(_longest + 1))
 
 # Outcomes of looking at a header.
 NEED, GOOD, SUSPECT, CUT, FALSE = range(5)
@@ -124,7 +126,7 @@ class Splitter:
             if h + 4 <= len(buf):
                 length = buf[h + 3]
                 end = h + 5 + length
-                if end <= len(buf) and length <= _LONGEST[buf[h]][buf[h + 2]] \
+                if end <= len(buf) and length in _TAKEN[buf[h]][buf[h + 2]] \
                         and sum(buf[h : end - 1]) & 0xFF == buf[end - 1]:
                     self._frame(h, end, buf[h + 2], length, True)
                     continue
@@ -174,7 +176,7 @@ class Splitter:
                 return NEED, 0, None, None, False
             return (CUT if n - h >= 2 else FALSE), n, (buf[h + 2] if n - h > 2 else None), None, False
         cmd, length = buf[h + 2], buf[h + 3]
-        longest, _, extended = _LIMITS.get((buf[h], cmd), (UNKNOWN_MAX_LENGTH, None, False))
+        longest, lengths, extended = _LIMITS.get((buf[h], cmd), (UNKNOWN_MAX_LENGTH, None, False))
         head = 4
         if length == 0xFF and extended:
             if h + 6 > n:
@@ -186,7 +188,8 @@ class Splitter:
                 return NEED, end, cmd, length, False
             return (CUT if length <= longest else FALSE), end, cmd, length, False
         ok = (sum(buf[h : end - 1]) & 0xFF) == buf[end - 1]
-        return (GOOD if ok and length <= longest else SUSPECT), end, cmd, length, ok
+        allowed = length in lengths if lengths is not None else length <= longest
+        return (GOOD if ok and allowed else SUSPECT), end, cmd, length, ok
 
     def _plausible(self, h: int, cmd: int | None, length: int | None) -> bool:
         """Does the header at h look like a real frame's (for calling a cut frame truncated)?"""
@@ -231,7 +234,7 @@ class Splitter:
             if self._junk is None:
                 self._junk = self._pos
             self._pos = pos
-            while self._pos - self._junk >= MAX_JUNK:
+            while self._junk is not None and self._pos - self._junk >= MAX_JUNK:
                 self._emit_junk(self._junk + MAX_JUNK)
 
     def _emit_junk(self, upto: int) -> None:

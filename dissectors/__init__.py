@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import struct
 
-from construct import ConstructError, Container, ListContainer
+from construct import ConstructError, Container, FormatField, ListContainer, Renamed
 
 from analyzer.model import COMMAND, RESPONSE, Decoded, Frame
 
@@ -40,16 +40,29 @@ def _plain(value):
 
 
 def _prefix(spec: Spec, content: bytes) -> dict:
-    """The leading fields of a flat layout that fit in a short or long content."""
-    st, names = spec.flat
-    fmt, fields, offset = st.format[1:], {}, 0
-    for code, name in zip(fmt, names):
-        size = struct.calcsize("<" + code)
+    """The leading fixed-size integer fields of a layout that fit in a short or long content."""
+    fields, offset = {}, 0
+    for sc in getattr(spec.struct, "subcons", ()):
+        inner = sc.subcon if isinstance(sc, Renamed) else None
+        if not isinstance(inner, FormatField):
+            break
+        size = inner.sizeof()
         if offset + size > len(content):
             break
-        fields[name] = struct.unpack_from("<" + code, content, offset)[0]
+        fields[sc.name] = struct.unpack_from(inner.fmtstr, content, offset)[0]
         offset += size
     return fields
+
+
+def _wire(value):
+    """The inverse of `_plain`: lowercase hex back to bytes, inside dicts and lists too."""
+    if isinstance(value, dict):
+        return {k: _wire(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_wire(v) for v in value]
+    if isinstance(value, str):
+        return bytes.fromhex(value)
+    return value
 
 
 def parse_content(spec: Spec, content: bytes) -> tuple[dict, str | None]:
@@ -62,8 +75,8 @@ def parse_content(spec: Spec, content: bytes) -> tuple[dict, str | None]:
         return _prefix(spec, content), f"length {n}, expected {st.size}"
     try:
         fields = _plain(spec.compiled.parse(content, length=n))
-    except (ConstructError, ValueError, KeyError) as e:
-        return {}, f"content does not parse: {type(e).__name__}"
+    except (ConstructError, ValueError, KeyError, struct.error) as e:
+        return _prefix(spec, content), f"content does not parse: {type(e).__name__}"
     if spec.lengths is not None and n not in spec.lengths:
         return fields, f"length {n}, expected one of {sorted(spec.lengths)}"
     if spec.check is not None:
@@ -117,7 +130,7 @@ def build(kind: str, cmd: int | str, fields: dict | None = None, /, **kw) -> byt
     """A whole frame for `cmd` (id or name) from its fields: the inverse of `dissect`."""
     cmd_id = BY_NAME[cmd] if isinstance(cmd, str) else cmd
     spec = REGISTRY[(kind, cmd_id)]
-    values = {**(fields or {}), **kw}
+    values = _wire({**(fields or {}), **kw})
     length = spec.content_length(values) if spec.content_length else None
     content = spec.struct.build(values, length=length)
     return envelope(kind, cmd_id, content)

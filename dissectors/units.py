@@ -88,8 +88,8 @@ def status_flags(status: int) -> list[str]:
 def _data_units(data_id: int, value: int | None, out: dict) -> None:
     info = DATA_IDS.get(data_id)
     out["data_name"] = info.name if info else f"unknown_{data_id}"
-    if info is None or value is None:
-        return
+    if info is None or value is None or value.bit_length() > 8 * info.size:
+        return  # no value, or one wider than the data_id's (a content of the wrong length)
     unit = info.unit
     if unit == "mV":
         out["value_v"] = value / 1000

@@ -1,0 +1,574 @@
+"""The splitter: every recovery case of analyzer/framing.py, byte accounting, feeding modes, times, channels."""
+from __future__ import annotations
+
+import struct
+from unittest import mock
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from analyzer import framing
+from analyzer.framing import MAX_JUNK, Splitter, split
+from analyzer.model import COMMAND, RESPONSE, Chunk, Frame, Junk
+from dissectors import REGISTRY, build, dissect
+from dissectors.common import checksum, envelope
+from dissectors.syncasync import SYNC_INNER, SYNC_LENGTHS
+from dissectors.units import DATA_IDS
+
+STREAMS = settings(max_examples=250, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+CHAR_NS = 86_806  # one character at 115200 baud
+T0 = 1_700_000_000_000_000_000
+
+PING = build(COMMAND, "ping", servo_id=1)  # 12 4c 01 01 01 61
+PING_2 = build(COMMAND, "ping", servo_id=2)
+READ_POS = build(RESPONSE, "read_position", servo_id=1, position=-900)
+
+
+def corrupt_checksum(raw: bytes) -> bytes:
+    return raw[:-1] + bytes(((raw[-1] + 1) & 0xFF,))
+
+
+# -- running the splitter ----------------------------------------------------------
+
+def feed(data: bytes, cuts=(), *, char_ns: int = 0, timed: bool = False) -> list[Frame | Junk]:
+    """One Splitter fed `data` cut at the offsets `cuts`, then flushed.
+
+    With `timed`, the wire carries one byte every char_ns from T0 and each chunk
+    is stamped with the time of its last byte, as a serial read is.
+    """
+    sp = Splitter(char_ns=char_ns)
+    out: list[Frame | Junk] = []
+    start = 0
+    for end in [*sorted(set(cuts)), len(data)]:
+        if end > start:
+            out += sp.feed(data[start:end], T0 + (end - 1) * char_ns if timed else None)
+            start = end
+    return out + sp.flush()
+
+
+MODES = {
+    "whole": lambda n: (),
+    "halves": lambda n: (n // 2,),
+    "bytes": lambda n: range(1, n),
+}
+
+
+@pytest.fixture(params=sorted(MODES))
+def run(request):
+    """Split data fed whole, in halves or byte by byte; check the accounting every time."""
+    cuts_for = MODES[request.param]
+
+    def run(data: bytes) -> list[tuple]:
+        records = feed(data, cuts_for(len(data)))
+        check_accounting(data, records)
+        return [shape(r) for r in records]
+
+    return run
+
+
+def check_accounting(data: bytes, records) -> None:
+    assert b"".join(r.raw for r in records) == data
+    assert [r.n for r in records] == list(range(1, len(records) + 1))
+    for r in records:
+        assert r.raw
+        assert type(r) in (Frame, Junk)
+
+
+def shape(r) -> tuple:
+    if isinstance(r, Frame):
+        return ("frame", r.raw, r.kind, r.cmd_id, r.length, r.checksum_ok, r.truncated)
+    return ("junk", r.raw, r.reason)
+
+
+def F(raw: bytes, ok: bool | None = True, truncated: bool = False, *, length: int | None = -1) -> tuple:
+    """The expected Frame for `raw`: kind, cmd_id and length as the header bytes say."""
+    kind = COMMAND if raw[:2] == b"\x12\x4c" else RESPONSE
+    cmd = raw[2] if len(raw) > 2 else None
+    if length == -1:
+        length = raw[3] if len(raw) > 3 else None
+    return ("frame", raw, kind, cmd, length, ok, truncated)
+
+
+def J(raw: bytes, reason: str = "noise") -> tuple:
+    return ("junk", raw, reason)
+
+
+# -- recovery cases (framing.py docstring) ------------------------------------------
+
+def test_good_frames_back_to_back(run):
+    assert run(PING + READ_POS + PING_2) == [F(PING), F(READ_POS), F(PING_2)]
+
+
+def test_junk_before_a_frame(run):
+    assert run(b"\xaa\xbb\x00" + PING) == [J(b"\xaa\xbb\x00"), F(PING)]
+
+
+def test_junk_with_first_header_bytes_before_a_frame(run):
+    data = b"\x12\x00\x05\x12\x4d" + READ_POS
+    assert run(data) == [J(b"\x12\x00\x05\x12\x4d"), F(READ_POS)]
+
+
+def test_junk_between_and_after_frames(run):
+    assert run(PING + b"\x4c\x1c" + PING_2 + b"\x99") == [F(PING), J(b"\x4c\x1c"), F(PING_2), J(b"\x99")]
+
+
+def test_false_header_claiming_a_length_that_swallows_a_real_frame(run):
+    # ping has 1 content byte; the false header claims 5, which would take the real ping in
+    false = b"\x12\x4c\x01\x05"
+    assert run(false + PING + b"\x00") == [J(false, "false_header"), F(PING), J(b"\x00")]
+
+
+def test_false_header_swallowing_a_frame_past_the_end_of_the_capture(run):
+    # the claimed end (0x30 content bytes) lies beyond the capture; the ping inside is still found
+    false = b"\x12\x4c\x01\x30"
+    assert run(false + PING) == [J(false, "false_header"), F(PING)]
+
+
+def test_plausible_header_cut_short_by_the_next_frame(run):
+    # a data monitor command (length 1) whose content and checksum never came: a truncated frame
+    cut = b"\x12\x4c\x16\x01"
+    assert run(cut + PING) == [F(cut, None, True), F(PING)]
+
+
+def test_plausible_long_header_cut_short_by_the_next_frame(run):
+    # multi-turn basic (length 11): the next frame starts after 2 content bytes
+    cut = b"\x12\x4c\x0d\x0b\x00\x10"
+    assert run(cut + PING + PING_2) == [F(cut, None, True), F(PING), F(PING_2)]
+
+
+def data_monitor_with_header_inside(**kw) -> bytes:
+    # position 0x4C12 is 12 4C on the wire; turns 0x5e makes "12 4c 00 00 5e" a frame with a
+    # good checksum of its own (unknown cmd 0, length 0)
+    fields = dict(servo_id=0, voltage=7811, current=30, power=234, temperature=1836, status=0,
+                  position=0x4C12, turns=0x5E)
+    return build(RESPONSE, "data_monitor", {**fields, **kw})
+
+
+def test_header_inside_a_payload(run):
+    dm = data_monitor_with_header_inside()
+    inner = dm.index(b"\x12\x4c")
+    assert inner == 14 and checksum(dm[inner:inner + 4]) == dm[inner + 4]
+    # junk first, so the hunt is searching when it meets the response
+    data = b"\x01\x02\x12" + dm + PING
+    assert run(data) == [J(b"\x01\x02\x12"), F(dm), F(PING)]
+    d = dissect(feed(data)[1])
+    assert d.fields["position"] == 0x4C12 and d.malformed is None
+
+
+def test_header_inside_a_corrupted_payload_wins(run):
+    # with the response's checksum broken the good frame inside it is believed: the response
+    # up to it is a truncated frame, the rest junk
+    dm = corrupt_checksum(data_monitor_with_header_inside())
+    data = dm + PING
+    assert run(data) == [F(dm[:14], None, True), F(dm[14:19], length=0), J(dm[19:]), F(PING)]
+
+
+def test_header_inside_a_corrupted_payload_without_a_good_frame_inside(run):
+    dm = corrupt_checksum(data_monitor_with_header_inside(turns=0))
+    assert run(dm + PING) == [F(dm, False), F(PING)]
+
+
+@pytest.mark.parametrize("first", [0x12, 0x05], ids=["command", "response"])
+def test_lone_first_header_byte_at_the_end_of_a_feed(first):
+    sp = Splitter()
+    assert [shape(r) for r in sp.feed(PING + bytes((first,)))] == [F(PING)]
+    rest = READ_POS if first == 0x05 else PING_2
+    assert rest[0] == first
+    out = sp.feed(rest[1:]) + sp.flush()
+    assert [shape(r) for r in out] == [F(rest)]
+    assert [r.n for r in out] == [2]
+
+
+@pytest.mark.parametrize("first", [0x12, 0x05], ids=["command", "response"])
+def test_lone_first_header_byte_followed_by_something_else(first):
+    sp = Splitter()
+    out = sp.feed(PING + bytes((first,))) + sp.feed(b"\x00\x01") + sp.feed(PING_2) + sp.flush()
+    assert [shape(r) for r in out] == [F(PING), J(bytes((first, 0, 1))), F(PING_2)]
+
+
+@pytest.mark.parametrize("first", [0x12, 0x05], ids=["command", "response"])
+def test_lone_first_header_byte_at_the_end_of_the_capture(run, first):
+    assert run(PING + bytes((first,))) == [F(PING), J(bytes((first,)))]
+
+
+def test_corrupted_checksum_followed_by_a_good_frame(run):
+    bad = corrupt_checksum(READ_POS)
+    assert run(bad + PING) == [F(bad, False), F(PING)]
+
+
+def test_corrupted_checksum_at_the_end_of_the_capture(run):
+    bad = corrupt_checksum(READ_POS)
+    assert run(PING + bad) == [F(PING), F(bad, False)]
+
+
+def test_corrupted_checksum_followed_by_junk(run):
+    bad = corrupt_checksum(READ_POS)
+    assert run(bad + b"\x99\x98" + PING) == [J(bad + b"\x99\x98", "false_header"), F(PING)]
+
+
+def test_corrupted_checksum_followed_by_another_corrupted_frame(run):
+    bad = corrupt_checksum(READ_POS)
+    bad_ping = corrupt_checksum(PING)
+    assert run(bad + bad_ping + PING_2) == [J(bad, "false_header"), F(bad_ping, False), F(PING_2)]
+
+
+def test_corrupted_content_byte_followed_by_a_good_frame(run):
+    bad = READ_POS[:5] + b"\x77" + READ_POS[6:]
+    assert run(bad + PING) == [F(bad, False), F(PING)]
+
+
+LONG_PING = envelope(COMMAND, 0x01, b"\x01\x02")  # ping allows 1 content byte; good checksum
+SHORT_PING = envelope(COMMAND, 0x01, b"")
+SHORT_MONITOR = envelope(RESPONSE, 0x16, bytes(9))
+
+
+@pytest.mark.parametrize("odd", [LONG_PING, SHORT_PING, SHORT_MONITOR], ids=["long", "empty", "short"])
+def test_length_not_allowed_followed_by_a_good_frame(run, odd):
+    assert run(odd + PING) == [F(odd), F(PING)]
+
+
+@pytest.mark.parametrize("odd", [LONG_PING, SHORT_PING, SHORT_MONITOR], ids=["long", "empty", "short"])
+def test_length_not_allowed_at_the_end_of_the_capture(run, odd):
+    assert run(PING + odd) == [F(PING), F(odd)]
+
+
+@pytest.mark.parametrize("odd", [LONG_PING, SHORT_PING, SHORT_MONITOR], ids=["long", "empty", "short"])
+def test_length_not_allowed_followed_by_junk(run, odd):
+    assert run(odd + b"\x99" + PING) == [J(odd + b"\x99", "false_header"), F(PING)]
+
+
+def test_length_not_allowed_is_dissected_as_malformed():
+    frame, _ = feed(LONG_PING + PING)
+    d = dissect(frame)
+    assert d.name == "ping" and d.fields == {"servo_id": 1} and d.malformed
+
+
+def test_extended_length_only_where_the_command_allows_it(run):
+    # ping with the FF lo hi form and a good checksum: not believed, the hunt goes on
+    fake = b"\x12\x4c\x01\xff\x01\x00\x07"
+    fake += bytes((checksum(fake),))
+    assert run(fake + PING) == [J(fake, "false_header"), F(PING)]
+
+
+def test_unknown_command_with_a_good_checksum(run):
+    unknown = envelope(COMMAND, 0x77, b"ab")
+    unknown_response = envelope(RESPONSE, 0x19, b"")
+    assert run(unknown + unknown_response + PING) == [F(unknown), F(unknown_response), F(PING)]
+    assert dissect(feed(unknown)[0]).name == "unknown"
+
+
+def test_unknown_command_with_a_bad_checksum_followed_by_a_good_frame(run):
+    unknown = corrupt_checksum(envelope(COMMAND, 0x77, b"ab"))
+    assert run(unknown + PING) == [F(unknown, False), F(PING)]
+
+
+@pytest.mark.parametrize("keep", range(2, len(READ_POS)))
+def test_frame_cut_off_at_the_end_of_the_capture(run, keep):
+    cut = READ_POS[:keep]
+    expected_length = None if keep < 4 else 3
+    assert run(PING + cut) == [F(PING), F(cut, None, True, length=expected_length)]
+    if keep == 2:
+        assert feed(cut)[0].cmd_id is None
+
+
+def test_cut_frame_dissects_as_truncated():
+    cut = READ_POS[:6]
+    (frame,) = feed(cut)
+    d = dissect(frame)
+    assert d.name == "read_position" and d.malformed == "truncated" and d.fields == {"servo_id": 1}
+
+
+def sync_frame(count: int, cmd: int = 0x08) -> bytes:
+    record = {0x08: dict(position=0, time=1000, power=0),
+              0x0E: dict(position=-5, time=1000, accel=100, decel=100, power=0)}[cmd]
+    return build(COMMAND, "sync", cmd=cmd, length=SYNC_LENGTHS[cmd], count=count,
+                 records=[dict(servo_id=i, **record) for i in range(count)])
+
+
+def test_extended_length_sync_frame(run):
+    sync = sync_frame(37)
+    assert sync[3] == 0xFF and struct.unpack_from("<H", sync, 4)[0] == 3 + 7 * 37
+    assert run(b"\x00" + sync + PING) == [J(b"\x00"), F(sync, length=262), F(PING)]
+    d = dissect(feed(sync)[0])
+    assert d.name == "sync" and d.fields["count"] == 37 and d.malformed is None
+
+
+def test_extended_length_sync_frame_with_a_bad_checksum(run):
+    sync = corrupt_checksum(sync_frame(40, 0x0E))
+    assert run(sync + PING) == [F(sync, False, length=603), F(PING)]
+
+
+def test_extended_length_sync_frame_cut_off(run):
+    cut = sync_frame(37)[:100]
+    assert run(PING + cut) == [F(PING), F(cut, None, True, length=262)]
+    assert run(PING + cut[:5]) == [F(PING), F(cut[:5], None, True, length=None)]
+
+
+def test_junk_longer_than_max_junk_is_cut_into_max_junk_runs():
+    noise = bytes((0xAA, 0x4C, 0x00, 0x1C)) * ((2 * MAX_JUNK + 100) // 4)
+    data = noise + PING
+    for cuts in ((), (1000, MAX_JUNK + 1), range(1, len(data))):
+        records = feed(data, cuts)
+        check_accounting(data, records)
+        assert [shape(r) for r in records] == [
+            J(noise[:MAX_JUNK]), J(noise[MAX_JUNK:2 * MAX_JUNK]), J(noise[2 * MAX_JUNK:]), F(PING)]
+
+
+@pytest.mark.parametrize("extra", [0, 1, MAX_JUNK - 1, MAX_JUNK])
+def test_junk_of_a_multiple_of_max_junk(run, extra):
+    noise = b"\x33" * (MAX_JUNK + extra)
+    runs = [J(noise[:MAX_JUNK])] + ([J(noise[MAX_JUNK:])] if extra else [])
+    assert run(noise + PING) == runs + [F(PING)]
+    assert run(noise) == runs
+
+
+def test_junk_runs_come_out_before_the_capture_ends():
+    sp = Splitter()
+    out = []
+    for _ in range((2 * MAX_JUNK + 512) // 512):
+        out += sp.feed(b"\x33" * 512)
+    assert [len(r.raw) for r in out] == [MAX_JUNK, MAX_JUNK]
+    assert [len(r.raw) for r in sp.flush()] == [512]
+
+
+def test_a_good_frame_comes_out_as_soon_as_it_is_complete():
+    sp = Splitter()
+    assert sp.feed(b"\x01\x02" + PING[:3]) == []
+    assert [shape(r) for r in sp.feed(PING[3:])] == [J(b"\x01\x02"), F(PING)]
+    assert sp.flush() == []
+
+
+def test_empty_input():
+    sp = Splitter()
+    assert sp.feed(b"") == [] and sp.flush() == []
+    assert list(split([])) == []
+
+
+# -- byte accounting and feeding modes (hypothesis) ----------------------------------
+
+FLAT_SPECS = [spec for _, spec in sorted(REGISTRY.items(), key=lambda kv: (kv[0][1], kv[0][0]))
+              if spec.flat is not None]
+
+
+@st.composite
+def valid_frames(draw):
+    """A frame of a random command, built from random field values."""
+    pick = draw(st.integers(0, 9))
+    if pick == 9:
+        cmd = draw(st.sampled_from(sorted(SYNC_INNER)))
+        inner = SYNC_INNER[cmd]
+        count = draw(st.one_of(st.integers(0, 3), st.just(40)))
+        records = [dict(zip(*_flat_fields(inner, draw))) for _ in range(count)]
+        return build(COMMAND, "sync", cmd=cmd, length=SYNC_LENGTHS[cmd], count=count, records=records)
+    if pick == 8:
+        data_id = draw(st.sampled_from(sorted(DATA_IDS)))
+        info = DATA_IDS[data_id]
+        bits = 8 * info.size
+        value = draw(st.integers(-(1 << (bits - 1)), (1 << (bits - 1)) - 1) if info.signed
+                     else st.integers(0, (1 << bits) - 1))
+        kind, name = draw(st.sampled_from([(RESPONSE, "read_data"), (COMMAND, "write_data")]))
+        return build(kind, name, servo_id=draw(st.integers(0, 255)), data_id=data_id, value=value)
+    spec = draw(st.sampled_from(FLAT_SPECS))
+    names, values = _flat_fields(spec.struct, draw)
+    return build(spec.kind, spec.cmd_id, dict(zip(names, values)))
+
+
+def _flat_fields(layout, draw):
+    packer = struct.Struct("<" + "".join(sc.subcon.fmtstr[1:] for sc in layout.subcons))
+    content = draw(st.binary(min_size=packer.size, max_size=packer.size))
+    return [sc.name for sc in layout.subcons], packer.unpack(content)
+
+
+@st.composite
+def corrupted_frames(draw):
+    raw = draw(valid_frames())
+    i = draw(st.integers(0, len(raw) - 1))
+    return raw[:i] + bytes((raw[i] ^ draw(st.integers(1, 255)),)) + raw[i + 1:]
+
+
+@st.composite
+def cut_frames(draw):
+    raw = draw(valid_frames())
+    return raw[:draw(st.integers(1, len(raw) - 1))]
+
+
+HEADERISH = st.sampled_from([0x12, 0x4C, 0x05, 0x1C, 0xFF, 0x00, 0x19, 0x01])
+junk = st.lists(st.one_of(HEADERISH, st.integers(0, 255)), min_size=1, max_size=10).map(bytes)
+stray = st.sampled_from([b"\x12", b"\x05", b"\x12\x4c", b"\x05\x1c"])
+false_headers = st.tuples(st.sampled_from([b"\x12\x4c", b"\x05\x1c"]), st.integers(0, 255),
+                          st.integers(0, 255)).map(lambda t: t[0] + bytes(t[1:]))
+parts = st.one_of(valid_frames(), valid_frames(), junk, corrupted_frames(), cut_frames(), stray, false_headers)
+streams = st.lists(parts, max_size=10).map(b"".join)
+
+
+@st.composite
+def streams_and_cuts(draw):
+    data = draw(streams)
+    cuts = draw(st.lists(st.integers(1, max(1, len(data) - 1)), max_size=8)) if len(data) > 1 else []
+    return data, sorted(set(cuts))
+
+
+def check_times(records, char_ns: int) -> None:
+    """On a wire of one byte every char_ns from T0, each record spans its bytes' times."""
+    offset = 0
+    for r in records:
+        assert r.t_ns == T0 + offset * char_ns
+        offset += len(r.raw)
+        assert r.t_end_ns == T0 + (offset - 1) * char_ns
+
+
+@STREAMS
+@given(data=streams)
+def test_byte_accounting(data):
+    records = feed(data)
+    check_accounting(data, records)
+    for prev, r in zip(records, records[1:]):
+        if isinstance(prev, Junk) and isinstance(r, Junk):
+            assert len(prev.raw) == MAX_JUNK  # junk runs are only split at MAX_JUNK
+    for r in records:
+        if isinstance(r, Junk):
+            assert len(r.raw) <= MAX_JUNK
+            continue
+        assert r.raw[:2] in (b"\x12\x4c", b"\x05\x1c")
+        if r.truncated:
+            assert r.checksum_ok is None
+        else:
+            assert r.checksum_ok is (checksum(r.raw[:-1]) == r.raw[-1])
+            head = 6 if r.raw[3] == 0xFF and r.cmd_id == 0x19 else 4
+            assert len(r.raw) == head + r.length + 1
+        dissect(r)
+
+
+@STREAMS
+@given(frames=st.lists(valid_frames(), max_size=6))
+def test_valid_frames_come_out_as_built(frames):
+    records = feed(b"".join(frames))
+    assert [shape(r) for r in records] == [F(raw, length=_length(raw)) for raw in frames]
+
+
+def _length(raw: bytes) -> int:
+    return struct.unpack_from("<H", raw, 4)[0] if raw[3] == 0xFF else raw[3]
+
+
+@STREAMS
+@given(case=streams_and_cuts())
+def test_chunked_feed_equals_whole_feed(case):
+    data, cuts = case
+    whole = feed(data, char_ns=CHAR_NS, timed=True)
+    chunked = feed(data, cuts, char_ns=CHAR_NS, timed=True)
+    assert chunked == whole
+    check_times(whole, CHAR_NS)
+
+
+@STREAMS
+@given(data=streams)
+def test_byte_by_byte_feed_equals_whole_feed(data):
+    whole = feed(data, char_ns=CHAR_NS, timed=True)
+    by_byte = feed(data, range(1, len(data)), char_ns=CHAR_NS, timed=True)
+    assert by_byte == whole
+    check_times(by_byte, CHAR_NS)
+
+
+@STREAMS
+@given(case=streams_and_cuts(), limit=st.integers(1, 9))
+def test_feeds_agree_with_short_junk_runs(case, limit):
+    """With MAX_JUNK small, junk cutting meets every other case in short streams."""
+    data, cuts = case
+    with mock.patch.object(framing, "MAX_JUNK", limit):
+        whole = feed(data, char_ns=CHAR_NS, timed=True)
+        assert feed(data, cuts, char_ns=CHAR_NS, timed=True) == whole
+        assert feed(data, range(1, len(data)), char_ns=CHAR_NS, timed=True) == whole
+    check_accounting(data, whole)
+    check_times(whole, CHAR_NS)
+    for prev, r in zip(whole, whole[1:]):
+        if isinstance(prev, Junk) and isinstance(r, Junk):
+            assert len(prev.raw) == limit
+    assert all(len(r.raw) <= limit for r in whole if isinstance(r, Junk))
+
+
+@STREAMS
+@given(case=streams_and_cuts())
+def test_untimed_feeds_agree(case):
+    data, cuts = case
+    whole = feed(data)
+    assert feed(data, cuts) == whole
+    assert feed(data, range(1, len(data))) == whole
+    assert all(r.t_ns is None and r.t_end_ns is None for r in whole)
+
+
+# -- byte times ------------------------------------------------------------------
+
+def test_byte_times_are_back_computed_from_each_chunks_read_time():
+    sp = Splitter(char_ns=100)
+    first = b"\xaa\xbb\xcc" + PING[:4]  # 7 bytes read at 10_000
+    out = sp.feed(first, 10_000) + sp.feed(PING[4:], 50_000) + sp.flush()  # 2 bytes read at 50_000
+    junk, frame = out
+    # byte i of an n-byte chunk read at T is at T - (n-1-i) * char_ns
+    assert (junk.t_ns, junk.t_end_ns) == (10_000 - 6 * 100, 10_000 - 4 * 100)
+    assert (frame.t_ns, frame.t_end_ns) == (10_000 - 3 * 100, 50_000)
+
+
+def test_byte_times_within_one_chunk():
+    data = PING + READ_POS + b"\x01"
+    out = Splitter(char_ns=87).feed(data, 1_000_000)
+    n = len(data)
+    assert (out[0].t_ns, out[0].t_end_ns) == (1_000_000 - (n - 1) * 87, 1_000_000 - (n - 6) * 87)
+    assert out[1].t_end_ns == 1_000_000 - 87
+    assert [shape(r) for r in out] == [F(PING), F(READ_POS)]
+
+
+def test_chunks_without_time():
+    sp = Splitter(char_ns=100)
+    out = sp.feed(PING[:3], None) + sp.feed(PING[3:], 5_000) + sp.feed(PING_2, None) + sp.flush()
+    assert [(r.t_ns, r.t_end_ns) for r in out] == [(None, 5_000), (None, None)]
+
+
+# -- channels --------------------------------------------------------------------
+
+def test_channels_are_split_independently_with_shared_numbering():
+    chunks = [
+        Chunk(1_000, PING[:3], 1),
+        Chunk(2_000, READ_POS[:5], 2),  # interleaved with channel 1's frame
+        Chunk(3_000, PING[3:], 1),
+        Chunk(4_000, READ_POS[5:] + b"\x99", 2),
+        Chunk(5_000, b"\x12", 1),
+    ]
+    out = list(split(chunks, char_ns=10))
+    assert [(r.n, r.channel, shape(r)) for r in out] == [
+        (1, 1, F(PING)), (2, 2, F(READ_POS)), (3, 1, J(b"\x12")), (4, 2, J(b"\x99"))]
+    assert (out[0].t_ns, out[0].t_end_ns) == (1_000 - 20, 3_000)
+    assert (out[1].t_ns, out[1].t_end_ns) == (2_000 - 40, 4_000 - 10)
+
+
+def test_split_calls_back_once_per_channel():
+    seen = []
+    list(split([Chunk(None, PING, 0), Chunk(None, PING, 3), Chunk(None, PING, 0)], on_splitter=seen.append))
+    assert [sp.channel for sp in seen] == [0, 3]
+
+
+@st.composite
+def two_channel_capture(draw):
+    streams_by_channel = {ch: draw(streams) for ch in (0, 1)}
+    chunks = []
+    for ch, data in streams_by_channel.items():
+        cuts = sorted(set(draw(st.lists(st.integers(1, max(1, len(data) - 1)), max_size=5))))
+        bounds = [0, *[c for c in cuts if c < len(data)], len(data)]
+        chunks.append([data[a:b] for a, b in zip(bounds, bounds[1:]) if b > a])
+    order = draw(st.permutations([0] * len(chunks[0]) + [1] * len(chunks[1])))
+    pending = [list(chunks[0]), list(chunks[1])]
+    interleaved = [Chunk(None, pending[ch].pop(0), ch) for ch in order]
+    return streams_by_channel, interleaved
+
+
+@STREAMS
+@given(capture=two_channel_capture())
+def test_channels_split_like_separate_captures(capture):
+    streams_by_channel, chunks = capture
+    out = list(split(chunks))
+    assert [r.n for r in out] == list(range(1, len(out) + 1))
+    for ch, data in streams_by_channel.items():
+        mine = [r for r in out if r.channel == ch]
+        assert b"".join(r.raw for r in mine) == data
+        assert [shape(r) for r in mine] == [shape(r) for r in feed(data)]
