@@ -25,14 +25,16 @@ Recovery cases:
   frame is consumed whole, so headers inside it are never hunted.
 - A lone first header byte at the end of the input: kept until the next byte
   tells whether it starts a header.
-- A corrupted checksum followed by a good frame (or by the end of the capture):
-  reported as a Frame with ``checksum_ok = False``; followed by anything else,
-  its bytes are junk.
-- A length no command of that id can have, with a good checksum and a good
-  frame (or the end) after it: reported as a Frame, which the dissector marks
+- A corrupted checksum followed by a header (or by the end of the capture),
+  with no good frame inside it: reported as a Frame with
+  ``checksum_ok = False``; followed by anything else, its bytes are junk.
+- A length no command of that id can have, with a good checksum and a header
+  (or the end) after it: reported as a Frame, which the dissector marks
   malformed; otherwise junk. The extended length form is believed only where
-  the command allows it.
-- An unknown cmd_id with a good checksum: a Frame like any other.
+  the command allows it, and never beyond the longest sync, so a false header
+  cannot hold the output back for 64 KiB.
+- An unknown cmd_id with a good checksum and a header (or the end) after it: a
+  Frame like any other; a false header in noise rarely passes both tests.
 - A frame cut off at the end of the capture: a Frame with ``truncated = True``
   and ``checksum_ok = None``, never dropped.
 
@@ -90,8 +92,11 @@ class Splitter:
         self._out: list[Frame | Junk] = []
 
     # -- input -------------------------------------------------------------
-    def feed(self, data: bytes, t_ns: int | None = None) -> list[Frame | Junk]:
+    def feed(self, data: bytes, t_ns: int | None = None, start: bool = False) -> list[Frame | Junk]:
+        """`t_ns` is the time of the chunk's last byte, or of its first when `start`."""
         if data:
+            if start and t_ns is not None:
+                t_ns += (len(data) - 1) * self.char_ns
             self._buf += data
             self._ends.append(self._base + len(self._buf))
             self._times.append(t_ns)
@@ -182,13 +187,14 @@ class Splitter:
             if h + 6 > n:
                 return (CUT if final else NEED), n, cmd, None, False
             length, head = buf[h + 4] | buf[h + 5] << 8, 6
+        if length > longest and head == 6:
+            return FALSE, 0, cmd, length, False  # an extended length no sync can have: not waited for
         end = h + head + length + 1
         if end > n:
-            if not final:
-                return NEED, end, cmd, length, False
-            return (CUT if length <= longest else FALSE), end, cmd, length, False
+            return (CUT if final else NEED), end, cmd, length, False
         ok = (sum(buf[h : end - 1]) & 0xFF) == buf[end - 1]
-        allowed = length in lengths if lengths is not None else length <= longest
+        # An unknown cmd_id has no lengths to believe: one in 256 false headers has a good checksum.
+        allowed = length in lengths if lengths is not None else length <= longest and (buf[h], cmd) in _LIMITS
         return (GOOD if ok and allowed else SUSPECT), end, cmd, length, ok
 
     def _plausible(self, h: int, cmd: int | None, length: int | None) -> bool:
@@ -216,16 +222,17 @@ class Splitter:
         return -1
 
     def _next_is_frame(self, end: int, final: bool) -> bool | None:
-        """Does a good frame (or the end of the capture) follow at `end`? None to wait."""
+        """Does a header (or the end of the capture) follow at `end`? None to wait.
+
+        A header is enough: nothing good starts inside the candidate, so taking it
+        hides no frame, and two damaged frames in a row both stay frames.
+        """
         buf = self._buf
         if end >= len(buf) - 1:
             if not final:
                 return None
             return end == len(buf)
-        if HEADER.match(buf, end) is None:
-            return False
-        state = self._look(end, final)[0]
-        return None if state == NEED else state == GOOD
+        return HEADER.match(buf, end) is not None
 
     # -- output ------------------------------------------------------------
     def _skip_to(self, pos: int) -> None:
@@ -255,9 +262,28 @@ class Splitter:
         buf = self._buf
         self._out.append(
             Frame(next(self._numbers), self._time(h), self._time(end - 1), bytes(buf[h:end]),
-                  _KIND[buf[h]], cmd, length, ok, self.channel, truncated)
+                  _KIND[buf[h]], cmd, length, ok, self.channel, truncated, self._gap(h, end))
         )
         self._pos = end
+
+    def _gap(self, h: int, end: int) -> int:
+        """The longest pause between two bytes of _buf[h:end], beyond one character time.
+
+        Bytes of one read are back-computed a character apart, so pauses can
+        only show between reads.
+        """
+        ends, times = self._ends, self._times
+        k = bisect_right(ends, self._base + h)
+        last = bisect_right(ends, self._base + end - 1)
+        gap = 0
+        while k < last:
+            t0, t1 = times[k], times[k + 1]
+            if t0 is None or t1 is None:
+                return 0
+            first_next = t1 - (ends[k + 1] - 1 - ends[k]) * self.char_ns
+            gap = max(gap, first_next - t0 - self.char_ns)
+            k += 1
+        return gap
 
     def _time(self, i: int) -> int | None:
         """Time of byte i of _buf: its chunk's time, less a character per later byte."""
@@ -293,6 +319,6 @@ def split(chunks: Iterable[Chunk], *, char_ns: int = 0,
             sp = splitters[chunk.channel] = Splitter(char_ns=char_ns, channel=chunk.channel, numbers=numbers)
             if on_splitter:
                 on_splitter(sp)
-        yield from sp.feed(chunk.data, chunk.t_ns)
+        yield from sp.feed(chunk.data, chunk.t_ns, chunk.start)
     for sp in splitters.values():
         yield from sp.flush()

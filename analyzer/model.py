@@ -19,12 +19,14 @@ class Chunk(NamedTuple):
     """Bytes as a source delivered them.
 
     `t_ns` is the time of the last byte (the host time of the read); earlier
-    bytes of the chunk are placed one character time apart before it.
+    bytes of the chunk are placed one character time apart before it. With
+    `start`, it is the time of the first byte, and later ones follow it.
     """
 
     t_ns: int | None
     data: bytes
     channel: int = 0
+    start: bool = False
 
 
 class Frame(NamedTuple):
@@ -40,6 +42,7 @@ class Frame(NamedTuple):
     checksum_ok: bool | None  # None when the frame is truncated
     channel: int = 0
     truncated: bool = False
+    gap_ns: int = 0  # the longest pause between two of its bytes, beyond one character time
 
     @property
     def content(self) -> bytes:
@@ -80,3 +83,25 @@ class Decoded(NamedTuple):
     units: dict  # engineering units derived beside them
     documented: bool = True
     malformed: str | None = None  # why the content does not fit its layout
+
+
+class Event:
+    """One record of the output stream with what analysis added to it.
+
+    Mutable on purpose: a command learns its responses after it was seen, and is
+    written out only when no response can still come (`waiting` is 0).
+    """
+
+    __slots__ = ("item", "request_in", "response_in", "latency_ns", "findings", "waiting")
+
+    def __init__(self, item: Decoded | Junk):
+        self.item = item
+        self.request_in: int | None = None  # on a response: the command it answers
+        self.response_in: list[int] | None = None  # on a command: the responses that answer it
+        self.latency_ns: int | None = None  # on a response: its first byte after the command's last
+        self.findings: list[Finding] = []
+        self.waiting = 0  # responses this command may still get
+
+    @property
+    def n(self) -> int:
+        return self.item.frame.n if isinstance(self.item, Decoded) else self.item.n

@@ -17,6 +17,9 @@ SYNC_INNER = {
     0x16: DATA_MONITOR,
 }
 SYNC_LENGTHS = {cmd: st.sizeof() for cmd, st in SYNC_INNER.items()}
+# The longest sync: 254 servos of the longest record, and cmd, d, n. A longer
+# claimed length is a false header, not worth waiting 64 KiB for.
+SYNC_MAX_LENGTH = 254 * max(SYNC_LENGTHS.values()) + 3
 
 # Each record is exactly `length` bytes, whatever the inner layout says, so a
 # record of the wrong size cannot shift the ones after it.
@@ -36,7 +39,7 @@ def _sync_check(fields: dict, length: int) -> str | None:
 SPECS = [
     # The sync command has no response of its own (18.4); the servos answer as for the inner command.
     *pair(0x19, "sync", "Synchronous Instruction", "18.2", SYNC, None,
-          response_type="none", extended=True, check=_sync_check),
+          response_type="none", extended=True, check=_sync_check, max_length=SYNC_MAX_LENGTH),
     # ERRATA 11: async write is empty.
     *pair(0x12, "async_write", "Asynchronous Write Instruction", "19.2", Struct(), None,
           response_type="none"),

@@ -158,11 +158,20 @@ def test_header_inside_a_payload(run):
 
 
 def test_header_inside_a_corrupted_payload_wins(run):
-    # with the response's checksum broken the good frame inside it is believed: the response
-    # up to it is a truncated frame, the rest junk
-    dm = corrupt_checksum(data_monitor_with_header_inside())
+    # position 0x01014C12 and turns 0x6000 put "12 4c 01 01 00 60", a good ping, inside the
+    # response; with the response's checksum broken that ping is believed: the response up
+    # to it is a truncated frame, the rest junk
+    dm = corrupt_checksum(data_monitor_with_header_inside(position=0x01014C12, turns=0x6000))
+    assert dm[14:20] == bytes.fromhex("124c01010060")
     data = dm + PING
-    assert run(data) == [F(dm[:14], None, True), F(dm[14:19], length=0), J(dm[19:]), F(PING)]
+    assert run(data) == [F(dm[:14], None, True), F(dm[14:20]), J(dm[20:]), F(PING)]
+
+
+def test_unknown_command_inside_a_corrupted_payload_is_not_believed(run):
+    # "12 4c 00 00 5e" checks out but has an unknown cmd_id: not evidence enough to cut the
+    # response, which stays one frame with a bad checksum
+    dm = corrupt_checksum(data_monitor_with_header_inside())
+    assert run(dm + PING) == [F(dm, False), F(PING)]
 
 
 def test_header_inside_a_corrupted_payload_without_a_good_frame_inside(run):
@@ -211,7 +220,8 @@ def test_corrupted_checksum_followed_by_junk(run):
 def test_corrupted_checksum_followed_by_another_corrupted_frame(run):
     bad = corrupt_checksum(READ_POS)
     bad_ping = corrupt_checksum(PING)
-    assert run(bad + bad_ping + PING_2) == [J(bad, "false_header"), F(bad_ping, False), F(PING_2)]
+    # a header right after is evidence enough: both damaged frames stay frames
+    assert run(bad + bad_ping + PING_2) == [F(bad, False), F(bad_ping, False), F(PING_2)]
 
 
 def test_corrupted_content_byte_followed_by_a_good_frame(run):
@@ -572,3 +582,27 @@ def test_channels_split_like_separate_captures(capture):
         mine = [r for r in out if r.channel == ch]
         assert b"".join(r.raw for r in mine) == data
         assert [shape(r) for r in mine] == [shape(r) for r in feed(data)]
+
+
+def test_start_stamped_chunks_place_later_bytes_after_the_stamp():
+    sp = Splitter(char_ns=100)
+    out = sp.feed(PING, 1_000, start=True) + sp.flush()
+    assert (out[0].t_ns, out[0].t_end_ns) == (1_000, 1_000 + (len(PING) - 1) * 100)
+
+
+def test_a_pause_between_reads_inside_a_frame_is_measured():
+    sp = Splitter(char_ns=100)
+    # the first 3 bytes read at 1000 (last byte), the rest 5000 ns later than back-to-back
+    out = sp.feed(PING[:3], 1_000) + sp.feed(PING[3:], 1_000 + 3 * 100 + 5_000) + sp.flush()
+    assert out[0].gap_ns == 5_000
+    sp = Splitter(char_ns=100)
+    out = sp.feed(PING[:3], 1_000) + sp.feed(PING[3:], 1_000 + 3 * 100) + sp.flush()
+    assert out[0].gap_ns == 0
+
+
+def test_a_false_extended_header_is_not_waited_for():
+    # "12 4c 19 ff ff ff": a sync claiming 65535 bytes; longer than any sync can be
+    data = b"\x12\x4c\x19\xff\xff\xff" + PING
+    sp = Splitter()
+    out = sp.feed(data)
+    assert [type(r).__name__ for r in out] == ["Junk", "Frame"] and out[1].raw == PING

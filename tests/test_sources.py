@@ -128,12 +128,13 @@ def test_hex_forms_timestamps_and_comments(tmp_path):
     capture, chunks, warnings = read_all(path)
     assert (capture.format, capture.timing) == ("hex", ESTIMATED)
     assert chunks == [
-        Chunk(1_250_000, PING),
-        Chunk(12_500_000_000, PONG),
-        Chunk(3_000_000_000, PING),
-        Chunk(1_500_000_000, b"\x12\x4c\x01"),
+        # a line's timestamp is its first byte's time
+        Chunk(1_250_000, PING, start=True),
+        Chunk(12_500_000_000, PONG, start=True),
+        Chunk(3_000_000_000, PING, start=True),
+        Chunk(1_500_000_000, b"\x12\x4c\x01", start=True),
         Chunk(None, PONG),
-        Chunk(1_700_000_000_123_456_789, b"\xff"),
+        Chunk(1_700_000_000_123_456_789, b"\xff", start=True),
     ]
     assert warnings == []
 
@@ -480,7 +481,7 @@ def test_stdin_bytesio(monkeypatch):
     monkeypatch.setattr(sys, "stdin", SimpleNamespace(buffer=io.BytesIO(b"0.5 12 4c 01 01 00 60\n")))
     capture = open_capture("-")
     assert (capture.name, capture.format, capture.timing) == ("-", "hex", ESTIMATED)
-    assert list(capture.chunks) == [Chunk(500_000_000, PING)]
+    assert list(capture.chunks) == [Chunk(500_000_000, PING, start=True)]
 
 
 def test_stdin_unknown_format(monkeypatch):

@@ -1,7 +1,8 @@
 """Hex text: the protocol document's `0x12 0x4c 0x01 ...` form, or plain `12 4c 01 ...`.
 
 One line is one chunk (the splitter cuts frames). A line may start with a
-timestamp in seconds (`0.001250`, `12.5:`, `3s`); `#` starts a comment.
+timestamp in seconds (`0.001250`, `12.5:`, `3s`): the time of the line's first
+byte, as a log line reads ("at 5 ms this frame went out"); `#` starts a comment.
 """
 from __future__ import annotations
 
@@ -56,7 +57,7 @@ def read(stream: BinaryIO, warn: Callable[[str], None], name: str = "-") -> Iter
         except ValueError as e:
             raise CaptureError(f"{name}:{lineno}: {e}") from None
         if data:
-            yield Chunk(t_ns, data)
+            yield Chunk(t_ns, data, 0, t_ns is not None)
 
 
 def _first_data_line(head: bytes) -> str | None:
