@@ -34,7 +34,10 @@ def one_error_line(result) -> str:
     (["decode", "captures/noisy.bin", "--format", "xml"], "invalid choice"),
     (["decode", "captures/noisy.bin", "--bogus"], "unrecognized arguments: --bogus"),
     (["decode"], "CAPTURE"),
-    (["decode", "captures/noisy.bin", "--baud", "fast"], "not a baud rate"),
+    (["decode", "captures/noisy.bin", "--baud", "fast"], "--baud: not a whole number"),
+    (["decode", "captures/noisy.bin", "--timeout", "-3"], "--timeout: a time cannot be negative"),
+    (["decode", "captures/noisy.bin", "--rule", "resp.mising=off"], "did you mean 'resp.missing'"),
+    (["decode", "captures/noisy.bin", "--rule", "resp.missing=loud"], "level must be off"),
     (["decode", "captures/noisy.bin", "-Y", "servo == && cmd"], "column 10"),
     (["decode", "captures/noisy.bin", "-Y", "postion > 3"], "did you mean 'position'"),
     (["nosuchcommand"], "invalid choice"),
@@ -76,7 +79,8 @@ def test_cut_pcapng_decodes_every_whole_block_and_warns(cli, tmp_path):
     result = cli("decode", str(path), "--format", "jsonl")
     assert result.returncode == 0
     records = [json.loads(line) for line in result.stdout.splitlines()]
-    assert len(records) == 9 and all(r["checksum_ok"] for r in records)
+    frames = [r for r in records if r["type"] == "frame"]
+    assert len(frames) == 9 and all(r["checksum_ok"] for r in frames)
     err = result.stderr.decode()
     assert err.startswith("servoshark: warning: ") and "cut off" in err and "Traceback" not in err
 
@@ -84,14 +88,16 @@ def test_cut_pcapng_decodes_every_whole_block_and_warns(cli, tmp_path):
 def test_stdin(cli):
     result = cli("decode", "-", "--format", "jsonl", input=b"\x00" + PING + PONG)
     assert result.returncode == 0, result.stderr
-    records = [json.loads(line) for line in result.stdout.splitlines()]
+    records = [json.loads(line) for line in result.stdout.splitlines() if b'"finding"' not in line]
     assert [(r["type"], r.get("cmd")) for r in records] == [("junk", None), ("frame", "ping"), ("frame", "ping")]
+    assert records[2]["request_in"] == records[1]["n"] and records[1]["response_in"] == [records[2]["n"]]
 
 
 def test_filter_selects_frames(cli):
     result = cli("decode", "captures/noisy.bin", "--format", "jsonl", "-Y", "!checksum_ok || junk")
     records = [json.loads(line) for line in result.stdout.splitlines()]
-    assert records and all(r["type"] == "junk" or r["checksum_ok"] is not True for r in records)
+    shown = [r for r in records if r["type"] != "finding"]
+    assert shown and all(r["type"] == "junk" or r["checksum_ok"] is not True for r in shown)
     result = cli("decode", "captures/polling.pcapng", "-Y", "servo == 1 && cmd == read_position && response")
     lines = result.stdout.decode().splitlines()
     assert lines and all("rsp    1  read_position" in line for line in lines)
@@ -103,16 +109,21 @@ def test_json_and_csv_formats(cli):
     assert array == jsonl
     rows = cli("decode", "captures/logic2.csv", "--format", "csv").stdout.decode().splitlines()
     assert rows[0].startswith("n,type,t,t_end,dir,cmd_id,cmd,servo")
-    assert len(rows) == len(jsonl) + 1
+    assert len(rows) == len([r for r in jsonl if r["type"] != "finding"]) + 1
 
 
 def test_jsonl_contract_keys(cli):
     records = [json.loads(x) for x in cli("decode", "captures/noisy.bin", "--format", "jsonl").stdout.splitlines()]
-    frame_keys = ["type", "n", "t", "t_end", "dir", "cmd_id", "cmd", "servo", "length", "raw", "checksum_ok",
-                  "truncated", "malformed", "documented", "fields", "units"]
-    junk_keys = ["type", "n", "t", "t_end", "length", "raw", "reason"]
+    keys = {
+        "frame": ["type", "n", "t", "t_end", "dir", "cmd_id", "cmd", "servo", "length", "raw", "checksum_ok",
+                  "truncated", "malformed", "documented", "fields", "units", "request_in", "response_in",
+                  "latency_s", "findings"],
+        "junk": ["type", "n", "t", "t_end", "length", "raw", "reason", "findings"],
+        "finding": ["type", "rule", "severity", "frames", "message", "section"],
+    }
+    assert {r["type"] for r in records} == set(keys)
     for r in records:
-        assert list(r) == (frame_keys if r["type"] == "frame" else junk_keys)
+        assert list(r) == keys[r["type"]]
 
 
 def test_help_explains(cli):

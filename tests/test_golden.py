@@ -42,6 +42,6 @@ def test_jsonl_accounts_for_every_byte(name):
     capture = open_capture(str(CAPTURES / name))
     wire = b"".join(c.data for c in capture.chunks)
     lines = (EXPECTED / f"{name}.jsonl").read_text().splitlines()
-    records = [json.loads(line) for line in lines]
+    records = [r for r in map(json.loads, lines) if r["type"] != "finding"]
     assert bytes.fromhex("".join(r["raw"] for r in records)) == wire
     assert [r["n"] for r in records] == list(range(1, len(records) + 1))

@@ -1,48 +1,57 @@
-"""JSON lines, a JSON array, and CSV: the machine-readable sinks."""
+"""JSON lines, a JSON array, and CSV: the machine-readable sinks.
+
+Each takes Events; a frame's findings follow it as `type: finding` records.
+"""
 from __future__ import annotations
 
 import csv
 import json
 from typing import TextIO
 
-from analyzer.model import Decoded, Junk
+from analyzer.model import Decoded, Event
 
-from .records import body, junk_record, record
+from .records import analysis, body, finding_record, record
 from .summary import summary
 
 _dumps = json.JSONEncoder(ensure_ascii=False, separators=(", ", ": ")).encode
 
-
-_tail_cache: dict[bytes, str] = {}  # raw -> serialised body: a frame's bytes decide it
+# raw -> the serialised body without its closing brace: a frame's bytes decide it.
+_tail_cache: dict[bytes, str] = {}
 
 
 def _t(t_ns: int | None) -> str:
     return "null" if t_ns is None else repr(t_ns / 1e9)
 
 
-def frame_line(d: Decoded) -> str:
-    """`record(d)` as JSON, with the byte-determined part serialised once per distinct frame."""
+def _frame_line(ev: Event, d: Decoded) -> str:
+    """`record(ev)` as JSON, with the byte-determined part serialised once per distinct frame."""
     f = d.frame
     tail = None if f.truncated else _tail_cache.get(f.raw)
     if tail is None:
-        tail = _dumps(body(d))[1:]
+        tail = _dumps(body(d))[1:-1]
         if not f.truncated:
             if len(_tail_cache) >= 8192:
                 _tail_cache.clear()
             _tail_cache[f.raw] = tail
-    return f'{{"type": "frame", "n": {f.n}, "t": {_t(f.t_ns)}, "t_end": {_t(f.t_end_ns)}, {tail}'
+    return (f'{{"type": "frame", "n": {f.n}, "t": {_t(f.t_ns)}, "t_end": {_t(f.t_end_ns)}, {tail}, '
+            f'{_dumps(analysis(ev))[1:]}')
 
 
-def line(item: Decoded | Junk) -> str:
-    return frame_line(item) if isinstance(item, Decoded) else _dumps(junk_record(item))
+def lines(ev: Event) -> list[str]:
+    """The record's line, then one line per finding on it."""
+    item = ev.item
+    first = _frame_line(ev, item) if isinstance(item, Decoded) else _dumps(record(ev))
+    if not ev.findings:
+        return [first]
+    return [first, *(_dumps(finding_record(f)) for f in ev.findings)]
 
 
 class JsonlSink:
     def __init__(self, out: TextIO):
         self.out = out
 
-    def write(self, item: Decoded | Junk) -> None:
-        self.out.write(line(item) + "\n")
+    def write(self, ev: Event) -> None:
+        self.out.write("\n".join(lines(ev)) + "\n")
 
     def close(self) -> None:
         pass
@@ -56,27 +65,32 @@ class JsonSink:
         self.first = True
         out.write("[")
 
-    def write(self, item: Decoded | Junk) -> None:
-        self.out.write(("\n" if self.first else ",\n") + line(item))
-        self.first = False
+    def write(self, ev: Event) -> None:
+        for line in lines(ev):
+            self.out.write(("\n" if self.first else ",\n") + line)
+            self.first = False
 
     def close(self) -> None:
         self.out.write("\n]\n" if not self.first else "]\n")
 
 
 CSV_COLUMNS = ("n", "type", "t", "t_end", "dir", "cmd_id", "cmd", "servo", "length",
-               "checksum_ok", "raw", "info")
+               "checksum_ok", "raw", "request_in", "latency_s", "findings", "info")
 
 
 class CsvSink:
+    """One row per frame or junk run; findings as a space-separated list of rule ids."""
+
     def __init__(self, out: TextIO):
         self.writer = csv.writer(out, lineterminator="\n")
         self.writer.writerow(CSV_COLUMNS)
 
-    def write(self, item: Decoded | Junk) -> None:
-        rec = record(item)
-        rec["info"] = summary(item)
+    def write(self, ev: Event) -> None:
+        rec = record(ev)
+        rec["findings"] = " ".join(rec["findings"])
+        rec["info"] = summary(ev.item)
         self.writer.writerow(["" if rec.get(c) is None else rec.get(c) for c in CSV_COLUMNS])
 
     def close(self) -> None:
         pass
+

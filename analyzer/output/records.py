@@ -1,10 +1,10 @@
-"""The JSON-lines record of a frame or junk run: one contract for jsonl, json, csv and -Y.
+"""The JSON-lines records: one contract for jsonl, json, csv and -Y.
 
 Key order is part of the contract (golden files diff it); see README "JSON lines".
 """
 from __future__ import annotations
 
-from analyzer.model import Decoded, Junk
+from analyzer.model import Decoded, Event, Finding, Junk
 
 
 def seconds(t_ns: int | None) -> float | None:
@@ -30,9 +30,14 @@ def body(d: Decoded) -> dict:
     }
 
 
-def frame_record(d: Decoded) -> dict:
-    f = d.frame
-    return {"type": "frame", "n": f.n, "t": seconds(f.t_ns), "t_end": seconds(f.t_end_ns), **body(d)}
+def analysis(ev: Event) -> dict:
+    """What pairing and the rules added: the same keys on every frame."""
+    return {
+        "request_in": ev.request_in,
+        "response_in": ev.response_in,
+        "latency_s": seconds(ev.latency_ns),
+        "findings": [f.rule for f in ev.findings],
+    }
 
 
 def junk_record(j: Junk) -> dict:
@@ -47,5 +52,15 @@ def junk_record(j: Junk) -> dict:
     }
 
 
-def record(item: Decoded | Junk) -> dict:
-    return frame_record(item) if isinstance(item, Decoded) else junk_record(item)
+def record(ev: Event) -> dict:
+    item = ev.item
+    if isinstance(item, Junk):
+        return {**junk_record(item), "findings": [f.rule for f in ev.findings]}
+    f = item.frame
+    return {"type": "frame", "n": f.n, "t": seconds(f.t_ns), "t_end": seconds(f.t_end_ns), **body(item),
+            **analysis(ev)}
+
+
+def finding_record(f: Finding) -> dict:
+    return {"type": "finding", "rule": f.rule, "severity": f.severity, "frames": list(f.frames),
+            "message": f.message, "section": f.section}

@@ -166,7 +166,8 @@ def _tree_fields(fields: dict, units: dict, indent: str) -> list[str]:
         if name == "data_id" and "data_name" in units:
             extra = f" ({units['data_name']})"
         if name == "value" and "data_id" in fields:
-            extra = f" ({_data_value(fields, units)})"
+            shown = _data_value(fields, units)
+            extra = f" ({shown})" if shown != str(value) else ""
         lines.append(f"{indent}{name}: {value}{extra}")
     return lines
 

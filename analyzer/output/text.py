@@ -3,11 +3,24 @@ from __future__ import annotations
 
 from typing import TextIO
 
-from analyzer.model import Decoded, Junk
+from analyzer.model import Decoded, Event
 
 from .summary import hexdump, marks, summary, tree
 
 _DIR = {"command": "cmd", "response": "rsp"}
+# Findings whose mark the dissection already prints ([bad checksum], [truncated], ...).
+_SHOWN = frozenset({"frame.checksum", "frame.truncated", "frame.unknown_command",
+                    "frame.undocumented_command", "frame.length"})
+
+
+def pairing(ev: Event) -> str:
+    """Wireshark's "Request in" / "Response in" / "Time", in brief."""
+    if ev.request_in is not None:
+        lat = "" if ev.latency_ns is None else f", {ev.latency_ns / 1e6:.3f} ms"
+        return f"[answers {ev.request_in}{lat}]"
+    if ev.response_in:
+        return f"[answered in {','.join(map(str, ev.response_in))}]"
+    return ""
 
 
 class TextSink:
@@ -29,8 +42,10 @@ class TextSink:
         self.prev = t
         return f"{rel:11.6f}", f"{delta:10.6f}"
 
-    def write(self, item: Decoded | Junk) -> None:
-        if isinstance(item, Junk):
+    def write(self, ev: Event) -> None:
+        item = ev.item
+        flags = "".join(f" [{r}]" for r in dict.fromkeys(f.rule for f in ev.findings if f.rule not in _SHOWN))
+        if not isinstance(item, Decoded):
             rel, delta = self._times(item.t_ns)
             self.out.write(f"{item.n:6} {rel} {delta}  junk {'':>3}  {'':<18} {summary(item)}\n")
             if self.hex:
@@ -39,11 +54,14 @@ class TextSink:
         f = item.frame
         rel, delta = self._times(f.t_ns)
         servo = "all" if item.servo == 0xFF else ("" if item.servo is None else str(item.servo))
-        text = summary(item)
-        flags = "".join(f" [{m}]" for m in marks(item))
-        self.out.write(f"{f.n:6} {rel} {delta}  {_DIR[f.kind]}  {servo:>3}  {item.name:<18} {text}{flags}".rstrip() + "\n")
+        text = " ".join(x for x in (summary(item), pairing(ev)) if x)
+        flags = "".join(f" [{m}]" for m in marks(item)) + flags
+        self.out.write(f"{f.n:6} {rel} {delta}  {_DIR[f.kind]}  {servo:>3}  {item.name:<18} {text}{flags}".rstrip()
+                       + "\n")
         if self.verbose:
             self.out.write("\n".join(tree(item)) + "\n")
+            for line in _analysis_tree(ev):
+                self.out.write(line + "\n")
         if self.hex:
             self.out.write("\n".join(hexdump(item)) + "\n")
         if self.verbose or self.hex:
@@ -51,3 +69,16 @@ class TextSink:
 
     def close(self) -> None:
         pass
+
+
+def _analysis_tree(ev: Event) -> list[str]:
+    out = []
+    if ev.request_in is not None:
+        out.append(f"    [Request in: {ev.request_in}]")
+        if ev.latency_ns is not None:
+            out.append(f"    [Time: {ev.latency_ns / 1e6:.3f} ms after the command]")
+    if ev.response_in is not None:
+        out.append(f"    [Response in: {', '.join(map(str, ev.response_in)) or 'none'}]")
+    for f in ev.findings:
+        out.append(f"    [Expert: {f.severity} {f.rule} (section {f.section}): {f.message}]")
+    return out

@@ -1,0 +1,130 @@
+"""Request/response pairing, like Wireshark's "Response in" / "Request in" / "Time".
+
+A command opens expectations: one for its servo, or one per record of a sync
+command (the servos answer in record order, section 18.4); a broadcast (0xFF),
+a damaged command and the commands without a response open none. A response
+takes the oldest open expectation with its cmd_id and servo id. An expectation
+closes when it is answered; when its timeout passes (captures with times);
+when a later command addresses the same servo (the master has moved on); after
+`max_commands` later commands (captures without times, so memory stays
+bounded); or at the end of the capture. What closes unanswered is reported to
+the rules, which decide whether it was due (fixed responses always; optional
+ones once the servo is known to answer them).
+"""
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+from dissectors import lookup
+
+from .model import Decoded, Event
+from .state import BROADCAST, BusState
+
+
+class Expectation:
+    __slots__ = ("command", "cmd_id", "servo", "fixed", "deadline_ns", "seq", "group", "index")
+
+    def __init__(self, command: Event, cmd_id: int, servo: int, fixed: bool, deadline_ns: int | None,
+                 seq: int, group: list[Expectation] | None, index: int):
+        self.command = command
+        self.cmd_id = cmd_id
+        self.servo = servo
+        self.fixed = fixed  # a fixed response (section 2): always due
+        self.deadline_ns = deadline_ns
+        self.seq = seq  # the command count when it opened
+        self.group = group  # the expectations of one sync command, in record order
+        self.index = index
+
+
+class Pairer:
+    def __init__(self, state: BusState, *, timeout_ns: int, max_commands: int = 32):
+        self.state = state
+        self.timeout_ns = timeout_ns
+        self.max_commands = max_commands
+        self.open: list[Expectation] = []
+        self.commands = 0
+        self.last_command: Event | None = None
+
+    def command(self, ev: Event, d: Decoded) -> list[Expectation]:
+        """Open what `d` expects; returns the expectations this command closed unanswered."""
+        self.commands += 1
+        closed = []
+        if self.open:
+            # A broadcast moves every servo but asks none of them: it supersedes no question.
+            targets = set(self.state.targets(d)) if d.servo != BROADCAST else set()
+            closed = [e for e in self.open if e.servo in targets or self.commands - e.seq > self.max_commands]
+            if closed:
+                self._close(closed)
+        self.last_command = ev
+        self._expect(ev, d)
+        return closed
+
+    def _expect(self, ev: Event, d: Decoded) -> None:
+        f = d.frame
+        if f.checksum_ok is not True or d.malformed or d.servo == BROADCAST:
+            return  # a servo ignores a damaged command; a broadcast is never answered
+        spec = lookup(f.kind, f.cmd_id)
+        deadline = None if f.t_end_ns is None else f.t_end_ns + self.timeout_ns
+        if spec is not None and spec.name == "sync":
+            inner = lookup("command", d.fields["cmd"])
+            if inner is None or inner.response == "none":
+                return
+            group: list[Expectation] = []
+            for i, sid in enumerate(self.state.targets(d)):
+                if sid != BROADCAST:
+                    group.append(Expectation(ev, inner.cmd_id, sid, inner.response == "fixed", deadline,
+                                             self.commands, group, i))
+            new = group
+        elif spec is None or spec.response == "none" or d.servo is None:
+            return
+        else:
+            new = [Expectation(ev, f.cmd_id, d.servo, spec.response == "fixed", deadline, self.commands, None, 0)]
+        ev.response_in = []
+        ev.waiting += len(new)
+        self.open += new
+
+    def response(self, ev: Event, d: Decoded) -> tuple[Expectation | None, list[Expectation], Event | None]:
+        """(the expectation `d` answers or None, those it skipped in a sync group, a command sent meanwhile)."""
+        f = d.frame
+        for i, e in enumerate(self.open):
+            if e.cmd_id == f.cmd_id and e.servo == d.servo:
+                break
+        else:
+            return None, [], None
+        skipped = [x for x in e.group[: e.index] if x in self.open] if e.group else []
+        self._close([*skipped, e])
+        cmd = e.command
+        cmd.response_in.append(f.n)
+        ev.request_in = cmd.n
+        t_end = cmd.item.frame.t_end_ns
+        if f.t_ns is not None and t_end is not None:
+            ev.latency_ns = f.t_ns - t_end
+        if not e.fixed:
+            self.state.servo(e.servo).answers_optional = True
+        meanwhile = self.last_command if self.last_command is not cmd else None
+        return e, skipped, meanwhile
+
+    def expire(self, t_ns: int) -> list[Expectation]:
+        """Close the expectations whose timeout has passed by `t_ns`."""
+        # Open in time order, so the expired ones are at the front.
+        k = 0
+        for e in self.open:
+            if e.deadline_ns is None or e.deadline_ns >= t_ns:
+                break
+            k += 1
+        if not k:
+            return []
+        closed = self.open[:k]
+        self._close(closed)
+        return closed
+
+    def close_all(self) -> list[Expectation]:
+        closed = list(self.open)
+        self._close(closed)
+        return closed
+
+    def _close(self, closed: Iterable[Expectation]) -> None:
+        gone = set(map(id, closed))
+        self.open = [e for e in self.open if id(e) not in gone]
+        for e in closed:
+            e.command.waiting -= 1

@@ -1,0 +1,384 @@
+"""The rule catalog (DESIGN "Rules"): one registry, each rule a small function.
+
+A rule has a dotted id (a public contract: users switch rules off by id, CI
+greps them), a severity, the document section it enforces and a description.
+Its check looks at the facts of one record and returns nothing, a message, or
+(frames, message) pairs; findings are data, never prints or exceptions.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from dissectors import lookup
+from dissectors.syncasync import SYNC_LENGTHS
+from dissectors.units import BAUD_CODES, DATA_IDS, STOP_MODES
+
+from .model import Decoded, Event, Junk
+from .options import Options
+from .pairing import Expectation
+from .state import BROADCAST, MOVES, RELEASED, BusState
+
+SEVERITIES = ("info", "warning", "error")
+# What a rule looks at: every frame, commands, responses, junk, or expectations closed unanswered.
+FRAME, COMMAND, RESPONSE, JUNK, UNANSWERED = "frame", "command", "response", "junk", "unanswered"
+
+
+@dataclass
+class Facts:
+    """What is known when a record is looked at. `state` is as it was before this record."""
+
+    event: Event | None
+    state: BusState
+    options: Options
+    d: Decoded | None = None
+    junk: Junk | None = None
+    timed: bool = False  # the capture has times
+    prev_command: Event | None = None
+    interval_ns: int | None = None
+    paired: Expectation | None = None
+    meanwhile: Event | None = None  # a command sent after the one this response answers
+    unanswered: list[Expectation] = field(default_factory=list)
+
+    @property
+    def n(self) -> int:
+        return self.event.n
+
+
+@dataclass(frozen=True)
+class Rule:
+    id: str
+    severity: str
+    section: str
+    description: str
+    on: str
+    cmds: frozenset[int] | None
+    check: Callable[[Facts], object]
+
+
+RULES: dict[str, Rule] = {}
+
+
+def rule(id: str, severity: str, section: str, description: str, on: str = FRAME,
+         cmds: tuple[int, ...] | None = None):
+    def register(check):
+        RULES[id] = Rule(id, severity, section, description, on, None if cmds is None else frozenset(cmds), check)
+        return check
+
+    return register
+
+
+SINGLE_TURN = (0x08, 0x0B, 0x0C)
+MULTI_TURN = (0x0D, 0x0E, 0x0F)
+WITH_ACCEL = (0x0B, 0x0C, 0x0E, 0x0F)
+# Commands that may address 0xFF, "all online servos" (sections 6.2-8.2, 10.2-12.2).
+BROADCAST_OK = MOVES
+OPTIONAL_ACK = (0x08, 0x09, 0x0B, 0x0C, 0x0D, 0x0E, 0x0F, 0x11, 0x17, 0x18, 0x04, 0x02, 0x06, 0x07)
+
+
+def _records(d: Decoded, cmds) -> list[tuple[str, dict]]:
+    """(where, fields) of each move in a frame: itself, or each record of a sync command."""
+    if d.frame.cmd_id == 0x19:
+        if d.fields.get("cmd") not in cmds:
+            return []
+        return [(f"record {i + 1} (servo {r.get('servo_id')})", r)
+                for i, r in enumerate(d.fields.get("records", ())) if isinstance(r, dict)]
+    return [("", d.fields)] if d.frame.cmd_id in cmds else []
+
+
+def _inner(d: Decoded) -> int | None:
+    return d.fields.get("cmd") if d.frame.cmd_id == 0x19 else d.frame.cmd_id
+
+
+def _at(where: str) -> str:
+    return f"{where}: " if where else ""
+
+
+# -- frames ---------------------------------------------------------------
+@rule("frame.checksum", "error", "3.1", "checksum mismatch")
+def _checksum(x: Facts):
+    f = x.d.frame
+    if f.checksum_ok is False:
+        return f"checksum 0x{f.raw[-1]:02x}, the bytes sum to 0x{sum(f.raw[:-1]) & 0xFF:02x}"
+
+
+@rule("frame.length", "error", "3.1", "length byte not allowed for this cmd_id")
+def _length(x: Facts):
+    f = x.d.frame
+    spec = lookup(f.kind, f.cmd_id) if f.cmd_id is not None else None
+    if spec is not None and spec.lengths is not None and f.length is not None and not f.truncated \
+            and f.length not in spec.lengths:
+        allowed = ", ".join(map(str, sorted(spec.lengths)))
+        return f"{spec.name} {f.kind} has length {f.length}; section {spec.section} allows {allowed}"
+
+
+@rule("frame.unknown_command", "warning", "2", "cmd_id not in the document")
+def _unknown(x: Facts):
+    if x.d.name == "unknown" and x.d.frame.cmd_id is not None:
+        return f"cmd_id 0x{x.d.frame.cmd_id:02x} is not a command of the document or the vendor SDKs"
+
+
+@rule("frame.undocumented_command", "info", "ERRATA: Beyond the document", "cmd_id known from vendor SDKs only")
+def _undocumented(x: Facts):
+    if not x.d.documented and x.d.name != "unknown":
+        return f"{x.d.name} (0x{x.d.frame.cmd_id:02x}) is known only from the vendor SDKs"
+
+
+@rule("frame.truncated", "error", "3", "capture ends or a new frame starts inside a frame")
+def _truncated(x: Facts):
+    f = x.d.frame
+    if f.truncated:
+        need = "" if f.length is None else f" of {f.length + 5 + (2 if len(f.raw) > 5 and f.raw[3] == 0xFF else 0)}"
+        return f"only {len(f.raw)}{need} bytes before the frame was cut off"
+
+
+@rule("bus.junk", "warning", "1.1", "bytes outside any frame (noise, wrong baud, collision)", on=JUNK)
+def _junk(x: Facts):
+    j = x.junk
+    return f"{len(j.raw)} byte{'s' if len(j.raw) != 1 else ''} outside any frame ({j.reason})"
+
+
+# -- parameters -----------------------------------------------------------
+@rule("param.servo_id", "error", "1.2", "broadcast id where the command does not allow it (reads, pings)",
+      on=COMMAND)
+def _servo_id(x: Facts):
+    d = x.d
+    if d.servo == BROADCAST and d.frame.cmd_id not in BROADCAST_OK and d.name != "unknown":
+        return f"{d.name} to 0xFF (broadcast): only position commands may address all servos"
+    if d.frame.cmd_id == 0x19:
+        bad = [i + 1 for i, r in enumerate(d.fields.get("records", ()))
+               if isinstance(r, dict) and r.get("servo_id") == BROADCAST]
+        if bad:
+            return f"sync record {', '.join(map(str, bad))} addresses 0xFF (broadcast)"
+
+
+@rule("param.position_range", "error", "6.2-13.2", "single-turn beyond +/-1800, multi-turn beyond +/-3,686,400",
+      on=COMMAND, cmds=(*SINGLE_TURN, *MULTI_TURN, 0x19))
+def _position_range(x: Facts):
+    out = []
+    for cmds, limit in ((SINGLE_TURN, 1800), (MULTI_TURN, 3_686_400)):
+        for where, r in _records(x.d, cmds):
+            p = r.get("position")
+            if p is not None and abs(p) > limit:
+                out.append(f"{_at(where)}position {p} ({p / 10:g} deg) is beyond +/-{limit} ({limit / 10:g} deg)")
+    return out
+
+
+@rule("param.accel_min", "warning", "7.2", "accel or decel below 20 ms (no effect, sections 7-12)",
+      on=COMMAND, cmds=(*WITH_ACCEL, 0x19))
+def _accel_min(x: Facts):
+    # 0 means "no ramp" and is what it says; 1-19 ms are silently ignored by the servo.
+    out = []
+    for where, r in _records(x.d, WITH_ACCEL):
+        for name in ("accel", "decel"):
+            v = r.get(name)
+            if v is not None and 0 < v < 20:
+                out.append(f"{_at(where)}{name} {v} ms is below 20 ms and has no effect")
+    return out
+
+
+@rule("param.accel_exceeds_time", "warning", "7.2", "accel + decel longer than the motion time",
+      on=COMMAND, cmds=(0x0B, 0x0E, 0x19))
+def _accel_exceeds_time(x: Facts):
+    out = []
+    for where, r in _records(x.d, (0x0B, 0x0E)):
+        if "time" in r and "accel" in r and r["accel"] + r["decel"] > r["time"]:
+            out.append(f"{_at(where)}accel {r['accel']} + decel {r['decel']} ms exceed the motion time {r['time']} ms")
+    return out
+
+
+@rule("param.speed_zero", "warning", "8.2", "speed-based move with speed 0", on=COMMAND, cmds=(0x0C, 0x0F, 0x19))
+def _speed_zero(x: Facts):
+    return [f"{_at(where)}speed 0: the servo will not move" for where, r in _records(x.d, (0x0C, 0x0F))
+            if r.get("speed") == 0]
+
+
+@rule("param.stop_mode", "error", "14.2", "stop mode not 0x10/0x11/0x12", on=COMMAND, cmds=(0x18,))
+def _stop_mode(x: Facts):
+    mode = x.d.fields.get("mode")
+    if mode is not None and mode not in STOP_MODES:
+        return f"stop mode 0x{mode:02x}; the document has 0x10 release, 0x11 hold, 0x12 damping"
+
+
+@rule("param.async_action", "error", "20.2", "activate action not 0/1", on=COMMAND, cmds=(0x13,))
+def _async_action(x: Facts):
+    action = x.d.fields.get("action")
+    if action is not None and action not in (0, 1):
+        return f"activate action {action}; the document has 0 execute, 1 cancel"
+
+
+@rule("param.data_id", "error", "21.2", "unknown data_id, or a write to a read-only status parameter (1-5)",
+      on=COMMAND, cmds=(0x03, 0x04))
+def _data_id(x: Facts):
+    data_id = x.d.fields.get("data_id")
+    if data_id is None:
+        return None
+    info = DATA_IDS.get(data_id)
+    if info is None:
+        return f"data_id {data_id} is not a parameter of appendix A or B"
+    if x.d.frame.cmd_id == 0x04 and not info.writable:
+        return f"write to data_id {data_id} ({info.name}), a read-only status parameter"
+
+
+@rule("param.config_value", "error", "23.2", "config value out of range (baud code, switches, id)",
+      on=COMMAND, cmds=(0x04,))
+def _config_value(x: Facts):
+    f, d = x.d.fields, x.d
+    info = DATA_IDS.get(f.get("data_id"))
+    if info is None or not info.writable or "value" not in f:
+        return None
+    size = (d.frame.length or 2) - 2
+    if size != info.size:
+        return f"{info.name} (data_id {f['data_id']}) is {info.size} byte{'s' if info.size > 1 else ''}, the write has {size}"
+    v = f["value"]
+    if info.low is not None and not info.low <= v <= info.high:
+        what = {36: f" (baud codes {min(BAUD_CODES)}-{max(BAUD_CODES)})"}.get(f["data_id"], "")
+        return f"{info.name} {v} is outside {info.low}..{info.high}{what}"
+
+
+# -- sequences ------------------------------------------------------------
+@rule("seq.needs_stop", "warning", "15-17", "set origin, reset loop or damping while the servo was not released",
+      on=COMMAND, cmds=(0x09, 0x11, 0x17))
+def _needs_stop(x: Facts):
+    d = x.d
+    s = x.state.servos.get(d.servo) if d.servo is not None else None
+    if s is None or s.motion is None or s.motion == RELEASED:
+        return None
+    if d.frame.cmd_id == 0x09 and s.motion == "damping":
+        return None  # damping is also effective from the damping state (16.2)
+    return (f"{d.name} to servo {d.servo}, last left {s.motion}: effective only when released; "
+            f"send stop (mode 0x10) first")
+
+
+@rule("seq.async_without_write", "warning", "19-20", "activate with no async write before it", on=COMMAND,
+      cmds=(0x13,))
+def _async_without_write(x: Facts):
+    if not x.state.async_armed:
+        return "async activate with no async write since the last activate: nothing is buffered"
+
+
+@rule("seq.async_double_buffer", "info", "19.2", "second command to a servo with one already buffered (runs at once)",
+      on=COMMAND, cmds=MOVES)
+def _async_double_buffer(x: Facts):
+    d = x.d
+    s = x.state.servos.get(d.servo) if d.servo is not None else None
+    if x.state.async_armed and s is not None and s.buffered:
+        return f"servo {d.servo} already has a buffered command: this {d.name} runs at once"
+
+
+@rule("seq.sync_inner_command", "error", "18.3", "sync with an inner command not in 18.3, or a length that disagrees",
+      on=COMMAND, cmds=(0x19,))
+def _sync_inner(x: Facts):
+    f, d = x.d.fields, x.d
+    if "cmd" not in f:
+        return None
+    inner, length, count = f["cmd"], f["length"], f["count"]
+    if inner not in SYNC_LENGTHS:
+        return f"inner command 0x{inner:02x} is not one of 18.3's synchronous commands"
+    if length != SYNC_LENGTHS[inner]:
+        name = lookup("command", inner).name
+        return f"per-servo length {length} for {name}; 18.3 (with the errata) has {SYNC_LENGTHS[inner]}"
+    if d.frame.length != length * count + 3:
+        return f"length {d.frame.length}, but d*n+3 = {length}*{count}+3 = {length * count + 3}"
+
+
+@rule("param.sync_duplicate_servo", "error", "18.1", "one sync command addresses the same servo twice",
+      on=COMMAND, cmds=(0x19,))
+def _sync_duplicate(x: Facts):
+    ids = [r.get("servo_id") for r in x.d.fields.get("records", ()) if isinstance(r, dict)]
+    dup = sorted({i for i in ids if ids.count(i) > 1})
+    if dup:
+        return f"servo {', '.join(map(str, dup))} appears more than once"
+
+
+# -- timing ---------------------------------------------------------------
+@rule("timing.command_interval", "warning", "1.3", "next command started less than 5 ms after the previous",
+      on=COMMAND)
+def _interval(x: Facts):
+    if x.interval_ns is not None and x.interval_ns < x.options.interval_min_ns:
+        return ((x.prev_command.n, x.n),
+                f"{x.interval_ns / 1e6:.3f} ms after the previous command; the document recommends "
+                f"{x.options.interval_min_ns / 1e6:g}-{x.options.interval_max_ns / 1e6:g} ms")
+
+
+@rule("timing.command_interval_slow", "info", "1.3", "more than 10 ms between commands of a burst", on=COMMAND)
+def _interval_slow(x: Facts):
+    o = x.options
+    if x.interval_ns is not None and o.interval_max_ns < x.interval_ns <= o.burst_gap_ns:
+        return ((x.prev_command.n, x.n),
+                f"{x.interval_ns / 1e6:.3f} ms after the previous command, more than the recommended "
+                f"{o.interval_max_ns / 1e6:g} ms")
+
+
+@rule("timing.intra_frame_gap", "warning", "1.1", "gap inside a frame")
+def _intra_frame_gap(x: Facts):
+    gap = x.d.frame.gap_ns
+    if gap and gap > x.options.gap_chars * x.options.char_ns:
+        return f"a pause of {gap / 1e3:.0f} us ({gap / x.options.char_ns:.1f} characters) inside the frame"
+
+
+@rule("timing.response_latency", "info", "5.3", "response latency above a threshold", on=RESPONSE)
+def _latency(x: Facts):
+    lat = x.event.latency_ns
+    if lat is not None and lat > x.options.latency_max_ns:
+        return ((x.event.request_in, x.n),
+                f"answered {lat / 1e6:.3f} ms after the command, more than {x.options.latency_max_ns / 1e6:g} ms")
+
+
+# -- responses ------------------------------------------------------------
+@rule("resp.missing", "warning", "2", "fixed response not received (servo offline)", on=UNANSWERED)
+def _missing(x: Facts):
+    out = []
+    for e in x.unanswered:
+        s = x.state.servos.get(e.servo)
+        if e.fixed or (s is not None and s.answers_optional):
+            name = lookup("command", e.cmd_id).name
+            kind = "fixed" if e.fixed else "optional (the servo has its response switch on)"
+            out.append(((e.command.n,), f"no {name} response from servo {e.servo}; its response is {kind}"))
+    return out
+
+
+@rule("resp.unsolicited", "error", "1.1", "response with no command to answer (second master, echo)", on=RESPONSE)
+def _unsolicited(x: Facts):
+    if x.paired is None and x.d.servo is not None and x.d.frame.checksum_ok:
+        return f"{x.d.name} response from servo {x.d.servo} answers no command"
+
+
+@rule("resp.collision", "error", "1.1", "command sent while a response was still due", on=RESPONSE)
+def _collision(x: Facts):
+    if x.paired is not None and x.meanwhile is not None:
+        return ((x.meanwhile.n, x.n),
+                f"frame {x.meanwhile.n} was sent while servo {x.d.servo} still owed frame "
+                f"{x.paired.command.n} its response")
+
+
+@rule("resp.failure", "warning", "6.3", "result byte 0x00", on=RESPONSE, cmds=OPTIONAL_ACK)
+def _failure(x: Facts):
+    if x.d.fields.get("result") == 0:
+        return f"servo {x.d.servo} reports failure (result 0x00) for {x.d.name}"
+
+
+@rule("servo.protection", "warning", "appendix A",
+      "status bits for stall, over/under-voltage, overcurrent, overpower, overtemperature", on=RESPONSE,
+      cmds=(0x16, 0x03))
+def _protection(x: Facts):
+    flags = x.d.units.get("status_flags")
+    if not flags:
+        return None
+    raised = [f for f in flags if f not in ("executing", "execution_error")]
+    s = x.state.servos.get(x.d.servo)
+    before = set(s.status_flags) if s else set()
+    new = [f for f in raised if f not in before]  # report when a protection starts, not every poll
+    if new:
+        return f"servo {x.d.servo}: {', '.join(new)} protection"
+
+
+@rule("config.changed", "info", "appendix B", "servo id, baud rate or response switch changed on the bus",
+      on=COMMAND, cmds=(0x04,))
+def _config_changed(x: Facts):
+    f = x.d.fields
+    if f.get("data_id") in (33, 34, 36) and "value" in f and x.d.frame.checksum_ok:
+        v = f["value"]
+        what = {33: f"response switch {'on' if v == 1 else 'off'}", 34: f"servo id {x.d.servo} -> {v}",
+                36: f"baud rate -> {BAUD_CODES.get(v, f'code {v}')}"}[f["data_id"]]
+        return f"servo {x.d.servo}: {what}"

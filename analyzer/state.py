@@ -1,0 +1,141 @@
+"""Bus state: per servo, what the traffic has shown so far.
+
+Updated frame by frame from decoded commands and responses; never from the
+clock. Follows a change of servo id (data_id 34) and of baud rate (data_id 36).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from analyzer.model import COMMAND, Decoded
+from dissectors.units import BAUD_CODES, status_flags, temperature_c
+
+BROADCAST = 0xFF
+# Commands that move a servo (sections 6-8, 10-12): after one it holds its position.
+MOVES = frozenset((0x08, 0x0B, 0x0C, 0x0D, 0x0E, 0x0F))
+ASYNC_BUFFERED = MOVES  # what an armed async buffer stores (section 19.3)
+RELEASED, HOLDING, DAMPING = "released", "holding", "damping"
+STOP_STATES = {0x10: RELEASED, 0x11: HOLDING, 0x12: DAMPING}  # section 14.2
+
+
+@dataclass
+class Servo:
+    servo_id: int
+    online: bool | None = None  # None until a response or a missing one says
+    last_seen_ns: int | None = None
+    position_deg: float | None = None
+    turns: int | None = None
+    voltage_v: float | None = None
+    current_ma: int | None = None
+    power_mw: int | None = None
+    temperature_c: float | None = None
+    status_flags: tuple[str, ...] = ()
+    config: dict[int, int] = field(default_factory=dict)  # data_id -> last value read or written
+    motion: str | None = None  # RELEASED, HOLDING, DAMPING, or None when not yet seen
+    answers_optional: bool | None = None  # the response switch (data_id 33), as known
+    buffered: bool = False  # a command waits in its async buffer
+
+
+@dataclass
+class BusState:
+    servos: dict[int, Servo] = field(default_factory=dict)
+    async_armed: bool = False  # an async write was seen and not yet activated
+    baud: int | None = None  # from a baud-rate write (data_id 36)
+
+    def servo(self, servo_id: int) -> Servo:
+        s = self.servos.get(servo_id)
+        if s is None:
+            s = self.servos[servo_id] = Servo(servo_id)
+        return s
+
+    def targets(self, d: Decoded) -> list[int]:
+        """The servos a command addresses: its id, the sync records' ids, or every known servo."""
+        if d.name == "sync":
+            return [r["servo_id"] for r in d.fields.get("records", ()) if isinstance(r, dict) and "servo_id" in r]
+        if d.servo == BROADCAST:
+            return list(self.servos)
+        return [] if d.servo is None else [d.servo]
+
+    # -- updates ---------------------------------------------------------
+    def update(self, d: Decoded) -> None:
+        if d.frame.checksum_ok is not True:
+            return  # a damaged frame tells nothing for certain
+        if d.frame.kind == COMMAND:
+            self._command(d)
+        else:
+            self._response(d)
+
+    def _command(self, d: Decoded) -> None:
+        cmd, f = d.frame.cmd_id, d.fields
+        if cmd == 0x12:
+            self.async_armed = True
+            return
+        if cmd == 0x13:
+            self.async_armed = False
+            for s in self.servos.values():
+                if s.buffered and f.get("action") == 0:
+                    s.motion = HOLDING
+                s.buffered = False
+            return
+        for sid in self.targets(d):
+            s = self.servo(sid)
+            if cmd in MOVES or (cmd == 0x19 and f.get("cmd") in MOVES):
+                if self.async_armed and cmd in ASYNC_BUFFERED and not s.buffered:
+                    s.buffered = True  # stored until activate (section 19)
+                else:
+                    s.motion = HOLDING
+            elif cmd == 0x18:
+                s.motion = STOP_STATES.get(f.get("mode"), s.motion)
+            elif cmd == 0x09:
+                s.motion = DAMPING
+            elif cmd == 0x04 and "value" in f:
+                self._config(s, f["data_id"], f["value"])
+
+    def _config(self, s: Servo, data_id: int, value: int) -> None:
+        s.config[data_id] = value
+        if data_id == 33:
+            s.answers_optional = value == 1
+        elif data_id == 34 and value != s.servo_id and 0 <= value <= 254:
+            # The servo answers to its new id from now on.
+            del self.servos[s.servo_id]
+            s.servo_id = value
+            self.servos[value] = s
+        elif data_id == 36:
+            self.baud = BAUD_CODES.get(value, self.baud)
+
+    def _response(self, d: Decoded) -> None:
+        if d.servo is None or d.malformed:
+            return
+        s = self.servo(d.servo)
+        s.online = True
+        s.last_seen_ns = d.frame.t_ns
+        f, u = d.fields, d.units
+        if "position" in f:
+            s.position_deg = u.get("position_deg")
+        if "turns" in f:
+            s.turns = f["turns"]
+        if d.frame.cmd_id == 0x16:
+            s.voltage_v, s.current_ma, s.power_mw = u.get("voltage_v"), f["current"], f["power"]
+            s.temperature_c = u.get("temperature_c")
+            s.status_flags = tuple(u.get("status_flags", ()))
+        elif d.frame.cmd_id == 0x03 and "value" in f:
+            self._read(s, f["data_id"], f["value"])
+
+    def _read(self, s: Servo, data_id: int, value: int) -> None:
+        if data_id == 1:
+            s.voltage_v = value / 1000
+        elif data_id == 2:
+            s.current_ma = value
+        elif data_id == 3:
+            s.power_mw = value
+        elif data_id == 4:
+            s.temperature_c = temperature_c(value)
+        elif data_id == 5:
+            s.status_flags = tuple(status_flags(value))
+        elif data_id >= 33:
+            s.config[data_id] = value
+            if data_id == 33:
+                s.answers_optional = value == 1
+
+    def mark_missing(self, servo_id: int) -> None:
+        self.servo(servo_id).online = False
