@@ -52,7 +52,7 @@ from itertools import count
 
 from dissectors import REGISTRY
 
-from .model import COMMAND, RESPONSE, Chunk, Frame, Junk
+from .model import COMMAND, RESPONSE, Chunk, Frame, Junk, Tick
 
 HEADER = re.compile(b"\x12\x4c|\x05\x1c")
 FIRST_HEADER_BYTES = (0x12, 0x05)
@@ -309,11 +309,18 @@ class Splitter:
 
 
 def split(chunks: Iterable[Chunk], *, char_ns: int = 0,
-          on_splitter: Callable[[Splitter], None] | None = None) -> Iterator[Frame | Junk]:
-    """Frames and junk of a whole capture; one splitter per channel, numbered in one sequence."""
+          on_splitter: Callable[[Splitter], None] | None = None) -> Iterator[Frame | Junk | Tick]:
+    """Frames and junk of a whole capture; one splitter per channel, numbered in one sequence.
+
+    An empty chunk with a time (an idle live port) comes out as a Tick.
+    """
     numbers = count(1)
     splitters: dict[int, Splitter] = {}
     for chunk in chunks:
+        if not chunk.data:
+            if chunk.t_ns is not None:
+                yield Tick(chunk.t_ns)
+            continue
         sp = splitters.get(chunk.channel)
         if sp is None:
             sp = splitters[chunk.channel] = Splitter(char_ns=char_ns, channel=chunk.channel, numbers=numbers)

@@ -29,6 +29,12 @@ class Chunk(NamedTuple):
     start: bool = False
 
 
+class Tick(NamedTuple):
+    """Time passing on an idle live port: lets analysis give up on a response."""
+
+    t_ns: int
+
+
 class Frame(NamedTuple):
     """One packet cut from the stream. `n` counts from 1 over frames and junk."""
 

@@ -6,7 +6,7 @@ from collections.abc import Iterable, Iterator
 from dissectors import dissect
 
 from .framing import split
-from .model import Chunk, Decoded, Frame, Junk
+from .model import Chunk, Decoded, Frame, Junk, Tick
 
 DEFAULT_BAUD = 115200
 
@@ -16,6 +16,6 @@ def char_ns(baud: int) -> int:
     return round(10 * 1_000_000_000 / baud)
 
 
-def decode(chunks: Iterable[Chunk], *, baud: int = DEFAULT_BAUD) -> Iterator[Decoded | Junk]:
+def decode(chunks: Iterable[Chunk], *, baud: int = DEFAULT_BAUD) -> Iterator[Decoded | Junk | Tick]:
     for item in split(chunks, char_ns=char_ns(baud)):
         yield dissect(item) if isinstance(item, Frame) else item

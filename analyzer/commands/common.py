@@ -8,11 +8,11 @@ from collections.abc import Iterator
 
 from analyzer.analysis import analyze
 from analyzer.errors import UsageError
-from analyzer.model import Event
+from analyzer.model import COMMAND, Decoded, Event
 from analyzer.options import MS, Options
 from analyzer.pipeline import DEFAULT_BAUD, decode
 from analyzer.rules import RULES, SEVERITIES
-from analyzer.sources import CaptureError, formats, open_capture
+from analyzer.sources import Capture, CaptureError, formats, open_capture
 
 
 def add_capture_args(p: argparse.ArgumentParser) -> None:
@@ -20,8 +20,10 @@ def add_capture_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("capture", metavar="CAPTURE",
                    help=f"capture file ({fmts}; recognised by content, then suffix), or - for standard input")
     p.add_argument("--baud", type=_positive_int, default=DEFAULT_BAUD,
-                   help=f"line rate, for placing the bytes of a timestamped read in time and for bus load "
-                   f"(default {DEFAULT_BAUD})")
+                   help=f"line rate: a live port is opened at it; timestamped reads are placed in time and "
+                   f"bus load measured with it (default {DEFAULT_BAUD})")
+    p.add_argument("--duration", type=_seconds, metavar="S",
+                   help="a live port: stop after S seconds (default: until Ctrl-C)")
 
 
 def add_analysis_args(p: argparse.ArgumentParser) -> None:
@@ -49,18 +51,42 @@ def options(args) -> Options:
 
 def events(args, warnings: list[str]) -> tuple[str, Iterator[Event]]:
     """(the capture's timing quality, its analysed events); CaptureError becomes UsageError."""
+    capture, stream = open_events(args, warnings)
+    return capture.timing, stream
+
+
+def open_events(args, warnings: list[str]) -> tuple[Capture, Iterator[Event]]:
+    """The capture, and its analysed events. A live port ends as `capture.live.lost` says."""
     try:
-        capture = open_capture(args.capture, warn=warnings.append)
+        capture = open_capture(args.capture, warn=warnings.append, baud=args.baud,
+                               duration_s=getattr(args, "duration", None))
     except CaptureError as e:
         raise UsageError(str(e)) from None
 
     def stream() -> Iterator[Event]:
         try:
-            yield from analyze(decode(capture.chunks, baud=args.baud), options(args), capture.timing)
+            evs = analyze(decode(capture.chunks, baud=args.baud), options(args), capture.timing)
+            yield from (evs if capture.live is None else _follow_baud(evs, capture, warnings))
         except CaptureError as e:
             raise UsageError(str(e)) from None
 
-    return capture.timing, stream()
+    return capture, stream()
+
+
+def _follow_baud(evs: Iterator[Event], capture: Capture, warnings: list[str]) -> Iterator[Event]:
+    """On a live port, switch to the rate a servo acknowledged (data_id 36 written, result 1)."""
+    asked: dict[int, int] = {}  # command frame number -> baud it asks for
+    for ev in evs:
+        yield ev
+        d = ev.item
+        if not isinstance(d, Decoded) or d.frame.cmd_id != 0x04:
+            continue
+        if d.frame.kind == COMMAND and d.fields.get("data_id") == 36 and d.units.get("baud"):
+            asked[d.frame.n] = d.units["baud"]
+        elif ev.request_in in asked and d.fields.get("result") == 1:
+            baud = asked.pop(ev.request_in)
+            capture.live.set_baud(baud)
+            warnings.append(f"servo {d.servo} acknowledged a baud rate of {baud}: now listening at {baud}")
 
 
 def print_warnings(warnings: list[str]) -> None:
@@ -73,6 +99,16 @@ def _positive_int(text: str) -> int:
         value = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be more than 0: {text!r}")
+    return value
+
+
+def _seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a time in seconds: {text!r}") from None
     if value <= 0:
         raise argparse.ArgumentTypeError(f"must be more than 0: {text!r}")
     return value

@@ -3,15 +3,17 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections import Counter
 
 from analyzer.errors import UsageError
 from analyzer.filters import FilterError, compile_filter
+from analyzer.model import Decoded
 from analyzer.output.jsonl import CsvSink, JsonlSink, JsonSink
 from analyzer.output.records import record
 from analyzer.output.text import TextSink
 from dissectors import field_names
 
-from .common import add_analysis_args, add_capture_args, events, print_warnings
+from .common import add_analysis_args, add_capture_args, open_events, print_warnings
 
 SINKS = {"text": TextSink, "jsonl": JsonlSink, "json": JsonSink, "csv": CsvSink}
 
@@ -51,17 +53,29 @@ def _do_decode(args) -> int:
         except FilterError as e:
             raise UsageError(f"bad filter {args.filter!r}: {e}") from None
     warnings: list[str] = []
-    _, stream = events(args, warnings)
+    capture, stream = open_events(args, warnings)
     out = sys.stdout
     sink = TextSink(out, verbose=args.verbose, hex=args.hex) if args.format == "text" else SINKS[args.format](out)
+    live = capture.live
+    counts = Counter()
     try:
         for ev in stream:
+            counts["frames" if isinstance(ev.item, Decoded) else "junk"] += 1
+            counts["findings"] += len(ev.findings)
             if keep is None or keep(record(ev)):
                 sink.write(ev)
+                if live is not None:
+                    out.flush()  # live: each frame as it comes, even into a pipe
             if warnings:
                 print_warnings(warnings)
     finally:
         sink.close()
         out.flush()
         print_warnings(warnings)
+    if live is not None:
+        print(f"servoshark: {capture.name}: {counts['frames']} frames, {counts['junk']} junk runs, "
+              f"{counts['findings']} findings, {live.bytes} bytes", file=sys.stderr)
+        if live.lost:
+            print(f"servoshark: error: {live.lost}; everything received before it is shown", file=sys.stderr)
+            return 1
     return 0

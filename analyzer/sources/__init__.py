@@ -33,7 +33,8 @@ def seconds_to_ns(text: str) -> int:
 
 
 # The format modules use CaptureError and seconds_to_ns, so they come after them.
-from analyzer.sources import hextext, pcapng, raw, saleae  # noqa: E402
+from analyzer.sources import hextext, pcapng, raw, saleae, serial_port  # noqa: E402
+from analyzer.sources.serial_port import LiveCapture  # noqa: E402
 
 _LISTED = (raw, hextext, pcapng, saleae)
 # Strong magic first; raw's sniff (a header anywhere) is weak and yields to a suffix.
@@ -52,11 +53,14 @@ class Capture:
     timing: str  # model.EXACT | model.ESTIMATED | model.NONE
     chunks: Iterator[Chunk]  # lazily read; the file is closed when they run out
     _stream: BinaryIO | None = field(default=None, repr=False, compare=False)
+    live: LiveCapture | None = field(default=None, repr=False, compare=False)  # a serial port
 
     def close(self) -> None:
-        """Close the file early (stdin is left open)."""
+        """Close the file or port early (stdin is left open)."""
         if self._stream is not None:
             self._stream.close()
+        if self.live is not None:
+            self.live.close()
 
     def __enter__(self) -> Capture:
         return self
@@ -70,8 +74,18 @@ def formats() -> list[tuple[str, str]]:
     return [(m.NAME, m.DESCRIPTION) for m in _LISTED]
 
 
-def open_capture(path: str, *, warn: Callable[[str], None] = _ignore) -> Capture:
-    """Open a capture file, or stdin for "-", and pick its format. Raises CaptureError."""
+def open_capture(path: str, *, warn: Callable[[str], None] = _ignore, baud: int = 115200,
+                 duration_s: float | None = None) -> Capture:
+    """Open a capture file, stdin for "-", or a live serial port, and pick its format. Raises CaptureError.
+
+    `baud` and `duration_s` apply to a port: its line rate, and when to stop reading.
+    """
+    if path != "-" and serial_port.is_port(path):
+        try:
+            live = serial_port.LiveCapture([path], baud, warn)
+        except serial_port.PortError as e:
+            raise CaptureError(str(e)) from None
+        return Capture(path, serial_port.NAME, serial_port.TIMING, live.chunks(duration_s), live=live)
     label = "<stdin>" if path == "-" else path
     if path == "-":
         if sys.stdin is None:

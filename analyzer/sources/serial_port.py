@@ -1,0 +1,186 @@
+"""Live serial ports: device paths (/dev/ttyUSB0, COM3, a pty) and pyserial URLs.
+
+The port is opened and never written to. A reader thread per port loops on
+`read(max(1, in_waiting))` with a short timeout and stamps each chunk with
+`time.time_ns()` when the read returns; the splitter places earlier bytes of a
+chunk one character time before it. pyserial's inter_byte_timeout does not
+work on POSIX, so pauses are found from these stamps, not from it.
+"""
+from __future__ import annotations
+
+import os
+import queue
+import re
+import signal
+import stat
+import threading
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import serial
+
+from analyzer.model import ESTIMATED, Chunk
+
+NAME = "serial"
+TIMING = ESTIMATED
+READ_TIMEOUT_S = 0.02  # how long a read waits for a first byte: bounds how late a stop is noticed
+TICK_NS = 50_000_000  # an idle port still tells the pipeline that time passes
+
+_URL = re.compile(r"[a-z][a-z0-9+.-]*://", re.I)
+_COM = re.compile(r"COM\d+", re.I)
+
+
+class PortError(Exception):
+    """A port cannot be opened, or went away; str() is one line for the user."""
+
+
+def is_port(path: str) -> bool:
+    """A pyserial URL, a Windows COM name, or a character device (tty, pty)."""
+    if _URL.match(path) or _COM.fullmatch(path):
+        return True
+    try:
+        return stat.S_ISCHR(os.stat(path).st_mode)
+    except OSError:
+        return False
+
+
+def open_port(url: str, baud: int, warn: Callable[[str], None]) -> serial.SerialBase:
+    """Open `url` for reading only: no flow control, nothing written."""
+    try:
+        port = serial.serial_for_url(url, do_not_open=True)
+        port.baudrate = baud
+        port.timeout = READ_TIMEOUT_S
+        port.xonxoff = port.rtscts = port.dsrdtr = False
+        port.open()
+    except (serial.SerialException, OSError, ValueError) as e:
+        raise PortError(f"{url}: cannot open: {_reason(e)}") from None
+    _check_latency_timer(url, warn)
+    try:
+        port.set_low_latency_mode(True)  # Linux ASYNC_LOW_LATENCY; ptys and many drivers refuse
+    except (AttributeError, NotImplementedError, OSError, ValueError, serial.SerialException):
+        pass
+    return port
+
+
+def _check_latency_timer(url: str, warn: Callable[[str], None]) -> None:
+    """FTDI-style adapters hold bytes up to latency_timer ms before the host sees them."""
+    try:
+        name = Path(os.path.realpath(url)).name
+        path = Path("/sys/bus/usb-serial/devices") / name / "latency_timer"
+        ms = int(path.read_text().strip())
+    except (OSError, ValueError):
+        return
+    if ms > 1:
+        warn(f"{url}: the adapter's latency_timer is {ms} ms, which blurs timing; "
+             f"fix: echo 1 | sudo tee {path}")
+
+
+def _reason(e: BaseException) -> str:
+    text = str(e)
+    m = re.search(r"\[Errno \d+\] ([^:]+)", text)
+    return m.group(1) if m else text
+
+
+class LiveCapture:
+    """One or more ports read by threads into one queue, as Chunks in arrival order.
+
+    Port i delivers channel i when there are several (a tap with separate master
+    and servo lines), channel 0 when there is one.
+    """
+
+    def __init__(self, urls: list[str], baud: int, warn: Callable[[str], None] = lambda m: None):
+        self.urls = urls
+        self.baud = baud
+        self.warn = warn
+        self.ports = [open_port(u, baud, warn) for u in urls]
+        self._q: queue.Queue = queue.Queue()
+        self._stop = threading.Event()
+        self._threads = [threading.Thread(target=self._read, args=(i,), daemon=True, name=f"read {u}")
+                         for i, u in enumerate(urls)]
+        self.lost: str | None = None  # why the capture ended early
+        self.bytes = 0
+
+    def _read(self, i: int) -> None:
+        port, channel = self.ports[i], (i if len(self.ports) > 1 else 0)
+        try:
+            while not self._stop.is_set():
+                data = port.read(max(1, port.in_waiting))
+                if data:
+                    self._q.put(Chunk(time.time_ns(), data, channel))
+        except (serial.SerialException, OSError, TypeError) as e:
+            # TypeError: pyserial reading a port closed under it
+            if not self._stop.is_set():
+                self._q.put(PortError(f"{self.urls[i]}: {_reason(e)} (adapter unplugged?)"))
+
+    def set_baud(self, baud: int) -> None:
+        """Follow a baud-rate change seen on the bus."""
+        self.baud = baud
+        for port in self.ports:
+            port.baudrate = baud
+
+    def chunks(self, duration_s: float | None = None) -> Iterator[Chunk]:
+        """Chunks until `duration_s`, Ctrl-C, a lost port, or close(); idle ticks as empty chunks."""
+        for t in self._threads:
+            t.start()
+        end = None if duration_s is None else time.monotonic() + duration_s
+        with _first_interrupt_stops(self._stop):
+            try:
+                while not self._stop.is_set():
+                    if end is not None and time.monotonic() >= end:
+                        break
+                    try:
+                        item = self._q.get(timeout=TICK_NS / 1e9)
+                    except queue.Empty:
+                        yield Chunk(time.time_ns(), b"")
+                        continue
+                    if isinstance(item, PortError):
+                        self.lost = str(item)
+                        break
+                    self.bytes += len(item.data)
+                    yield item
+                # What was read before the stop is kept.
+                while True:
+                    try:
+                        item = self._q.get_nowait()
+                    except queue.Empty:
+                        break
+                    if isinstance(item, Chunk):
+                        self.bytes += len(item.data)
+                        yield item
+            finally:
+                self.close()
+
+    def close(self) -> None:
+        self._stop.set()
+        for t in self._threads:
+            if t.is_alive() and t is not threading.current_thread():
+                t.join(timeout=1)
+        for port in self.ports:
+            try:
+                port.close()
+            except (serial.SerialException, OSError):
+                pass
+
+
+class _first_interrupt_stops:
+    """While live: the first Ctrl-C (or SIGTERM) ends the capture cleanly, a second one as usual."""
+
+    def __init__(self, stop: threading.Event):
+        self.stop = stop
+        self.saved: dict[int, object] = {}
+
+    def _handle(self, signum, frame) -> None:
+        if self.stop.is_set():
+            raise KeyboardInterrupt
+        self.stop.set()
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self.saved[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for sig, handler in self.saved.items():
+            signal.signal(sig, handler)
