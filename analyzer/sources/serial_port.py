@@ -27,6 +27,7 @@ TIMING = ESTIMATED
 READ_TIMEOUT_S = 0.02  # how long a read waits for a first byte: bounds how late a stop is noticed
 TICK_NS = 50_000_000  # an idle port still tells the pipeline that time passes
 
+SYSFS_USB_SERIAL = Path("/sys/bus/usb-serial/devices")
 _URL = re.compile(r"[a-z][a-z0-9+.-]*://", re.I)
 _COM = re.compile(r"COM\d+", re.I)
 
@@ -67,7 +68,7 @@ def _check_latency_timer(url: str, warn: Callable[[str], None]) -> None:
     """FTDI-style adapters hold bytes up to latency_timer ms before the host sees them."""
     try:
         name = Path(os.path.realpath(url)).name
-        path = Path("/sys/bus/usb-serial/devices") / name / "latency_timer"
+        path = SYSFS_USB_SERIAL / name / "latency_timer"
         ms = int(path.read_text().strip())
     except (OSError, ValueError):
         return

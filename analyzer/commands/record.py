@@ -1,0 +1,86 @@
+"""`servoshark record PORT [PORT2] -o FILE.pcapng`: everything on the wire, losslessly, for later."""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from analyzer.errors import UsageError
+from analyzer.pipeline import DEFAULT_BAUD
+from analyzer.recorder import RingFiles, Status, record
+from analyzer.sources import autobaud
+from analyzer.sources.serial_port import LiveCapture, PortError
+
+from .common import _positive_int, _seconds
+
+
+def add_subparser(subparsers) -> None:
+    p = subparsers.add_parser(
+        "record",
+        help="record a live port to pcapng, losslessly",
+        description="Record one serial port (or two, for a tap with separate master and servo lines)\n"
+        "to pcapng: one packet per read, ns timestamps, the port as the interface. The file\n"
+        "is flushed every second, so a crash leaves a file that decodes; Ctrl-C closes it.",
+        epilog="examples:\n  servoshark record /dev/ttyUSB0 -o bus.pcapng\n"
+        "  servoshark record /dev/ttyUSB0 --baud auto --duration 60 -o bus.pcapng\n"
+        "  servoshark record /dev/ttyUSB0 /dev/ttyUSB1 -o tap.pcapng\n"
+        "  servoshark record /dev/ttyUSB0 -o bus.pcapng --ring 10 --max-size 100",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("ports", nargs="+", metavar="PORT", help="device path or pyserial URL; at most two")
+    p.add_argument("-o", "--output", required=True, metavar="FILE.pcapng", help="the pcapng file to write")
+    p.add_argument("--baud", type=_baud, default=DEFAULT_BAUD,
+                   help=f"line rate, or 'auto' to find it from the traffic (default {DEFAULT_BAUD})")
+    p.add_argument("--duration", type=_seconds, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
+    p.add_argument("--max-size", type=_megabytes, metavar="MB",
+                   help="start a new file when this one reaches MB megabytes")
+    p.add_argument("--ring", type=_positive_int, metavar="N", help="with --max-size: keep only the last N files")
+    p.set_defaults(func=_do_record)
+
+
+def _megabytes(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a size in MB: {text!r}") from None
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be more than 0: {text!r}")
+    return value
+
+
+def _baud(text: str) -> int | str:
+    return "auto" if text == "auto" else _positive_int(text)
+
+
+def _do_record(args) -> int:
+    if len(args.ports) > 2:
+        raise UsageError("record takes one port, or two for a tap with separate master and servo lines")
+    if args.ring is not None and args.max_size is None:
+        raise UsageError("--ring needs --max-size: the size at which a file is full")
+    out = Path(args.output)
+    if out.is_dir():
+        raise UsageError(f"{out}: is a directory")
+    warn = lambda m: print(f"servoshark: warning: {m}", file=sys.stderr)  # noqa: E731
+    baud = args.baud
+    try:
+        if baud == "auto":
+            baud, why = autobaud.detect(args.ports[0], warn)
+            if baud is None:
+                raise UsageError(f"{args.ports[0]}: --baud auto: {why}")
+            print(f"servoshark: {args.ports[0]}: {why}", file=sys.stderr)
+        live = LiveCapture(args.ports, baud, warn)
+    except PortError as e:
+        raise UsageError(str(e)) from None
+    try:
+        files = RingFiles(out, args.ports, None if args.max_size is None else round(args.max_size * 1_000_000), args.ring)
+    except OSError as e:
+        live.close()
+        raise UsageError(f"{out}: cannot write: {e.strerror or e}") from None
+    nbytes, packets, frames, errors = record(live.chunks(args.duration), files, baud, Status())
+    names = str(files.files[-1]) if len(files.files) == 1 else f"{len(files.files)} files, the last {files.files[-1]}"
+    print(f"servoshark: wrote {names}: {nbytes:,} bytes in {packets:,} packets, {frames:,} frames, "
+          f"{errors:,} errors", file=sys.stderr)
+    if live.lost:
+        print(f"servoshark: error: {live.lost}; everything received before it is in the file", file=sys.stderr)
+        return 1
+    return 0
