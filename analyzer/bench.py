@@ -1,7 +1,8 @@
 """`python -m analyzer.bench`: splitter and decode throughput on a generated capture.
 
 Not a test: numbers depend on the machine. Reports frames/s and MB/s for the
-splitter alone and for the full decode to JSON lines and to text, on one core.
+splitter alone, split + dissect, and the full decode (pairing and rules
+included, as `servoshark decode` runs it) to JSON lines and to text, on one core.
 """
 from __future__ import annotations
 
@@ -10,8 +11,9 @@ import io
 import resource
 import time
 
+from .analysis import analyze
 from .framing import split
-from .model import Chunk
+from .model import ESTIMATED, Chunk
 from .output.jsonl import JsonlSink
 from .output.text import TextSink
 from .pipeline import char_ns, decode
@@ -54,6 +56,7 @@ def main(argv: list[str] | None = None) -> int:
     rows = [
         ("split, 64 KiB blocks", lambda: count(split(blocks))),
         ("split, one read per frame", lambda: count(split(reads, char_ns=char_ns(115200)))),
+        ("split + dissect", lambda: count(decode(reads))),
         ("decode to JSON lines", lambda: _sink(JsonlSink(_Discard()), reads)),
         ("decode to text", lambda: _sink(TextSink(_Discard()), reads)),
     ]
@@ -67,8 +70,9 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _sink(sink, chunks) -> None:
-    for item in decode(chunks):
-        sink.write(item)
+    """What `servoshark decode` does: split, dissect, pair, run the rules, write."""
+    for ev in analyze(decode(chunks), quality=ESTIMATED):
+        sink.write(ev)
 
 
 if __name__ == "__main__":

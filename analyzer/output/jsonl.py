@@ -10,7 +10,7 @@ from typing import TextIO
 
 from analyzer.model import Decoded, Event
 
-from .records import analysis, body, finding_record, record
+from .records import body, finding_record, record
 from .summary import summary
 
 _dumps = json.JSONEncoder(ensure_ascii=False, separators=(", ", ": ")).encode
@@ -33,8 +33,12 @@ def _frame_line(ev: Event, d: Decoded) -> str:
             if len(_tail_cache) >= 8192:
                 _tail_cache.clear()
             _tail_cache[f.raw] = tail
+    # The analysis keys, as _dumps(analysis(ev)) would write them, without its cost per frame.
+    req = "null" if ev.request_in is None else ev.request_in
+    resp = "null" if ev.response_in is None else f"[{', '.join(map(str, ev.response_in))}]"
+    found = _dumps([x.rule for x in ev.findings]) if ev.findings else "[]"
     return (f'{{"type": "frame", "n": {f.n}, "t": {_t(f.t_ns)}, "t_end": {_t(f.t_end_ns)}, {tail}, '
-            f'{_dumps(analysis(ev))[1:]}')
+            f'"request_in": {req}, "response_in": {resp}, "latency_s": {_t(ev.latency_ns)}, "findings": {found}}}')
 
 
 def lines(ev: Event) -> list[str]:
