@@ -1,6 +1,7 @@
 """Analysis: decoded records in, Events out, with pairing, timing, bus state and findings.
 
-For each record, in order: expire the responses whose timeout has passed,
+For each record, in order: expire the responses whose timeout has passed
+(or that have waited too many records, for captures without times),
 pair (a command opens expectations, a response closes one), measure timing,
 run the rules that apply to it against the bus state as it was, then update
 the state. A command is held back until no response can still come, so its
@@ -12,7 +13,7 @@ from __future__ import annotations
 from collections import deque
 from collections.abc import Iterable, Iterator
 
-from .model import COMMAND, Decoded, Event, Finding, Junk
+from .model import COMMAND, Decoded, Event, Finding, Junk, Tick
 from .options import Options
 from .pairing import Expectation, Pairer
 from .rules import COMMAND as ON_COMMAND
@@ -31,9 +32,13 @@ class Analyzer:
         self._tables: dict[tuple[str, int | None], list[Rule]] = {}
         self._queue: deque[Event] = deque()
 
-    def feed(self, item: Decoded | Junk) -> list[Event]:
+    def feed(self, item: Decoded | Junk | Tick) -> list[Event]:
+        if isinstance(item, Tick):
+            self._closed(self.pairer.expire(item.t_ns))
+            return self._drain()
         ev = Event(item)
         self._queue.append(ev)
+        self._closed(self.pairer.record())
         x = Facts(ev, self.state, self.options)
         if isinstance(item, Junk):
             if item.t_ns is not None:

@@ -3,13 +3,15 @@
 A command opens expectations: one for its servo, or one per record of a sync
 command (the servos answer in record order, section 18.4); a broadcast (0xFF),
 a damaged command and the commands without a response open none. A response
-takes the oldest open expectation with its cmd_id and servo id. An expectation
-closes when it is answered; when its timeout passes (captures with times);
+takes the oldest open expectation with its cmd_id and servo id (in a sync
+group, the servos before it that have not answered have missed their turn and
+close unanswered). An expectation closes when it is answered; when its timeout passes (captures with times);
 when a later command addresses the same servo (the master has moved on); after
-`max_commands` later commands (captures without times, so memory stays
-bounded); or at the end of the capture. What closes unanswered is reported to
-the rules, which decide whether it was due (fixed responses always; optional
-ones once the servo is known to answer them).
+`max_commands` later commands, or `max_records` later records of any kind
+(captures without times, so memory stays bounded); or at the end of the
+capture. What closes unanswered is reported to the rules, which decide whether
+it was due (fixed responses always; optional ones when the servo was known to
+answer them both when the command was sent and when it closed).
 """
 from __future__ import annotations
 
@@ -22,10 +24,12 @@ from .state import BROADCAST, BusState
 
 
 class Expectation:
-    __slots__ = ("command", "cmd_id", "servo", "fixed", "deadline_ns", "seq", "group", "index")
+    __slots__ = ("command", "cmd_id", "servo", "fixed", "deadline_ns", "seq", "group", "index", "record",
+                 "switch_on")
 
     def __init__(self, command: Event, cmd_id: int, servo: int, fixed: bool, deadline_ns: int | None,
-                 seq: int, group: list[Expectation] | None, index: int):
+                 seq: int, group: list[Expectation] | None, index: int, record: int = 0,
+                 switch_on: bool | None = None):
         self.command = command
         self.cmd_id = cmd_id
         self.servo = servo
@@ -34,15 +38,19 @@ class Expectation:
         self.seq = seq  # the command count when it opened
         self.group = group  # the expectations of one sync command, in record order
         self.index = index
+        self.record = record  # the record count when it opened
+        self.switch_on = switch_on  # the servo's response switch as known when the command was sent
 
 
 class Pairer:
-    def __init__(self, state: BusState, *, timeout_ns: int, max_commands: int = 32):
+    def __init__(self, state: BusState, *, timeout_ns: int, max_commands: int = 32, max_records: int = 1024):
         self.state = state
         self.timeout_ns = timeout_ns
         self.max_commands = max_commands
+        self.max_records = max_records  # more than the longest sync data monitor's responses
         self.open: list[Expectation] = []
         self.commands = 0
+        self.records = 0
         self.last_command: Event | None = None
 
     def command(self, ev: Event, d: Decoded) -> list[Expectation]:
@@ -59,6 +67,24 @@ class Pairer:
         self._expect(ev, d)
         return closed
 
+    def record(self) -> list[Expectation]:
+        """Count one record of any kind; close the expectations `max_records` records old."""
+        self.records += 1
+        k = 0
+        for e in self.open:  # open in record order
+            if self.records - e.record <= self.max_records:
+                break
+            k += 1
+        if not k:
+            return []
+        closed = self.open[:k]
+        self._close(closed)
+        return closed
+
+    def _switch(self, servo: int) -> bool | None:
+        s = self.state.servos.get(servo)
+        return None if s is None else s.answers_optional
+
     def _expect(self, ev: Event, d: Decoded) -> None:
         f = d.frame
         if f.checksum_ok is not True or d.malformed or d.servo == BROADCAST:
@@ -73,12 +99,13 @@ class Pairer:
             for i, sid in enumerate(self.state.targets(d)):
                 if sid != BROADCAST:
                     group.append(Expectation(ev, inner.cmd_id, sid, inner.response == "fixed", deadline,
-                                             self.commands, group, i))
+                                             self.commands, group, i, self.records, self._switch(sid)))
             new = group
         elif spec is None or spec.response == "none" or d.servo is None:
             return
         else:
-            new = [Expectation(ev, f.cmd_id, d.servo, spec.response == "fixed", deadline, self.commands, None, 0)]
+            new = [Expectation(ev, f.cmd_id, d.servo, spec.response == "fixed", deadline, self.commands, None, 0,
+                               self.records, self._switch(d.servo))]
         ev.response_in = []
         ev.waiting += len(new)
         self.open += new

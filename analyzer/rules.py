@@ -182,7 +182,7 @@ def _accel_min(x: Facts):
 def _accel_exceeds_time(x: Facts):
     out = []
     for where, r in _records(x.d, (0x0B, 0x0E)):
-        if "time" in r and "accel" in r and r["accel"] + r["decel"] > r["time"]:
+        if all(k in r for k in ("time", "accel", "decel")) and r["accel"] + r["decel"] > r["time"]:
             out.append(f"{_at(where)}accel {r['accel']} + decel {r['decel']} ms exceed the motion time {r['time']} ms")
     return out
 
@@ -270,8 +270,10 @@ def _async_double_buffer(x: Facts):
       on=COMMAND, cmds=(0x19,))
 def _sync_inner(x: Facts):
     f, d = x.d.fields, x.d
-    if "cmd" not in f:
-        return None
+    if not all(k in f for k in ("cmd", "length", "count")):
+        if d.frame.truncated or d.frame.length is None:
+            return None
+        return f"length {d.frame.length}: a sync has at least cmd, d and n (3 bytes)"
     inner, length, count = f["cmd"], f["length"], f["count"]
     if inner not in SYNC_LENGTHS:
         return f"inner command 0x{inner:02x} is not one of 18.3's synchronous commands"
@@ -295,8 +297,9 @@ def _sync_duplicate(x: Facts):
 @rule("timing.command_interval", "warning", "1.3", "next command started less than 5 ms after the previous",
       on=COMMAND)
 def _interval(x: Facts):
+    # The later command first: it is the one that came too soon (too late, below).
     if x.interval_ns is not None and x.interval_ns < x.options.interval_min_ns:
-        return ((x.prev_command.n, x.n),
+        return ((x.n, x.prev_command.n),
                 f"{x.interval_ns / 1e6:.3f} ms after the previous command; the document recommends "
                 f"{x.options.interval_min_ns / 1e6:g}-{x.options.interval_max_ns / 1e6:g} ms")
 
@@ -305,7 +308,7 @@ def _interval(x: Facts):
 def _interval_slow(x: Facts):
     o = x.options
     if x.interval_ns is not None and o.interval_max_ns < x.interval_ns <= o.burst_gap_ns:
-        return ((x.prev_command.n, x.n),
+        return ((x.n, x.prev_command.n),
                 f"{x.interval_ns / 1e6:.3f} ms after the previous command, more than the recommended "
                 f"{o.interval_max_ns / 1e6:g} ms")
 
@@ -321,7 +324,8 @@ def _intra_frame_gap(x: Facts):
 def _latency(x: Facts):
     lat = x.event.latency_ns
     if lat is not None and lat > x.options.latency_max_ns:
-        return ((x.event.request_in, x.n),
+        # The response first: the latency is its own (like Wireshark's "Time" on a reply).
+        return ((x.n, x.event.request_in),
                 f"answered {lat / 1e6:.3f} ms after the command, more than {x.options.latency_max_ns / 1e6:g} ms")
 
 
@@ -331,7 +335,9 @@ def _missing(x: Facts):
     out = []
     for e in x.unanswered:
         s = x.state.servos.get(e.servo)
-        if e.fixed or (s is not None and s.answers_optional):
+        # An optional response is due only when the switch was on before the command and still is:
+        # the write that turns it on or off (data_id 33) may or may not be answered.
+        if e.fixed or (e.switch_on and s is not None and s.answers_optional):
             name = lookup("command", e.cmd_id).name
             kind = "fixed" if e.fixed else "optional (the servo has its response switch on)"
             out.append(((e.command.n,), f"no {name} response from servo {e.servo}; its response is {kind}"))

@@ -1,0 +1,351 @@
+"""Request/response pairing (analyzer/pairing.py): fixed, optional, broadcast, sync data monitor, missing."""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from analyzer.analysis import Analyzer
+from analyzer.model import Chunk
+from analyzer.options import MS, Options
+from analyzer.output.jsonl import lines
+from analyzer.pipeline import decode
+from test_rules import CHAR, TURNAROUND, Gap, Late, cmd, events, fired, lay_out, monitor_rsp, move, ping, rsp, sync
+
+FIXED = {
+    "ping": (cmd("ping", servo_id=1), rsp("ping", servo_id=1)),
+    "read_data": (cmd("read_data", servo_id=1, data_id=1), rsp("read_data", servo_id=1, data_id=1, value=7400)),
+    "read_position": (cmd("read_position", servo_id=1), rsp("read_position", servo_id=1, position=10)),
+    "read_multi_turn": (cmd("read_multi_turn", servo_id=1), rsp("read_multi_turn", servo_id=1, position=4899,
+                                                                 turns=1)),
+    "data_monitor": (cmd("data_monitor", servo_id=1), monitor_rsp(1)),
+}
+OPTIONAL = {
+    "single_turn_basic": move(1),
+    "single_turn_time": cmd("single_turn_time", servo_id=1, position=0, time=600, accel=100, decel=100, power=0),
+    "multi_turn_speed": cmd("multi_turn_speed", servo_id=1, position=0, speed=100, accel=100, decel=100, power=0),
+    "stop": cmd("stop", servo_id=1, mode=0x10, power=0),
+    "damping": cmd("damping", servo_id=1, power=500),
+    "set_origin": cmd("set_origin", servo_id=1, reset=0),
+    "reset_loop": cmd("reset_loop", servo_id=1),
+    "write_data": cmd("write_data", servo_id=1, data_id=38, value=9000),
+}
+SWITCH_ON = [cmd("write_data", servo_id=1, data_id=33, value=1), rsp("write_data", servo_id=1, data_id=33, result=1)]
+SWITCH_OFF = [cmd("write_data", servo_id=1, data_id=33, value=0)]
+
+
+def ack(name, servo=1):
+    return rsp(name, servo_id=servo, result=1)
+
+
+def pairs(evs) -> list[tuple]:
+    """(n, request_in, response_in) of each frame."""
+    return [(e.n, e.request_in, e.response_in) for e in evs]
+
+
+def by_n(evs):
+    return {e.n: e for e in evs}
+
+
+def without(got: dict, *rules) -> dict:
+    return {k: v for k, v in got.items() if k not in rules}
+
+
+# -- fixed responses --------------------------------------------------------------
+def test_fixed_response_pairs_with_latency():
+    evs = events(ping(1))
+    assert pairs(evs) == [(1, None, [2]), (2, 1, None)]
+    # Latency runs from the command's last byte to the response's first.
+    assert evs[1].latency_ns == CHAR + TURNAROUND
+    assert evs[0].latency_ns is None and not evs[0].findings and not evs[1].findings
+
+
+@pytest.mark.parametrize("name", list(FIXED))
+def test_fixed_answered(name):
+    c, r = FIXED[name]
+    evs = events([c, r, *ping(2)])
+    assert pairs(evs)[:2] == [(1, None, [2]), (2, 1, None)]
+    assert not any(e.findings for e in evs)
+
+
+@pytest.mark.parametrize("name", list(FIXED))
+def test_fixed_missing_by_timeout(name):
+    c, _ = FIXED[name]
+    evs = events([c, *ping(2), Gap(101), *ping(2)])
+    assert [(f.rule, f.frames) for e in evs for f in e.findings] == [("resp.missing", (1,))]
+    assert by_n(evs)[1].response_in == []
+    assert f"no {name} response from servo 1" in evs[0].findings[0].message
+
+
+def test_timeout_is_an_option():
+    stream = [cmd("ping", servo_id=1), Late(30), rsp("ping", servo_id=1)]
+    assert fired(stream) == {"timing.response_latency": [2]}
+    assert pairs(events(stream)) == [(1, None, [2]), (2, 1, None)]
+    assert fired(stream, timeout_ns=20 * MS) == {"resp.missing": [1], "resp.unsolicited": [2]}
+    assert pairs(events(stream, timeout_ns=20 * MS)) == [(1, None, []), (2, None, None)]
+
+
+def test_response_just_inside_the_timeout_is_answered():
+    # The deadline is the command's last byte + timeout; the response starts 1 ms before it.
+    stream = [cmd("ping", servo_id=1), Late(99 - CHAR / MS), rsp("ping", servo_id=1)]
+    assert fired(stream) == {"timing.response_latency": [2]}
+
+
+def test_missing_when_the_master_moves_on_to_the_same_servo():
+    evs = events([cmd("read_position", servo_id=1), Gap(7), *FIXED["read_position"]])
+    assert pairs(evs) == [(1, None, []), (2, None, [3]), (3, 2, None)]
+    assert [(f.rule, f.frames) for f in evs[0].findings] == [("resp.missing", (1,))]
+    assert not evs[1].findings and not evs[2].findings
+
+
+def test_a_command_to_another_servo_does_not_close_the_expectation():
+    # Servo 1 answers after the master has already asked servo 2: paired, and a collision.
+    evs = events([cmd("ping", servo_id=1), Gap(6), cmd("ping", servo_id=2), rsp("ping", servo_id=1),
+                  rsp("ping", servo_id=2)])
+    assert pairs(evs) == [(1, None, [3]), (2, None, [4]), (3, 1, None), (4, 2, None)]
+    assert [(f.rule, f.frames) for e in evs for f in e.findings] == [("resp.collision", (2, 3))]
+
+
+def test_missing_at_the_end_of_the_capture():
+    assert fired([*ping(2), cmd("data_monitor", servo_id=1)]) == {"resp.missing": [3]}
+
+
+def test_a_damaged_command_expects_nothing():
+    damaged = cmd("ping", servo_id=1)[:-1] + b"\x00"
+    evs = events([damaged, *ping(2)])
+    assert evs[0].response_in is None
+    assert fired([damaged, *ping(2)]) == {"frame.checksum": [1]}
+
+
+# -- optional responses -----------------------------------------------------------
+@pytest.mark.parametrize("name", list(OPTIONAL))
+def test_optional_absent_with_the_switch_unknown(name):
+    stream = [OPTIONAL[name], *ping(2), Gap(101), *ping(2), OPTIONAL[name], *ping(1)]
+    assert fired(stream) == {}
+    assert events(stream)[0].response_in == []
+
+
+@pytest.mark.parametrize("name", list(OPTIONAL))
+def test_optional_answered_pairs(name):
+    evs = events([OPTIONAL[name], ack(name) if name != "write_data" else
+                  rsp("write_data", servo_id=1, data_id=38, result=1)])
+    assert pairs(evs) == [(1, None, [2]), (2, 1, None)]
+    assert not any(e.findings for e in evs)
+
+
+@pytest.mark.parametrize("name", list(OPTIONAL))
+def test_optional_missing_once_the_switch_was_written_on(name):
+    stream = [*SWITCH_ON, OPTIONAL[name], *ping(2), Gap(101), *ping(2)]
+    assert without(fired(stream), "config.changed") == {"resp.missing": [3]}
+
+
+@pytest.mark.parametrize("name", list(OPTIONAL))
+def test_optional_missing_once_the_servo_answered_one(name):
+    stream = [OPTIONAL["stop"], ack("stop"), OPTIONAL[name], *ping(1)]
+    assert fired(stream) == {"resp.missing": [3]}
+
+
+def test_optional_missing_once_a_read_showed_the_switch_on():
+    stream = [cmd("read_data", servo_id=1, data_id=33), rsp("read_data", servo_id=1, data_id=33, value=1),
+              move(1), *ping(1)]
+    assert fired(stream) == {"resp.missing": [3]}
+
+
+def test_switch_is_per_servo():
+    assert without(fired([*SWITCH_ON, move(2), *ping(2)]), "config.changed") == {}
+
+
+def test_switch_written_off_again():
+    stream = [*SWITCH_ON, *SWITCH_OFF, move(1), *ping(1)]
+    assert without(fired(stream), "config.changed") == {}
+
+
+def test_the_switch_write_itself_may_go_unanswered():
+    # Whether the servo answers the write that turns its switch on (or off) is not known.
+    assert without(fired([SWITCH_ON[0], *ping(1)]), "config.changed") == {}
+    assert without(fired([*SWITCH_ON, *SWITCH_OFF, *ping(1)]), "config.changed") == {}
+
+
+def test_async_buffered_moves_are_answered_like_any_move():
+    evs = events([*SWITCH_ON, cmd("async_write"), move(1), ack("single_turn_basic"), cmd("async_activate", action=0)])
+    assert pairs(evs)[2:] == [(3, None, None), (4, None, [5]), (5, 4, None), (6, None, None)]
+    assert [f.rule for e in evs for f in e.findings] == ["config.changed"]
+
+
+# -- broadcast ----------------------------------------------------------------------
+def test_broadcast_expects_no_response():
+    stream = [*SWITCH_ON, move(0xFF), Gap(101), *ping(2)]
+    evs = events(stream)
+    assert evs[2].response_in is None
+    assert without(fired(stream), "config.changed") == {}
+
+
+def test_a_response_to_a_broadcast_is_unsolicited():
+    assert fired([move(0xFF), ack("single_turn_basic", 1)]) == {"resp.unsolicited": [2]}
+
+
+def test_broadcast_does_not_supersede_a_question():
+    evs = events([cmd("ping", servo_id=1), Gap(6), move(0xFF), rsp("ping", servo_id=1)])
+    assert pairs(evs) == [(1, None, [3]), (2, None, None), (3, 1, None)]
+    assert [(f.rule, f.frames) for e in evs for f in e.findings] == [("resp.collision", (2, 3))]
+
+
+# -- sync --------------------------------------------------------------------------
+def monitor_sync(*servos):
+    return sync(0x16, 1, [dict(servo_id=s) for s in servos])
+
+
+def test_sync_data_monitor_answered_in_order():
+    evs = events([monitor_sync(1, 2, 3), monitor_rsp(1), monitor_rsp(2), monitor_rsp(3), *ping(4)])
+    assert pairs(evs)[:4] == [(1, None, [2, 3, 4]), (2, 1, None), (3, 1, None), (4, 1, None)]
+    lat = [e.latency_ns for e in evs[1:4]]
+    response = len(monitor_rsp(1)) * CHAR + TURNAROUND
+    assert lat == [CHAR + TURNAROUND, CHAR + TURNAROUND + response, CHAR + TURNAROUND + 2 * response]
+    assert not any(e.findings for e in evs)
+
+
+def test_sync_data_monitor_one_missing():
+    evs = events([monitor_sync(1, 2, 3), monitor_rsp(1), monitor_rsp(3), *ping(4)])
+    assert pairs(evs)[:3] == [(1, None, [2, 3]), (2, 1, None), (3, 1, None)]
+    assert [(f.rule, f.frames) for e in evs for f in e.findings] == [("resp.missing", (1,))]
+    assert "servo 2" in evs[0].findings[0].message
+
+
+def test_sync_data_monitor_out_of_order():
+    # Servo 2 answers first: servo 1's turn has passed, and its late answer answers nothing.
+    evs = events([monitor_sync(1, 2, 3), monitor_rsp(2), monitor_rsp(1), monitor_rsp(3), *ping(4)])
+    assert pairs(evs)[:4] == [(1, None, [2, 4]), (2, 1, None), (3, None, None), (4, 1, None)]
+    found = [(f.rule, f.frames) for e in evs for f in e.findings]
+    assert found == [("resp.missing", (1,)), ("resp.unsolicited", (3,))]
+    assert "servo 1" in evs[0].findings[0].message
+
+
+def test_sync_data_monitor_all_missing_by_timeout():
+    got = fired([monitor_sync(1, 2), *ping(4), Gap(101), *ping(4)])
+    assert got == {"resp.missing": [1, 1]}
+
+
+def test_sync_data_monitor_one_servo_superseded():
+    # The master asks servo 2 again before its turn in the sync came.
+    evs = events([monitor_sync(1, 2), monitor_rsp(1), Gap(7), cmd("ping", servo_id=2), rsp("ping", servo_id=2)])
+    assert pairs(evs) == [(1, None, [2]), (2, 1, None), (3, None, [4]), (4, 3, None)]
+    assert [(f.rule, f.frames) for e in evs for f in e.findings] == [("resp.missing", (1,))]
+
+
+def test_sync_moves_are_optional_per_servo():
+    recs = [dict(servo_id=1, position=100, time=500, power=0), dict(servo_id=2, position=100, time=500, power=0)]
+    assert fired([sync(0x08, 7, recs), *ping(3)]) == {}
+    on = [*SWITCH_ON, sync(0x08, 7, recs), ack("single_turn_basic", 1), *ping(3)]
+    evs = events(on)
+    assert pairs(evs)[2:4] == [(3, None, [4]), (4, 3, None)]  # servo 2's switch is not known
+    assert without(fired(on), "config.changed") == {}
+    on_both = [*SWITCH_ON, move(2), ack("single_turn_basic", 2), sync(0x08, 7, recs), ack("single_turn_basic", 1),
+               *ping(3)]
+    assert without(fired(on_both), "config.changed") == {"resp.missing": [5]}
+
+
+# -- unsolicited and collision --------------------------------------------------------
+@pytest.mark.parametrize("stream,frame", [
+    ([rsp("ping", servo_id=1)], 1),  # nothing asked
+    ([cmd("ping", servo_id=1), rsp("ping", servo_id=2)], 2),  # another servo
+    ([cmd("ping", servo_id=1), rsp("read_position", servo_id=1, position=0)], 2),  # another command
+    ([*ping(1), rsp("ping", servo_id=1)], 3),  # answered twice (an echo)
+])
+def test_unsolicited(stream, frame):
+    assert fired(stream)["resp.unsolicited"] == [frame]
+
+
+def test_a_damaged_response_is_not_unsolicited():
+    damaged = rsp("ping", servo_id=1)[:-1] + b"\x00"
+    assert fired([*ping(1), damaged]) == {"frame.checksum": [3]}
+
+
+def test_collision_names_the_command_and_the_response():
+    evs = events([cmd("read_position", servo_id=1), Gap(6), cmd("ping", servo_id=2),
+                  rsp("read_position", servo_id=1, position=0), rsp("ping", servo_id=2)])
+    (f,) = [f for e in evs for f in e.findings]
+    assert (f.rule, f.severity, f.frames) == ("resp.collision", "error", (2, 3))
+    assert f in evs[2].findings  # found when the late response came
+    assert "frame 2" in f.message and "frame 1" in f.message
+
+
+# -- output ---------------------------------------------------------------------------
+def test_jsonl_request_in_response_in_latency():
+    evs = events([monitor_sync(1, 2), monitor_rsp(1), monitor_rsp(2), cmd("async_write")])
+    recs = [json.loads(lines(e)[0]) for e in evs]
+    assert [(r["n"], r["request_in"], r["response_in"]) for r in recs] == [
+        (1, None, [2, 3]), (2, 1, None), (3, 1, None), (4, None, None)]
+    assert recs[0]["latency_s"] is None
+    assert recs[1]["latency_s"] == pytest.approx(evs[1].latency_ns / 1e9)
+    unanswered = json.loads(lines(events([cmd("ping", servo_id=1)])[0])[0])
+    assert unanswered["response_in"] == [] and unanswered["findings"] == ["resp.missing"]
+
+
+def test_untimed_capture_pairs_by_order():
+    stream = [cmd("ping", servo_id=1), Late(500), rsp("ping", servo_id=1), cmd("read_position", servo_id=2),
+              cmd("read_position", servo_id=2), rsp("read_position", servo_id=2, position=0), move(3),
+              cmd("ping", servo_id=4)]
+    evs = events(stream, timed=False)
+    assert pairs(evs) == [(1, None, [2]), (2, 1, None), (3, None, []), (4, None, [5]), (5, 4, None),
+                          (6, None, []), (7, None, [])]  # 500 ms is invisible without times
+    assert all(e.latency_ns is None for e in evs)
+    assert fired(stream, timed=False) == {"resp.missing": [3, 7]}
+
+
+def feed_all(analyzer: Analyzer, chunks) -> list[tuple[int, list[int]]]:
+    """(record fed, numbers of the records that came out for it)."""
+    return [(item.n if not hasattr(item, "frame") else item.frame.n, [e.n for e in analyzer.feed(item)])
+            for item in decode(chunks)]
+
+
+def test_commands_are_held_until_settled_and_output_keeps_capture_order():
+    chunks = lay_out([cmd("ping", servo_id=1), cmd("ping", servo_id=2), rsp("ping", servo_id=2),
+                      rsp("ping", servo_id=1), move(3), b"\x00\x00", *ping(4), Gap(120), *ping(5)])
+    a = Analyzer()
+    out = feed_all(a, chunks)
+    # Nothing leaves before servo 1 answers (frame 4); the move waits for its timeout.
+    assert out[:4] == [(1, []), (2, []), (3, []), (4, [1, 2, 3, 4])]
+    assert out[4:8] == [(5, []), (6, []), (7, []), (8, [])]
+    assert out[8] == (9, [5, 6, 7, 8])  # 120 ms later the move's optional response is not coming
+    rest = [n for _, ns in out[9:] for n in ns] + [e.n for e in a.flush()]
+    assert rest == [9, 10]
+
+
+def test_output_order_equals_capture_order():
+    stream = [monitor_sync(1, 2, 3), monitor_rsp(1), monitor_rsp(3), b"\x01\x02", cmd("read_position", servo_id=1),
+              Gap(3), *ping(2), rsp("ping", servo_id=7), move(1), *ping(1), cmd("ping", servo_id=9)]
+    for timed in (True, False):
+        evs = events(stream, timed=timed)
+        assert [e.n for e in evs] == list(range(1, len(evs) + 1)) == list(range(1, 13))
+
+
+def test_holding_is_bounded_by_later_commands_without_times():
+    a = Analyzer()
+    chunks = [Chunk(None, move(1))] + [Chunk(None, c) for i in range(100) for c in ping(2 + i % 3)]
+    longest = 0
+    for item in decode(chunks):
+        a.feed(item)
+        longest = max(longest, len(a._queue))
+    assert longest <= 2 * (a.pairer.max_commands + 1)
+    assert not a.flush()
+
+
+def test_holding_is_bounded_by_later_records_without_times():
+    # One unanswered question, then only responses and noise: no command ever moves on.
+    a = Analyzer()
+    filler = [rsp("ping", servo_id=2), b"\x00"] * 1500
+    longest = 0
+    for item in decode([Chunk(None, cmd("ping", servo_id=1))] + [Chunk(None, c) for c in filler]):
+        a.feed(item)
+        longest = max(longest, len(a._queue))
+    assert longest <= a.pairer.max_records + 1
+    assert len(a.pairer.open) == 0
+
+
+def test_timed_holding_ends_with_the_timeout():
+    a = Analyzer(Options(timeout_ns=20 * MS))
+    out = feed_all(a, lay_out([cmd("ping", servo_id=1), *ping(2), Gap(15), *ping(2), Gap(15), *ping(2)]))
+    # Frame 4 starts 22 ms in, past ping 1's deadline (its last byte + 20 ms).
+    assert out == [(1, []), (2, []), (3, []), (4, [1, 2, 3]), (5, [4, 5]), (6, []), (7, [6, 7])]
+    assert a.flush() == []
+    assert a.state.servos[1].online is False and a.state.servos[2].online is True
