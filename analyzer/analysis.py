@@ -29,8 +29,12 @@ class Analyzer:
         self.pairer = Pairer(self.state, timeout_ns=self.options.timeout_ns)
         self.timing = Timing(quality)
         self.rules = _active(self.options)
-        self._tables: dict[tuple[str, int | None], list[Rule]] = {}
+        self._tables: dict[tuple[str, int | None, bool], list[Rule]] = {}
         self._queue: deque[Event] = deque()
+        # One Facts for records and one for unanswered expectations, refilled each time:
+        # building one per record cost more than most of the rules.
+        self._facts = Facts(None, self.state, self.options)
+        self._unanswered = Facts(None, self.state, self.options)
 
     def feed(self, item: Decoded | Junk | Tick) -> list[Event]:
         if isinstance(item, Tick):
@@ -39,17 +43,17 @@ class Analyzer:
         ev = Event(item)
         self._queue.append(ev)
         self._closed(self.pairer.record())
-        x = Facts(ev, self.state, self.options)
+        x = self._facts
+        x.event, x.paired, x.meanwhile, x.prev_command, x.interval_ns = ev, None, None, None, None
         if isinstance(item, Junk):
             if item.t_ns is not None:
                 self._closed(self.pairer.expire(item.t_ns))
-            x.junk = item
-            self._run(self._for(JUNK, None), x, ev)
+            x.junk, x.d, x.timed = item, None, item.t_ns is not None
+            self._run(self._for(JUNK, None, False), x, ev)
             return self._drain()
         f = item.frame
-        x.d = item
+        x.d, x.junk, x.timed = item, None, f.t_ns is not None
         if f.t_ns is not None:
-            x.timed = True
             self._closed(self.pairer.expire(f.t_ns))
         if f.kind == COMMAND:
             x.prev_command, x.interval_ns = self.timing.command(ev)
@@ -57,7 +61,8 @@ class Analyzer:
         elif f.checksum_ok:
             x.paired, skipped, x.meanwhile = self.pairer.response(ev, item)
             self._closed(skipped)
-        self._run(self._for(f.kind, f.cmd_id), x, ev)
+        clean = f.checksum_ok is True and not (f.truncated or f.gap_ns or item.malformed) and item.documented
+        self._run(self._for(f.kind, f.cmd_id, not clean), x, ev)
         self.state.update(item)
         return self._drain()
 
@@ -70,29 +75,34 @@ class Analyzer:
 
     def _closed(self, closed: list[Expectation]) -> None:
         """Run the unanswered rules on expectations that closed with no response."""
+        if not closed:
+            return
+        x = self._unanswered
         for e in closed:
-            x = Facts(e.command, self.state, self.options, d=e.command.item, unanswered=[e])
-            self._run(self._for(UNANSWERED, None), x, e.command)
+            x.event, x.d, x.unanswered = e.command, e.command.item, [e]
+            self._run(self._for(UNANSWERED, None, False), x, e.command)
             if e.fixed:
                 self.state.mark_missing(e.servo)
 
-    def _for(self, on: str, cmd_id: int | None) -> list[Rule]:
-        """The active rules for a kind of record, in catalog order (cached per cmd_id)."""
-        table = self._tables.get((on, cmd_id))
+    def _for(self, on: str, cmd_id: int | None, anomalous: bool) -> list[Rule]:
+        """The active rules for a kind of record, in catalog order (cached)."""
+        key = (on, cmd_id, anomalous)
+        table = self._tables.get(key)
         if table is None:
-            ons = {JUNK: (JUNK,), UNANSWERED: (UNANSWERED,), COMMAND: (FRAME, ON_COMMAND),
-                   RESPONSE: (FRAME, RESPONSE)}[on]
-            table = self._tables[(on, cmd_id)] = [
+            ons = {JUNK: (JUNK,), UNANSWERED: (UNANSWERED,), COMMAND: (ON_COMMAND,), RESPONSE: (RESPONSE,)}[on]
+            if anomalous:
+                ons = (FRAME, *ons)
+            table = self._tables[key] = [
                 r for r in self.rules if r.on in ons and (r.cmds is None or cmd_id in r.cmds)]
         return table
 
     def _run(self, rules: list[Rule], x: Facts, anchor: Event) -> None:
-        levels = self.options.levels
         for r in rules:
             result = r.check(x)
             if result:
+                severity = self.options.levels.get(r.id, r.severity)
                 for frames, message in _normal(result, anchor.n):
-                    anchor.findings.append(Finding(r.id, levels.get(r.id, r.severity), frames, message, r.section))
+                    anchor.findings.append(Finding(r.id, severity, frames, message, r.section))
 
     def _drain(self) -> list[Event]:
         q, out = self._queue, []

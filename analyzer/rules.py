@@ -20,7 +20,9 @@ from .pairing import Expectation
 from .state import BROADCAST, MOVES, RELEASED, BusState
 
 SEVERITIES = ("info", "warning", "error")
-# What a rule looks at: every frame, commands, responses, junk, or expectations closed unanswered.
+# What a rule looks at: frames that are not clean (a bad checksum, truncated, malformed,
+# unknown or undocumented, a pause inside; clean frames, the bulk of a capture, skip
+# these rules), commands, responses, junk, or expectations closed unanswered.
 FRAME, COMMAND, RESPONSE, JUNK, UNANSWERED = "frame", "command", "response", "junk", "unanswered"
 
 
