@@ -26,15 +26,15 @@ class Analyzer:
     def __init__(self, options: Options | None = None, quality: str = "none"):
         self.options = options or Options()
         self.state = BusState()
-        self.pairer = Pairer(self.state, timeout_ns=self.options.timeout_ns)
+        self.pairer = Pairer(self.state, timeout_ns=self.options.timeout_ns, char_ns=self.options.char_ns)
         self.timing = Timing(quality)
-        self.rules = _active(self.options)
+        self.rules = active_rules(self.options)
         self._tables: dict[tuple[str, int | None, bool], list[Rule]] = {}
         self._queue: deque[Event] = deque()
         # One Facts for records and one for unanswered expectations, refilled each time:
         # building one per record cost more than most of the rules.
-        self._facts = Facts(None, self.state, self.options)
-        self._unanswered = Facts(None, self.state, self.options)
+        self._facts = Facts(None, self.state, self.options, quality=quality)
+        self._unanswered = Facts(None, self.state, self.options, quality=quality)
 
     def feed(self, item: Decoded | Junk | Tick) -> list[Event]:
         if isinstance(item, Tick):
@@ -120,7 +120,7 @@ def _normal(result, n: int) -> Iterable[tuple[tuple[int, ...], str]]:
     return [((n,), r) if isinstance(r, str) else r for r in result]
 
 
-def _active(options: Options) -> list[Rule]:
+def active_rules(options: Options) -> list[Rule]:
     """The catalog in order, less the rules switched off."""
     for rid, level in options.levels.items():
         if rid not in RULES:

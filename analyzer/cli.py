@@ -13,7 +13,7 @@ import sys
 from . import __version__
 from .errors import UsageError
 
-SUBCOMMANDS = ("decode",)
+SUBCOMMANDS = ("decode", "check", "stats", "record")
 EXIT_USAGE = 2
 
 

@@ -43,8 +43,12 @@ class Expectation:
 
 
 class Pairer:
-    def __init__(self, state: BusState, *, timeout_ns: int, max_commands: int = 32, max_records: int = 1024):
+    def __init__(self, state: BusState, *, timeout_ns: int, char_ns: int = 0, max_commands: int = 32,
+                 max_records: int = 1024):
         self.state = state
+        # A byte's time is when it has fully arrived, so the response's first byte began one
+        # character before its time: latency is the silence between command and response.
+        self.char_ns = char_ns
         self.timeout_ns = timeout_ns
         self.max_commands = max_commands
         self.max_records = max_records  # more than the longest sync data monitor's responses
@@ -125,7 +129,7 @@ class Pairer:
         ev.request_in = cmd.n
         t_end = cmd.item.frame.t_end_ns
         if f.t_ns is not None and t_end is not None:
-            ev.latency_ns = f.t_ns - t_end
+            ev.latency_ns = f.t_ns - self.char_ns - t_end
         if not e.fixed:
             self.state.servo(e.servo).answers_optional = True
         meanwhile = self.last_command if self.last_command is not cmd else None

@@ -36,6 +36,7 @@ class Facts:
     d: Decoded | None = None
     junk: Junk | None = None
     timed: bool = False  # the capture has times
+    quality: str = "none"  # how good they are: exact, estimated, none
     prev_command: Event | None = None
     interval_ns: int | None = None
     paired: Expectation | None = None
@@ -318,8 +319,14 @@ def _interval_slow(x: Facts):
 @rule("timing.intra_frame_gap", "warning", "1.1", "gap inside a frame")
 def _intra_frame_gap(x: Facts):
     gap = x.d.frame.gap_ns
-    if gap and gap > x.options.gap_chars * x.options.char_ns:
-        return f"a pause of {gap / 1e3:.0f} us ({gap / x.options.char_ns:.1f} characters) inside the frame"
+    o = x.options
+    limit = o.gap_chars * o.char_ns
+    if x.quality != "exact":
+        # Serial reads: a frame split over two reads shows the host's scheduling and the
+        # adapter's latency, not only the wire; only a pause longer than those counts.
+        limit = max(limit, o.read_jitter_ns)
+    if gap and gap > limit:
+        return f"a pause of {gap / 1e3:.0f} us ({gap / o.char_ns:.1f} characters) inside the frame"
 
 
 @rule("timing.response_latency", "info", "5.3", "response latency above a threshold", on=RESPONSE)

@@ -26,3 +26,13 @@ def servoshark(*args: str, input: bytes | None = None, cwd: Path = ROOT) -> subp
 @pytest.fixture
 def cli():
     return servoshark
+
+
+def one_error_line(result) -> str:
+    err = result.stderr.decode()
+    assert result.returncode == 2, err
+    assert "Traceback" not in err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith("servoshark: error: ")
+    return lines[0]

@@ -12,20 +12,10 @@ from analyzer.model import Chunk
 from analyzer.sources.pcapng import PcapngWriter
 from dissectors import build
 
-from conftest import ROOT
+from conftest import ROOT, one_error_line
 
 PING = build("command", "ping", servo_id=1)
 PONG = build("response", "ping", servo_id=1)
-
-
-def one_error_line(result) -> str:
-    err = result.stderr.decode()
-    assert result.returncode == 2, err
-    assert "Traceback" not in err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1, err
-    assert lines[0].startswith("servoshark: error: ")
-    return lines[0]
 
 
 @pytest.mark.parametrize("args,expect", [

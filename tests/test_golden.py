@@ -11,17 +11,29 @@ from conftest import ROOT
 CAPTURES = ROOT / "captures"
 EXPECTED = CAPTURES / "expected"
 NAMES = sorted(p.name for p in CAPTURES.iterdir() if p.suffix in (".txt", ".pcapng", ".bin", ".csv"))
-CASES = [(name, fmt, ()) for name in NAMES for fmt in ("text", "jsonl")] + [
-    ("noisy.bin", "text", ("-V", "-x")),
+CASES = [("decode", name, fmt, ()) for name in NAMES for fmt in ("text", "jsonl")] + [
+    ("decode", "noisy.bin", "text", ("-V", "-x")),
+    ("check", "misbehaving.pcapng", "text", ()),
+    ("check", "compliant.pcapng", "text", ()),
+    ("check", "noisy.bin", "json", ()),
+    ("stats", "polling.pcapng", "text", ()),
+    ("stats", "noisy.bin", "json", ()),
 ]
 
 
-@pytest.mark.parametrize("name,fmt,extra", CASES, ids=lambda v: " ".join(v) if isinstance(v, tuple) else v)
-def test_decode_matches_golden(cli, regen, name, fmt, extra):
-    result = cli("decode", f"captures/{name}", "--format", fmt, *extra)
-    assert result.returncode == 0, result.stderr
-    suffix = ".txt" if fmt == "text" else ".jsonl"
-    expected = EXPECTED / (name + "".join(extra).replace("-", ".") + suffix)
+def _expected(command: str, name: str, fmt: str, extra: tuple) -> "Path":
+    """captures/expected/NAME[.check|.stats][.V.x].txt or .jsonl / .json"""
+    suffix = {"text": ".txt", "jsonl": ".jsonl", "json": ".json"}[fmt]
+    middle = "" if command == "decode" else f".{command}"
+    return EXPECTED / (name + middle + "".join(extra).replace("-", ".") + suffix)
+
+
+@pytest.mark.parametrize("command,name,fmt,extra", CASES,
+                         ids=lambda v: " ".join(v) if isinstance(v, tuple) else v)
+def test_output_matches_golden(cli, regen, command, name, fmt, extra):
+    result = cli(command, f"captures/{name}", "--format", fmt, *extra)
+    assert result.returncode in ((0,) if command != "check" else (0, 1)), result.stderr
+    expected = _expected(command, name, fmt, extra)
     if regen:
         EXPECTED.mkdir(exist_ok=True)
         expected.write_bytes(result.stdout)

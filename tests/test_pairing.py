@@ -56,7 +56,7 @@ def test_fixed_response_pairs_with_latency():
     evs = events(ping(1))
     assert pairs(evs) == [(1, None, [2]), (2, 1, None)]
     # Latency runs from the command's last byte to the response's first.
-    assert evs[1].latency_ns == CHAR + TURNAROUND
+    assert evs[1].latency_ns == TURNAROUND
     assert evs[0].latency_ns is None and not evs[0].findings and not evs[1].findings
 
 
@@ -200,7 +200,7 @@ def test_sync_data_monitor_answered_in_order():
     assert pairs(evs)[:4] == [(1, None, [2, 3, 4]), (2, 1, None), (3, 1, None), (4, 1, None)]
     lat = [e.latency_ns for e in evs[1:4]]
     response = len(monitor_rsp(1)) * CHAR + TURNAROUND
-    assert lat == [CHAR + TURNAROUND, CHAR + TURNAROUND + response, CHAR + TURNAROUND + 2 * response]
+    assert lat == [TURNAROUND, TURNAROUND + response, TURNAROUND + 2 * response]
     assert not any(e.findings for e in evs)
 
 

@@ -88,14 +88,15 @@ def lay_out(items, timed: bool = True) -> list[Chunk]:
     return chunks
 
 
-def events(items, timed: bool = True, **options):
-    return list(analyze(decode(lay_out(items, timed)), Options(**options)))
+def events(items, timed: bool = True, quality: str = "exact", **options):
+    """Laid out with exact times (a logic analyser's), unless told otherwise."""
+    return list(analyze(decode(lay_out(items, timed)), Options(**options), quality if timed else "none"))
 
 
-def fired(items, timed: bool = True, **options) -> dict[str, list[int]]:
+def fired(items, timed: bool = True, quality: str = "exact", **options) -> dict[str, list[int]]:
     """rule id -> the first frame of each of its findings, in output order."""
     out: dict[str, list[int]] = {}
-    for ev in events(items, timed, **options):
+    for ev in events(items, timed, quality, **options):
         for f in ev.findings:
             out.setdefault(f.rule, []).append(f.frames[0])
     return out
@@ -447,6 +448,15 @@ def test_timing_thresholds_are_options():
     split = [Split(cmd("ping", servo_id=1), 2, 0.5), rsp("ping", servo_id=1)]
     assert fired(split) == {"timing.intra_frame_gap": [1]}
     assert fired(split, gap_chars=6) == {}
+
+
+def test_pauses_inside_frames_from_serial_reads_must_exceed_the_read_jitter():
+    # Times from serial reads: a frame split over two reads shows host and adapter delays.
+    short = [Split(cmd("ping", servo_id=1), 2, 1.0), rsp("ping", servo_id=1)]
+    long = [Split(cmd("ping", servo_id=1), 2, 2.5), rsp("ping", servo_id=1)]
+    assert fired(short, quality="exact") == {"timing.intra_frame_gap": [1]}
+    assert fired(short, quality="estimated") == {}
+    assert fired(long, quality="estimated") == {"timing.intra_frame_gap": [1]}
 
 
 def test_timing_rules_stay_quiet_without_times():

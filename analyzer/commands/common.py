@@ -4,7 +4,9 @@ from __future__ import annotations
 import argparse
 import difflib
 import sys
-from collections.abc import Iterator
+import time
+from collections.abc import Callable, Iterator
+from typing import TextIO
 
 from analyzer.analysis import analyze
 from analyzer.errors import UsageError
@@ -135,3 +137,55 @@ def _rule_level(text: str) -> tuple[str, str]:
     if level not in (*SEVERITIES, "off"):
         raise argparse.ArgumentTypeError(f"level must be off, {', '.join(SEVERITIES)}: {text!r}")
     return rid, level
+
+
+def consume(stream: Iterator[Event], add: Callable[[Event], None], verb: str, warnings: list[str]) -> None:
+    """Feed every event to `add`, with a progress line on a terminal and warnings as they come."""
+    progress = Progress(verb)
+    try:
+        for ev in stream:
+            add(ev)
+            progress.tick()
+            if warnings:
+                progress.clear()
+                print_warnings(warnings)
+    finally:
+        progress.clear()
+        print_warnings(warnings)
+
+
+class Progress:
+    """`checked 1.2M frames` on stderr about twice a second, only when stderr is a terminal."""
+
+    EVERY = 1024  # look at the clock once per this many records: cheap on the hot path
+    PERIOD_S = 0.5
+
+    def __init__(self, verb: str, stream: TextIO | None = None):
+        self.stream = stream or sys.stderr
+        self.on = self.stream.isatty()
+        self.verb = verb
+        self.count = 0
+        self.next = time.monotonic() + self.PERIOD_S
+        self.shown = False
+
+    def tick(self) -> None:
+        self.count += 1
+        if self.on and self.count % self.EVERY == 0 and time.monotonic() >= self.next:
+            self.stream.write(f"\r{self.verb} {_human(self.count)} frames\033[K")
+            self.stream.flush()
+            self.shown = True
+            self.next = time.monotonic() + self.PERIOD_S
+
+    def clear(self) -> None:
+        if self.shown:
+            self.stream.write("\r\033[K")
+            self.stream.flush()
+            self.shown = False
+
+
+def _human(n: int) -> str:
+    """1234 -> 1.2k, 1234567 -> 1.2M."""
+    for scale, suffix in ((1_000_000, "M"), (1_000, "k")):
+        if n >= scale:
+            return f"{n / scale:.1f}{suffix}"
+    return str(n)

@@ -13,7 +13,7 @@ from analyzer.output.records import record
 from analyzer.output.text import TextSink
 from dissectors import field_names
 
-from .common import add_analysis_args, add_capture_args, open_events, print_warnings
+from .common import Progress, add_analysis_args, add_capture_args, open_events, print_warnings
 
 SINKS = {"text": TextSink, "jsonl": JsonlSink, "json": JsonSink, "csv": CsvSink}
 
@@ -58,6 +58,8 @@ def _do_decode(args) -> int:
     sink = TextSink(out, verbose=args.verbose, hex=args.hex) if args.format == "text" else SINKS[args.format](out)
     live = capture.live
     counts = Counter()
+    # Progress only when the frames go elsewhere than the terminal it would be drawn on.
+    progress = Progress("decoded") if live is None and not out.isatty() else None
     try:
         for ev in stream:
             counts["frames" if isinstance(ev.item, Decoded) else "junk"] += 1
@@ -66,9 +68,15 @@ def _do_decode(args) -> int:
                 sink.write(ev)
                 if live is not None:
                     out.flush()  # live: each frame as it comes, even into a pipe
+            if progress is not None:
+                progress.tick()
             if warnings:
+                if progress is not None:
+                    progress.clear()
                 print_warnings(warnings)
     finally:
+        if progress is not None:
+            progress.clear()
         sink.close()
         out.flush()
         print_warnings(warnings)

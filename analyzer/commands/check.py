@@ -1,0 +1,51 @@
+"""`servoshark check CAPTURE`: a compliance report for CI; the exit code says whether it passed."""
+from __future__ import annotations
+
+import argparse
+import sys
+
+from analyzer.output.report import SINKS, CheckReport
+from analyzer.pipeline import char_ns
+from analyzer.rules import SEVERITIES
+
+from .common import add_analysis_args, add_capture_args, consume, open_events
+
+# DESIGN "Sinks": 0 nothing at or above --fail-on, 1 something, 2 bad input (as the CLI's usage errors).
+EXIT_PASS, EXIT_FAIL, EXIT_BAD_INPUT = 0, 1, 2
+
+
+def add_subparser(subparsers) -> None:
+    p = subparsers.add_parser(
+        "check",
+        help="check a capture against the protocol's rules: exit 1 on findings",
+        description="Run the rule catalog over a capture and report what fired, grouped by rule.\n"
+        "Exit 0 when nothing at or above --fail-on was found, 1 when something was, 2 for bad input.\n"
+        "Timing rules need a capture with times; the report says how good they are.",
+        epilog="examples:\n  servoshark check captures/polling.pcapng\n"
+        "  servoshark check bus.pcapng --fail-on warning --rule timing.command_interval=off\n"
+        "  servoshark check bus.pcapng --format junit > servoshark.xml",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    add_capture_args(p)
+    p.add_argument("--format", choices=tuple(SINKS), default="text",
+                   help="report format (default: text); junit has one testcase per rule, for CI")
+    p.add_argument("--fail-on", choices=SEVERITIES, default="error",
+                   help="exit 1 when a finding of this severity or above exists (default: error)")
+    add_analysis_args(p)
+    p.set_defaults(func=_do_check)
+
+
+def _do_check(args) -> int:
+    warnings: list[str] = []
+    capture, stream = open_events(args, warnings)
+    report = CheckReport(args.capture, capture.timing, args.fail_on, dict(args.rule), char_ns(args.baud),
+                         keep_findings=args.format != "text")
+    consume(stream, report.add, "checked", warnings)
+    SINKS[args.format](report, sys.stdout)
+    sys.stdout.flush()
+    if capture.live is not None and capture.live.lost:
+        # The port went away mid-check: what was seen is reported, but it is not a verdict on the bus.
+        print(f"servoshark: error: {capture.live.lost}; the report covers what was received before it",
+              file=sys.stderr)
+        return EXIT_BAD_INPUT
+    return EXIT_FAIL if report.failed else EXIT_PASS

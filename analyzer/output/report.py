@@ -1,0 +1,195 @@
+"""The compliance report of `check` (DESIGN "Sinks"): what the rules found, as text, JSON or JUnit XML.
+
+A report is filled one event at a time and keeps no events: per rule a count,
+the first frames and the first message, and the findings themselves only when
+the output lists them all (JSON, JUnit).
+"""
+from __future__ import annotations
+
+import json
+import xml.etree.ElementTree as ET
+from typing import TextIO
+
+from analyzer.model import EXACT, ESTIMATED, NONE, Event, Finding
+from analyzer.rules import RULES, SEVERITIES, Rule
+
+from .stats import Extent
+
+FIRST_FRAMES = 5  # frame numbers shown per rule in the text report
+TIMING_PREFIX = "timing."  # the rules that need times (catalog ids are a public contract)
+_QUALITY = {EXACT: "exact (sample clock)", ESTIMATED: "estimated (from read times)", NONE: "none (no times)"}
+
+
+class Tally:
+    """One rule's findings in brief."""
+
+    __slots__ = ("severity", "count", "frames", "message")
+
+    def __init__(self, severity: str, message: str):
+        self.severity = severity
+        self.count = 0
+        self.frames: list[int] = []
+        self.message = message
+
+    def add(self, f: Finding) -> None:
+        self.count += 1
+        # A finding's first frame is the one it is about (the later command of an interval, the response...);
+        # one more than shown tells that there are more.
+        if len(self.frames) <= FIRST_FRAMES and f.frames and f.frames[0] not in self.frames:
+            self.frames.append(f.frames[0])
+
+
+class CheckReport:
+    def __init__(self, capture: str, timing: str, fail_on: str, levels: dict[str, str], char_ns: int, *,
+                 keep_findings: bool):
+        self.capture = capture
+        self.timing = timing
+        self.fail_on = fail_on
+        self.active: list[Rule] = [r for r in RULES.values() if levels.get(r.id) != "off"]
+        self.extent = Extent(char_ns)
+        self.tallies: dict[str, Tally] = {}
+        self.findings: list[Finding] | None = [] if keep_findings else None
+
+    def add(self, ev: Event) -> None:
+        self.extent.add(ev.item)
+        for f in ev.findings:
+            tally = self.tallies.get(f.rule)
+            if tally is None:
+                tally = self.tallies[f.rule] = Tally(f.severity, f.message)
+            tally.add(f)
+            if self.findings is not None:
+                self.findings.append(f)
+
+    @property
+    def counts(self) -> dict[str, int]:
+        counts = {s: 0 for s in reversed(SEVERITIES)}
+        for t in self.tallies.values():
+            counts[t.severity] += t.count
+        return counts
+
+    @property
+    def failed(self) -> bool:
+        return any(n for s, n in self.counts.items() if at_or_above(s, self.fail_on))
+
+    @property
+    def not_run(self) -> list[str]:
+        """The active timing rules, when the capture has no times for them to look at."""
+        return [r.id for r in self.active if r.id.startswith(TIMING_PREFIX)] if self.timing == NONE else []
+
+    def fired(self) -> list[tuple[Rule, Tally]]:
+        """The rules that fired, most severe first, then in catalog order."""
+        rank = {s: i for i, s in enumerate(SEVERITIES)}
+        order = {rid: i for i, rid in enumerate(RULES)}
+        return sorted(((RULES[rid], t) for rid, t in self.tallies.items()),
+                      key=lambda rt: (-rank[rt[1].severity], order[rt[0].id]))
+
+
+def at_or_above(severity: str, level: str) -> bool:
+    return SEVERITIES.index(severity) >= SEVERITIES.index(level)
+
+
+def _first_frames(frames: list[int]) -> str:
+    shown = ", ".join(map(str, frames[:FIRST_FRAMES]))
+    return shown + (", ..." if len(frames) > FIRST_FRAMES else "")
+
+
+# -- text -------------------------------------------------------------------
+def write_text(report: CheckReport, out: TextIO) -> None:
+    e = report.extent
+    duration = "" if e.duration_ns is None else f", {e.duration_ns / 1e9:.6f} s"
+    lines = [f"{report.capture}: {e.frames} frames, {e.junk_bytes} junk bytes, "
+             f"timing {_QUALITY[report.timing]}{duration}"]
+    if report.not_run:
+        lines.append(f"not run, the capture has no times: {', '.join(report.not_run)}")
+    fired = report.fired()
+    lines.append("")
+    if fired:
+        id_w = max(len(r.id) for r, _ in fired)
+        count_w = max(len(str(t.count)) for _, t in fired) + 1
+        for r, t in fired:
+            lines.append(f"{t.severity:<7}  {r.id:<{id_w}}  {'x' + str(t.count):<{count_w}}  "
+                         f"section {r.section}  frames {_first_frames(t.frames)}  {r.description}")
+            lines.append(f"         {t.message}")
+    else:
+        lines.append("no findings")
+    c = report.counts
+    lines += ["", f"{_plural(c['error'], 'error')}, {_plural(c['warning'], 'warning')}, {c['info']} info; "
+              f"fail-on {report.fail_on}: {'FAIL' if report.failed else 'PASS'}"]
+    out.write("\n".join(lines) + "\n")
+
+
+def _plural(n: int, word: str) -> str:
+    return f"{n} {word}{'' if n == 1 else 's'}"
+
+
+# -- JSON -------------------------------------------------------------------
+def write_json(report: CheckReport, out: TextIO) -> None:
+    """One key a line and one finding a line, written as it goes: a long capture's findings are never one string."""
+    e = report.extent
+    head = {
+        "capture": report.capture,
+        "timing": report.timing,
+        "frames": e.frames,
+        "junk_bytes": e.junk_bytes,
+        "duration_s": None if e.duration_ns is None else e.duration_ns / 1e9,
+    }
+    tail = {
+        "counts": report.counts,
+        "rules": {r.id: report.tallies[r.id].count if r.id in report.tallies else 0 for r in report.active},
+        "not_run": report.not_run,
+        "result": "fail" if report.failed else "pass",
+        "fail_on": report.fail_on,
+    }
+    out.write("{\n")
+    for key, value in head.items():
+        out.write(f"  {_member(key, value)},\n")
+    out.write('  "findings": [')
+    for i, f in enumerate(report.findings):
+        out.write(("\n    " if i == 0 else ",\n    ") + json.dumps(
+            {"rule": f.rule, "severity": f.severity, "frames": list(f.frames), "message": f.message,
+             "section": f.section}))
+    out.write("\n  ],\n" if report.findings else "],\n")
+    out.write(",\n".join(f"  {_member(key, value)}" for key, value in tail.items()) + "\n}\n")
+
+
+def _member(key: str, value: object) -> str:
+    """`"key": value` as json.dumps(indent=2) would write it one level in."""
+    return f"{json.dumps(key)}: {json.dumps(value, indent=2)}".replace("\n", "\n  ")
+
+
+# -- JUnit XML --------------------------------------------------------------
+def write_junit(report: CheckReport, out: TextIO) -> None:
+    """One testcase per active rule; a failure per finding at or above fail-on, the others in system-out."""
+    by_rule: dict[str, list[Finding]] = {}
+    for f in report.findings:
+        by_rule.setdefault(f.rule, []).append(f)
+    not_run = set(report.not_run)
+    suites = ET.Element("testsuites", name="servoshark check")
+    suite = ET.SubElement(suites, "testsuite", name="servoshark check")
+    props = ET.SubElement(suite, "properties")
+    for name, value in (("capture", report.capture), ("timing", report.timing), ("fail_on", report.fail_on)):
+        ET.SubElement(props, "property", name=name, value=value)
+    failures = 0
+    for r in report.active:
+        case = ET.SubElement(suite, "testcase", classname=f"servoshark.{r.id.split('.')[0]}", name=r.id)
+        if r.id in not_run:
+            ET.SubElement(case, "skipped", message="the capture has no times")
+        below = []
+        for f in by_rule.get(r.id, ()):
+            text = f"frames {', '.join(map(str, f.frames))}; section {f.section}: {r.description}"
+            if at_or_above(f.severity, report.fail_on):
+                ET.SubElement(case, "failure", type=f.severity, message=f.message).text = text
+                failures += 1
+            else:
+                below.append(f"{f.severity}: {f.message} ({text})")
+        if below:
+            ET.SubElement(case, "system-out").text = "\n".join(below) + "\n"
+    counts = {"tests": len(report.active), "failures": failures, "errors": 0, "skipped": len(not_run)}
+    for element in (suites, suite):
+        for key, value in counts.items():
+            element.set(key, str(value))
+    ET.indent(suites)
+    out.write(ET.tostring(suites, encoding="unicode", xml_declaration=True) + "\n")
+
+
+SINKS = {"text": write_text, "json": write_json, "junit": write_junit}

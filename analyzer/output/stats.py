@@ -1,0 +1,221 @@
+"""`stats`: frames per command and servo, findings per rule, latency and interval
+distributions and bus load, counted from the event stream and rendered as text or JSON.
+
+The JSON document is computed once and the text is rendered from it, so both
+always show the same numbers.
+"""
+from __future__ import annotations
+
+import json
+from array import array
+from bisect import bisect_right
+from collections import Counter
+from typing import TextIO
+
+from analyzer.model import COMMAND, NONE, Decoded, Event, Junk
+from analyzer.rules import RULES
+
+# Histogram bucket edges in ns: a 1-2-5 series from 1 us to 100 s, so bus timings of any scale read at a glance.
+EDGES = tuple(m * 10**e for e in range(3, 11) for m in (1, 2, 5)) + (10**11,)
+
+
+class Extent:
+    """What a capture covers on the wire: its frames, its bytes, and the time they took."""
+
+    def __init__(self, char_ns: int):
+        self.char_ns = char_ns
+        self.frames = 0
+        self.junk_bytes = 0
+        self.bytes = 0
+        self.first_ns: int | None = None
+        self.last_ns: int | None = None
+
+    def add(self, item: Decoded | Junk) -> None:
+        rec = item.frame if isinstance(item, Decoded) else item
+        if isinstance(item, Decoded):
+            self.frames += 1
+        else:
+            self.junk_bytes += len(item.raw)
+        self.bytes += len(rec.raw)
+        if rec.t_ns is not None:
+            self.first_ns = rec.t_ns if self.first_ns is None else min(self.first_ns, rec.t_ns)
+        if rec.t_end_ns is not None:
+            self.last_ns = rec.t_end_ns if self.last_ns is None else max(self.last_ns, rec.t_end_ns)
+
+    @property
+    def duration_ns(self) -> int | None:
+        """From the first byte's start to the last byte's end: the byte stamps span one character less."""
+        if self.first_ns is None or self.last_ns is None:
+            return None
+        return self.last_ns - self.first_ns + self.char_ns
+
+
+class Distribution:
+    """Exact order statistics: every value kept (8 bytes each, so millions fit) and sorted once at the end."""
+
+    def __init__(self) -> None:
+        self.values = array("q")
+
+    def add(self, value_ns: int) -> None:
+        self.values.append(value_ns)
+
+    def summary(self) -> dict | None:
+        if not self.values:
+            return None
+        v = sorted(self.values)
+        return {"count": len(v), "min_s": v[0] / 1e9, "median_s": percentile(v, 50) / 1e9,
+                "p99_s": percentile(v, 99) / 1e9, "max_s": v[-1] / 1e9, "histogram": histogram(v)}
+
+
+def percentile(sorted_values: list[int], p: float) -> float:
+    """Linear interpolation between closest ranks (numpy's default; the median of an even count is the mean)."""
+    pos = (len(sorted_values) - 1) * p / 100
+    lo = int(pos)
+    hi = min(lo + 1, len(sorted_values) - 1)
+    return sorted_values[lo] + (sorted_values[hi] - sorted_values[lo]) * (pos - lo)
+
+
+def histogram(sorted_values: list[int]) -> list[dict]:
+    """Counts per bucket of EDGES, from the first non-empty bucket to the last; open-ended at both ends."""
+    # Bucket i holds EDGES[i-1] <= v < EDGES[i]; 0 is below the first edge, len(EDGES) at or above the last.
+    counts = Counter(bisect_right(EDGES, v) for v in sorted_values)
+    bounds = (None, *EDGES, None)
+    return [{"from_s": _s(bounds[i]), "to_s": _s(bounds[i + 1]), "count": counts.get(i, 0)}
+            for i in range(min(counts), max(counts) + 1)]
+
+
+def _s(ns: int | None) -> float | None:
+    return None if ns is None else ns / 1e9
+
+
+class Stats:
+    """Everything `stats` reports, counted one event at a time."""
+
+    def __init__(self, char_ns: int):
+        self.extent = Extent(char_ns)
+        self.per_command: Counter[tuple[int | None, str, str]] = Counter()  # (cmd_id, name, kind)
+        self.per_servo: Counter[tuple[int | None, str]] = Counter()  # (servo, kind)
+        self.per_rule: Counter[tuple[str, str]] = Counter()  # (rule, severity)
+        self.latency = Distribution()
+        self.interval = Distribution()
+        self._prev_command_ns: int | None = None
+
+    def add(self, ev: Event) -> None:
+        item = ev.item
+        self.extent.add(item)
+        for f in ev.findings:
+            self.per_rule[(f.rule, f.severity)] += 1
+        if not isinstance(item, Decoded):
+            return
+        f = item.frame
+        self.per_command[(f.cmd_id, item.name, f.kind)] += 1
+        self.per_servo[(item.servo, f.kind)] += 1
+        if ev.latency_ns is not None:
+            self.latency.add(ev.latency_ns)
+        if f.kind == COMMAND and f.t_ns is not None:
+            # Start to start, as section 1.3 counts the interval between commands.
+            if self._prev_command_ns is not None:
+                self.interval.add(f.t_ns - self._prev_command_ns)
+            self._prev_command_ns = f.t_ns
+
+    def document(self, capture: str, timing: str, baud: int) -> dict:
+        """The numbers, as `stats --format json` prints them."""
+        e = self.extent
+        duration = e.duration_ns
+        load = None if duration is None else {
+            "percent": 100 * e.bytes * 10 / (duration / 1e9 * baud), "bytes": e.bytes,
+            "duration_s": duration / 1e9, "baud": baud}
+        order = list(RULES)
+        return {
+            "capture": capture, "timing": timing, "baud": baud, "frames": e.frames, "junk_bytes": e.junk_bytes,
+            "bytes": e.bytes, "duration_s": _s(duration),
+            "commands": [{"cmd_id": cid, "cmd": name, "commands": self.per_command[(cid, name, COMMAND)],
+                          "responses": self.per_command[(cid, name, "response")]}
+                         for cid, name in sorted({k[:2] for k in self.per_command}, key=_cmd_order)],
+            "servos": [{"servo": s, "commands": self.per_servo[(s, COMMAND)],
+                        "responses": self.per_servo[(s, "response")]}
+                       for s in sorted({k[0] for k in self.per_servo}, key=lambda s: (s is None, s or 0))],
+            "findings": [{"rule": r, "severity": sev, "count": n} for (r, sev), n in
+                         sorted(self.per_rule.items(), key=lambda kv: order.index(kv[0][0]))],
+            "latency": self.latency.summary(),
+            "interval": self.interval.summary(),
+            "bus_load": load,
+        }
+
+
+def _cmd_order(key: tuple[int | None, str]) -> tuple:
+    cid, name = key
+    return (cid is None, cid or 0, name)
+
+
+# -- rendering --------------------------------------------------------------
+def write_json(doc: dict, out: TextIO) -> None:
+    out.write(json.dumps(doc, indent=2) + "\n")
+
+
+def write_text(doc: dict, out: TextIO) -> None:
+    timed = doc["timing"] != NONE
+    lines = [f"{doc['capture']}: {doc['frames']} frames, {doc['junk_bytes']} junk bytes, {doc['bytes']} bytes, "
+             f"timing {doc['timing']}" + (f", {doc['duration_s']:.6f} s" if doc["duration_s"] is not None else ""),
+             "", "frames per command"]
+    lines += _table(("cmd_id", "command", "commands", "responses"),
+                    [("-" if c["cmd_id"] is None else f"0x{c['cmd_id']:02x}", c["cmd"], c["commands"], c["responses"])
+                     for c in doc["commands"]])
+    lines += ["", "frames per servo"]
+    lines += _table(("servo", "commands", "responses"),
+                    [(_servo(s["servo"]), s["commands"], s["responses"]) for s in doc["servos"]])
+    lines += ["", "findings per rule"]
+    lines += _table(("rule", "severity", "count"), [(f["rule"], f["severity"], f["count"]) for f in doc["findings"]]) \
+        if doc["findings"] else ["  none"]
+    for key, title in (("latency", "response latency"), ("interval", "command interval (start to start)")):
+        lines += ["", title] + _distribution(doc[key], timed)
+    load = doc["bus_load"]
+    lines += ["", "bus load", f"  {load['percent']:.2f}% of {load['baud']} baud ({load['bytes']} bytes in "
+              f"{load['duration_s']:.6f} s)" if load else "  " + ("no traffic" if timed else "no times")]
+    out.write("\n".join(lines) + "\n")
+
+
+def _servo(servo: int | None) -> str:
+    if servo is None:
+        return "none (sync, async, unknown, cut off)"
+    return "255 (broadcast)" if servo == 0xFF else str(servo)
+
+
+def _table(head: tuple[str, ...], rows: list[tuple]) -> list[str]:
+    """Left-aligned text columns, numbers right-aligned."""
+    cells = [head, *(tuple(map(str, r)) for r in rows)]
+    widths = [max(len(row[i]) for row in cells) for i in range(len(head))]
+    numeric = [all(isinstance(r[i], int) for r in rows) for i in range(len(head))]
+    return ["  " + "  ".join(c.rjust(w) if num else c.ljust(w) for c, w, num in zip(row, widths, numeric)).rstrip()
+            for row in cells]
+
+
+def _distribution(summary: dict | None, timed: bool) -> list[str]:
+    if summary is None:
+        return ["  " + ("none measured" if timed else "no times")]
+    lines = [f"  count {summary['count']}  min {_ms(summary['min_s'])}  median {_ms(summary['median_s'])}  "
+             f"p99 {_ms(summary['p99_s'])}  max {_ms(summary['max_s'])}"]
+    peak = max(b["count"] for b in summary["histogram"])
+    for b in summary["histogram"]:
+        if b["from_s"] is None:
+            span = f"below {_edge(b['to_s'])}"
+        elif b["to_s"] is None:
+            span = f"{_edge(b['from_s'])} and more"
+        else:
+            span = f"{_edge(b['from_s'])} - {_edge(b['to_s'])}"
+        bar = "#" * max(1, round(40 * b["count"] / peak)) if b["count"] else ""
+        lines.append(f"  {span:>24} {b['count']:>8}  {bar}".rstrip())
+    return lines
+
+
+def _ms(seconds: float) -> str:
+    return f"{seconds * 1e3:.3f} ms"
+
+
+def _edge(seconds: float) -> str:
+    """A bucket edge in its own unit: 20 us, 5 ms, 1 s."""
+    ns = round(seconds * 1e9)
+    for unit, scale in (("s", 10**9), ("ms", 10**6)):
+        if ns >= scale:
+            return f"{ns / scale:g} {unit}"
+    return f"{ns / 1e3:g} us"
