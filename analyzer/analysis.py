@@ -42,19 +42,23 @@ class Analyzer:
             return self._drain()
         ev = Event(item)
         self._queue.append(ev)
-        self._closed(self.pairer.record())
+        pairer = self.pairer
+        if pairer.open:
+            self._closed(pairer.record())
+        else:
+            pairer.records += 1
         x = self._facts
         x.event, x.paired, x.meanwhile, x.prev_command, x.interval_ns = ev, None, None, None, None
         if isinstance(item, Junk):
-            if item.t_ns is not None:
-                self._closed(self.pairer.expire(item.t_ns))
+            if item.t_ns is not None and pairer.open:
+                self._closed(pairer.expire(item.t_ns))
             x.junk, x.d, x.timed = item, None, item.t_ns is not None
             self._run(self._for(JUNK, None, False), x, ev)
             return self._drain()
         f = item.frame
         x.d, x.junk, x.timed = item, None, f.t_ns is not None
-        if f.t_ns is not None:
-            self._closed(self.pairer.expire(f.t_ns))
+        if f.t_ns is not None and pairer.open:
+            self._closed(pairer.expire(f.t_ns))
         if f.kind == COMMAND:
             x.prev_command, x.interval_ns = self.timing.command(ev)
             self._closed(self.pairer.command(ev, item))

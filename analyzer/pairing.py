@@ -15,7 +15,6 @@ answer them both when the command was sent and when it closed).
 """
 from __future__ import annotations
 
-from collections.abc import Iterable
 
 from dissectors import lookup
 
@@ -122,8 +121,13 @@ class Pairer:
                 break
         else:
             return None, [], None
-        skipped = [x for x in e.group[: e.index] if x in self.open] if e.group else []
-        self._close([*skipped, e])
+        if e.group:
+            skipped = [x for x in e.group[: e.index] if x in self.open]
+            self._close([*skipped, e])
+        else:  # the common case: one question, one answer
+            skipped = []
+            del self.open[i]
+            e.command.waiting -= 1
         cmd = e.command
         cmd.response_in.append(f.n)
         ev.request_in = cmd.n
@@ -154,8 +158,12 @@ class Pairer:
         self._close(closed)
         return closed
 
-    def _close(self, closed: Iterable[Expectation]) -> None:
-        gone = set(map(id, closed))
-        self.open = [e for e in self.open if id(e) not in gone]
+    def _close(self, closed: list[Expectation]) -> None:
+        k = len(closed)
+        if self.open[:k] == closed:  # expired or aged out: the oldest ones
+            del self.open[:k]
+        else:
+            gone = set(map(id, closed))
+            self.open = [e for e in self.open if id(e) not in gone]
         for e in closed:
             e.command.waiting -= 1
