@@ -15,7 +15,6 @@ answer them both when the command was sent and when it closed).
 """
 from __future__ import annotations
 
-
 from dissectors import lookup
 
 from .model import Decoded, Event
