@@ -144,3 +144,13 @@ def test_console_script():
                             env={**os.environ})
     assert result.returncode == 0
     assert len(result.stdout.splitlines()) == 25
+
+
+def test_readme_names_every_rule_and_command():
+    """The rule ids and the subcommands are a public contract: the README lists them all."""
+    from analyzer.cli import SUBCOMMANDS
+    from analyzer.rules import RULES
+
+    readme = (ROOT / "README.md").read_text()
+    assert [r for r in RULES if f"`{r}`" not in readme] == []
+    assert [c for c in SUBCOMMANDS if f"servoshark {c}" not in readme] == []
