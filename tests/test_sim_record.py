@@ -52,6 +52,7 @@ def test_live_decode_of_the_sniffer_while_a_scripted_master_polls(tmp_path):
     records = [json.loads(x) for x in out.splitlines()]
     frames = [r for r in records if r["type"] == "frame"]
     assert len(frames) > 20
-    responses = [f for f in frames if f["dir"] == "response"]
-    assert responses and all(f["request_in"] is not None for f in responses[1:])
+    # The sniffer may open after a command and stop inside a frame: leave out the edges.
+    responses = [f for f in frames[1:] if f["dir"] == "response" and not f["truncated"]]
+    assert responses and all(f["request_in"] is not None for f in responses)
     assert b"frames" in err  # the summary at the end
