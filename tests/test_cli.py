@@ -25,7 +25,7 @@ PONG = build("response", "ping", servo_id=1)
     (["decode", "captures/noisy.bin", "--bogus"], "unrecognized arguments: --bogus"),
     (["decode"], "CAPTURE"),
     (["decode", "captures/noisy.bin", "--baud", "fast"], "--baud: not a whole number"),
-    (["decode", "captures/noisy.bin", "--timeout", "-3"], "--timeout: a time cannot be negative"),
+    (["decode", "captures/noisy.bin", "--timeout", "-3"], "--timeout: cannot be negative"),
     (["decode", "captures/noisy.bin", "--rule", "resp.mising=off"], "did you mean 'resp.missing'"),
     (["decode", "captures/noisy.bin", "--rule", "resp.missing=loud"], "level must be off"),
     (["decode", "captures/noisy.bin", "-Y", "servo == && cmd"], "column 10"),

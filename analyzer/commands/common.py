@@ -11,34 +11,36 @@ from typing import TextIO
 from analyzer.analysis import analyze
 from analyzer.errors import UsageError
 from analyzer.model import COMMAND, Decoded, Event
-from analyzer.options import MS, Options
+from analyzer.options import Options
 from analyzer.pipeline import DEFAULT_BAUD, decode
 from analyzer.rules import RULES, SEVERITIES
 from analyzer.sources import Capture, CaptureError, formats, open_capture
+
+from .argtypes import ms_to_ns, positive_int, seconds
 
 
 def add_capture_args(p: argparse.ArgumentParser) -> None:
     fmts = ", ".join(name for name, _ in formats())
     p.add_argument("capture", metavar="CAPTURE",
                    help=f"capture file ({fmts}; recognised by content, then suffix), or - for standard input")
-    p.add_argument("--baud", type=_positive_int, default=DEFAULT_BAUD,
+    p.add_argument("--baud", type=positive_int, default=DEFAULT_BAUD,
                    help=f"line rate: a live port is opened at it; timestamped reads are placed in time and "
                    f"bus load measured with it (default {DEFAULT_BAUD})")
-    p.add_argument("--duration", type=_seconds, metavar="S",
+    p.add_argument("--duration", type=seconds, metavar="S",
                    help="a live port: stop after S seconds (default: until Ctrl-C)")
 
 
 def add_analysis_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("analysis (defaults are the document's values)")
-    g.add_argument("--timeout", type=_ms, default="100", metavar="MS",
+    g.add_argument("--timeout", type=ms_to_ns, default="100", metavar="MS",
                    help="a fixed response not seen within this is missing (default 100 ms, the SDKs' value)")
-    g.add_argument("--interval-min", type=_ms, default="5", metavar="MS",
+    g.add_argument("--interval-min", type=ms_to_ns, default="5", metavar="MS",
                    help="commands closer than this break section 1.3 (default 5 ms)")
-    g.add_argument("--interval-max", type=_ms, default="10", metavar="MS",
+    g.add_argument("--interval-max", type=ms_to_ns, default="10", metavar="MS",
                    help="commands of a burst further apart than this are slow (default 10 ms)")
-    g.add_argument("--burst-gap", type=_ms, default="50", metavar="MS",
+    g.add_argument("--burst-gap", type=ms_to_ns, default="50", metavar="MS",
                    help="a pause longer than this ends a burst (default 50 ms)")
-    g.add_argument("--latency-max", type=_ms, default="10", metavar="MS",
+    g.add_argument("--latency-max", type=ms_to_ns, default="10", metavar="MS",
                    help="responses slower than this are reported (default 10 ms)")
     g.add_argument("--rule", action="append", default=[], metavar="ID=LEVEL", type=_rule_level,
                    help="switch a rule off or change its severity: --rule timing.command_interval=off, "
@@ -96,34 +98,10 @@ def print_warnings(warnings: list[str]) -> None:
         print(f"servoshark: warning: {warnings.pop(0)}", file=sys.stderr)
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"must be more than 0: {text!r}")
-    return value
 
 
-def _seconds(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a time in seconds: {text!r}") from None
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"must be more than 0: {text!r}")
-    return value
 
 
-def _ms(text: str) -> int:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a time in ms: {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"a time cannot be negative: {text!r}")
-    return round(value * MS)
 
 
 def _rule_level(text: str) -> tuple[str, str]:

@@ -9,7 +9,8 @@ import threading
 
 from analyzer.sim.master import ScriptedMaster
 
-from .sim import MS, _ms, add_bus_args, check, on_signals, run_until_stopped, running_bus, summary
+from .argtypes import interval_ns
+from .sim import MS, add_bus_args, check, on_signals, run_until_stopped, running_bus, summary
 
 SCENARIO = "motion+polling"
 VIEWS = ("auto", "tui", "decode", "none")
@@ -30,7 +31,7 @@ def add_subparser(subparsers) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     add_bus_args(p)
-    p.add_argument("--interval", type=_ms, default=7 * MS, metavar="MS",
+    p.add_argument("--interval", type=interval_ns, default=7 * MS, metavar="MS",
                    help="scripted master: time between command starts (default 7 ms)")
     p.add_argument("--view", choices=VIEWS, default="auto",
                    help="what shows the bus: tui (servoshark view), decode (live decode), none (only the "

@@ -11,7 +11,7 @@ from analyzer.recorder import RingFiles, Status, record
 from analyzer.sources import autobaud
 from analyzer.sources.serial_port import LiveCapture, PortError
 
-from .common import _positive_int, _seconds
+from .argtypes import megabytes, positive_int, seconds
 
 
 def add_subparser(subparsers) -> None:
@@ -31,25 +31,17 @@ def add_subparser(subparsers) -> None:
     p.add_argument("-o", "--output", required=True, metavar="FILE.pcapng", help="the pcapng file to write")
     p.add_argument("--baud", type=_baud, default=DEFAULT_BAUD,
                    help=f"line rate, or 'auto' to find it from the traffic (default {DEFAULT_BAUD})")
-    p.add_argument("--duration", type=_seconds, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
-    p.add_argument("--max-size", type=_megabytes, metavar="MB",
+    p.add_argument("--duration", type=seconds, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
+    p.add_argument("--max-size", type=megabytes, metavar="MB",
                    help="start a new file when this one reaches MB megabytes")
-    p.add_argument("--ring", type=_positive_int, metavar="N", help="with --max-size: keep only the last N files")
+    p.add_argument("--ring", type=positive_int, metavar="N", help="with --max-size: keep only the last N files")
     p.set_defaults(func=_do_record)
 
 
-def _megabytes(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a size in MB: {text!r}") from None
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"must be more than 0: {text!r}")
-    return value
 
 
 def _baud(text: str) -> int | str:
-    return "auto" if text == "auto" else _positive_int(text)
+    return "auto" if text == "auto" else positive_int(text)
 
 
 def _do_record(args) -> int:

@@ -14,6 +14,8 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 
 from analyzer.errors import UsageError
+from analyzer.options import MS
+from analyzer.pipeline import DEFAULT_BAUD
 from analyzer.sim.bus import Bus
 from analyzer.sim.faults import parse_faults
 from analyzer.sim.master import ScriptedMaster
@@ -21,9 +23,9 @@ from analyzer.sim.ptys import Link, LinkError, check_link
 from analyzer.sim.scenarios import SCENARIOS
 from analyzer.sim.servo import SimServo
 
-DEFAULT_BAUD = 115200
+from .argtypes import interval_ns, positive_int, seconds
+
 DEFAULT_SERVOS = "0,1,2"
-MS = 1_000_000
 
 
 def add_subparser(subparsers) -> None:
@@ -52,7 +54,7 @@ def add_subparser(subparsers) -> None:
                    help="also run a scripted master on the master pty: "
                    + "; ".join(f"{k} ({v})" for k, v in SCENARIOS.items())
                    + ". Without it the bus waits for your program")
-    p.add_argument("--interval", type=_ms, default=7 * MS, metavar="MS",
+    p.add_argument("--interval", type=interval_ns, default=7 * MS, metavar="MS",
                    help="scripted master: time between command starts (default 7 ms)")
     p.set_defaults(func=_do_sim)
 
@@ -60,7 +62,7 @@ def add_subparser(subparsers) -> None:
 def add_bus_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--servos", type=_servo_ids, default=_servo_ids(DEFAULT_SERVOS), metavar="IDS",
                    help=f"ids of the simulated servos, e.g. 0,1,2 or 0-5 (default {DEFAULT_SERVOS})")
-    p.add_argument("--baud", type=_positive_int, default=DEFAULT_BAUD,
+    p.add_argument("--baud", type=positive_int, default=DEFAULT_BAUD,
                    help=f"line rate the bus paces bytes at, 10 bits a byte (default {DEFAULT_BAUD})")
     p.add_argument("--link-master", metavar="PATH",
                    help="make a symlink PATH to the master pty (a stale symlink is replaced)")
@@ -69,7 +71,7 @@ def add_bus_args(p: argparse.ArgumentParser) -> None:
                    help="inject faults into responses: drop=P, corrupt=P (one byte), delay=TIME "
                    "(e.g. drop=0.05,corrupt=0.01,delay=20ms)")
     p.add_argument("--seed", type=int, default=None, help="seed for faults, turnaround and sensor noise")
-    p.add_argument("--duration", type=_seconds, metavar="S", help="stop by itself after S seconds")
+    p.add_argument("--duration", type=seconds, metavar="S", help="stop by itself after S seconds")
 
 
 @contextmanager
@@ -214,31 +216,6 @@ def _fault_text(spec) -> str:
     return ",".join(parts) or "none"
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"must be more than 0: {text!r}")
-    return value
 
 
-def _seconds(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a time in seconds: {text!r}") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be more than 0: {text!r}")
-    return value
 
-
-def _ms(text: str) -> int:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a time in ms: {text!r}") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be more than 0: {text!r}")
-    return round(value * MS)
