@@ -27,7 +27,7 @@ class Analyzer:
         self.options = options or Options()
         self.state = BusState()
         self.pairer = Pairer(self.state, timeout_ns=self.options.timeout_ns, char_ns=self.options.char_ns)
-        self.timing = Timing(quality)
+        self.timing = Timing()
         self.rules = active_rules(self.options)
         self._tables: dict[tuple[str, int | None, bool], list[Rule]] = {}
         self._queue: deque[Event] = deque()
@@ -43,10 +43,7 @@ class Analyzer:
         ev = Event(item)
         self._queue.append(ev)
         pairer = self.pairer
-        if pairer.open:
-            self._closed(pairer.record())
-        else:
-            pairer.records += 1
+        self._closed(pairer.record())
         x = self._facts
         x.event, x.paired, x.meanwhile, x.prev_command, x.interval_ns = ev, None, None, None, None
         if isinstance(item, Junk):

@@ -453,4 +453,7 @@ def compile_filter(text: str, known_fields: Iterable[str] | None = None) -> Pred
     record tests are rejected, with the closest match suggested.
     """
     known = None if known_fields is None else frozenset(known_fields)
-    return _Parser(text, known).parse()
+    try:
+        return _Parser(text, known).parse()
+    except RecursionError:
+        raise FilterError("the filter nests too deeply", 1) from None

@@ -79,8 +79,10 @@ NEED, GOOD, SUSPECT, CUT, FALSE = range(5)
 class Splitter:
     """Streaming splitter for one channel. Feed chunks, then `flush` at the end."""
 
-    def __init__(self, *, char_ns: int = 0, channel: int = 0, numbers: Iterator[int] | None = None):
+    def __init__(self, *, char_ns: int = 0, channel: int = 0, numbers: Iterator[int] | None = None,
+                 max_junk: int = MAX_JUNK):
         self.char_ns = char_ns  # one character on the wire, for back-computing byte times
+        self.max_junk = max_junk
         self.channel = channel
         self._numbers = numbers if numbers is not None else count(1)
         self._buf = bytearray()
@@ -89,6 +91,9 @@ class Splitter:
         self._junk: int | None = None  # start of the pending junk run, in _buf
         self._ends: list[int] = []  # stream offset after each chunk still in _buf
         self._times: list[int | None] = []  # each such chunk's t_ns
+        # each such chunk's floor: no byte of it is placed before the last byte of the one before
+        self._floors: list[int | None] = []
+        self._last_t: int | None = None
         self._out: list[Frame | Junk] = []
 
     # -- input -------------------------------------------------------------
@@ -97,9 +102,15 @@ class Splitter:
         if data:
             if start and t_ns is not None:
                 t_ns += (len(data) - 1) * self.char_ns
+            floor = self._last_t
+            if t_ns is not None and floor is not None and t_ns < floor:
+                t_ns = floor  # a host clock stepped back: keep byte times in order
             self._buf += data
             self._ends.append(self._base + len(self._buf))
             self._times.append(t_ns)
+            self._floors.append(floor)
+            if t_ns is not None:
+                self._last_t = t_ns
             self._run(final=False)
         return self._take()
 
@@ -241,8 +252,8 @@ class Splitter:
             if self._junk is None:
                 self._junk = self._pos
             self._pos = pos
-            while self._junk is not None and self._pos - self._junk >= MAX_JUNK:
-                self._emit_junk(self._junk + MAX_JUNK)
+            while self._junk is not None and self._pos - self._junk >= self.max_junk:
+                self._emit_junk(self._junk + self.max_junk)
 
     def _emit_junk(self, upto: int) -> None:
         start = self._junk
@@ -280,19 +291,22 @@ class Splitter:
             t0, t1 = times[k], times[k + 1]
             if t0 is None or t1 is None:
                 return 0
-            first_next = t1 - (ends[k + 1] - 1 - ends[k]) * self.char_ns
+            first_next = max(t1 - (ends[k + 1] - 1 - ends[k]) * self.char_ns, t0)
             gap = max(gap, first_next - t0 - self.char_ns)
             k += 1
         return gap
 
     def _time(self, i: int) -> int | None:
-        """Time of byte i of _buf: its chunk's time, less a character per later byte."""
+        """Time of byte i of _buf: its chunk's time, less a character per later byte,
+        but never before the previous chunk's last byte (a read that held bytes back)."""
         a = self._base + i
         k = bisect_right(self._ends, a)
         t = self._times[k]
         if t is None:
             return None
-        return t - (self._ends[k] - 1 - a) * self.char_ns
+        t -= (self._ends[k] - 1 - a) * self.char_ns
+        floor = self._floors[k]
+        return t if floor is None or t >= floor else floor
 
     def _trim(self) -> None:
         keep = self._pos if self._junk is None else self._junk
@@ -306,6 +320,7 @@ class Splitter:
             if drop:
                 del self._ends[:drop]
                 del self._times[:drop]
+                del self._floors[:drop]
 
 
 def split(chunks: Iterable[Chunk], *, char_ns: int = 0,

@@ -17,12 +17,16 @@ class Options:
     interval_max_ns: int = 10 * MS  # commands further apart within a burst: timing.command_interval_slow
     burst_gap_ns: int = 50 * MS  # a longer pause ends a burst (the master went idle)
     gap_chars: float = 3.0  # a pause of more than this many characters inside a frame
-    read_jitter_ns: int = 2 * MS  # with times from serial reads, pauses inside a frame shorter than this are not seen
+    read_jitter_ns: int = 5 * MS  # with times from serial reads, pauses inside a frame shorter than this are not seen
     latency_max_ns: int = 10 * MS  # responses slower than this: timing.response_latency
     levels: dict[str, str] = field(default_factory=dict)  # rule id -> severity, or "off"
     baud: int = 115200  # the line rate, for character times
 
     @property
     def char_ns(self) -> int:
-        """One 8N1 character (10 bit times) in ns."""
-        return round(10 * 1_000_000_000 / self.baud)
+        return char_ns(self.baud)
+
+
+def char_ns(baud: int) -> int:
+    """One 8N1 character (10 bit times) in ns: 86,806 at 115200."""
+    return round(10 * 1_000_000_000 / baud)

@@ -72,6 +72,8 @@ class Pairer:
     def record(self) -> list[Expectation]:
         """Count one record of any kind; close the expectations `max_records` records old."""
         self.records += 1
+        if not self.open:
+            return []
         k = 0
         for e in self.open:  # open in record order
             if self.records - e.record <= self.max_records:
@@ -132,7 +134,7 @@ class Pairer:
         ev.request_in = cmd.n
         t_end = cmd.item.frame.t_end_ns
         if f.t_ns is not None and t_end is not None:
-            ev.latency_ns = f.t_ns - self.char_ns - t_end
+            ev.latency_ns = max(0, f.t_ns - self.char_ns - t_end)
         if not e.fixed:
             self.state.servo(e.servo).answers_optional = True
         meanwhile = self.last_command if self.last_command is not cmd else None

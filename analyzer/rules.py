@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from dissectors import lookup
+from dissectors import REGISTRY, lookup
 from dissectors.syncasync import SYNC_LENGTHS
 from dissectors.units import BAUD_CODES, DATA_IDS, STOP_MODES
 
@@ -76,7 +76,10 @@ MULTI_TURN = (0x0D, 0x0E, 0x0F)
 WITH_ACCEL = (0x0B, 0x0C, 0x0E, 0x0F)
 # Commands that may address 0xFF, "all online servos" (sections 6.2-8.2, 10.2-12.2).
 BROADCAST_OK = MOVES
-OPTIONAL_ACK = (0x08, 0x09, 0x0B, 0x0C, 0x0D, 0x0E, 0x0F, 0x11, 0x17, 0x18, 0x04, 0x02, 0x06, 0x07)
+# Responses with a result byte (section 6.3), from the registry.
+OPTIONAL_ACK = tuple(sorted(
+    cmd for (kind, cmd), spec in REGISTRY.items()
+    if kind == "response" and "result" in (getattr(sc, "name", None) for sc in getattr(spec.struct, "subcons", ()))))
 
 
 def _records(d: Decoded, cmds) -> list[tuple[str, dict]]:

@@ -13,7 +13,6 @@ from dissectors.units import BAUD_CODES, status_flags, temperature_c
 BROADCAST = 0xFF
 # Commands that move a servo (sections 6-8, 10-12): after one it holds its position.
 MOVES = frozenset((0x08, 0x0B, 0x0C, 0x0D, 0x0E, 0x0F))
-ASYNC_BUFFERED = MOVES  # what an armed async buffer stores (section 19.3)
 RELEASED, HOLDING, DAMPING = "released", "holding", "damping"
 STOP_STATES = {0x10: RELEASED, 0x11: HOLDING, 0x12: DAMPING}  # section 14.2
 
@@ -77,10 +76,12 @@ class BusState:
                     s.motion = HOLDING
                 s.buffered = False
             return
+        if cmd == 0x04 and d.servo == BROADCAST and f.get("data_id") == 34:
+            return  # every servo to one id: no state to follow (param.servo_id says so)
         for sid in self.targets(d):
             s = self.servo(sid)
             if cmd in MOVES or (cmd == 0x19 and f.get("cmd") in MOVES):
-                if self.async_armed and cmd in ASYNC_BUFFERED and not s.buffered:
+                if self.async_armed and cmd in MOVES and not s.buffered:  # what a buffer stores (19.3)
                     s.buffered = True  # stored until activate (section 19)
                 else:
                     s.motion = HOLDING
@@ -95,8 +96,9 @@ class BusState:
         s.config[data_id] = value
         if data_id == 33:
             s.answers_optional = value == 1
-        elif data_id == 34 and value != s.servo_id and 0 <= value <= 254:
-            # The servo answers to its new id from now on.
+        elif data_id == 34 and value != s.servo_id and 0 <= value <= 254 and value not in self.servos:
+            # The servo answers to its new id from now on. (Onto an id already on the bus
+            # two servos now share one: what traffic shows next is of both, so keep the one.)
             del self.servos[s.servo_id]
             s.servo_id = value
             self.servos[value] = s
@@ -110,6 +112,8 @@ class BusState:
         s.online = True
         s.last_seen_ns = d.frame.t_ns
         f, u = d.fields, d.units
+        if u.get("no_data"):
+            return
         if "position" in f:
             s.position_deg = u.get("position_deg")
         if "turns" in f:

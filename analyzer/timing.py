@@ -11,8 +11,7 @@ from .model import Event
 
 
 class Timing:
-    def __init__(self, quality: str):
-        self.quality = quality
+    def __init__(self):
         self.prev_command: Event | None = None
 
     def command(self, ev: Event) -> tuple[Event | None, int | None]:

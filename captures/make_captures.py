@@ -271,7 +271,7 @@ def misbehaving_steps() -> list[dict]:
         _cmd("ping", "timing.command_interval_slow", servo_id=3, gap=14), _rsp("ping", servo_id=3),
         _cmd("read_position", servo_id=3),
         _rsp("read_position", "timing.response_latency", servo_id=3, position=-120, late=12),
-        {**_cmd("ping", "timing.intra_frame_gap", servo_id=3, gap=60), "split": (3, 3.0)},
+        {**_cmd("ping", "timing.intra_frame_gap", servo_id=3, gap=60), "split": (3, 8.0)},
         _rsp("ping", servo_id=3),
         _cmd(build("command", "read_position", servo_id=3)[:4], "frame.truncated"),  # cut by the next frame
         _cmd("read_position", "resp.missing", servo_id=2),  # servo 2 never answers it

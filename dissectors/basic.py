@@ -12,6 +12,14 @@ def _value():
     return "value" / Switch(this.data_id, signed, default=BytesInteger(size, swapped=True))
 
 
+def _value_width(fields: dict, length: int) -> str | None:
+    """A read-data answer carries the data_id's own width (appendix A-B)."""
+    info = DATA_IDS.get(fields.get("data_id"))
+    if info is None or length - 2 == info.size:
+        return None
+    return f"value is {length - 2} bytes; data_id {fields['data_id']} ({info.name}) is {info.size}"
+
+
 def _data_length(fields: dict) -> int:
     info = DATA_IDS.get(fields["data_id"])
     return 2 + (info.size if info else 2)
@@ -26,7 +34,8 @@ SPECS = [
           Struct("servo_id" / u8, "data_id" / u8),
           Struct("servo_id" / u8, "data_id" / u8, _value()),
           response_type="fixed", response_section="21.3",
-          response_lengths=frozenset((3, 4, 6)), response_content_length=_data_length),
+          response_lengths=frozenset((3, 4, 6)), response_content_length=_data_length,
+          response_check=_value_width),
     # ERRATA 15: length is 2+n, and the response is id, data_id, result.
     *pair(0x04, "write_data", "Customize Configuration Parameters", "23.2",
           Struct("servo_id" / u8, "data_id" / u8, _value()),

@@ -86,9 +86,6 @@ class Spec:
             object.__setattr__(self, "max_length", longest)
 
 
-def flat_size(spec: Spec) -> int | None:
-    return spec.flat[0].size if spec.flat else None
-
 
 def ack_struct() -> Struct:
     """The optional action response of section 6.3: id, result (0x01 success, 0x00 failure)."""

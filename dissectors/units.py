@@ -103,6 +103,11 @@ def _data_units(data_id: int, value: int | None, out: dict) -> None:
         out["status_flags"] = status_flags(value)
 
 
+# ERRATA "Beyond the document": the vendor SDK reads this data-monitor position (with
+# turns 0) as "no data".
+NO_DATA_POSITION = -235929599  # 0xF1F00001 as i32
+
+
 def derive(fields: dict) -> dict:
     """Units for a parsed content, keyed by the document's field names."""
     out: dict = {}
@@ -125,6 +130,8 @@ def derive(fields: dict) -> dict:
         out["result_name"] = RESULTS.get(v, f"unknown_{v}")
     if (v := get("data_id")) is not None:
         _data_units(v, get("value"), out)
+    if get("position") == NO_DATA_POSITION and get("turns") == 0 and "voltage" in fields:
+        out["no_data"] = True
     if (records := get("records")) is not None:
         out["records"] = [derive(r) if isinstance(r, dict) else {} for r in records]
     return out

@@ -25,7 +25,11 @@ PONG = build("response", "ping", servo_id=1)
     (["decode", "captures/noisy.bin", "--bogus"], "unrecognized arguments: --bogus"),
     (["decode"], "CAPTURE"),
     (["decode", "captures/noisy.bin", "--baud", "fast"], "--baud: not a whole number"),
-    (["decode", "captures/noisy.bin", "--timeout", "-3"], "--timeout: cannot be negative"),
+    (["decode", "captures/noisy.bin", "--timeout", "-3"], "--timeout: must be more than 0"),
+    (["decode", "captures/noisy.bin", "--timeout", "0"], "--timeout: must be more than 0"),
+    (["decode", "captures/noisy.bin", "--interval-min", "20"], "--interval-min is more than --interval-max"),
+    (["decode", "captures/noisy.bin", "--baud", "auto"], "--baud auto needs a live port"),
+    (["decode", "captures/noisy.bin", "-Y", "(" * 3000 + "frame" + ")" * 3000], "nests too deeply"),
     (["decode", "captures/noisy.bin", "--rule", "resp.mising=off"], "did you mean 'resp.missing'"),
     (["decode", "captures/noisy.bin", "--rule", "resp.missing=loud"], "level must be off"),
     (["decode", "captures/noisy.bin", "-Y", "servo == && cmd"], "column 10"),
@@ -105,10 +109,10 @@ def test_json_and_csv_formats(cli):
 def test_jsonl_contract_keys(cli):
     records = [json.loads(x) for x in cli("decode", "captures/noisy.bin", "--format", "jsonl").stdout.splitlines()]
     keys = {
-        "frame": ["type", "n", "t", "t_end", "dir", "cmd_id", "cmd", "servo", "length", "raw", "checksum_ok",
+        "frame": ["type", "n", "t", "t_end", "channel", "dir", "cmd_id", "cmd", "servo", "length", "raw", "checksum_ok",
                   "truncated", "malformed", "documented", "fields", "units", "request_in", "response_in",
                   "latency_s", "findings"],
-        "junk": ["type", "n", "t", "t_end", "length", "raw", "reason", "findings"],
+        "junk": ["type", "n", "t", "t_end", "channel", "length", "raw", "reason", "findings"],
         "finding": ["type", "rule", "severity", "frames", "message", "section"],
     }
     assert {r["type"] for r in records} == set(keys)
@@ -154,3 +158,17 @@ def test_readme_names_every_rule_and_command():
     readme = (ROOT / "README.md").read_text()
     assert [r for r in RULES if f"`{r}`" not in readme] == []
     assert [c for c in SUBCOMMANDS if f"servoshark {c}" not in readme] == []
+
+
+def test_a_bad_line_keeps_what_came_before(cli, tmp_path):
+    """A read error part way: everything before it is decoded and analysed to the end."""
+    path = tmp_path / "cut.csv"
+    rows = ["name,type,start_time,duration,data"] + [
+        f"Async Serial,data,{i * 0.0001:.6f},0.00001,0x{b:02x}" for i, b in enumerate(PING + PONG)]
+    path.write_text("\n".join(rows + ["Async Serial,data,0.5,0.00001,zz"]) + "\n")
+    result = cli("decode", str(path), "--format", "jsonl")
+    assert result.returncode == 2
+    records = [json.loads(x) for x in result.stdout.splitlines()]
+    frames = [r for r in records if r["type"] == "frame"]
+    assert [f["dir"] for f in frames] == ["command", "response"] and frames[0]["response_in"] == [2]
+    assert result.stderr.decode().strip().splitlines()[-1].startswith("servoshark: error: ")

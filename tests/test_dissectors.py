@@ -601,3 +601,10 @@ def test_splitter_output_always_dissects(raw):
         if isinstance(record, Frame):
             d = dissect(record)
             assert isinstance(d.name, str)
+
+
+def test_a_read_data_answer_of_the_wrong_width_is_malformed():
+    raw = envelope(RESPONSE, 0x03, bytes([1, 33, 1, 0]))  # response switch is uint8_t
+    d = dissect(Frame(1, None, None, raw, RESPONSE, 0x03, 4, True))
+    assert d.malformed == "value is 2 bytes; data_id 33 (response_switch) is 1"
+    assert d.fields["value"] == 1

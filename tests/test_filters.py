@@ -418,3 +418,9 @@ def test_names_are_not_checked_without_known_fields() -> None:
 
 def test_known_fields_accepts_any_iterable() -> None:
     assert compile_filter("position > 3", iter(KNOWN))(RESPONSE)
+
+
+@pytest.mark.parametrize("text", ["(" * 5000 + "frame" + ")" * 5000, "!" * 5000 + "frame"])
+def test_a_filter_nested_too_deeply_is_an_error(text):
+    with pytest.raises(FilterError, match="nests too deeply"):
+        compile_filter(text)

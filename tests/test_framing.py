@@ -2,13 +2,11 @@
 from __future__ import annotations
 
 import struct
-from unittest import mock
 
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from analyzer import framing
 from analyzer.framing import MAX_JUNK, Splitter, split
 from analyzer.model import COMMAND, RESPONSE, Chunk, Frame, Junk
 from dissectors import REGISTRY, build, dissect
@@ -32,13 +30,14 @@ def corrupt_checksum(raw: bytes) -> bytes:
 
 # -- running the splitter ----------------------------------------------------------
 
-def feed(data: bytes, cuts=(), *, char_ns: int = 0, timed: bool = False) -> list[Frame | Junk]:
+def feed(data: bytes, cuts=(), *, char_ns: int = 0, timed: bool = False, max_junk: int = MAX_JUNK,
+         ) -> list[Frame | Junk]:
     """One Splitter fed `data` cut at the offsets `cuts`, then flushed.
 
     With `timed`, the wire carries one byte every char_ns from T0 and each chunk
     is stamped with the time of its last byte, as a serial read is.
     """
-    sp = Splitter(char_ns=char_ns)
+    sp = Splitter(char_ns=char_ns, max_junk=max_junk)
     out: list[Frame | Junk] = []
     start = 0
     for end in [*sorted(set(cuts)), len(data)]:
@@ -486,10 +485,9 @@ def test_byte_by_byte_feed_equals_whole_feed(data):
 def test_feeds_agree_with_short_junk_runs(case, limit):
     """With MAX_JUNK small, junk cutting meets every other case in short streams."""
     data, cuts = case
-    with mock.patch.object(framing, "MAX_JUNK", limit):
-        whole = feed(data, char_ns=CHAR_NS, timed=True)
-        assert feed(data, cuts, char_ns=CHAR_NS, timed=True) == whole
-        assert feed(data, range(1, len(data)), char_ns=CHAR_NS, timed=True) == whole
+    whole = feed(data, char_ns=CHAR_NS, timed=True, max_junk=limit)
+    assert feed(data, cuts, char_ns=CHAR_NS, timed=True, max_junk=limit) == whole
+    assert feed(data, range(1, len(data)), char_ns=CHAR_NS, timed=True, max_junk=limit) == whole
     check_accounting(data, whole)
     check_times(whole, CHAR_NS)
     for prev, r in zip(whole, whole[1:]):
@@ -606,3 +604,20 @@ def test_a_false_extended_header_is_not_waited_for():
     sp = Splitter()
     out = sp.feed(data)
     assert [type(r).__name__ for r in out] == ["Junk", "Frame"] and out[1].raw == PING
+
+
+def test_byte_times_never_go_back_across_reads():
+    # Two reads whose back-computed bytes would overlap: the second read's first bytes
+    # are placed no earlier than the first read's last byte.
+    sp = Splitter(char_ns=100)
+    cmd = build(COMMAND, "read_position", servo_id=1)
+    out = sp.feed(cmd, 10_000) + sp.feed(b"\x00" * 3, 10_050) + sp.feed(PING, 10_100) + sp.flush()
+    times = [(r.t_ns, r.t_end_ns) for r in out]
+    assert all(t <= t_end for t, t_end in times)
+    assert all(a[1] <= b[0] for a, b in zip(times, times[1:]))
+
+
+def test_a_clock_stepping_back_keeps_times_in_order():
+    sp = Splitter(char_ns=100)
+    out = sp.feed(PING, 50_000) + sp.feed(PING, 40_000) + sp.flush()
+    assert out[0].t_end_ns <= out[1].t_ns

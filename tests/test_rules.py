@@ -453,7 +453,7 @@ def test_timing_thresholds_are_options():
 def test_pauses_inside_frames_from_serial_reads_must_exceed_the_read_jitter():
     # Times from serial reads: a frame split over two reads shows host and adapter delays.
     short = [Split(cmd("ping", servo_id=1), 2, 1.0), rsp("ping", servo_id=1)]
-    long = [Split(cmd("ping", servo_id=1), 2, 2.5), rsp("ping", servo_id=1)]
+    long = [Split(cmd("ping", servo_id=1), 2, 6.0), rsp("ping", servo_id=1)]
     assert fired(short, quality="exact") == {"timing.intra_frame_gap": [1]}
     assert fired(short, quality="estimated") == {}
     assert fired(long, quality="estimated") == {"timing.intra_frame_gap": [1]}

@@ -182,3 +182,22 @@ def test_untimed_capture_builds_the_same_state_without_times():
     assert untimed.last_seen_ns is None and timed.last_seen_ns is not None
     untimed.last_seen_ns = timed.last_seen_ns
     assert untimed == timed
+
+
+def test_a_no_data_monitor_reply_leaves_the_position_alone():
+    # ERRATA: position 0xF1F00001 with turns 0 is the vendor SDK's "no data"
+    no_data = rsp("data_monitor", servo_id=1, voltage=7800, current=0, power=0, temperature=1836, status=0,
+                  position=-235929599, turns=0)
+    s = state_after([*read(1, 1, 7800), cmd("read_position", servo_id=1),
+                     rsp("read_position", servo_id=1, position=300), cmd("data_monitor", servo_id=1), no_data])
+    assert s.servos[1].position_deg == 30.0
+
+
+def test_a_broadcast_id_write_does_not_merge_the_servos():
+    s = state_after([*ping(1), *ping(2), cmd("write_data", servo_id=0xFF, data_id=34, value=7)])
+    assert set(s.servos) == {1, 2}
+
+
+def test_an_id_change_onto_a_servo_already_there_keeps_both_known():
+    s = state_after([*ping(1), *ping(2), *write(1, 34, 2)])
+    assert set(s.servos) == {1, 2}

@@ -33,3 +33,8 @@ seconds = number("a time in seconds")
 megabytes = number("a size in MB")
 ms_to_ns = number("a time in ms", negative_ok=True, scale=MS)  # thresholds: 0 is allowed
 interval_ns = number("a time in ms", scale=MS)  # a period: more than 0
+
+
+def baud(text: str) -> int | str:
+    """A line rate, or 'auto' to find it from a live port's traffic."""
+    return "auto" if text == "auto" else positive_int(text)

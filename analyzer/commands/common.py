@@ -10,29 +10,30 @@ from typing import TextIO
 
 from analyzer.analysis import analyze
 from analyzer.errors import UsageError
-from analyzer.model import COMMAND, Decoded, Event
+from analyzer.model import COMMAND, Chunk, Decoded, Event
 from analyzer.options import Options
 from analyzer.pipeline import DEFAULT_BAUD, decode
 from analyzer.rules import RULES, SEVERITIES
-from analyzer.sources import Capture, CaptureError, formats, open_capture
+from analyzer.sources import Capture, CaptureError, autobaud, formats, open_capture, serial_port
 
-from .argtypes import ms_to_ns, positive_int, seconds
+from .argtypes import baud, interval_ns, ms_to_ns, number, seconds
 
 
 def add_capture_args(p: argparse.ArgumentParser) -> None:
     fmts = ", ".join(name for name, _ in formats())
     p.add_argument("capture", metavar="CAPTURE",
-                   help=f"capture file ({fmts}; recognised by content, then suffix), or - for standard input")
-    p.add_argument("--baud", type=positive_int, default=DEFAULT_BAUD,
-                   help=f"line rate: a live port is opened at it; timestamped reads are placed in time and "
-                   f"bus load measured with it (default {DEFAULT_BAUD})")
+                   help=f"capture file ({fmts}; recognised by content, then suffix), - for standard input, "
+                   "or a live port: /dev/ttyUSB0, COM3, a pyserial URL (socket://host:port, rfc2217://...)")
+    p.add_argument("--baud", type=baud, default=DEFAULT_BAUD,
+                   help=f"line rate: a live port is opened at it ('auto' finds it from the traffic); "
+                   f"timestamped reads are placed in time and bus load measured with it (default {DEFAULT_BAUD})")
     p.add_argument("--duration", type=seconds, metavar="S",
                    help="a live port: stop after S seconds (default: until Ctrl-C)")
 
 
 def add_analysis_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("analysis (defaults are the document's values)")
-    g.add_argument("--timeout", type=ms_to_ns, default="100", metavar="MS",
+    g.add_argument("--timeout", type=interval_ns, default="100", metavar="MS",
                    help="a fixed response not seen within this is missing (default 100 ms, the SDKs' value)")
     g.add_argument("--interval-min", type=ms_to_ns, default="5", metavar="MS",
                    help="commands closer than this break section 1.3 (default 5 ms)")
@@ -42,25 +43,30 @@ def add_analysis_args(p: argparse.ArgumentParser) -> None:
                    help="a pause longer than this ends a burst (default 50 ms)")
     g.add_argument("--latency-max", type=ms_to_ns, default="10", metavar="MS",
                    help="responses slower than this are reported (default 10 ms)")
+    g.add_argument("--gap-chars", type=number("a number of characters", negative_ok=True), default="3",
+                   metavar="N", help="a pause inside a frame longer than N character times is reported (default 3)")
+    g.add_argument("--read-jitter", type=ms_to_ns, default="5", metavar="MS",
+                   help="with times from serial reads, a pause inside a frame must also be longer than "
+                   "this, the host's and adapter's own delay (default 5 ms)")
     g.add_argument("--rule", action="append", default=[], metavar="ID=LEVEL", type=_rule_level,
                    help="switch a rule off or change its severity: --rule timing.command_interval=off, "
                    "--rule resp.missing=error (repeatable)")
 
 
 def options(args) -> Options:
+    if args.interval_min > args.interval_max:
+        raise UsageError("--interval-min is more than --interval-max")
+    if args.interval_max > args.burst_gap:
+        raise UsageError("--interval-max is more than --burst-gap")
     return Options(timeout_ns=args.timeout, interval_min_ns=args.interval_min, interval_max_ns=args.interval_max,
-                   burst_gap_ns=args.burst_gap, latency_max_ns=args.latency_max, levels=dict(args.rule),
-                   baud=args.baud)
-
-
-def events(args, warnings: list[str]) -> tuple[str, Iterator[Event]]:
-    """(the capture's timing quality, its analysed events); CaptureError becomes UsageError."""
-    capture, stream = open_events(args, warnings)
-    return capture.timing, stream
+                   burst_gap_ns=args.burst_gap, latency_max_ns=args.latency_max, gap_chars=args.gap_chars,
+                   read_jitter_ns=args.read_jitter, levels=dict(args.rule), baud=args.baud)
 
 
 def open_events(args, warnings: list[str]) -> tuple[Capture, Iterator[Event]]:
     """The capture, and its analysed events. A live port ends as `capture.live.lost` says."""
+    if args.baud == "auto":
+        args.baud = _auto_baud(args.capture)
     try:
         capture = open_capture(args.capture, warn=warnings.append, baud=args.baud,
                                duration_s=getattr(args, "duration", None))
@@ -68,13 +74,36 @@ def open_events(args, warnings: list[str]) -> tuple[Capture, Iterator[Event]]:
         raise UsageError(str(e)) from None
 
     def stream() -> Iterator[Event]:
-        try:
-            evs = analyze(decode(capture.chunks, baud=args.baud), options(args), capture.timing)
-            yield from (evs if capture.live is None else _follow_baud(evs, capture, warnings))
-        except CaptureError as e:
-            raise UsageError(str(e)) from None
+        failed: list[str] = []
+        evs = analyze(decode(_until_error(capture.chunks, failed), baud=args.baud), options(args), capture.timing)
+        yield from (evs if capture.live is None else _follow_baud(evs, capture, warnings))
+        if failed:
+            raise UsageError(failed[0])
 
     return capture, stream()
+
+
+def _auto_baud(path: str) -> int:
+    """--baud auto: listen at each rate of the document; only a live port can be listened to."""
+    if not serial_port.is_port(path):
+        raise UsageError(f"{path}: --baud auto needs a live port; give a file's rate with --baud N")
+    try:
+        rate, why = autobaud.detect(path, lambda m: None)
+    except serial_port.PortError as e:
+        raise UsageError(str(e)) from None
+    if rate is None:
+        raise UsageError(f"{path}: --baud auto: {why}")
+    print(f"servoshark: {path}: {why}", file=sys.stderr)
+    return rate
+
+
+def _until_error(chunks: Iterator[Chunk], failed: list[str]) -> Iterator[Chunk]:
+    """The chunks up to a read error, which is kept for later: what came before it is
+    still decoded and analysed to the end, so nothing before the error is lost."""
+    try:
+        yield from chunks
+    except CaptureError as e:
+        failed.append(str(e))
 
 
 def _follow_baud(evs: Iterator[Event], capture: Capture, warnings: list[str]) -> Iterator[Event]:

@@ -37,7 +37,8 @@ def _frame_line(ev: Event, d: Decoded) -> str:
     req = "null" if ev.request_in is None else ev.request_in
     resp = "null" if ev.response_in is None else f"[{', '.join(map(str, ev.response_in))}]"
     found = _dumps([x.rule for x in ev.findings]) if ev.findings else "[]"
-    return (f'{{"type": "frame", "n": {f.n}, "t": {_t(f.t_ns)}, "t_end": {_t(f.t_end_ns)}, {tail}, '
+    return (f'{{"type": "frame", "n": {f.n}, "t": {_t(f.t_ns)}, "t_end": {_t(f.t_end_ns)}, "channel": {f.channel}, '
+            f'{tail}, '
             f'"request_in": {req}, "response_in": {resp}, "latency_s": {_t(ev.latency_ns)}, "findings": {found}}}')
 
 

@@ -46,6 +46,7 @@ def junk_record(j: Junk) -> dict:
         "n": j.n,
         "t": seconds(j.t_ns),
         "t_end": seconds(j.t_end_ns),
+        "channel": j.channel,
         "length": len(j.raw),
         "raw": j.raw.hex(),
         "reason": j.reason,
@@ -57,8 +58,8 @@ def record(ev: Event) -> dict:
     if isinstance(item, Junk):
         return {**junk_record(item), "findings": [f.rule for f in ev.findings]}
     f = item.frame
-    return {"type": "frame", "n": f.n, "t": seconds(f.t_ns), "t_end": seconds(f.t_end_ns), **body(item),
-            **analysis(ev)}
+    return {"type": "frame", "n": f.n, "t": seconds(f.t_ns), "t_end": seconds(f.t_end_ns), "channel": f.channel,
+            **body(item), **analysis(ev)}
 
 
 def finding_record(f: Finding) -> dict:
