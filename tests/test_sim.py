@@ -499,3 +499,12 @@ def test_ports_lists_devices_or_says_there_are_none(cli):
         assert [line.split()[0] for line in out.splitlines()] == sorted(devices)
     else:
         assert "no serial ports found" in out
+
+
+def test_a_link_in_use_is_not_taken(cli, tmp_path):
+    busy = tmp_path / "master"
+    busy.symlink_to("/dev/null")  # leads somewhere: another bus may be using it
+    result = cli("sim", "--link-master", str(busy), "--duration", "1")
+    err = result.stderr.decode().strip().splitlines()
+    assert result.returncode == 2 and len(err) == 1 and "in use" in err[0]
+    assert os.readlink(busy) == "/dev/null"

@@ -64,6 +64,8 @@ def check_link(path: str) -> None:
     """Raise LinkError when a symlink cannot be made at `path` (before any pty exists)."""
     p = Path(path)
     if p.is_symlink():
+        if p.exists():  # it leads somewhere: most likely another bus that is still running
+            raise LinkError(f"{path}: is a link to {os.readlink(path)}, which is in use; remove it first")
         return  # a stale link from an earlier run is replaced
     if p.exists():
         kind = "a directory" if p.is_dir() else "a file"
