@@ -118,7 +118,9 @@ class Pairer:
         """(the expectation `d` answers or None, those it skipped in a sync group, a command sent meanwhile)."""
         f = d.frame
         for i, e in enumerate(self.open):
-            if e.cmd_id == f.cmd_id and e.servo == d.servo:
+            # read/write data answers echo the data_id (ERRATA 13, 15): it must be the one asked for
+            if e.cmd_id == f.cmd_id and e.servo == d.servo and (
+                    f.cmd_id not in (0x03, 0x04) or d.fields.get("data_id") == e.command.item.fields.get("data_id")):
                 break
         else:
             return None, [], None

@@ -349,3 +349,11 @@ def test_timed_holding_ends_with_the_timeout():
     assert out == [(1, []), (2, []), (3, []), (4, [1, 2, 3]), (5, [4, 5]), (6, []), (7, [6, 7])]
     assert a.flush() == []
     assert a.state.servos[1].online is False and a.state.servos[2].online is True
+
+
+def test_a_data_answer_must_echo_the_data_id_asked_for():
+    asked = cmd("read_data", servo_id=1, data_id=3)
+    wrong = rsp("read_data", servo_id=1, data_id=4, value=1836)
+    evs = events([asked, wrong, *ping(2)])
+    assert evs[1].request_in is None
+    assert {f.rule for e in evs for f in e.findings} >= {"resp.unsolicited", "resp.missing"}
