@@ -146,9 +146,10 @@ def _rule_level(text: str) -> tuple[str, str]:
     return rid, level
 
 
-def consume(stream: Iterator[Event], add: Callable[[Event], None], verb: str, warnings: list[str]) -> None:
+def consume(stream: Iterator[Event], add: Callable[[Event], None], verb: str, warnings: list[str],
+            progress: bool = True) -> None:
     """Feed every event to `add`, with a progress line on a terminal and warnings as they come."""
-    progress = Progress(verb)
+    progress = Progress(verb, on=progress)
     try:
         for ev in stream:
             add(ev)
@@ -167,9 +168,9 @@ class Progress:
     EVERY = 1024  # look at the clock once per this many records: cheap on the hot path
     PERIOD_S = 0.5
 
-    def __init__(self, verb: str, stream: TextIO | None = None):
+    def __init__(self, verb: str, stream: TextIO | None = None, on: bool = True):
         self.stream = stream or sys.stderr
-        self.on = self.stream.isatty()
+        self.on = on and self.stream.isatty()
         self.verb = verb
         self.count = 0
         self.next = time.monotonic() + self.PERIOD_S

@@ -7,13 +7,13 @@ from collections import Counter
 
 from analyzer.errors import UsageError
 from analyzer.filters import FilterError, compile_filter
-from analyzer.model import Decoded
+from analyzer.model import Decoded, Event
 from analyzer.output.jsonl import CsvSink, JsonlSink, JsonSink
 from analyzer.output.records import record
 from analyzer.output.text import TextSink
 from dissectors import field_names
 
-from .common import Progress, add_analysis_args, add_capture_args, open_events, print_warnings
+from .common import add_analysis_args, add_capture_args, consume, open_events
 
 SINKS = {"text": TextSink, "jsonl": JsonlSink, "json": JsonSink, "csv": CsvSink}
 
@@ -58,28 +58,21 @@ def _do_decode(args) -> int:
     sink = TextSink(out, verbose=args.verbose, hex=args.hex) if args.format == "text" else SINKS[args.format](out)
     live = capture.live
     counts = Counter()
-    # Progress only when the frames go elsewhere than the terminal it would be drawn on.
-    progress = Progress("decoded") if live is None and not out.isatty() else None
+
+    def write(ev: Event) -> None:
+        counts["frames" if isinstance(ev.item, Decoded) else "junk"] += 1
+        counts["findings"] += len(ev.findings)
+        if keep is None or keep(record(ev)):
+            sink.write(ev)
+            if live is not None:
+                out.flush()  # live: each frame as it comes, even into a pipe
+
     try:
-        for ev in stream:
-            counts["frames" if isinstance(ev.item, Decoded) else "junk"] += 1
-            counts["findings"] += len(ev.findings)
-            if keep is None or keep(record(ev)):
-                sink.write(ev)
-                if live is not None:
-                    out.flush()  # live: each frame as it comes, even into a pipe
-            if progress is not None:
-                progress.tick()
-            if warnings:
-                if progress is not None:
-                    progress.clear()
-                print_warnings(warnings)
+        # Progress only when the frames go elsewhere than the terminal it would be drawn on.
+        consume(stream, write, "decoded", warnings, progress=live is None and not out.isatty())
     finally:
-        if progress is not None:
-            progress.clear()
         sink.close()
         out.flush()
-        print_warnings(warnings)
     if live is not None:
         print(f"servoshark: {capture.name}: {counts['frames']} frames, {counts['junk']} junk runs, "
               f"{counts['findings']} findings, {live.bytes} bytes", file=sys.stderr)
