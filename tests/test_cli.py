@@ -172,3 +172,11 @@ def test_a_bad_line_keeps_what_came_before(cli, tmp_path):
     frames = [r for r in records if r["type"] == "frame"]
     assert [f["dir"] for f in frames] == ["command", "response"] and frames[0]["response_in"] == [2]
     assert result.stderr.decode().strip().splitlines()[-1].startswith("servoshark: error: ")
+
+
+def test_filtered_text_keeps_the_capture_clock(cli):
+    """As tshark: time from the capture's first record, delta from the record captured before."""
+    full = cli("decode", "captures/polling.pcapng").stdout.decode().splitlines()
+    shown = cli("decode", "captures/polling.pcapng", "-Y", "servo == 2 && response").stdout.decode().splitlines()
+    by_n = {line.split()[0]: line for line in full}
+    assert shown and all(line == by_n[line.split()[0]] for line in shown)

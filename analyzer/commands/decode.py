@@ -58,6 +58,7 @@ def _do_decode(args) -> int:
     sink = TextSink(out, verbose=args.verbose, hex=args.hex) if args.format == "text" else SINKS[args.format](out)
     live = capture.live
     counts = Counter()
+    passed = getattr(sink, "passed", None)  # the text listing keeps tshark's clock across hidden records
 
     def write(ev: Event) -> None:
         counts["frames" if isinstance(ev.item, Decoded) else "junk"] += 1
@@ -66,6 +67,8 @@ def _do_decode(args) -> int:
             sink.write(ev)
             if live is not None:
                 out.flush()  # live: each frame as it comes, even into a pipe
+        elif passed is not None:
+            passed(ev)
 
     try:
         # Progress only when the frames go elsewhere than the terminal it would be drawn on.

@@ -24,7 +24,12 @@ def pairing(ev: Event) -> str:
 
 
 class TextSink:
-    """`n  time  delta  dir  servo  command  summary  [marks]`; times relative to the first record."""
+    """`n  time  delta  dir  servo  command  summary  [marks]`.
+
+    As in tshark, time is relative to the capture's first record and delta to the
+    record captured before, whether or not a filter shows them: `passed` tells the
+    sink of the records it is not given.
+    """
 
     def __init__(self, out: TextIO, *, verbose: bool = False, hex: bool = False):
         self.out = out
@@ -33,12 +38,22 @@ class TextSink:
         self.first: int | None = None
         self.prev: int | None = None
 
+    def passed(self, ev: Event) -> None:
+        """A record the filter did not show: it still moves the clock."""
+        item = ev.item
+        t = item.frame.t_ns if isinstance(item, Decoded) else item.t_ns
+        if t is not None:
+            if self.first is None:
+                self.first = t
+            self.prev = t
+
     def _times(self, t: int | None) -> tuple[str, str]:
         if t is None:
             return f"{'-':>11}", f"{'-':>10}"
         if self.first is None:
-            self.first = self.prev = t
-        rel, delta = (t - self.first) / 1e9, (t - self.prev) / 1e9
+            self.first = t
+        prev = t if self.prev is None else self.prev
+        rel, delta = (t - self.first) / 1e9, (t - prev) / 1e9
         self.prev = t
         return f"{rel:11.6f}", f"{delta:10.6f}"
 
