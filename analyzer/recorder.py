@@ -3,7 +3,8 @@
 The file's bytes are the port's bytes. It is flushed at least once a second,
 so a crash or a kill leaves a file that decodes up to the last second. With a
 size limit it rotates like tshark's ring buffer: FILE_00001_YYYYmmddHHMMSS.pcapng,
-keeping the last N files.
+keeping the last N files. A file that cannot be written (a full disk, a rotation
+that cannot create its file) ends the recording; what was written stays.
 """
 from __future__ import annotations
 
@@ -22,8 +23,16 @@ FLUSH_NS = 1_000_000_000
 STATUS_NS = 500_000_000
 
 
+class WriteError(Exception):
+    """The output cannot be written; str() is one line: "FILE: cannot write: reason"."""
+
+
 class RingFiles:
-    """The output file, or a ring of them when there is a size limit."""
+    """The output file, or a ring of them when there is a size limit.
+
+    One port is one interface carrying channel 0; with two, each port is an
+    interface named after it, carrying channels 1 and 2 (see PcapngWriter).
+    """
 
     def __init__(self, path: Path, interfaces: list[str], max_bytes: int | None, keep: int | None):
         self.path = path
@@ -34,6 +43,7 @@ class RingFiles:
         self.opened = 0
         self.stream = None
         self.writer: PcapngWriter | None = None
+        self.current = path  # the file being written, for an error message
         self._open()
 
     def _name(self) -> Path:
@@ -44,7 +54,7 @@ class RingFiles:
 
     def _open(self) -> None:
         self.opened += 1
-        name = self._name()
+        name = self.current = self._name()
         self.stream = open(name, "wb")
         self.writer = PcapngWriter(self.stream, self.interfaces)
         self.files.append(name)
@@ -53,16 +63,33 @@ class RingFiles:
                 self.files.pop(0).unlink(missing_ok=True)
 
     def write(self, chunk: Chunk) -> None:
-        if self.max_bytes is not None and self.stream.tell() >= self.max_bytes:
-            self.writer.close()
-            self._open()
-        self.writer.write(chunk)
+        try:
+            if self.max_bytes is not None and self.stream.tell() >= self.max_bytes:
+                self.writer, writer = None, self.writer
+                writer.close()
+                self._open()
+            self.writer.write(chunk)
+        except OSError as e:
+            raise self._error(e) from None
 
     def flush(self) -> None:
-        self.writer.flush()
+        try:
+            self.writer.flush()
+        except OSError as e:
+            raise self._error(e) from None
 
     def close(self) -> None:
-        self.writer.close()
+        """Close the open file; WriteError if what was buffered cannot be written."""
+        writer, self.writer = self.writer, None
+        if writer is None:
+            return
+        try:
+            writer.close()
+        except OSError as e:
+            raise self._error(e) from None
+
+    def _error(self, e: OSError) -> WriteError:
+        return WriteError(f"{self.current}: cannot write: {e.strerror or e}")
 
 
 class Status:
@@ -89,11 +116,24 @@ class Status:
             self.out.flush()
 
 
-def record(chunks: Iterable[Chunk], files: RingFiles, baud: int, status: Status) -> tuple[int, int, int, int]:
-    """Write every chunk; returns (bytes, packets, frames, errors). Counting frames never delays writing."""
+def record(chunks: Iterable[Chunk], files: RingFiles, baud: int,
+           status: Status) -> tuple[int, int, int, int, str | None]:
+    """Write every chunk; returns (bytes, packets, frames, errors, why writing failed or None).
+
+    Counting frames never delays writing. On a write error the recording stops
+    and the files are closed; the counts are of what was handed to them.
+    """
     splitters: dict[int, Splitter] = {}
     nbytes = packets = frames = errors = 0
+    failed = None
     last_flush = time.monotonic_ns()
+
+    def count(out) -> None:
+        nonlocal frames, errors
+        for r in out:
+            frames += isinstance(r, Frame)
+            errors += not isinstance(r, Frame) or r.checksum_ok is not True
+
     try:
         for chunk in chunks:
             if chunk.data:
@@ -103,15 +143,21 @@ def record(chunks: Iterable[Chunk], files: RingFiles, baud: int, status: Status)
                 sp = splitters.get(chunk.channel)
                 if sp is None:
                     sp = splitters[chunk.channel] = Splitter(char_ns=char_ns(baud))
-                for r in sp.feed(chunk.data):
-                    frames += isinstance(r, Frame)
-                    errors += not isinstance(r, Frame) or r.checksum_ok is not True
+                count(sp.feed(chunk.data))
             now = time.monotonic_ns()
             if now - last_flush >= FLUSH_NS:
                 files.flush()
                 last_flush = now
             status.show(nbytes, frames, errors)
+    except WriteError as e:
+        failed = str(e)
     finally:
-        files.close()
+        try:
+            files.close()
+        except WriteError as e:
+            failed = failed or str(e)
         status.clear()
-    return nbytes, packets, frames, errors
+    # The bytes still held by a splitter (the last frame, trailing junk) count too.
+    for sp in splitters.values():
+        count(sp.flush())
+    return nbytes, packets, frames, errors, failed

@@ -11,7 +11,7 @@ from analyzer.model import Chunk
 from analyzer.recorder import FLUSH_NS
 from analyzer.sources import open_capture
 from analyzer.sources import serial_port
-from analyzer.sources.autobaud import score
+from analyzer.sources.autobaud import _Score, score
 from dissectors import build
 
 from livebus import Pty, pty, start, stop, wait_for_open
@@ -61,6 +61,26 @@ def test_nothing_reaches_the_bus(tmp_path):
         out, _ = stop(proc)
         assert p.pending() == b""
     assert [json.loads(x)["type"] for x in out.splitlines()].count("frame") == 20
+
+
+@pytest.mark.parametrize("nports", [1, 2])
+def test_record_writes_nothing_to_the_bus(tmp_path, nports):
+    out = tmp_path / "bus.pcapng"
+    with pty() as a, pty() as b:
+        lines = [a, b][:nports]
+        proc = start("record", *(line.path for line in lines), "-o", str(out))
+        for line in lines:
+            wait_for_open(proc, line.path)
+        for _ in range(3):
+            for line in lines:
+                line.send_paced(traffic(4))
+            time.sleep(0.1)
+            assert proc.poll() is None  # still recording
+            assert [line.pending() for line in lines] == [b""] * nports
+        _, err = stop(proc)
+        assert [line.pending() for line in lines] == [b""] * nports
+    assert proc.returncode == 0, err
+    assert len(b"".join(c.data for c in recorded(out))) == 3 * nports * len(traffic(4))
 
 
 def test_sigkill_leaves_a_file_that_decodes(tmp_path, cli):
@@ -118,6 +138,8 @@ def test_a_vanished_port_ends_the_capture_and_keeps_everything(tmp_path):
     assert proc.returncode == 1
     last = err.decode().strip().splitlines()[-1]
     assert last.startswith("servoshark: error: ") and "unplugged" in last
+    # one hint: pyserial's "(device disconnected or multiple access on port?)" is dropped for ours
+    assert last.count("?)") == 1 and "multiple access" not in last
     assert b"Traceback" not in err
     assert b"".join(c.data for c in recorded(out)) == data
 
@@ -133,6 +155,7 @@ def test_live_decode_of_a_vanished_port():
     assert proc.returncode == 1
     assert [json.loads(x)["type"] for x in out.splitlines()].count("frame") == 6
     assert b"Traceback" not in err and b"error:" in err
+    assert err.count(b"?)") == 1 and b"multiple access" not in err
 
 
 def test_duration_stops_by_itself(tmp_path):
@@ -160,7 +183,10 @@ def test_two_ports_are_two_interfaces(tmp_path, cli):
         time.sleep(0.2)
         stop(proc)
     chunks = recorded(out)
-    assert {c.channel for c in chunks} == {0, 1}
+    # channel 0 is the one shared wire; a tap's two lines are channels 1 and 2
+    assert {c.channel for c in chunks} == {1, 2}
+    assert b"".join(c.data for c in chunks if c.channel == 1) == b"".join(
+        build("command", "ping", servo_id=sid) for sid in range(3))
     frames = [r for r in map(json.loads, cli("decode", str(out), "--format", "jsonl").stdout.splitlines())
               if r["type"] == "frame"]
     assert [(f["dir"], f["servo"]) for f in frames] == [(d, s) for s in range(3) for d in ("command", "response")]
@@ -231,7 +257,122 @@ def test_autobaud_on_a_live_port(tmp_path):
 
 
 @pytest.mark.parametrize("path,expect", [("socket://localhost:1", True), ("COM3", True), ("loop://", True),
-                                         ("captures/noisy.bin", False), ("/dev/null", True)])
+                                         ("captures/noisy.bin", False), ("/dev/null", False),
+                                         ("/dev/zero", False), ("/dev/ttyNOSUCH0", False)])
 def test_is_port(path, expect):
     os.chdir(os.path.dirname(os.path.dirname(__file__)))
     assert serial_port.is_port(path) is expect
+
+
+def test_a_pty_is_a_port():
+    with pty() as p:
+        assert serial_port.is_port(p.path)
+
+
+def test_dev_null_decodes_as_an_empty_capture(cli):
+    result = cli("decode", "/dev/null", "--format", "jsonl")
+    assert (result.returncode, result.stdout) == (0, b""), result.stderr
+    assert b"error" not in result.stderr
+
+
+def test_a_device_that_is_not_a_tty_says_why_in_words():
+    with pytest.raises(serial_port.PortError) as info:
+        serial_port.open_port("/dev/null", 115200, lambda m: None)
+    assert str(info.value) == "/dev/null: cannot open: Could not configure port: Inappropriate ioctl for device"
+
+
+def held(path: str, but: int) -> list[str]:
+    """This process's descriptors open on `path`, other than `but`."""
+    return [fd for fd in os.listdir("/proc/self/fd")
+            if int(fd) != but and os.path.realpath(f"/proc/self/fd/{fd}") == os.path.realpath(path)]
+
+
+def test_a_second_port_that_fails_closes_the_first():
+    with pty() as p:
+        with pytest.raises(serial_port.PortError, match="ttyNOSUCH0: cannot open"):
+            serial_port.LiveCapture([p.path, "/dev/ttyNOSUCH0"], 115200)
+        assert held(p.path, but=p.slave) == []
+
+
+def test_live_channels_one_port_is_0_two_are_1_and_2():
+    with pty() as a, pty() as b:
+        live = serial_port.LiveCapture([a.path], 115200)
+        a.send_paced(PING_FRAME)
+        assert {c.channel for c in live.chunks(0.3) if c.data} == {0}
+        live = serial_port.LiveCapture([a.path, b.path], 115200)
+        a.send_paced(PING_FRAME)
+        b.send_paced(PING_FRAME)
+        assert {c.channel for c in live.chunks(0.3) if c.data} == {1, 2}
+
+
+PING_FRAME = build("command", "ping", servo_id=1)
+
+
+def test_record_summary_counts_the_frame_cut_at_the_end(tmp_path):
+    out = tmp_path / "bus.pcapng"
+    with pty() as p:
+        proc = start("record", p.path, "-o", str(out))
+        wait_for_open(proc, p.path)
+        p.send_paced(PING_FRAME + build("response", "ping", servo_id=1)[:4])
+        time.sleep(0.3)
+        _, err = stop(proc)
+    assert proc.returncode == 0, err
+    assert b"10 bytes in" in err and b", 2 frames, 1 errors" in err
+
+
+def test_a_full_disk_ends_the_recording_in_one_line(tmp_path):
+    with pty() as p:
+        proc = start("record", p.path, "-o", "/dev/full")
+        wait_for_open(proc, p.path)
+        p.send_paced(traffic(5))
+        _, err = proc.communicate(timeout=FLUSH_NS / 1e9 + 10)  # the flush fails: it stops by itself
+    assert proc.returncode == 1
+    assert err.decode().splitlines() == ["servoshark: error: /dev/full: cannot write: No space left on device"]
+    with pty() as p:  # nothing read: the failure is at the close
+        result = start("record", p.path, "-o", "/dev/full", "--duration", "0.3")
+        _, err = result.communicate(timeout=15)
+    assert result.returncode == 1
+    assert err.decode().splitlines() == ["servoshark: error: /dev/full: cannot write: No space left on device"]
+
+
+def test_a_rotation_that_cannot_create_its_file_keeps_the_first(tmp_path, cli):
+    out = tmp_path / "ring.pcapng"
+    now = time.time()
+    for s in range(-2, 60):  # the second file's name, whatever second it is made in: taken by a directory
+        stamp = time.strftime("%Y%m%d%H%M%S", time.localtime(now + s))
+        (tmp_path / f"ring_00002_{stamp}.pcapng").mkdir(exist_ok=True)
+    with pty() as p:
+        proc = start("record", p.path, "-o", str(out), "--max-size", "0.0004")
+        wait_for_open(proc, p.path)
+        p.send_paced(traffic(30))
+        _, err = proc.communicate(timeout=10)
+    assert proc.returncode == 1
+    lines = err.decode().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"servoshark: error: {tmp_path}/ring_00002_")
+    assert lines[0].endswith(".pcapng: cannot write: Is a directory")
+    first = list(tmp_path.glob("ring_00001_*.pcapng"))
+    assert len(first) == 1 and 400 <= first[0].stat().st_size < 1000
+    data = b"".join(c.data for c in recorded(first[0]))
+    assert data and traffic(30).startswith(data)
+
+
+def test_autobaud_on_a_port_that_goes_away_is_one_line(tmp_path):
+    p = Pty()
+    proc = start("record", p.path, "-o", str(tmp_path / "a.pcapng"), "--baud", "auto")
+    wait_for_open(proc, p.path)
+    time.sleep(0.1)
+    p.hang_up()
+    _, err = proc.communicate(timeout=20)
+    lines = err.decode().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1, err
+    assert lines[0].startswith(f"servoshark: error: {p.path}: ") and "unplugged" in lines[0]
+    assert "internal error" not in lines[0]
+
+
+def test_autobaud_scores_incrementally_as_a_whole():
+    data = traffic(20)
+    s = _Score(115200)
+    for i in range(0, len(data), 7):  # read by read
+        s.feed(data[i : i + 7])
+    s.flush()
+    assert (s.good, s.junk) == score(data, 115200)

@@ -155,29 +155,55 @@ def test_hex_by_magic_whatever_the_suffix(tmp_path):
     assert chunks == [Chunk(None, PING)]
 
 
-def test_hex_bad_token_after_the_lines_before_it(tmp_path):
+def test_hex_bad_token_skips_its_line_only(tmp_path):
     path = tmp_path / "bad.txt"
-    path.write_text("12 4c 01 01 00 60\n# fine\n05 1c 01 zz 00 21\n12 4c\n")
-    chunks, message = read_until_error(path)
-    assert chunks == [Chunk(None, PING)]
-    assert message == f"{path}:3: not a hex byte: 'zz'"
+    path.write_text("12 4c 01 01 00 60\n# fine\n05 1c 01 zz 00 21\n05 1c 01 01 00 21\n")
+    _, chunks, warnings = read_all(path)
+    assert chunks == [Chunk(None, PING), Chunk(None, PONG)]
+    assert warnings == [f"{path}:3: not a hex byte: 'zz'; line skipped"]
 
 
 def test_hex_odd_bare_hex_and_bad_timestamp(tmp_path):
     path = tmp_path / "odd.txt"
-    path.write_text("124c0\n")
-    assert read_until_error(path) == ([], f"{path}:1: not a hex byte: '124c0'")
-    path.write_text("12 4c\n1.2.3 05 1c\n")
-    assert read_until_error(path) == ([Chunk(None, b"\x12\x4c")], f"{path}:2: not a timestamp: '1.2.3'")
+    path.write_text("124c0\n12 4c\n1.2.3 05 1c\n0.5 01\n")
+    _, chunks, warnings = read_all(path)
+    assert chunks == [Chunk(None, b"\x12\x4c"), Chunk(500_000_000, b"\x01", start=True)]
+    assert warnings == [f"{path}:1: not a hex byte: '124c0'; line skipped",
+                        f"{path}:3: not a timestamp: '1.2.3'; line skipped"]
 
 
-def test_hex_by_suffix_reports_the_first_line(tmp_path):
+def test_hex_bad_lines_warned_up_to_ten_then_counted(tmp_path):
+    path = tmp_path / "log.txt"
+    path.write_text("".join(f"junk{i} 12\n12 4c 01 01 00 60\n" for i in range(14)))
+    _, chunks, warnings = read_all(path)
+    assert chunks == [Chunk(None, PING)] * 14
+    assert warnings == [f"{path}:{2 * i + 1}: not a hex byte: 'junk{i}'; line skipped" for i in range(10)] + [
+        f"{path}: ... and 4 more bad lines"]
+
+
+def test_hex_by_suffix_warns_about_the_first_line(tmp_path):
     path = tmp_path / "notes.txt"
     path.write_text("hello world\n")
-    capture = open_capture(str(path))
-    assert capture.format == "hex"
-    with pytest.raises(CaptureError, match=r"notes\.txt:1: not a hex byte: 'hello'"):
-        list(capture.chunks)
+    capture, chunks, warnings = read_all(path)
+    assert (capture.format, chunks) == ("hex", [])
+    assert warnings == [f"{path}:1: not a hex byte: 'hello'; line skipped"]
+
+
+@pytest.mark.parametrize("content", [
+    "12 4c 01 01 00 60\n05 1c 01 01 00 21\n".encode("utf-16"),
+    "0.1 12 4c 01 01 00 60\n".encode("utf-16-le"),
+    b"\x00\x01\x02\nabc\x00\n\x00" * 50,
+], ids=["utf-16", "utf-16-le", "binary"])
+def test_hex_suffix_on_a_file_that_is_not_text(tmp_path, content):
+    path = tmp_path / "frames.txt"
+    path.write_bytes(content)
+    capture, chunks, warnings = read_all(path)
+    assert (capture.format, chunks) == ("hex", [])
+    assert warnings == [f"{path}:1: not text (binary, or UTF-16); the rest of the file is skipped"]
+    other = tmp_path / "frames.dat"  # no suffix to force it: not sniffed as hex
+    other.write_bytes(content)
+    with pytest.raises(CaptureError, match="not a capture of any known format"):
+        open_capture(str(other))
 
 
 # Saleae Logic 2 CSV
@@ -215,7 +241,21 @@ def test_saleae_one_analyzer_every_data_form(tmp_path):
         Chunk(7_000_000, b" "),
         Chunk(8_000_000, b"\xff"),
     ]
-    assert warnings == []
+    # the byte with a framing error is kept, and said once
+    assert warnings == [f"{path}: 1 bytes were flagged with a framing or parity error; they are kept as read"]
+
+
+def test_saleae_flagged_bytes_by_type_or_error_column_counted_once(tmp_path):
+    path = tmp_path / "errors.csv"
+    path.write_text(SALEAE_HEADER.replace("data\n", "data,error\n")
+                    + "uart,data,0.001,0,0x12,\n"
+                    + "uart,error,0.002,0,0x4c,\n"
+                    + "uart,data,0.003,0,0x01,parity\n"
+                    + "uart,framing_error,0.004,0,0x01,\n"
+                    + "uart,data,0.005,0,0x00,\n")
+    _, chunks, warnings = read_all(path)
+    assert b"".join(c.data for c in chunks) == b"\x12\x4c\x01\x01\x00"
+    assert warnings == [f"{path}: 3 bytes were flagged with a framing or parity error; they are kept as read"]
 
 
 def test_saleae_columns_by_name_and_analyzers_numbered(tmp_path):
@@ -256,12 +296,12 @@ def test_saleae_suffix_without_header(tmp_path):
 # pcapng written by PcapngWriter
 
 def test_pcapng_writer_round_trip(tmp_path):
-    sent = [
-        Chunk(1_700_000_000_123_456_789, PING, 1),
-        Chunk(1_700_000_000_124_000_000, PONG, 2),
-        Chunk(5, b"\x12", 0),
-        Chunk(6, b"", 1),
-        *(Chunk(10 + n, bytes(range(n)), 0) for n in range(1, 9)),  # every padding
+    sent = [  # several interfaces: channels 1, 2, 3
+        Chunk(1_700_000_000_123_456_789, PING, 2),
+        Chunk(1_700_000_000_124_000_000, PONG, 3),
+        Chunk(5, b"\x12", 1),
+        Chunk(6, b"", 2),
+        *(Chunk(10 + n, bytes(range(n)), 1) for n in range(1, 9)),  # every padding
     ]
     path = tmp_path / "record.pcapng"
     with PcapngWriter(open(path, "wb"), ["bus", "master", "servo"]) as writer:
@@ -283,12 +323,37 @@ def test_pcapng_writer_time_none_is_zero_and_channel_checked(tmp_path):
     path = tmp_path / "w.pcapng"
     path.write_bytes(stream.getvalue())
     assert read_all(path)[1] == [Chunk(0, PING)]
+    tap = PcapngWriter(io.BytesIO(), ["master", "servo"])
+    for channel in (0, 3):  # a tap has channels 1 and 2 only
+        with pytest.raises(ValueError, match=f"channel {channel} has no interface"):
+            tap.write(Chunk(1, PING, channel))
+
+
+def test_pcapng_tap_writes_interface_id_channel_minus_one(tmp_path):
+    stream = io.BytesIO()
+    writer = PcapngWriter(stream, ["/dev/ttyUSB0", "/dev/ttyUSB1"])
+    writer.write(Chunk(1, PING, 1))
+    writer.write(Chunk(2, PONG, 2))
+    data = stream.getvalue()
+    names, ids, pos = [], [], 0
+    while pos < len(data):
+        btype, length = struct.unpack_from("<II", data, pos)
+        if btype == 1:
+            code, size = struct.unpack_from("<HH", data, pos + 16)
+            names.append((code, data[pos + 20 : pos + 20 + size]))
+        elif btype == 6:
+            ids.append(struct.unpack_from("<I", data, pos + 8)[0])
+        pos += length
+    assert names == [(2, b"/dev/ttyUSB0"), (2, b"/dev/ttyUSB1")] and ids == [0, 1]
+    path = tmp_path / "tap.pcapng"
+    path.write_bytes(data)
+    assert read_all(path)[1] == [Chunk(1, PING, 1), Chunk(2, PONG, 2)]
 
 
 def test_pcapng_cut_at_any_byte(tmp_path):
     stream = io.BytesIO()
     writer = PcapngWriter(stream, ["bus", "servo"])
-    sent = [Chunk(1000 * n, PING[: n + 1], n % 2) for n in range(5)]
+    sent = [Chunk(1000 * n, PING[: n + 1], n % 2 + 1) for n in range(5)]
     for chunk in sent:
         writer.write(chunk)
     data = stream.getvalue()
@@ -328,14 +393,70 @@ def test_pcapng_broken_block_framing(tmp_path, damage):
                         "decoded the 1 packets before it"]
 
 
-def test_pcapng_packet_on_undescribed_interface_stops_there(tmp_path):
+def test_pcapng_truncated_last_block_is_cut_off(tmp_path):
     good = shb() + idb() + epb("<", 0, 1, PING)
-    path = tmp_path / "iface.pcapng"
-    path.write_bytes(good + epb("<", 3, 2, PONG))
+    path = tmp_path / "short.pcapng"
+    path.write_bytes(good + epb("<", 0, 2, PONG)[:-1])
     _, chunks, warnings = read_all(path)
     assert chunks == [Chunk(1000, PING)]
     assert warnings == [f"{path}: cut off in the middle of a block at byte {len(good)}; "
                         "decoded the 1 packets before it"]
+
+
+def _captured_too_long():
+    bad = bytearray(epb("<", 0, 2, PONG))
+    bad[20:24] = struct.pack("<I", 200)  # the captured length, beyond the block's 8 bytes of data
+    return bytes(bad)
+
+
+# (blocks before the bad one, the bad one, blocks after, packets read, the reason)
+_BAD_BLOCKS = {
+    "undescribed interface": (
+        idb(), epb("<", 3, 2, PONG) * 2, epb("<", 0, 5, PING), [Chunk(5000, PING, 0)],
+        "packet at byte {at} is on interface 3, which no interface block describes; skipped"),
+    "simple packet first": (
+        b"", spb("<", PONG) * 2, idb() + epb("<", 0, 5, PING), [Chunk(5000, PING, 0)],
+        "simple packet at byte {at} comes before any interface block; skipped"),
+    "short interface block": (  # its packets go with it; the next interface keeps id 1
+        b"", block("<", 1, b"\x93\x00"), idb() + epb("<", 0, 4, PONG) + epb("<", 1, 5, PING),
+        [Chunk(5000, PING, 2)],
+        "interface block at byte {at} is too short (16 bytes); skipped, and the packets of interface 0 with it"),
+    "captured too long": (
+        idb(), _captured_too_long(), epb("<", 0, 5, PING), [Chunk(5000, PING, 0)],
+        "packet at byte {at} says it captured 200 bytes, but its block holds 8; skipped"),
+    "short packet block": (
+        idb(), block("<", 6, bytes(8)), epb("<", 0, 5, PING), [Chunk(5000, PING, 0)],
+        "block at byte {at} is too short for its fields; skipped"),
+}
+
+
+@pytest.mark.parametrize("case", list(_BAD_BLOCKS))
+def test_pcapng_bad_whole_block_is_skipped_and_reading_goes_on(tmp_path, case):
+    before, bad, after, expected, reason = _BAD_BLOCKS[case]
+    path = tmp_path / "bad.pcapng"
+    path.write_bytes(shb() + before + bad + after)
+    _, chunks, warnings = read_all(path)
+    assert chunks == expected
+    # once: a second packet on the same missing interface is skipped without a word
+    assert warnings == [f"{path}: " + reason.format(at=len(shb() + before))]
+
+
+def test_pcapng_one_interface_is_channel_0_several_from_1(tmp_path):
+    path = tmp_path / "channels.pcapng"
+    path.write_bytes(shb() + idb() + epb("<", 0, 1, PING)
+                     + shb() + idb() + idb() + epb("<", 0, 2, PING) + epb("<", 1, 3, PONG))
+    _, chunks, warnings = read_all(path)
+    assert [c.channel for c in chunks] == [0, 1, 2] and warnings == []
+
+
+def test_pcapng_interface_after_packets_keeps_channel_0(tmp_path):
+    path = tmp_path / "late.pcapng"
+    late = len(shb() + idb() + epb("<", 0, 1, PING))
+    path.write_bytes(shb() + idb() + epb("<", 0, 1, PING) + idb() + epb("<", 1, 2, PONG) + epb("<", 0, 3, PING))
+    _, chunks, warnings = read_all(path)
+    assert [c.channel for c in chunks] == [0, 2, 0]
+    assert warnings == [f"{path}: interface block at byte {late} comes after packets of interface 0: "
+                        "that stays channel 0, interface i is channel i + 1"]
 
 
 # pcapng built by hand
@@ -364,7 +485,7 @@ def test_pcapng_power_of_two_and_default_resolution(tmp_path):
         + epb("<", 1, 7, PONG)
     )
     _, chunks, _ = read_all(path)
-    assert chunks == [Chunk(1_000_000_000, PING, 0), Chunk(976_563, PING, 0), Chunk(7_000, PONG, 1)]
+    assert chunks == [Chunk(1_000_000_000, PING, 1), Chunk(976_563, PING, 1), Chunk(7_000, PONG, 2)]
 
 
 def test_pcapng_sections_restart_interfaces_and_byte_order(tmp_path):
@@ -411,7 +532,7 @@ def test_pcapng_other_link_type_warned_once_and_skipped(tmp_path):
         + epb("<", 1, 1, b"ethernet") + epb("<", 0, 2, PING) + epb("<", 1, 3, b"more") + epb("<", 0, 4, PONG)
     )
     _, chunks, warnings = read_all(path)
-    assert chunks == [Chunk(2_000, PING), Chunk(4_000, PONG)]
+    assert chunks == [Chunk(2_000, PING, 1), Chunk(4_000, PONG, 1)]
     assert warnings == [f"{path}: pcapng interface 1 has link type 1, skipped"]
 
 
@@ -533,6 +654,20 @@ def test_stdin_pipe_saleae_cannot_scan_ahead(monkeypatch):
                         "it is channel 2, the first stays channel 0"]
 
 
+def test_stdin_pipe_saleae_later_analyzers_numbered_as_in_a_file(monkeypatch):
+    # the k-th analyzer is channel k, as when the file can be scanned; only the first, already out, stays 0
+    read_end, write_end = os.pipe()
+    rows = "tx,data,0.1,0,0x12\nrx,data,0.2,0,0x05\nthird,data,0.3,0,0x01\ntx,data,0.4,0,0x4c\n"
+    os.write(write_end, (SALEAE_HEADER + rows).encode())
+    os.close(write_end)
+    with open(read_end, "rb") as pipe:
+        monkeypatch.setattr(sys, "stdin", SimpleNamespace(buffer=pipe))
+        warnings: list[str] = []
+        capture = open_capture("-", warn=warnings.append)
+        assert [c.channel for c in capture.chunks] == [0, 2, 3, 0]
+    assert len(warnings) == 1
+
+
 def test_capture_close_before_reading(tmp_path):
     path = tmp_path / "bus.bin"
     path.write_bytes(PING)
@@ -544,8 +679,8 @@ def test_capture_close_before_reading(tmp_path):
 
 @pytest.mark.skipif(shutil.which("tshark") is None, reason="tshark is not installed")
 def test_tshark_reads_pcapng_writer_output(tmp_path):
-    sent = [Chunk(1_700_000_000_123_456_789, PING, 0), Chunk(1_700_000_000_125_000_001, PONG, 1),
-            Chunk(1_700_000_001_000_000_000, bytes(range(7)), 0)]
+    sent = [Chunk(1_700_000_000_123_456_789, PING, 1), Chunk(1_700_000_000_125_000_001, PONG, 2),
+            Chunk(1_700_000_001_000_000_000, bytes(range(7)), 1)]
     path = tmp_path / "record.pcapng"
     with PcapngWriter(open(path, "wb"), ["master", "servo"]) as writer:
         for chunk in sent:
@@ -556,7 +691,8 @@ def test_tshark_reads_pcapng_writer_output(tmp_path):
         capture_output=True, text=True, check=True,
     ).stdout
     rows = [line.split("\t") for line in out.splitlines()]
-    assert rows == [[f"{c.t_ns // 10**9}.{c.t_ns % 10**9:09d}", str(c.channel), c.data.hex()] for c in sent]
+    # a tap's channels 1 and 2 are interfaces 0 and 1
+    assert rows == [[f"{c.t_ns // 10**9}.{c.t_ns % 10**9:09d}", str(c.channel - 1), c.data.hex()] for c in sent]
 
 
 @pytest.mark.skipif(shutil.which("text2pcap") is None or shutil.which("tshark") is None,

@@ -66,7 +66,7 @@ def options(args) -> Options:
 def open_events(args, warnings: list[str]) -> tuple[Capture, Iterator[Event]]:
     """The capture, and its analysed events. A live port ends as `capture.live.lost` says."""
     if args.baud == "auto":
-        args.baud = _auto_baud(args.capture)
+        args.baud = auto_baud(args.capture)
     try:
         capture = open_capture(args.capture, warn=warnings.append, baud=args.baud,
                                duration_s=getattr(args, "duration", None))
@@ -83,7 +83,7 @@ def open_events(args, warnings: list[str]) -> tuple[Capture, Iterator[Event]]:
     return capture, stream()
 
 
-def _auto_baud(path: str) -> int:
+def auto_baud(path: str) -> int:
     """--baud auto: listen at each rate of the document; only a live port can be listened to."""
     if not serial_port.is_port(path):
         raise UsageError(f"{path}: --baud auto needs a live port; give a file's rate with --baud N")

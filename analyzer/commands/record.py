@@ -8,10 +8,10 @@ from pathlib import Path
 from analyzer.errors import UsageError
 from analyzer.pipeline import DEFAULT_BAUD
 from analyzer.recorder import RingFiles, Status, record
-from analyzer.sources import autobaud
 from analyzer.sources.serial_port import LiveCapture, PortError
 
-from .argtypes import megabytes, positive_int, seconds
+from .argtypes import baud, megabytes, positive_int, seconds
+from .common import auto_baud
 
 
 def add_subparser(subparsers) -> None:
@@ -29,7 +29,7 @@ def add_subparser(subparsers) -> None:
     )
     p.add_argument("ports", nargs="+", metavar="PORT", help="device path or pyserial URL; at most two")
     p.add_argument("-o", "--output", required=True, metavar="FILE.pcapng", help="the pcapng file to write")
-    p.add_argument("--baud", type=_baud, default=DEFAULT_BAUD,
+    p.add_argument("--baud", type=baud, default=DEFAULT_BAUD,
                    help=f"line rate, or 'auto' to find it from the traffic (default {DEFAULT_BAUD})")
     p.add_argument("--duration", type=seconds, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
     p.add_argument("--max-size", type=megabytes, metavar="MB",
@@ -39,9 +39,6 @@ def add_subparser(subparsers) -> None:
 
 
 
-
-def _baud(text: str) -> int | str:
-    return "auto" if text == "auto" else positive_int(text)
 
 
 def _do_record(args) -> int:
@@ -53,14 +50,9 @@ def _do_record(args) -> int:
     if out.is_dir():
         raise UsageError(f"{out}: is a directory")
     warn = lambda m: print(f"servoshark: warning: {m}", file=sys.stderr)  # noqa: E731
-    baud = args.baud
+    rate = auto_baud(args.ports[0]) if args.baud == "auto" else args.baud
     try:
-        if baud == "auto":
-            baud, why = autobaud.detect(args.ports[0], warn)
-            if baud is None:
-                raise UsageError(f"{args.ports[0]}: --baud auto: {why}")
-            print(f"servoshark: {args.ports[0]}: {why}", file=sys.stderr)
-        live = LiveCapture(args.ports, baud, warn)
+        live = LiveCapture(args.ports, rate, warn)
     except PortError as e:
         raise UsageError(str(e)) from None
     try:
@@ -68,7 +60,15 @@ def _do_record(args) -> int:
     except OSError as e:
         live.close()
         raise UsageError(f"{out}: cannot write: {e.strerror or e}") from None
-    nbytes, packets, frames, errors = record(live.chunks(args.duration), files, baud, Status())
+    chunks = live.chunks(args.duration)
+    try:
+        nbytes, packets, frames, errors, failed = record(chunks, files, rate, Status())
+    finally:
+        chunks.close()  # after a write error the reading is unfinished: end it, close the ports
+        live.close()
+    if failed:
+        print(f"servoshark: error: {failed}", file=sys.stderr)
+        return 1
     names = str(files.files[-1]) if len(files.files) == 1 else f"{len(files.files)} files, the last {files.files[-1]}"
     print(f"servoshark: wrote {names}: {nbytes:,} bytes in {packets:,} packets, {frames:,} frames, "
           f"{errors:,} errors", file=sys.stderr)

@@ -9,42 +9,61 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 
+import serial
+
 from analyzer.framing import Splitter
 from analyzer.model import Frame
 from analyzer.pipeline import char_ns
 from dissectors.units import BAUD_CODES
 
-from .serial_port import open_port
+from .serial_port import PortError, _reason, open_port
 
 RATES = tuple(sorted(BAUD_CODES.values(), key=lambda b: (b != 115200, b)))  # the default first
 LISTEN_S = 0.5  # at each rate; long enough for a few frames of a polling master
 ENOUGH_FRAMES = 5  # stop listening early at a rate this good
 
 
+class _Score:
+    """Good frames and junk bytes so far at one rate; fed read by read, so each byte is split once."""
+
+    def __init__(self, baud: int) -> None:
+        self._splitter = Splitter(char_ns=char_ns(baud))
+        self.good = self.junk = 0
+
+    def feed(self, data: bytes) -> None:
+        self._count(self._splitter.feed(data))
+
+    def flush(self) -> None:
+        self._count(self._splitter.flush())
+
+    def _count(self, out: list) -> None:
+        self.good += sum(1 for r in out if isinstance(r, Frame) and r.checksum_ok)
+        self.junk += sum(len(r.raw) for r in out if not isinstance(r, Frame))
+
+
 def score(data: bytes, baud: int) -> tuple[int, int]:
     """(frames with a good checksum, junk bytes) that `data` makes at `baud`."""
-    sp = Splitter(char_ns=char_ns(baud))
-    out = sp.feed(data) + sp.flush()
-    good = sum(1 for r in out if isinstance(r, Frame) and r.checksum_ok)
-    junk = sum(len(r.raw) for r in out if not isinstance(r, Frame))
-    return good, junk
+    s = _Score(baud)
+    s.feed(data)
+    s.flush()
+    return s.good, s.junk
 
 
 def detect(url: str, warn: Callable[[str], None], listen_s: float = LISTEN_S) -> tuple[int | None, str]:
-    """(the best rate or None, one line saying why and how sure)."""
+    """(the best rate or None, one line saying why and how sure). PortError if the port fails."""
     results = []
     for baud in RATES:
         port = open_port(url, baud, lambda m: None)
-        data, end = b"", time.monotonic() + listen_s
+        s, end = _Score(baud), time.monotonic() + listen_s
         try:
-            while time.monotonic() < end:
-                data += port.read(max(1, port.in_waiting))
-                if score(data, baud)[0] >= ENOUGH_FRAMES:
-                    break
+            while time.monotonic() < end and s.good < ENOUGH_FRAMES:
+                s.feed(port.read(max(1, port.in_waiting)))
+        except (serial.SerialException, OSError) as e:
+            raise PortError(f"{url}: {_reason(e)} (adapter unplugged?)") from None
         finally:
             port.close()
-        good, junk = score(data, baud)
-        results.append((good * 10 - junk, good, junk, baud))
+        s.flush()
+        results.append((s.good * 10 - s.junk, s.good, s.junk, baud))
     results.sort(key=lambda r: (-r[0], RATES.index(r[3])))
     best, runner = results[0], results[1]
     if best[1] == 0:

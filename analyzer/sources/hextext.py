@@ -19,6 +19,7 @@ SUFFIXES = (".txt", ".hex")
 TIMING = ESTIMATED  # at best: timing(head) tells for one file
 
 MAX_LINE = 1024 * 1024
+MAX_BAD_LINES = 10  # warned one by one; the rest are counted
 _BOM = "\ufeff"
 # One byte as 0xNN, or a run of bare hex pairs.
 _HEX = re.compile(r"0x([0-9a-f]{1,2})|((?:[0-9a-f]{2})+)", re.IGNORECASE)
@@ -44,20 +45,35 @@ def timing(head: bytes) -> str:
 
 
 def read(stream: BinaryIO, warn: Callable[[str], None], name: str = "-") -> Iterator[Chunk]:
-    lineno = 0
+    """A bad line is warned about and skipped, so the lines around it still decode."""
+    lineno = bad = 0
     while line := stream.readline(MAX_LINE + 1):
         lineno += 1
         if len(line) > MAX_LINE:
             raise CaptureError(f"{name}:{lineno}: line longer than {MAX_LINE} bytes")
+        if not _is_text(line):
+            # Every line of it would be garbage: say so once.
+            warn(f"{name}:{lineno}: not text (binary, or UTF-16); the rest of the file is skipped")
+            break
         text = line.decode("utf-8", "replace")
         if lineno == 1:
             text = text.removeprefix(_BOM)
         try:
             t_ns, data = _parse(text)
         except ValueError as e:
-            raise CaptureError(f"{name}:{lineno}: {e}") from None
+            bad += 1
+            if bad <= MAX_BAD_LINES:
+                warn(f"{name}:{lineno}: {e}; line skipped")
+            continue
         if data:
             yield Chunk(t_ns, data, 0, t_ns is not None)
+    if bad > MAX_BAD_LINES:
+        warn(f"{name}: ... and {bad - MAX_BAD_LINES} more bad lines")
+
+
+def _is_text(line: bytes) -> bool:
+    # UTF-16 puts a NUL beside every ASCII character; binary has them too.
+    return b"\x00" not in line and not line.startswith((b"\xff\xfe", b"\xfe\xff"))
 
 
 def _first_data_line(head: bytes) -> str | None:

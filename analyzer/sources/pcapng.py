@@ -2,8 +2,12 @@
 
 The reader takes any section byte order, several sections, per-interface
 timestamp resolution and offset, and stops with a warning (not an error) where
-a file is cut off, since that is how a recording that was killed ends. The
-writer is what `record` and `export` write.
+a file is cut off, since that is how a recording that was killed ends. A whole
+block whose content is bad is skipped with a warning. The writer is what
+`record` and `export` write.
+
+Channels: a section with one interface is channel 0, the single shared wire; with
+several (a two-port tap), interface i is channel i + 1.
 """
 from __future__ import annotations
 
@@ -56,9 +60,20 @@ class _Broken(Exception):
         self.offset = offset
 
 
+class _Skip(Exception):
+    """A whole block whose content is wrong; str() says why, and the next block is read.
+
+    Blocks with the same `once` key warn only for the first of them in a section.
+    """
+
+    def __init__(self, message: str, once: object = None) -> None:
+        super().__init__(message)
+        self.once = once
+
+
 @dataclass
 class _Interface:
-    linktype: int
+    linktype: int | None  # None: its block was broken, so its packets are skipped
     per_second: int = 10**6  # timestamp units per second; pcapng's default is microseconds
     offset_s: int = 0
     warned: bool = False
@@ -66,20 +81,38 @@ class _Interface:
 
 def _packets(stream: BinaryIO, magic: bytes, warn: Callable[[str], None], name: str) -> Iterator[Chunk]:
     interfaces: list[_Interface] = []
+    several: bool | None = None  # fixed at a section's first packet, so a channel never changes
+    warned: set[object] = set()
     count = 0
     try:
         for offset, order, btype, body in _blocks(stream, magic):
             chunk = None
             try:
                 if btype == _SHB:
-                    interfaces = []  # interface ids restart in each section
+                    interfaces, several, warned = [], None, set()  # interface ids restart in each section
                 elif btype == _IDB:
-                    interfaces.append(_interface(order, body))
+                    try:
+                        interfaces.append(_interface(order, body))
+                    except struct.error:
+                        interfaces.append(_Interface(None))  # keeps the ids of the interfaces after it
+                        raise _Skip(f"interface block at byte {offset} is too short ({len(body) + 12} bytes); "
+                                    f"skipped, and the packets of interface {len(interfaces) - 1} with it") from None
+                    if several is False and len(interfaces) == 2:
+                        warn(f"{name}: interface block at byte {offset} comes after packets of interface 0: "
+                             f"that stays channel 0, interface i is channel i + 1")
                 elif btype in (_EPB, _SPB):
                     chunk = _packet(order, btype, body, interfaces, offset, warn, name)
             except struct.error:
-                raise _Broken(offset) from None  # a body too short for its fields
+                warn(f"{name}: block at byte {offset} is too short for its fields; skipped")
+            except _Skip as e:
+                if e.once is None or e.once not in warned:
+                    warned.add(e.once)
+                    warn(f"{name}: {e}")
             if chunk is not None:
+                if several is None:
+                    several = len(interfaces) > 1
+                if several or chunk.channel:
+                    chunk = chunk._replace(channel=chunk.channel + 1)
                 count += 1
                 yield chunk
     except _Broken as e:
@@ -142,16 +175,22 @@ def _packet(order: str, btype: int, body: bytes, interfaces: list[_Interface], o
             warn: Callable[[str], None], name: str) -> Chunk | None:
     if btype == _EPB:
         iface_id, high, low, captured = struct.unpack_from(order + "IIII", body)
+        if iface_id >= len(interfaces):
+            raise _Skip(f"packet at byte {offset} is on interface {iface_id}, "
+                        f"which no interface block describes; skipped", once=("interface", iface_id))
         data = body[20 : 20 + captured]
         if len(data) < captured:
-            raise _Broken(offset)
+            raise _Skip(f"packet at byte {offset} says it captured {captured} bytes, "
+                        f"but its block holds {max(0, len(body) - 20)}; skipped")
     else:  # a simple packet: interface 0, no time
+        if not interfaces:
+            raise _Skip(f"simple packet at byte {offset} comes before any interface block; skipped", once="simple packet")
         iface_id, high, low = 0, None, None
         (original,) = struct.unpack_from(order + "I", body)
         data = body[4 : 4 + original]  # the rest is padding, or the snap length cut it
-    if iface_id >= len(interfaces):
-        raise _Broken(offset)  # a packet on an interface no IDB described
     interface = interfaces[iface_id]
+    if interface.linktype is None:
+        return None  # its broken interface block was warned about
     if interface.linktype not in _LINKTYPES:
         if not interface.warned:
             interface.warned = True
@@ -167,7 +206,7 @@ def _packet(order: str, btype: int, body: bytes, interfaces: list[_Interface], o
     if high is not None:
         ticks = high << 32 | low
         t_ns = (ticks * _NS + interface.per_second // 2) // interface.per_second + interface.offset_s * _NS
-    return Chunk(t_ns, data, iface_id)
+    return Chunk(t_ns, data, iface_id)  # the interface id; _packets makes it the channel
 
 
 def _upper_pdu_payload(data: bytes) -> bytes | None:
@@ -185,7 +224,8 @@ class PcapngWriter:
     """Writes one section: a little-endian SHB, one IDB per interface (ns resolution), then EPBs.
 
     Each block goes out in one write, so a file cut at a block boundary is a
-    whole capture.
+    whole capture. Channels map to interfaces as the reader maps them back: with
+    one interface, channel 0; with several, channel c is interface c - 1.
     """
 
     def __init__(self, stream: BinaryIO, interfaces: Sequence[str] = ("bus",),
@@ -199,12 +239,13 @@ class PcapngWriter:
             stream.write(_block(_IDB, struct.pack("<HHI", linktype, 0, 0) + options + _option(_OPT_END, b"")))
 
     def write(self, chunk: Chunk) -> None:
-        """One EPB on interface `chunk.channel`; a chunk with no time gets timestamp 0."""
-        if not 0 <= chunk.channel < self._interfaces:
+        """One EPB on the channel's interface; a chunk with no time gets timestamp 0."""
+        iface_id = chunk.channel - 1 if self._interfaces > 1 else chunk.channel
+        if not 0 <= iface_id < self._interfaces:
             raise ValueError(f"channel {chunk.channel} has no interface (there are {self._interfaces})")
         ticks = chunk.t_ns or 0
         size = len(chunk.data)
-        header = struct.pack("<IIIII", chunk.channel, ticks >> 32, ticks & 0xFFFFFFFF, size, size)
+        header = struct.pack("<IIIII", iface_id, ticks >> 32, ticks & 0xFFFFFFFF, size, size)
         self._stream.write(_block(_EPB, header + _padded(chunk.data)))
 
     def flush(self) -> None:

@@ -5,7 +5,8 @@
 
 Columns are found by name. With one analyzer every byte is on channel 0; with
 several (a two-port tap), analyzers are channels 1, 2, ... in order of first
-appearance.
+appearance. A byte the analyzer flagged (a framing or parity error) is kept as
+it was read, and counted in one warning.
 """
 from __future__ import annotations
 
@@ -82,6 +83,7 @@ def _chunks(stream: BinaryIO, columns: dict[str, int], several: bool | None,
     width = max(columns.values()) + 1
     channels: dict[str, int] = {}
     lineno = 1
+    flagged = 0
     try:
         while True:
             try:
@@ -89,6 +91,9 @@ def _chunks(stream: BinaryIO, columns: dict[str, int], several: bool | None,
             except csv.Error as e:
                 raise CaptureError(f"{name}:{lineno + 1}: {e}") from None
             if row is None:
+                if flagged:
+                    warn(f"{name}: {flagged} bytes were flagged with a framing or parity error; "
+                         f"they are kept as read")
                 return
             lineno = 1 + rows.line_num
             if not row:
@@ -113,9 +118,19 @@ def _chunks(stream: BinaryIO, columns: dict[str, int], several: bool | None,
                 t_ns = seconds_to_ns(stamp.strip())
             except ValueError:
                 raise CaptureError(f"{name}:{lineno}: start_time is not in seconds: {stamp!r}") from None
+            if _flagged(row, columns):
+                flagged += 1
             yield Chunk(t_ns, bytes([byte]), channels[analyzer])
     finally:
         text.detach()
+
+
+def _flagged(row: list[str], columns: dict[str, int]) -> bool:
+    """The analyzer marked this byte bad: its type is not plain data, or its error column is filled."""
+    kind = row[columns["type"]].strip().lower()
+    error = columns.get("error")
+    return "error" in kind or "framing" in kind or "parity" in kind or (
+        error is not None and error < len(row) and row[error].strip() != "")
 
 
 def _byte(data: str) -> int:

@@ -37,13 +37,26 @@ class PortError(Exception):
 
 
 def is_port(path: str) -> bool:
-    """A pyserial URL, a Windows COM name, or a character device (tty, pty)."""
+    """A pyserial URL, a Windows COM name, or a terminal device (tty, pty).
+
+    Other character devices (/dev/null, /dev/zero) are read as files.
+    """
     if _URL.match(path) or _COM.fullmatch(path):
         return True
     try:
-        return stat.S_ISCHR(os.stat(path).st_mode)
+        if not stat.S_ISCHR(os.stat(path).st_mode):
+            return False
     except OSError:
         return False
+    try:
+        # Non-blocking: a modem line must not hold up the check; no controlling terminal taken.
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_NOCTTY)
+    except OSError:
+        return True  # a device that cannot be opened now: the port's error says why
+    try:
+        return os.isatty(fd)
+    finally:
+        os.close(fd)
 
 
 def open_port(url: str, baud: int, warn: Callable[[str], None]) -> serial.SerialBase:
@@ -80,21 +93,33 @@ def _check_latency_timer(url: str, warn: Callable[[str], None]) -> None:
 def _reason(e: BaseException) -> str:
     text = str(e)
     m = re.search(r"\[Errno \d+\] ([^:]+)", text)
-    return m.group(1) if m else text
+    if m:
+        return m.group(1)
+    # pyserial wraps termios errors as "(25, 'Inappropriate ioctl for device')".
+    text = re.sub(r"\(\d+, (['\"])(.*?)\1\)", r"\2", text)
+    # and adds hints such as "(device disconnected or multiple access on port?)"; ours follow it
+    return re.sub(r"\s*\([^()]*\?\)$", "", text)
 
 
 class LiveCapture:
     """One or more ports read by threads into one queue, as Chunks in arrival order.
 
-    Port i delivers channel i when there are several (a tap with separate master
-    and servo lines), channel 0 when there is one.
+    One port is channel 0, the single shared wire; with two (a tap with separate
+    master and servo lines), port i is channel i + 1.
     """
 
     def __init__(self, urls: list[str], baud: int, warn: Callable[[str], None] = lambda m: None):
         self.urls = urls
         self.baud = baud
         self.warn = warn
-        self.ports = [open_port(u, baud, warn) for u in urls]
+        self.ports: list[serial.SerialBase] = []
+        try:
+            for u in urls:
+                self.ports.append(open_port(u, baud, warn))
+        except PortError:
+            for port in self.ports:  # the ones already open would leak
+                port.close()
+            raise
         self._q: queue.Queue = queue.Queue()
         self._stop = threading.Event()
         self._threads = [threading.Thread(target=self._read, args=(i,), daemon=True, name=f"read {u}")
@@ -103,7 +128,7 @@ class LiveCapture:
         self.bytes = 0
 
     def _read(self, i: int) -> None:
-        port, channel = self.ports[i], (i if len(self.ports) > 1 else 0)
+        port, channel = self.ports[i], (i + 1 if len(self.ports) > 1 else 0)
         try:
             while not self._stop.is_set():
                 data = port.read(max(1, port.in_waiting))
