@@ -10,12 +10,14 @@ from __future__ import annotations
 
 import sys
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import TextIO
 
+from dissectors import dissect
+
 from .framing import Splitter
-from .model import Chunk, Frame
+from .model import COMMAND, RESPONSE, Chunk, Frame
 from .pipeline import char_ns
 from .sources.pcapng import PcapngWriter
 
@@ -116,23 +118,48 @@ class Status:
             self.out.flush()
 
 
-def record(chunks: Iterable[Chunk], files: RingFiles, baud: int,
-           status: Status) -> tuple[int, int, int, int, str | None]:
+class BaudWatch:
+    """Sees a servo acknowledge a new baud rate (data_id 36 written, result 1) in the frames."""
+
+    def __init__(self):
+        self.asked: dict[int, int] = {}  # servo -> the rate it was asked to take
+
+    def rate(self, frame: Frame) -> int | None:
+        """The rate to follow when `frame` is the acknowledgement, else None."""
+        if frame.cmd_id != 0x04 or not frame.checksum_ok:
+            return None
+        d = dissect(frame)
+        if frame.kind == COMMAND and d.fields.get("data_id") == 36 and d.units.get("baud"):
+            self.asked[d.servo] = d.units["baud"]
+        elif frame.kind == RESPONSE and d.fields.get("result") == 1 and d.fields.get("data_id") == 36:
+            return self.asked.pop(d.servo, None)
+        return None
+
+
+def record(chunks: Iterable[Chunk], files: RingFiles, baud: int, status: Status,
+           follow: Callable[[int], None] | None = None) -> tuple[int, int, int, int, str | None]:
     """Write every chunk; returns (bytes, packets, frames, errors, why writing failed or None).
 
     Counting frames never delays writing. On a write error the recording stops
-    and the files are closed; the counts are of what was handed to them.
+    and the files are closed; the counts are of what was handed to them. When a
+    servo acknowledges a new baud rate, `follow` is told it.
     """
     splitters: dict[int, Splitter] = {}
     nbytes = packets = frames = errors = 0
     failed = None
     last_flush = time.monotonic_ns()
+    watch = BaudWatch()
 
     def count(out) -> None:
         nonlocal frames, errors
         for r in out:
-            frames += isinstance(r, Frame)
-            errors += not isinstance(r, Frame) or r.checksum_ok is not True
+            is_frame = isinstance(r, Frame)
+            frames += is_frame
+            errors += not is_frame or r.checksum_ok is not True
+            if is_frame and follow is not None and (rate := watch.rate(r)) is not None:
+                follow(rate)
+                for sp in splitters.values():
+                    sp.char_ns = char_ns(rate)
 
     try:
         for chunk in chunks:

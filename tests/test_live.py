@@ -376,3 +376,18 @@ def test_autobaud_scores_incrementally_as_a_whole():
         s.feed(data[i : i + 7])
     s.flush()
     assert (s.good, s.junk) == score(data, 115200)
+
+
+def test_record_follows_an_acknowledged_baud_change(tmp_path):
+    out = tmp_path / "bus.pcapng"
+    change = (build("command", "write_data", servo_id=1, data_id=36, value=8)
+              + build("response", "write_data", servo_id=1, data_id=36, result=1))
+    with pty() as p:
+        proc = start("record", p.path, "-o", str(out))
+        wait_for_open(proc, p.path)
+        p.send_paced(traffic(2) + change)
+        time.sleep(0.3)
+        _, err = stop(proc)
+    assert proc.returncode == 0, err
+    assert b"acknowledged a baud rate of 1000000" in err
+    assert b"".join(c.data for c in recorded(out)) == traffic(2) + change

@@ -61,8 +61,13 @@ def _do_record(args) -> int:
         live.close()
         raise UsageError(f"{out}: cannot write: {e.strerror or e}") from None
     chunks = live.chunks(args.duration)
+
+    def follow(new: int) -> None:
+        live.set_baud(new)
+        warn(f"a servo acknowledged a baud rate of {new}: now recording at {new}")
+
     try:
-        nbytes, packets, frames, errors, failed = record(chunks, files, rate, Status())
+        nbytes, packets, frames, errors, failed = record(chunks, files, rate, Status(), follow)
     finally:
         chunks.close()  # after a write error the reading is unfinished: end it, close the ports
         live.close()
