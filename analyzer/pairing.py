@@ -74,16 +74,7 @@ class Pairer:
         self.records += 1
         if not self.open:
             return []
-        k = 0
-        for e in self.open:  # open in record order
-            if self.records - e.record <= self.max_records:
-                break
-            k += 1
-        if not k:
-            return []
-        closed = self.open[:k]
-        self._close(closed)
-        return closed
+        return self._close_oldest(lambda e: self.records - e.record > self.max_records)
 
     def _switch(self, servo: int) -> bool | None:
         s = self.state.servos.get(servo)
@@ -144,10 +135,16 @@ class Pairer:
 
     def expire(self, t_ns: int) -> list[Expectation]:
         """Close the expectations whose timeout has passed by `t_ns`."""
-        # Open in time order, so the expired ones are at the front.
+        if not self.open:
+            return []
+        return self._close_oldest(lambda e: e.deadline_ns is not None and e.deadline_ns < t_ns)
+
+    def _close_oldest(self, done) -> list[Expectation]:
+        """Close the leading expectations for which `done` holds: they are open in
+        time and record order, so the ones that have waited too long are at the front."""
         k = 0
         for e in self.open:
-            if e.deadline_ns is None or e.deadline_ns >= t_ns:
+            if not done(e):
                 break
             k += 1
         if not k:
