@@ -74,9 +74,6 @@ class Bus:
         self.master.close()
         self.sniffer.close()
 
-    def alive(self) -> bool:
-        return self._thread is not None and self._thread.is_alive()
-
     def __enter__(self) -> Bus:
         return self
 

@@ -90,7 +90,6 @@ class Line:
         self._seq = count()
         self.commands = 0  # good commands the servos were given
         self.responses = 0  # response frames put on the wire
-        self.ignored_bytes = 0  # master bytes in no good command frame: junk, damaged frames, responses
 
     # -- input -------------------------------------------------------------
     def from_master(self, data: bytes, now_ns: int) -> None:
@@ -135,8 +134,7 @@ class Line:
     def _dispatch(self, items: Iterable[Frame | Junk]) -> None:
         for item in items:
             if isinstance(item, Junk) or item.kind != COMMAND or item.checksum_ok is not True or item.truncated:
-                self.ignored_bytes += len(item.raw)
-                continue
+                continue  # a servo acts only on a whole command with a good checksum
             d = dissect(item)
             if d.name == UNKNOWN or d.malformed:
                 continue
