@@ -310,7 +310,16 @@ class Splitter:
 
     def _trim(self) -> None:
         keep = self._pos if self._junk is None else self._junk
-        if keep:
+        if keep == len(self._buf) and keep:
+            # Everything decided (reads that end on a frame boundary): start afresh.
+            self._base += keep
+            self._pos = 0
+            self._junk = None
+            self._buf.clear()
+            self._ends.clear()
+            self._times.clear()
+            self._floors.clear()
+        elif keep:
             del self._buf[:keep]
             self._base += keep
             self._pos -= keep

@@ -82,7 +82,11 @@ def temperature_c(adc: int) -> float | None:
 
 
 def status_flags(status: int) -> list[str]:
-    return [name for bit, name in enumerate(STATUS_BITS) if status >> bit & 1]
+    """The names of the set bits; one shared list per value (status is one byte)."""
+    return _FLAGS[status] if 0 <= status < 256 else [n for b, n in enumerate(STATUS_BITS) if status >> b & 1]
+
+
+_FLAGS = [[name for bit, name in enumerate(STATUS_BITS) if value >> bit & 1] for value in range(256)]
 
 
 def _data_units(data_id: int, value: int | None, out: dict) -> None:
