@@ -58,6 +58,7 @@ class Analyzer:
             self._closed(pairer.expire(f.t_ns))
         if f.kind == COMMAND:
             x.prev_command, x.interval_ns = self.timing.command(ev)
+            ev.interval_ns = x.interval_ns
             self._closed(self.pairer.command(ev, item))
         elif f.checksum_ok:
             x.paired, skipped, x.meanwhile = self.pairer.response(ev, item)

@@ -98,13 +98,14 @@ class Event:
     written out only when no response can still come (`waiting` is 0).
     """
 
-    __slots__ = ("item", "request_in", "response_in", "latency_ns", "findings", "waiting")
+    __slots__ = ("item", "request_in", "response_in", "latency_ns", "interval_ns", "findings", "waiting")
 
     def __init__(self, item: Decoded | Junk):
         self.item = item
         self.request_in: int | None = None  # on a response: the command it answers
         self.response_in: list[int] | None = None  # on a command: the responses that answer it
         self.latency_ns: int | None = None  # on a response: its first byte after the command's last
+        self.interval_ns: int | None = None  # on a command: since the previous command started
         self.findings: list[Finding] = []
         self.waiting = 0  # responses this command may still get
 

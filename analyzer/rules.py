@@ -57,15 +57,17 @@ class Rule:
     on: str
     cmds: frozenset[int] | None
     check: Callable[[Facts], object]
+    needs_time: bool = False  # looks only at times: silent on a capture without them
 
 
 RULES: dict[str, Rule] = {}
 
 
 def rule(id: str, severity: str, section: str, description: str, on: str = FRAME,
-         cmds: tuple[int, ...] | None = None):
+         cmds: tuple[int, ...] | None = None, needs_time: bool = False):
     def register(check):
-        RULES[id] = Rule(id, severity, section, description, on, None if cmds is None else frozenset(cmds), check)
+        RULES[id] = Rule(id, severity, section, description, on, None if cmds is None else frozenset(cmds), check,
+                         needs_time)
         return check
 
     return register
@@ -301,7 +303,7 @@ def _sync_duplicate(x: Facts):
 
 # -- timing ---------------------------------------------------------------
 @rule("timing.command_interval", "warning", "1.3", "next command started less than 5 ms after the previous",
-      on=COMMAND)
+      on=COMMAND, needs_time=True)
 def _interval(x: Facts):
     # The later command first: it is the one that came too soon (too late, below).
     if x.interval_ns is not None and x.interval_ns < x.options.interval_min_ns:
@@ -310,7 +312,7 @@ def _interval(x: Facts):
                 f"{x.options.interval_min_ns / 1e6:g}-{x.options.interval_max_ns / 1e6:g} ms")
 
 
-@rule("timing.command_interval_slow", "info", "1.3", "more than 10 ms between commands of a burst", on=COMMAND)
+@rule("timing.command_interval_slow", "info", "1.3", "more than 10 ms between commands of a burst", on=COMMAND, needs_time=True)
 def _interval_slow(x: Facts):
     o = x.options
     if x.interval_ns is not None and o.interval_max_ns < x.interval_ns <= o.burst_gap_ns:
@@ -319,7 +321,7 @@ def _interval_slow(x: Facts):
                 f"{o.interval_max_ns / 1e6:g} ms")
 
 
-@rule("timing.intra_frame_gap", "warning", "1.1", "gap inside a frame")
+@rule("timing.intra_frame_gap", "warning", "1.1", "gap inside a frame", needs_time=True)
 def _intra_frame_gap(x: Facts):
     gap = x.d.frame.gap_ns
     o = x.options
@@ -332,7 +334,7 @@ def _intra_frame_gap(x: Facts):
         return f"a pause of {gap / 1e3:.0f} us ({gap / o.char_ns:.1f} characters) inside the frame"
 
 
-@rule("timing.response_latency", "info", "5.3", "response latency above a threshold", on=RESPONSE)
+@rule("timing.response_latency", "info", "5.3", "response latency above a threshold", on=RESPONSE, needs_time=True)
 def _latency(x: Facts):
     lat = x.event.latency_ns
     if lat is not None and lat > x.options.latency_max_ns:

@@ -11,12 +11,13 @@ import xml.etree.ElementTree as ET
 from typing import TextIO
 
 from analyzer.model import EXACT, ESTIMATED, NONE, Event, Finding
+from analyzer.analysis import active_rules
+from analyzer.options import Options
 from analyzer.rules import RULES, SEVERITIES, Rule
 
 from .stats import Extent
 
 FIRST_FRAMES = 5  # frame numbers shown per rule in the text report
-TIMING_PREFIX = "timing."  # the rules that need times (catalog ids are a public contract)
 _QUALITY = {EXACT: "exact (sample clock)", ESTIMATED: "estimated (from read times)", NONE: "none (no times)"}
 
 
@@ -45,7 +46,7 @@ class CheckReport:
         self.capture = capture
         self.timing = timing
         self.fail_on = fail_on
-        self.active: list[Rule] = [r for r in RULES.values() if levels.get(r.id) != "off"]
+        self.active: list[Rule] = active_rules(Options(levels=levels))
         self.extent = Extent(char_ns)
         self.tallies: dict[str, Tally] = {}
         self.findings: list[Finding] | None = [] if keep_findings else None
@@ -74,7 +75,7 @@ class CheckReport:
     @property
     def not_run(self) -> list[str]:
         """The active timing rules, when the capture has no times for them to look at."""
-        return [r.id for r in self.active if r.id.startswith(TIMING_PREFIX)] if self.timing == NONE else []
+        return [r.id for r in self.active if r.needs_time] if self.timing == NONE else []
 
     def fired(self) -> list[tuple[Rule, Tally]]:
         """The rules that fired, most severe first, then in catalog order."""

@@ -98,7 +98,6 @@ class Stats:
         self.per_rule: Counter[tuple[str, str]] = Counter()  # (rule, severity)
         self.latency = Distribution()
         self.interval = Distribution()
-        self._prev_command_ns: int | None = None
 
     def add(self, ev: Event) -> None:
         item = ev.item
@@ -112,11 +111,8 @@ class Stats:
         self.per_servo[(item.servo, f.kind)] += 1
         if ev.latency_ns is not None:
             self.latency.add(ev.latency_ns)
-        if f.kind == COMMAND and f.t_ns is not None:
-            # Start to start, as section 1.3 counts the interval between commands.
-            if self._prev_command_ns is not None:
-                self.interval.add(f.t_ns - self._prev_command_ns)
-            self._prev_command_ns = f.t_ns
+        if ev.interval_ns is not None:  # start to start, as analysis measured it (section 1.3)
+            self.interval.add(ev.interval_ns)
 
     def document(self, capture: str, timing: str, baud: int) -> dict:
         """The numbers, as `stats --format json` prints them."""
