@@ -9,11 +9,11 @@ import struct
 
 from construct import ConstructError, Container, FormatField, ListContainer, Renamed
 
-from analyzer.model import COMMAND, RESPONSE, Decoded, Frame
+from analyzer.model import Decoded, Frame
 
 from . import basic, modes, position, syncasync, vendor
 from .common import EXTENDED, Spec, envelope
-from .units import derive
+from .units import UNIT_KEYS
 
 REGISTRY: dict[tuple[str, int], Spec] = {
     (spec.kind, spec.cmd_id): spec
@@ -153,13 +153,8 @@ def field_names() -> set[str]:
 
     for spec in REGISTRY.values():
         walk(spec.struct)
-    return names | UNIT_NAMES
+    return names | UNIT_KEYS
 
 
-UNIT_NAMES = frozenset({
-    "position_deg", "speed_deg_s", "voltage_v", "temperature_c", "status_flags", "mode_name",
-    "action_name", "result_name", "data_name", "value_v", "value_c", "value_deg", "baud",
-    "clockwise", "method_name", "records",
-})
-
-__all__ = ["COMMAND", "RESPONSE", "REGISTRY", "Spec", "build", "derive", "dissect", "lookup", "parse_content"]
+__all__ = ["BY_NAME", "REGISTRY", "UNKNOWN", "Spec", "build", "dissect", "field_names", "header_length", "lookup",
+           "parse_content"]

@@ -112,6 +112,14 @@ def _data_units(data_id: int, value: int | None, out: dict) -> None:
 NO_DATA_POSITION = -235929599  # 0xF1F00001 as i32
 
 
+# Every key `derive` (and the vendor wheel mode) can put in units, for the display filter.
+UNIT_KEYS = frozenset({
+    "position_deg", "speed_deg_s", "voltage_v", "temperature_c", "status_flags", "mode_name",
+    "action_name", "result_name", "data_name", "value_v", "value_c", "value_deg", "baud", "no_data",
+    "clockwise", "method_name", "records",
+})
+
+
 def derive(fields: dict) -> dict:
     """Units for a parsed content, keyed by the document's field names."""
     out: dict = {}

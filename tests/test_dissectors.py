@@ -608,3 +608,21 @@ def test_a_read_data_answer_of_the_wrong_width_is_malformed():
     d = dissect(Frame(1, None, None, raw, RESPONSE, 0x03, 4, True))
     assert d.malformed == "value is 2 bytes; data_id 33 (response_switch) is 1"
     assert d.fields["value"] == 1
+
+
+def test_every_unit_key_is_known_to_the_filter():
+    """units.UNIT_KEYS is kept by hand: each key a dissection can give must be in it."""
+    from dissectors.units import UNIT_KEYS
+
+    seen = set()
+    for path in (Path(__file__).resolve().parent.parent / "captures" / "expected").glob("*.jsonl"):
+        for line in path.read_text().splitlines():
+            rec = json.loads(line)
+            seen |= set(rec.get("units", {}))
+    no_data = build(RESPONSE, "data_monitor", servo_id=1, voltage=1, current=0, power=0, temperature=1, status=0,
+                    position=-235929599, turns=0)
+    wheel = build(COMMAND, 0x07, servo_id=1, method=0x81, speed=9, value=0)
+    for raw in (no_data, wheel):
+        kind = COMMAND if raw[0] == 0x12 else RESPONSE
+        seen |= set(dissect(Frame(1, None, None, raw, kind, raw[2], raw[3], True)).units)
+    assert seen and seen <= UNIT_KEYS

@@ -3,6 +3,7 @@
 `pytest tests/test_golden.py --regen-golden` rewrites the expected files; review the diff.
 """
 import json
+from pathlib import Path
 
 import pytest
 
@@ -21,7 +22,7 @@ CASES = [("decode", name, fmt, ()) for name in NAMES for fmt in ("text", "jsonl"
 ]
 
 
-def _expected(command: str, name: str, fmt: str, extra: tuple) -> "Path":
+def _expected(command: str, name: str, fmt: str, extra: tuple) -> Path:
     """captures/expected/NAME[.check|.stats][.V.x].txt or .jsonl / .json"""
     suffix = {"text": ".txt", "jsonl": ".jsonl", "json": ".json"}[fmt]
     middle = "" if command == "decode" else f".{command}"
