@@ -270,22 +270,22 @@ class Splitter:
                truncated: bool = False) -> None:
         if self._junk is not None:
             self._emit_junk(h)
-        buf = self._buf
+        buf, ends, base = self._buf, self._ends, self._base
+        first, last = bisect_right(ends, base + h), bisect_right(ends, base + end - 1)
         self._out.append(
-            Frame(next(self._numbers), self._time(h), self._time(end - 1), bytes(buf[h:end]),
-                  _KIND[buf[h]], cmd, length, ok, self.channel, truncated, self._gap(h, end))
+            Frame(next(self._numbers), self._time(h, first), self._time(end - 1, last), bytes(buf[h:end]),
+                  _KIND[buf[h]], cmd, length, ok, self.channel, truncated,
+                  self._gap(first, last) if first != last else 0)
         )
         self._pos = end
 
-    def _gap(self, h: int, end: int) -> int:
-        """The longest pause between two bytes of _buf[h:end], beyond one character time.
+    def _gap(self, k: int, last: int) -> int:
+        """The longest pause between the bytes of chunks k..last, beyond one character time.
 
         Bytes of one read are back-computed a character apart, so pauses can
         only show between reads.
         """
         ends, times = self._ends, self._times
-        k = bisect_right(ends, self._base + h)
-        last = bisect_right(ends, self._base + end - 1)
         gap = 0
         while k < last:
             t0, t1 = times[k], times[k + 1]
@@ -296,11 +296,12 @@ class Splitter:
             k += 1
         return gap
 
-    def _time(self, i: int) -> int | None:
-        """Time of byte i of _buf: its chunk's time, less a character per later byte,
-        but never before the previous chunk's last byte (a read that held bytes back)."""
+    def _time(self, i: int, k: int | None = None) -> int | None:
+        """Time of byte i of _buf (in chunk k, when known): its chunk's time, less a character
+        per later byte, but never before the previous chunk's last byte (a read that held bytes back)."""
         a = self._base + i
-        k = bisect_right(self._ends, a)
+        if k is None:
+            k = bisect_right(self._ends, a)
         t = self._times[k]
         if t is None:
             return None
