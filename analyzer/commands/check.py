@@ -8,7 +8,7 @@ from analyzer.output.report import SINKS, CheckReport
 from analyzer.pipeline import char_ns
 from analyzer.rules import SEVERITIES
 
-from .common import add_analysis_args, add_capture_args, consume, open_events
+from .common import add_analysis_args, add_capture_args, consume, open_events, port_lost
 
 # DESIGN "Sinks": 0 nothing at or above --fail-on, 1 something, 2 bad input (as the CLI's usage errors).
 EXIT_PASS, EXIT_FAIL, EXIT_BAD_INPUT = 0, 1, 2
@@ -43,9 +43,6 @@ def _do_check(args) -> int:
     consume(stream, report.add, "checked", warnings)
     SINKS[args.format](report, sys.stdout)
     sys.stdout.flush()
-    if capture.live is not None and capture.live.lost:
-        # The port went away mid-check: what was seen is reported, but it is not a verdict on the bus.
-        print(f"servoshark: error: {capture.live.lost}; the report covers what was received before it",
-              file=sys.stderr)
-        return EXIT_BAD_INPUT
+    if port_lost(capture.live, "the report covers what was received before it"):
+        return EXIT_BAD_INPUT  # what was seen is reported, but it is no verdict on the bus
     return EXIT_FAIL if report.failed else EXIT_PASS

@@ -15,6 +15,7 @@ from analyzer.options import Options
 from analyzer.pipeline import DEFAULT_BAUD, decode
 from analyzer.rules import RULES, SEVERITIES
 from analyzer.sources import Capture, CaptureError, autobaud, formats, open_capture, serial_port
+from analyzer.sources.serial_port import LiveCapture
 
 from .argtypes import baud, interval_ns, ms_to_ns, number, seconds
 
@@ -120,6 +121,14 @@ def _follow_baud(evs: Iterator[Event], capture: Capture, warnings: list[str]) ->
             baud = asked.pop(ev.request_in)
             capture.live.set_baud(baud)
             warnings.append(f"servo {d.servo} acknowledged a baud rate of {baud}: now listening at {baud}")
+
+
+def port_lost(live: LiveCapture | None, kept: str) -> bool:
+    """Say so when a live port went away part way (`kept`: where what came before it is)."""
+    if live is None or not live.lost:
+        return False
+    print(f"servoshark: error: {live.lost}; {kept}", file=sys.stderr)
+    return True
 
 
 def print_warnings(warnings: list[str]) -> None:

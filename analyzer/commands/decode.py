@@ -13,7 +13,7 @@ from analyzer.output.records import record
 from analyzer.output.text import TextSink
 from dissectors import field_names
 
-from .common import add_analysis_args, add_capture_args, consume, open_events
+from .common import add_analysis_args, add_capture_args, consume, open_events, port_lost
 
 SINKS = {"text": TextSink, "jsonl": JsonlSink, "json": JsonSink, "csv": CsvSink}
 
@@ -79,7 +79,4 @@ def _do_decode(args) -> int:
     if live is not None:
         print(f"servoshark: {capture.name}: {counts['frames']} frames, {counts['junk']} junk runs, "
               f"{counts['findings']} findings, {live.bytes} bytes", file=sys.stderr)
-        if live.lost:
-            print(f"servoshark: error: {live.lost}; everything received before it is shown", file=sys.stderr)
-            return 1
-    return 0
+    return 1 if port_lost(live, "everything received before it is shown") else 0

@@ -11,7 +11,7 @@ from analyzer.recorder import RingFiles, Status, record
 from analyzer.sources.serial_port import LiveCapture, PortError
 
 from .argtypes import baud, megabytes, positive_int, seconds
-from .common import auto_baud
+from .common import auto_baud, port_lost
 
 
 def add_subparser(subparsers) -> None:
@@ -77,7 +77,4 @@ def _do_record(args) -> int:
     names = str(files.files[-1]) if len(files.files) == 1 else f"{len(files.files)} files, the last {files.files[-1]}"
     print(f"servoshark: wrote {names}: {nbytes:,} bytes in {packets:,} packets, {frames:,} frames, "
           f"{errors:,} errors", file=sys.stderr)
-    if live.lost:
-        print(f"servoshark: error: {live.lost}; everything received before it is in the file", file=sys.stderr)
-        return 1
-    return 0
+    return 1 if port_lost(live, "everything received before it is in the file") else 0

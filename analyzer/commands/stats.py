@@ -7,7 +7,7 @@ import sys
 from analyzer.output.stats import Stats, write_json, write_text
 from analyzer.pipeline import char_ns
 
-from .common import add_analysis_args, add_capture_args, consume, open_events
+from .common import add_analysis_args, add_capture_args, consume, open_events, port_lost
 
 SINKS = {"text": write_text, "json": write_json}
 
@@ -37,8 +37,4 @@ def _do_stats(args) -> int:
     consume(stream, stats.add, "counted", warnings)
     SINKS[args.format](stats.document(args.capture, capture.timing, args.baud), sys.stdout)
     sys.stdout.flush()
-    if capture.live is not None and capture.live.lost:
-        print(f"servoshark: error: {capture.live.lost}; the numbers cover what was received before it",
-              file=sys.stderr)
-        return 1
-    return 0
+    return 1 if port_lost(capture.live, "the numbers cover what was received before it") else 0
