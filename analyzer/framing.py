@@ -90,6 +90,7 @@ class Splitter:
         self._pos = 0  # where the hunt goes on, in _buf
         self._junk: int | None = None  # start of the pending junk run, in _buf
         self._ends: list[int] = []  # stream offset after each chunk still in _buf
+        self._dropped = 0  # chunks trimmed from the lists: _ends[k] is read number _dropped + k
         self._times: list[int | None] = []  # each such chunk's t_ns
         # each such chunk's floor: no byte of it is placed before the last byte of the one before
         self._floors: list[int | None] = []
@@ -262,7 +263,8 @@ class Splitter:
         raw = bytes(self._buf[start:upto])
         reason = "false_header" if HEADER.match(raw) else "noise"
         self._out.append(
-            Junk(next(self._numbers), self._time(start), self._time(upto - 1), raw, reason, self.channel)
+            Junk(next(self._numbers), self._time(start), self._time(upto - 1), raw, reason, self.channel,
+                 self._base + start)
         )
         self._junk = upto if upto < self._pos else None
 
@@ -275,7 +277,8 @@ class Splitter:
         self._out.append(
             Frame(next(self._numbers), self._time(h, first), self._time(end - 1, last), bytes(buf[h:end]),
                   _KIND[buf[h]], cmd, length, ok, self.channel, truncated,
-                  self._gap(first, last) if first != last else 0)
+                  self._gap(first, last) if first != last else 0, base + h,
+                  self._dropped + first, self._dropped + last)
         )
         self._pos = end
 
@@ -316,6 +319,7 @@ class Splitter:
             self._base += keep
             self._pos = 0
             self._junk = None
+            self._dropped += len(self._ends)
             self._buf.clear()
             self._ends.clear()
             self._times.clear()
@@ -328,6 +332,7 @@ class Splitter:
                 self._junk -= keep
             drop = bisect_right(self._ends, self._base)
             if drop:
+                self._dropped += drop
                 del self._ends[:drop]
                 del self._times[:drop]
                 del self._floors[:drop]

@@ -49,6 +49,11 @@ class Frame(NamedTuple):
     channel: int = 0
     truncated: bool = False
     gap_ns: int = 0  # the longest pause between two of its bytes, beyond one character time
+    offset: int = 0  # of its first byte in its channel's byte stream
+    # The source reads (chunks, counted from 0 per channel) its first and last bytes came in:
+    # two bytes of one serial read have no measured time between them.
+    first_read: int = 0
+    last_read: int = 0
 
     @property
     def content(self) -> bytes:
@@ -67,6 +72,7 @@ class Junk(NamedTuple):
     raw: bytes
     reason: str
     channel: int = 0
+    offset: int = 0  # of its first byte in its channel's byte stream
 
 
 class Finding(NamedTuple):

@@ -31,12 +31,18 @@ def corrupt_checksum(raw: bytes) -> bytes:
 # -- running the splitter ----------------------------------------------------------
 
 def feed(data: bytes, cuts=(), *, char_ns: int = 0, timed: bool = False, max_junk: int = MAX_JUNK,
-         ) -> list[Frame | Junk]:
+         reads: bool = False) -> list[Frame | Junk]:
     """One Splitter fed `data` cut at the offsets `cuts`, then flushed.
 
     With `timed`, the wire carries one byte every char_ns from T0 and each chunk
-    is stamped with the time of its last byte, as a serial read is.
+    is stamped with the time of its last byte, as a serial read is. The reads a
+    frame came in depend on the cuts by nature: they are zeroed unless `reads`.
     """
+    out = _feed(data, cuts, char_ns, timed, max_junk)
+    return out if reads else [r._replace(first_read=0, last_read=0) if isinstance(r, Frame) else r for r in out]
+
+
+def _feed(data, cuts, char_ns, timed, max_junk):
     sp = Splitter(char_ns=char_ns, max_junk=max_junk)
     out: list[Frame | Junk] = []
     start = 0
@@ -621,3 +627,13 @@ def test_a_clock_stepping_back_keeps_times_in_order():
     sp = Splitter(char_ns=100)
     out = sp.feed(PING, 50_000) + sp.feed(PING, 40_000) + sp.flush()
     assert out[0].t_end_ns <= out[1].t_ns
+
+
+def test_records_know_their_offset_and_reads():
+    ping, pong = build("command", "ping", servo_id=1), build("response", "ping", servo_id=1)
+    data = b"\x00\x00" + ping + pong + ping
+    # reads: [junk + first half of ping] [rest of ping + pong] [ping]
+    cuts = (4, len(b"\x00\x00" + ping + pong))
+    out = feed(data, cuts, char_ns=CHAR_NS, timed=True, reads=True)
+    assert [r.offset for r in out] == [0, 2, 2 + len(ping), 2 + len(ping) + len(pong)]
+    assert [(r.first_read, r.last_read) for r in out[1:]] == [(0, 1), (1, 1), (2, 2)]
