@@ -4,7 +4,7 @@ For each record, in order: expire the responses whose timeout has passed
 (or that have waited too many records, for captures without times),
 pair (a command opens expectations, a response closes one), measure timing,
 run the rules that apply to it against the bus state as it was, then update
-the state. A command is held back until no response can still come, so its
+the state. A frame cut short gets only the rules about being cut. A command is held back until no response can still come, so its
 `response_in` is complete when it is written; the records after it wait with
 it, so the output stays in capture order.
 """
@@ -13,11 +13,10 @@ from __future__ import annotations
 from collections import deque
 from collections.abc import Iterable, Iterator
 
-from .model import COMMAND, Decoded, Event, Finding, Junk, Tick
+from .model import COMMAND, ESTIMATED, Decoded, Event, Finding, Junk, Tick
 from .options import Options
 from .pairing import Expectation, Pairer
-from .rules import COMMAND as ON_COMMAND
-from .rules import FRAME, JUNK, RESPONSE, RULES, SEVERITIES, UNANSWERED, Facts, Rule
+from .rules import FRAME, JUNK, RULES, SEVERITIES, TRUNCATED, UNANSWERED, Facts, Rule, ended_early
 from .state import BusState
 from .timing import Timing
 
@@ -26,8 +25,10 @@ class Analyzer:
     def __init__(self, options: Options | None = None, quality: str = "none"):
         self.options = options or Options()
         self.state = BusState()
-        self.pairer = Pairer(self.state, timeout_ns=self.options.timeout_ns, char_ns=self.options.char_ns)
-        self.timing = Timing()
+        estimated = quality == ESTIMATED
+        self.pairer = Pairer(self.state, timeout_ns=self.options.timeout_ns, char_ns=self.options.char_ns,
+                             estimated=estimated)
+        self.timing = Timing(estimated)
         self.rules = active_rules(self.options)
         self._tables: dict[tuple[str, int | None, bool], list[Rule]] = {}
         self._queue: deque[Event] = deque()
@@ -36,34 +37,47 @@ class Analyzer:
         self._facts = Facts(None, self.state, self.options, quality=quality)
         self._unanswered = Facts(None, self.state, self.options, quality=quality)
 
+    def set_baud(self, baud: int) -> None:
+        """Follow a baud-rate change on the bus: character times from here on are at `baud`."""
+        self.options.baud = baud
+        self.pairer.char_ns = self.options.char_ns
+
     def feed(self, item: Decoded | Junk | Tick) -> list[Event]:
+        pairer = self.pairer
         if isinstance(item, Tick):
-            self._closed(self.pairer.expire(item.t_ns))
+            self._seen(item.t_ns, item.t_ns)
+            self._closed(pairer.expire(item.t_ns))
             return self._drain()
         ev = Event(item)
         self._queue.append(ev)
-        pairer = self.pairer
         self._closed(pairer.record())
         x = self._facts
         x.event, x.paired, x.meanwhile, x.prev_command, x.interval_ns = ev, None, None, None, None
+        x.collided = x.early = ()
+        rec = item if isinstance(item, Junk) else item.frame
+        self._seen(rec.t_ns, rec.t_end_ns)
+        if rec.t_ns is not None and pairer.open:
+            self._closed(pairer.expire(rec.t_ns))
+        x.timed, x.commands_seen = rec.t_ns is not None, pairer.commands
         if isinstance(item, Junk):
-            if item.t_ns is not None and pairer.open:
-                self._closed(pairer.expire(item.t_ns))
-            x.junk, x.d, x.timed = item, None, item.t_ns is not None
+            x.junk, x.d = item, None
             self._run(self._for(JUNK, None, False), x, ev)
             return self._drain()
-        f = item.frame
-        x.d, x.junk, x.timed = item, None, f.t_ns is not None
-        if f.t_ns is not None and pairer.open:
-            self._closed(pairer.expire(f.t_ns))
+        f = rec
+        x.d, x.junk = item, None
+        if f.truncated:
+            # Cut short: its header may be noise, so no meaning is read into it (no pairing,
+            # timing, state or parameter rules), only that it was cut.
+            self._run(self._for(TRUNCATED, None, False), x, ev)
+            return self._drain()
         if f.kind == COMMAND:
             x.prev_command, x.interval_ns = self.timing.command(ev)
             ev.interval_ns = x.interval_ns
-            self._closed(self.pairer.command(ev, item))
+            closed, x.collided = pairer.command(ev, item)
+            self._closed(closed)
         elif f.checksum_ok:
-            x.paired, skipped, x.meanwhile = self.pairer.response(ev, item)
-            self._closed(skipped)
-        clean = f.checksum_ok is True and not (f.truncated or f.gap_ns or item.malformed) and item.documented
+            x.paired, x.early, x.meanwhile = pairer.response(ev, item)
+        clean = f.checksum_ok is True and not (f.gap_ns or item.malformed) and item.documented
         self._run(self._for(f.kind, f.cmd_id, not clean), x, ev)
         self.state.update(item)
         return self._drain()
@@ -75,15 +89,24 @@ class Analyzer:
         self._queue.clear()
         return out
 
+    def _seen(self, t_ns: int | None, t_end_ns: int | None) -> None:
+        """Where the capture starts and (so far) ends in time."""
+        x = self._facts
+        if x.start_ns is None and t_ns is not None:
+            x.start_ns = t_ns
+        if t_end_ns is not None and (x.end_ns is None or t_end_ns > x.end_ns):
+            x.end_ns = self._unanswered.end_ns = t_end_ns
+
     def _closed(self, closed: list[Expectation]) -> None:
         """Run the unanswered rules on expectations that closed with no response."""
         if not closed:
             return
         x = self._unanswered
+        x.commands_seen = self.pairer.commands
         for e in closed:
             x.event, x.d, x.unanswered = e.command, e.command.item, [e]
             self._run(self._for(UNANSWERED, None, False), x, e.command)
-            if e.fixed:
+            if e.fixed and not ended_early(x, e):
                 self.state.mark_missing(e.servo)
 
     def _for(self, on: str, cmd_id: int | None, anomalous: bool) -> list[Rule]:
@@ -91,11 +114,11 @@ class Analyzer:
         key = (on, cmd_id, anomalous)
         table = self._tables.get(key)
         if table is None:
-            ons = {JUNK: (JUNK,), UNANSWERED: (UNANSWERED,), COMMAND: (ON_COMMAND,), RESPONSE: (RESPONSE,)}[on]
+            ons = {on}
             if anomalous:
-                ons = (FRAME, *ons)
+                ons.add(FRAME)
             table = self._tables[key] = [
-                r for r in self.rules if r.on in ons and (r.cmds is None or cmd_id in r.cmds)]
+                r for r in self.rules if r.on & ons and (r.cmds is None or cmd_id in r.cmds)]
         return table
 
     def _run(self, rules: list[Rule], x: Facts, anchor: Event) -> None:
@@ -104,7 +127,18 @@ class Analyzer:
             if result:
                 severity = self.options.levels.get(r.id, r.severity)
                 for frames, message in _normal(result, anchor.n):
-                    anchor.findings.append(Finding(r.id, severity, frames, message, r.section))
+                    # A finding belongs to its first frame (a collision found on the answer is the
+                    # later command's): that record is still held, as it waits with the command answered.
+                    held = anchor if frames[0] == anchor.n else self._held(frames[0])
+                    if held is None:
+                        held, frames = anchor, (anchor.n, *frames)
+                    held.findings.append(Finding(r.id, severity, frames, message, r.section))
+
+    def _held(self, n: int) -> Event | None:
+        for ev in reversed(self._queue):
+            if ev.n == n:
+                return ev
+        return None
 
     def _drain(self) -> list[Event]:
         q, out = self._queue, []

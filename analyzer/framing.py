@@ -35,8 +35,10 @@ Recovery cases:
   cannot hold the output back for 64 KiB.
 - An unknown cmd_id with a good checksum and a header (or the end) after it: a
   Frame like any other; a false header in noise rarely passes both tests.
-- A frame cut off at the end of the capture: a Frame with ``truncated = True``
-  and ``checksum_ok = None``, never dropped.
+- A frame cut off at the end of the capture: a Frame with ``truncated = True``,
+  ``at_end = True`` and ``checksum_ok = None``, never dropped.
+- Bytes before the first frame of a channel, shorter than a frame: Junk with
+  reason ``capture_start`` (the capture began inside a frame), not ``noise``.
 
 Contract: every input byte ends in exactly one Frame or Junk, in stream order;
 the output does not depend on how the input is cut into chunks (each decision
@@ -65,6 +67,7 @@ _LIMITS = {
     for (kind, cmd), spec in REGISTRY.items()
 }
 _KIND = {0x12: COMMAND, 0x05: RESPONSE}
+MAX_FRAME = 6 + max(longest for longest, _, _ in _LIMITS.values()) + 1  # header, extended length, content, checksum
 # The same limits as flat tables for the fast path: [header byte][cmd_id] -> the lengths
 # taken at once; empty for unknown commands and extended forms, which take the careful path.
 _TAKEN = {b: [frozenset()] * 256 for b in (0x12, 0x05)}
@@ -173,7 +176,7 @@ class Splitter:
                 self._skip_to(inner)
             return True
         if state == CUT:
-            self._frame(h, len(self._buf), cmd, length, None, truncated=True)
+            self._frame(h, len(self._buf), cmd, length, None, truncated=True, at_end=True)
             return True
         after = self._next_is_frame(end, final)
         if after is None:
@@ -256,12 +259,17 @@ class Splitter:
             while self._junk is not None and self._pos - self._junk >= self.max_junk:
                 self._emit_junk(self._junk + self.max_junk)
 
-    def _emit_junk(self, upto: int) -> None:
+    def _emit_junk(self, upto: int, before_frame: bool = False) -> None:
         start = self._junk
         if start is None:
             return
         raw = bytes(self._buf[start:upto])
-        reason = "false_header" if HEADER.match(raw) else "noise"
+        if HEADER.match(raw):
+            reason = "false_header"
+        elif before_frame and self._base + start == 0 and len(raw) < MAX_FRAME:
+            reason = "capture_start"  # the tail of a frame whose start was before the capture's
+        else:
+            reason = "noise"
         self._out.append(
             Junk(next(self._numbers), self._time(start), self._time(upto - 1), raw, reason, self.channel,
                  self._base + start)
@@ -269,16 +277,16 @@ class Splitter:
         self._junk = upto if upto < self._pos else None
 
     def _frame(self, h: int, end: int, cmd: int | None, length: int | None, ok: bool | None,
-               truncated: bool = False) -> None:
+               truncated: bool = False, at_end: bool = False) -> None:
         if self._junk is not None:
-            self._emit_junk(h)
+            self._emit_junk(h, before_frame=True)
         buf, ends, base = self._buf, self._ends, self._base
         first, last = bisect_right(ends, base + h), bisect_right(ends, base + end - 1)
         self._out.append(
             Frame(next(self._numbers), self._time(h, first), self._time(end - 1, last), bytes(buf[h:end]),
                   _KIND[buf[h]], cmd, length, ok, self.channel, truncated,
                   self._gap(first, last) if first != last else 0, base + h,
-                  self._dropped + first, self._dropped + last)
+                  self._dropped + first, self._dropped + last, at_end)
         )
         self._pos = end
 

@@ -47,13 +47,14 @@ class Frame(NamedTuple):
     length: int | None  # content length from the length byte(s)
     checksum_ok: bool | None  # None when the frame is truncated
     channel: int = 0
-    truncated: bool = False
+    truncated: bool = False  # the capture ended, or the next frame started, inside it
     gap_ns: int = 0  # the longest pause between two of its bytes, beyond one character time
     offset: int = 0  # of its first byte in its channel's byte stream
     # The source reads (chunks, counted from 0 per channel) its first and last bytes came in:
     # two bytes of one serial read have no measured time between them.
     first_read: int = 0
     last_read: int = 0
+    at_end: bool = False  # truncated by the end of the capture, not by a frame
 
     @property
     def content(self) -> bytes:

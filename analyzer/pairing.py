@@ -3,15 +3,25 @@
 A command opens expectations: one for its servo, or one per record of a sync
 command (the servos answer in record order, section 18.4); a broadcast (0xFF),
 a damaged command and the commands without a response open none. A response
-takes the oldest open expectation with its cmd_id and servo id (in a sync
-group, the servos before it that have not answered have missed their turn and
-close unanswered). An expectation closes when it is answered; when its timeout passes (captures with times);
-when a later command addresses the same servo (the master has moved on); after
-`max_commands` later commands, or `max_records` later records of any kind
-(captures without times, so memory stays bounded); or at the end of the
-capture. What closes unanswered is reported to the rules, which decide whether
-it was due (fixed responses always; optional ones when the servo was known to
-answer them both when the command was sent and when it closed).
+takes the oldest open expectation with its cmd_id and servo id; in a sync
+group, one that comes before an earlier record's servo has answered is out of
+order, and the earlier ones stay open.
+
+An expectation closes when it is answered; when its timeout passes (captures
+with times); at the end of the capture. A later command to the same servo
+while its answer is still due does not close it when the capture has times:
+the master did not wait (`resp.collision`), and the answer may still come.
+Without times a later command to the same servo closes it (the master has
+moved on), and so do `max_commands` later commands, or `max_records` later
+records of any kind, so memory stays bounded. What closes unanswered is
+reported to the rules, which decide whether it was due (fixed responses
+always; optional ones when the servo was known to answer them both when the
+command was sent and when it closed) and whether the capture ended before it
+could be.
+
+Latency is the silence between the command's last byte and the response's
+first. When both came in one serial read (estimated times) there is no
+measure of it, and it is None, never 0.
 """
 from __future__ import annotations
 
@@ -20,10 +30,13 @@ from dissectors import lookup
 from .model import Decoded, Event
 from .state import BROADCAST, BusState
 
+# Why an expectation closed unanswered.
+TIMEOUT, SUPERSEDED, AGED, END = "timeout", "superseded", "aged", "end"
+
 
 class Expectation:
     __slots__ = ("command", "cmd_id", "servo", "fixed", "deadline_ns", "seq", "group", "index", "record",
-                 "switch_on")
+                 "switch_on", "owed_by", "after", "closed_by")
 
     def __init__(self, command: Event, cmd_id: int, servo: int, fixed: bool, deadline_ns: int | None,
                  seq: int, group: list[Expectation] | None, index: int, record: int = 0,
@@ -38,11 +51,28 @@ class Expectation:
         self.index = index
         self.record = record  # the record count when it opened
         self.switch_on = switch_on  # the servo's response switch as known when the command was sent
+        self.owed_by: list[Event] = []  # later commands to its servo sent while it was due
+        self.after: Event | None = None  # the command whose answer was due when this one was sent
+        self.closed_by: str | None = None  # TIMEOUT, SUPERSEDED, AGED or END when closed unanswered
+
+    @property
+    def name(self) -> str:
+        return lookup("command", self.cmd_id).name
+
+
+def owed(state: BusState, e: Expectation) -> bool:
+    """Is `e`'s answer owed: a fixed response, or an optional one from a servo whose response
+    switch was on when the command was sent and still is (the write that turns it on or off,
+    data_id 33, may or may not be answered)?"""
+    if e.fixed:
+        return True
+    s = state.servos.get(e.servo)
+    return bool(e.switch_on and s is not None and s.answers_optional)
 
 
 class Pairer:
     def __init__(self, state: BusState, *, timeout_ns: int, char_ns: int = 0, max_commands: int = 32,
-                 max_records: int = 1024):
+                 max_records: int = 1024, estimated: bool = False):
         self.state = state
         # A byte's time is when it has fully arrived, so the response's first byte began one
         # character before its time: latency is the silence between command and response.
@@ -50,46 +80,67 @@ class Pairer:
         self.timeout_ns = timeout_ns
         self.max_commands = max_commands
         self.max_records = max_records  # more than the longest sync data monitor's responses
+        self.estimated = estimated  # times from serial reads: bytes of one read have no silence measured
         self.open: list[Expectation] = []
         self.commands = 0
         self.records = 0
         self.last_command: Event | None = None
 
-    def command(self, ev: Event, d: Decoded) -> list[Expectation]:
-        """Open what `d` expects; returns the expectations this command closed unanswered."""
+    def due(self, e: Expectation) -> bool:
+        """Is its answer owed now, by a servo not known to be offline (which owes nothing)?"""
+        s = self.state.servos.get(e.servo)
+        return owed(self.state, e) and (s is None or s.online is not False)
+
+    def command(self, ev: Event, d: Decoded) -> tuple[list[Expectation], list[Expectation]]:
+        """Open what `d` expects. Returns (the expectations it closed unanswered, the ones still due to
+        the servos it addresses: it was sent before they could be answered)."""
         self.commands += 1
-        closed = []
+        closed: list[Expectation] = []
+        owed: list[Expectation] = []
         if self.open:
             # A broadcast moves every servo but asks none of them: it supersedes no question.
             targets = set(self.state.targets(d)) if d.servo != BROADCAST else set()
-            closed = [e for e in self.open if e.servo in targets or self.commands - e.seq > self.max_commands]
+            timed = d.frame.t_ns is not None
+            for e in self.open:
+                if self.commands - e.seq > self.max_commands and e.deadline_ns is None:
+                    e.closed_by = AGED
+                    closed.append(e)
+                elif e.servo in targets:
+                    if not timed:
+                        e.closed_by = SUPERSEDED
+                        closed.append(e)
+                    elif d.frame.checksum_ok and self.due(e):
+                        e.owed_by.append(ev)
+                        owed.append(e)
             if closed:
                 self._close(closed)
         self.last_command = ev
-        self._expect(ev, d)
-        return closed
+        for e in self._expect(ev, d):
+            e.after = next((o.command for o in owed if o.servo == e.servo), None)
+        return closed, owed
 
     def record(self) -> list[Expectation]:
-        """Count one record of any kind; close the expectations `max_records` records old."""
+        """Count one record of any kind; close the untimed expectations `max_records` records old."""
         self.records += 1
         if not self.open:
             return []
-        return self._close_oldest(lambda e: self.records - e.record > self.max_records)
+        return self._close_oldest(lambda e: e.deadline_ns is None and self.records - e.record > self.max_records,
+                                  AGED)
 
     def _switch(self, servo: int) -> bool | None:
         s = self.state.servos.get(servo)
         return None if s is None else s.answers_optional
 
-    def _expect(self, ev: Event, d: Decoded) -> None:
+    def _expect(self, ev: Event, d: Decoded) -> list[Expectation]:
         f = d.frame
         if f.checksum_ok is not True or d.malformed or d.servo == BROADCAST:
-            return  # a servo ignores a damaged command; a broadcast is never answered
+            return []  # a servo ignores a damaged command; a broadcast is never answered
         spec = lookup(f.kind, f.cmd_id)
         deadline = None if f.t_end_ns is None else f.t_end_ns + self.timeout_ns
         if spec is not None and spec.name == "sync":
             inner = lookup("command", d.fields["cmd"])
             if inner is None or inner.response == "none":
-                return
+                return []
             group: list[Expectation] = []
             for i, sid in enumerate(self.state.targets(d)):
                 if sid != BROADCAST:
@@ -97,16 +148,18 @@ class Pairer:
                                              self.commands, group, i, self.records, self._switch(sid)))
             new = group
         elif spec is None or spec.response == "none" or d.servo is None:
-            return
+            return []
         else:
             new = [Expectation(ev, f.cmd_id, d.servo, spec.response == "fixed", deadline, self.commands, None, 0,
                                self.records, self._switch(d.servo))]
         ev.response_in = []
         ev.waiting += len(new)
         self.open += new
+        return new
 
     def response(self, ev: Event, d: Decoded) -> tuple[Expectation | None, list[Expectation], Event | None]:
-        """(the expectation `d` answers or None, those it skipped in a sync group, a command sent meanwhile)."""
+        """(the expectation `d` answers or None, the earlier ones of its sync group still unanswered,
+        a command sent meanwhile that no collision was reported for yet)."""
         f = d.frame
         for i, e in enumerate(self.open):
             # read/write data answers echo the data_id (ERRATA 13, 15): it must be the one asked for
@@ -115,37 +168,36 @@ class Pairer:
                 break
         else:
             return None, [], None
-        if e.group:
-            skipped = [x for x in e.group[: e.index] if x in self.open]
-            self._close([*skipped, e])
-        else:  # the common case: one question, one answer
-            skipped = []
-            del self.open[i]
-            e.command.waiting -= 1
+        del self.open[i]
         cmd = e.command
+        cmd.waiting -= 1
+        early = [x for x in e.group[: e.index] if x in self.open] if e.group else []
         cmd.response_in.append(f.n)
         ev.request_in = cmd.n
-        t_end = cmd.item.frame.t_end_ns
-        if f.t_ns is not None and t_end is not None:
-            ev.latency_ns = max(0, f.t_ns - self.char_ns - t_end)
+        c = cmd.item.frame
+        if f.t_ns is not None and c.t_end_ns is not None and not (
+                self.estimated and c.channel == f.channel and c.last_read == f.first_read):
+            ev.latency_ns = max(0, f.t_ns - self.char_ns - c.t_end_ns)
         if not e.fixed:
             self.state.servo(e.servo).answers_optional = True
-        meanwhile = self.last_command if self.last_command is not cmd else None
-        return e, skipped, meanwhile
+        last = self.last_command
+        meanwhile = last if last is not cmd and last is not None and last not in e.owed_by else None
+        return e, early, meanwhile
 
     def expire(self, t_ns: int) -> list[Expectation]:
         """Close the expectations whose timeout has passed by `t_ns`."""
         if not self.open:
             return []
-        return self._close_oldest(lambda e: e.deadline_ns is not None and e.deadline_ns < t_ns)
+        return self._close_oldest(lambda e: e.deadline_ns is not None and e.deadline_ns < t_ns, TIMEOUT)
 
-    def _close_oldest(self, done) -> list[Expectation]:
+    def _close_oldest(self, done, why: str) -> list[Expectation]:
         """Close the leading expectations for which `done` holds: they are open in
         time and record order, so the ones that have waited too long are at the front."""
         k = 0
         for e in self.open:
             if not done(e):
                 break
+            e.closed_by = why
             k += 1
         if not k:
             return []
@@ -155,6 +207,8 @@ class Pairer:
 
     def close_all(self) -> list[Expectation]:
         closed = list(self.open)
+        for e in closed:
+            e.closed_by = END
         self._close(closed)
         return closed
 

@@ -16,14 +16,16 @@ from dissectors.units import BAUD_CODES, DATA_IDS, STOP_MODES
 
 from .model import Decoded, Event, Junk
 from .options import Options
-from .pairing import Expectation
+from .pairing import END, Expectation, owed
 from .state import BROADCAST, MOVES, RELEASED, BusState
 
 SEVERITIES = ("info", "warning", "error")
-# What a rule looks at: frames that are not clean (a bad checksum, truncated, malformed,
-# unknown or undocumented, a pause inside; clean frames, the bulk of a capture, skip
-# these rules), commands, responses, junk, or expectations closed unanswered.
-FRAME, COMMAND, RESPONSE, JUNK, UNANSWERED = "frame", "command", "response", "junk", "unanswered"
+# What a rule looks at: frames that are not clean (a bad checksum, malformed, unknown or
+# undocumented, a pause inside; clean frames, the bulk of a capture, skip these rules),
+# commands, responses, frames cut short (only these rules: no meaning is read into them),
+# junk, or expectations closed unanswered.
+FRAME, COMMAND, RESPONSE, TRUNCATED, JUNK, UNANSWERED = (
+    "frame", "command", "response", "truncated", "junk", "unanswered")
 
 
 @dataclass
@@ -41,7 +43,12 @@ class Facts:
     interval_ns: int | None = None
     paired: Expectation | None = None
     meanwhile: Event | None = None  # a command sent after the one this response answers
+    early: list[Expectation] | tuple = ()  # earlier records of this answer's sync group, still unanswered
+    collided: list[Expectation] | tuple = ()  # on a command: answers its servos still owed when it was sent
     unanswered: list[Expectation] = field(default_factory=list)
+    commands_seen: int = 0  # commands so far, this one included
+    start_ns: int | None = None  # the capture's first byte
+    end_ns: int | None = None  # its last byte so far
 
     @property
     def n(self) -> int:
@@ -54,7 +61,7 @@ class Rule:
     severity: str
     section: str
     description: str
-    on: str
+    on: frozenset[str]
     cmds: frozenset[int] | None
     check: Callable[[Facts], object]
     needs_time: bool = False  # looks only at times: silent on a capture without them
@@ -63,10 +70,11 @@ class Rule:
 RULES: dict[str, Rule] = {}
 
 
-def rule(id: str, severity: str, section: str, description: str, on: str = FRAME,
+def rule(id: str, severity: str, section: str, description: str, on: str | tuple[str, ...] = FRAME,
          cmds: tuple[int, ...] | None = None, needs_time: bool = False):
     def register(check):
-        RULES[id] = Rule(id, severity, section, description, on, None if cmds is None else frozenset(cmds), check,
+        ons = frozenset((on,) if isinstance(on, str) else on)
+        RULES[id] = Rule(id, severity, section, description, ons, None if cmds is None else frozenset(cmds), check,
                          needs_time)
         return check
 
@@ -102,6 +110,25 @@ def _at(where: str) -> str:
     return f"{where}: " if where else ""
 
 
+def before_capture(x: Facts) -> bool:
+    """Is this response, which answers nothing, in the capture's first timeout with no command
+    before it? Then it answers one sent before the capture started."""
+    if x.commands_seen:
+        return False
+    t, start = x.d.frame.t_ns, x.start_ns
+    return t is None or start is None or t - start <= x.options.timeout_ns
+
+
+def ended_early(x: Facts, e: Expectation) -> bool:
+    """Did the capture end before `e`'s answer was due: within its timeout, or (without
+    times) with no command after it?"""
+    if e.closed_by != END:
+        return False
+    if e.deadline_ns is not None:
+        return x.end_ns is None or e.deadline_ns > x.end_ns
+    return e.seq == x.commands_seen
+
+
 # -- frames ---------------------------------------------------------------
 @rule("frame.checksum", "error", "3.1", "checksum mismatch")
 def _checksum(x: Facts):
@@ -132,18 +159,50 @@ def _undocumented(x: Facts):
         return f"{x.d.name} (0x{x.d.frame.cmd_id:02x}) is known only from the vendor SDKs"
 
 
-@rule("frame.truncated", "error", "3", "capture ends or a new frame starts inside a frame")
+def _cut(f) -> str:
+    need = "" if f.length is None else f" of {f.length + 5 + (2 if len(f.raw) > 5 and f.raw[3] == 0xFF else 0)}"
+    return f"only {len(f.raw)}{need} bytes"
+
+
+@rule("frame.truncated", "error", "3", "a new frame starts inside a frame", on=TRUNCATED)
 def _truncated(x: Facts):
     f = x.d.frame
-    if f.truncated:
-        need = "" if f.length is None else f" of {f.length + 5 + (2 if len(f.raw) > 5 and f.raw[3] == 0xFF else 0)}"
-        return f"only {len(f.raw)}{need} bytes before the frame was cut off"
+    if not f.at_end:
+        return f"{_cut(f)} before the next frame started"
 
 
 @rule("bus.junk", "warning", "1.1", "bytes outside any frame (noise, wrong baud, collision)", on=JUNK)
 def _junk(x: Facts):
     j = x.junk
-    return f"{len(j.raw)} byte{'s' if len(j.raw) != 1 else ''} outside any frame ({j.reason})"
+    if j.reason != "capture_start":
+        return f"{_bytes(len(j.raw))} outside any frame ({j.reason})"
+
+
+def _bytes(n: int) -> str:
+    return f"{n} byte{'s' if n != 1 else ''}"
+
+
+@rule("capture.edge", "info", "-", "the capture starts or ends inside the traffic (not the bus's fault)",
+      on=(TRUNCATED, JUNK, RESPONSE, UNANSWERED))
+def _edge(x: Facts):
+    # What a ring-buffer file or a timed capture of a healthy bus shows at its edges: not the bus's fault.
+    if x.junk is not None:
+        if x.junk.reason == "capture_start":
+            return f"{_bytes(len(x.junk.raw))} before the first frame: the capture started inside a frame"
+        return None
+    f = x.d.frame
+    if x.unanswered:
+        e = x.unanswered[0]
+        if ended_early(x, e) and owed(x.state, e):
+            if e.deadline_ns is None or x.end_ns is None:
+                return f"the capture ended before servo {e.servo}'s {e.name} answer"
+            return (f"the capture ended {(x.end_ns - f.t_end_ns) / 1e6:.3f} ms after this command, before servo "
+                    f"{e.servo}'s {e.name} answer was due ({x.options.timeout_ns / 1e6:g} ms)")
+    elif f.truncated:
+        if f.at_end:
+            return f"{_cut(f)}: the capture ended inside this frame"
+    elif x.paired is None and x.d.servo is not None and f.checksum_ok and before_capture(x):
+        return f"{x.d.name} response from servo {x.d.servo} answers a command sent before the capture started"
 
 
 # -- parameters -----------------------------------------------------------
@@ -348,28 +407,49 @@ def _latency(x: Facts):
 def _missing(x: Facts):
     out = []
     for e in x.unanswered:
-        s = x.state.servos.get(e.servo)
-        # An optional response is due only when the switch was on before the command and still is:
-        # the write that turns it on or off (data_id 33) may or may not be answered.
-        if e.fixed or (e.switch_on and s is not None and s.answers_optional):
-            name = lookup("command", e.cmd_id).name
+        if owed(x.state, e) and not ended_early(x, e):
             kind = "fixed" if e.fixed else "optional (the servo has its response switch on)"
-            out.append(((e.command.n,), f"no {name} response from servo {e.servo}; its response is {kind}"))
+            if e.owed_by:
+                why = f"; frame {e.owed_by[0].n} was sent to it before the answer was due"
+            elif e.after is not None:
+                why = f"; it was sent before frame {e.after.n} was answered"
+            else:
+                why = f"; its response is {kind}"
+            out.append(((e.command.n,), f"no {e.name} response from servo {e.servo}{why}"))
     return out
 
 
 @rule("resp.unsolicited", "error", "1.1", "response with no command to answer (second master, echo)", on=RESPONSE)
 def _unsolicited(x: Facts):
-    if x.paired is None and x.d.servo is not None and x.d.frame.checksum_ok:
+    if x.paired is None and x.d.servo is not None and x.d.frame.checksum_ok and not before_capture(x):
         return f"{x.d.name} response from servo {x.d.servo} answers no command"
 
 
-@rule("resp.collision", "error", "1.1", "command sent while a response was still due", on=RESPONSE)
+@rule("resp.collision", "error", "1.1", "command sent while a response was still due", on=(COMMAND, RESPONSE))
 def _collision(x: Facts):
+    # On the later command in both cases: to a servo that still owed an answer (found when it is
+    # sent), or to another servo before an answer that then came (found when the answer comes).
+    if x.collided:
+        return [((x.n, e.command.n), f"sent to servo {e.servo} while its {e.name} answer to frame {e.command.n} "
+                 f"was still due ({_ago(x, e)} after it; timeout {x.options.timeout_ns / 1e6:g} ms)")
+                for e in x.collided]
     if x.paired is not None and x.meanwhile is not None:
-        return ((x.meanwhile.n, x.n),
-                f"frame {x.meanwhile.n} was sent while servo {x.d.servo} still owed frame "
-                f"{x.paired.command.n} its response")
+        return ((x.meanwhile.n, x.n, x.paired.command.n),
+                f"sent while servo {x.d.servo} still owed frame {x.paired.command.n} its {x.paired.name} answer "
+                f"(frame {x.n})")
+
+
+def _ago(x: Facts, e: Expectation) -> str:
+    t0, t1 = e.command.item.frame.t_end_ns, x.d.frame.t_ns
+    return f"{max(0, t1 - t0) / 1e6:.3f} ms"  # only found with times
+
+
+@rule("resp.out_of_order", "warning", "18.4", "sync replies not in record order", on=RESPONSE)
+def _out_of_order(x: Facts):
+    if x.early:
+        ahead = ", ".join(str(e.servo) for e in x.early)
+        return (f"servo {x.d.servo} answered sync frame {x.paired.command.n} before servo{'s' if len(x.early) > 1 else ''} "
+                f"{ahead}, listed before it (the servos answer in record order)")
 
 
 @rule("resp.failure", "warning", "6.3", "result byte 0x00", on=RESPONSE, cmds=OPTIONAL_ACK)

@@ -4,6 +4,11 @@ Only captures with times have them; `quality` says how good those times are:
 `exact` (a logic analyser's sample clock), `estimated` (serial reads, byte
 times back-computed at the baud), `none`. Gaps inside a frame come from the
 splitter (`Frame.gap_ns`), response latency from pairing.
+
+With estimated times, the silence between two frames whose bytes met in one
+serial read was not measured (the read's bytes are placed one character
+apart): the interval is None then, so a burst delivered in one read is not
+taken for commands sent too close together.
 """
 from __future__ import annotations
 
@@ -11,13 +16,17 @@ from .model import Event
 
 
 class Timing:
-    def __init__(self):
+    def __init__(self, estimated: bool = False):
+        self.estimated = estimated
         self.prev_command: Event | None = None
 
     def command(self, ev: Event) -> tuple[Event | None, int | None]:
-        """(the previous command, the interval from its start to this one's)."""
+        """(the previous command, the interval from its start to this one's, or None when unmeasured)."""
         prev, self.prev_command = self.prev_command, ev
         if prev is None:
             return None, None
-        t0, t1 = prev.item.frame.t_ns, ev.item.frame.t_ns
-        return prev, (None if t0 is None or t1 is None else t1 - t0)
+        a, b = prev.item.frame, ev.item.frame
+        if a.t_ns is None or b.t_ns is None or (
+                self.estimated and a.channel == b.channel and a.last_read == b.first_read):
+            return prev, None
+        return prev, b.t_ns - a.t_ns

@@ -273,16 +273,23 @@ def misbehaving_steps() -> list[dict]:
         _rsp("read_position", "timing.response_latency", servo_id=3, position=-120, late=12),
         {**_cmd("ping", "timing.intra_frame_gap", servo_id=3, gap=60), "split": (3, 8.0)},
         _rsp("ping", servo_id=3),
-        _cmd(build("command", "read_position", servo_id=3)[:4], "frame.truncated"),  # cut by the next frame
         _cmd("read_position", "resp.missing", servo_id=2),  # servo 2 never answers it
-        _cmd("ping", servo_id=3), _rsp("ping", servo_id=3),
-        _cmd("ping", servo_id=1), _rsp("ping", servo_id=1),
+        _cmd("ping", servo_id=3, gap=110), _rsp("ping", servo_id=3),  # after its timeout: missing, not yet the edge
+        # cut by the next frame; not a command, so the next interval runs from the ping before it
+        _cmd(build("command", "read_position", servo_id=3)[:4], "frame.truncated", gap=2),
+        _cmd("ping", servo_id=1, gap=5), _rsp("ping", servo_id=1),
         _rsp("ping", "resp.unsolicited", servo_id=1),  # an echo, or a second master's servo
         _cmd("ping", servo_id=1),
         _cmd("ping", "resp.collision", servo_id=3, gap=6),  # sent before servo 1 answered
         _rsp("ping", servo_id=1), _rsp("ping", servo_id=3),
+        # The vendor SDKs' habit: the next question to a servo before its answer to the last came.
+        _cmd("read_position", servo_id=1),
+        _cmd("ping", "resp.collision", servo_id=1, gap=5),
+        _rsp("read_position", servo_id=1, position=40), _rsp("ping", servo_id=1),
+        _cmd("sync", cmd=0x16, length=1, count=2, records=[dict(servo_id=1), dict(servo_id=3)]),
+        {**_monitor(3, rng), "rules": ("resp.out_of_order",)}, _monitor(1, rng),  # 18.4: in record order
         _cmd("data_monitor", servo_id=2), {**_monitor(2, rng, status=0b0000_0100), "rules": ("servo.protection",)},
-        _cmd(build("command", "data_monitor", servo_id=3)[:4], "frame.truncated"),  # the capture ends inside it
+        _cmd(build("command", "data_monitor", servo_id=3)[:4], "capture.edge"),  # the capture ends inside it
     ]
 
 

@@ -84,13 +84,11 @@ def parse_content(spec: Spec, content: bytes) -> tuple[dict, str | None]:
     return fields, None
 
 
-def _dissect(kind: str, cmd_id: int, content: bytes, truncated: bool):
+def _dissect(kind: str, cmd_id: int, content: bytes):
     spec = REGISTRY.get((kind, cmd_id))
     if spec is None:
         return UNKNOWN, None, {}, {}, False, "unknown command"
     fields, malformed = parse_content(spec, content)
-    if truncated:
-        malformed = "truncated"
     servo = fields.get("servo_id")
     return spec.name, servo, fields, spec.units(fields), spec.documented, malformed
 
@@ -103,15 +101,15 @@ _CACHE_SIZE = 8192
 
 def dissect(frame: Frame) -> Decoded:
     if frame.truncated:
-        if frame.cmd_id is None:
-            return Decoded(frame, UNKNOWN, None, {}, {}, True, "truncated")
-        content = frame.raw[header_length(frame):]
-        return Decoded(frame, *_dissect(frame.kind, frame.cmd_id, content, True))
+        # Cut short, its header may be noise: it is named by its cmd_id, but no fields are read into it.
+        spec = REGISTRY.get((frame.kind, frame.cmd_id))
+        name, documented = (UNKNOWN, True) if spec is None else (spec.name, spec.documented)
+        return Decoded(frame, name, None, {}, {}, documented, "truncated")
     hit = _cache.get(frame.raw)
     if hit is None:
         if len(_cache) >= _CACHE_SIZE:
             _cache.clear()
-        hit = _cache[frame.raw] = _dissect(frame.kind, frame.cmd_id, frame.content, False)
+        hit = _cache[frame.raw] = _dissect(frame.kind, frame.cmd_id, frame.content)
     return Decoded(frame, *hit)
 
 

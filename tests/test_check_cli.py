@@ -56,7 +56,7 @@ def test_noisy_fails_on_its_checksum_errors(cli):
     assert lines[0] == "captures/noisy.bin: 13 frames, 4 junk bytes, timing none (no times)"
     assert "error    frame.checksum              x1  section 3.1  frames 4  checksum mismatch" in lines
     assert "         checksum 0x6a, the bytes sum to 0xaa" in lines
-    assert lines[-1] == "5 errors, 7 warnings, 1 info; fail-on error: FAIL"
+    assert lines[-1] == "4 errors, 6 warnings, 3 info; fail-on error: FAIL"
 
 
 def test_blocks_are_most_severe_first_then_in_catalog_order(cli):
@@ -71,8 +71,10 @@ def test_blocks_are_most_severe_first_then_in_catalog_order(cli):
 
 @pytest.mark.parametrize("capture,level,code", [
     (NOISY, "error", 1), (NOISY, "warning", 1), (NOISY, "info", 1),
-    ("captures/document-examples.txt", "error", 0),  # warnings only
-    ("captures/document-examples.txt", "warning", 1),
+    # Each example command follows the last 5 ms later, before its answer was due: collisions.
+    ("captures/document-examples.txt", "error", 1),
+    ("captures/compliant.pcapng", "warning", 0),  # info only
+    ("captures/compliant.pcapng", "info", 1),
     ("captures/logic2.csv", "warning", 0),  # one info finding
     ("captures/logic2.csv", "info", 1),
     ("captures/polling.pcapng", "info", 0),  # a healthy bus
@@ -87,7 +89,7 @@ def test_switching_off_every_error_rule_passes(cli):
     result = cli("check", NOISY, *rules_off(*NOISY_ERRORS, "param.servo_id"))
     assert result.returncode == 0, result.stdout
     out = result.stdout.decode()
-    assert out.splitlines()[-1] == "0 errors, 7 warnings, 1 info; fail-on error: PASS"
+    assert out.splitlines()[-1] == "0 errors, 6 warnings, 3 info; fail-on error: PASS"
     assert "frame.checksum" not in out
 
 
@@ -98,13 +100,13 @@ def test_each_error_rule_alone_fails(cli, left_on):
 
 
 def test_raising_a_warning_to_an_error_fails(cli):
-    capture = "captures/document-examples.txt"
-    assert cli("check", capture).returncode == 0
-    result = cli("check", capture, "--rule", "resp.missing=error")
+    warnings_only = rules_off(*NOISY_ERRORS, "param.servo_id")
+    assert cli("check", NOISY, *warnings_only).returncode == 0
+    result = cli("check", NOISY, *warnings_only, "--rule", "resp.missing=error")
     assert result.returncode == 1
     lines = result.stdout.decode().splitlines()
     assert any(line.startswith("error    resp.missing") for line in lines)
-    assert lines[-1] == "10 errors, 3 warnings, 0 info; fail-on error: FAIL"
+    assert lines[-1] == "3 errors, 3 warnings, 3 info; fail-on error: FAIL"
 
 
 def test_lowering_an_error_passes(cli):
@@ -165,7 +167,7 @@ def test_json_reflects_rule_levels(cli):
     _, doc = check_json(cli, NOISY, "--rule", "bus.junk=error", *rules_off("resp.missing"), "--fail-on", "info")
     assert "resp.missing" not in doc["rules"] and len(doc["rules"]) == len(RULES) - 1
     assert {f["severity"] for f in doc["findings"] if f["rule"] == "bus.junk"} == {"error"}
-    assert doc["counts"] == {"error": 7, "warning": 2, "info": 1}
+    assert doc["counts"] == {"error": 5, "warning": 2, "info": 3}
     assert doc["fail_on"] == "info"
 
 

@@ -79,7 +79,9 @@ def test_misbehaving_through_the_command_line(cli):
             assert r["rule"] in anchor["findings"]
     frames = {r["n"]: r for r in records if r["type"] == "frame"}
     assert frames[50]["request_in"] is None and frames[51]["request_in"] == 49  # the collision
-    assert frames[43]["response_in"] == []  # the missing read
+    assert frames[50]["findings"] == ["resp.collision"]  # on the command that did not wait
+    assert frames[54]["findings"] == ["resp.collision"] and frames[55]["request_in"] == 53  # the same servo
+    assert frames[42]["response_in"] == []  # the missing read
 
 
 def test_compliant_through_the_command_line(cli):

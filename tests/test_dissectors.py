@@ -553,8 +553,9 @@ def test_sync_data_monitor_records():
 def test_truncated_frames():
     raw = bytes.fromhex("05 1c 16 10 00 83 1e 1e 00 ea 00")
     d = dissect(Frame(1, None, None, raw, RESPONSE, 0x16, 16, None, 0, True))
+    # Named by its cmd_id, but cut short its header may be noise: no fields, no servo.
     assert d.name == "data_monitor" and d.malformed == "truncated"
-    assert d.fields == {"servo_id": 0, "voltage": 7811, "current": 30, "power": 234}
+    assert d.fields == {} and d.units == {} and d.servo is None
     d = dissect(Frame(1, None, None, b"\x12\x4c", COMMAND, None, None, None, 0, True))
     assert d.name == "unknown" and d.malformed == "truncated" and d.fields == {}
     d = dissect(Frame(1, None, None, b"\x12\x4c\x19\xff\x10", COMMAND, 0x19, None, None, 0, True))
@@ -588,8 +589,7 @@ def test_dissect_never_raises(kind, cmd_id, content, cut):
     assert isinstance(d.fields, dict) and isinstance(d.units, dict)
     assert d.malformed is None or isinstance(d.malformed, str)
     if frame.truncated:
-        unknown = frame.cmd_id is not None and spec is None
-        assert d.malformed == ("unknown command" if unknown else "truncated")
+        assert d.malformed == "truncated" and d.fields == {} and d.servo is None
     json.dumps(d.fields)
     json.dumps(d.units)
 

@@ -107,12 +107,14 @@ def test_good_frames_back_to_back(run):
 
 
 def test_junk_before_a_frame(run):
-    assert run(b"\xaa\xbb\x00" + PING) == [J(b"\xaa\xbb\x00"), F(PING)]
+    # At the start of a capture they are the tail of a frame that began before it.
+    assert run(b"\xaa\xbb\x00" + PING) == [J(b"\xaa\xbb\x00", "capture_start"), F(PING)]
+    assert run(PING + b"\xaa\xbb\x00" + PING) == [F(PING), J(b"\xaa\xbb\x00"), F(PING)]
 
 
 def test_junk_with_first_header_bytes_before_a_frame(run):
     data = b"\x12\x00\x05\x12\x4d" + READ_POS
-    assert run(data) == [J(b"\x12\x00\x05\x12\x4d"), F(READ_POS)]
+    assert run(data) == [J(b"\x12\x00\x05\x12\x4d", "capture_start"), F(READ_POS)]
 
 
 def test_junk_between_and_after_frames(run):
@@ -157,7 +159,7 @@ def test_header_inside_a_payload(run):
     assert inner == 14 and checksum(dm[inner:inner + 4]) == dm[inner + 4]
     # junk first, so the hunt is searching when it meets the response
     data = b"\x01\x02\x12" + dm + PING
-    assert run(data) == [J(b"\x01\x02\x12"), F(dm), F(PING)]
+    assert run(data) == [J(b"\x01\x02\x12", "capture_start"), F(dm), F(PING)]
     d = dissect(feed(data)[1])
     assert d.fields["position"] == 0x4C12 and d.malformed is None
 
@@ -292,7 +294,8 @@ def test_cut_frame_dissects_as_truncated():
     cut = READ_POS[:6]
     (frame,) = feed(cut)
     d = dissect(frame)
-    assert d.name == "read_position" and d.malformed == "truncated" and d.fields == {"servo_id": 1}
+    assert d.name == "read_position" and d.malformed == "truncated" and d.fields == {}
+    assert frame.at_end
 
 
 def sync_frame(count: int, cmd: int = 0x08) -> bytes:
@@ -305,7 +308,7 @@ def sync_frame(count: int, cmd: int = 0x08) -> bytes:
 def test_extended_length_sync_frame(run):
     sync = sync_frame(37)
     assert sync[3] == 0xFF and struct.unpack_from("<H", sync, 4)[0] == 3 + 7 * 37
-    assert run(b"\x00" + sync + PING) == [J(b"\x00"), F(sync, length=262), F(PING)]
+    assert run(b"\x00" + sync + PING) == [J(b"\x00", "capture_start"), F(sync, length=262), F(PING)]
     d = dissect(feed(sync)[0])
     assert d.name == "sync" and d.fields["count"] == 37 and d.malformed is None
 
@@ -351,7 +354,7 @@ def test_junk_runs_come_out_before_the_capture_ends():
 def test_a_good_frame_comes_out_as_soon_as_it_is_complete():
     sp = Splitter()
     assert sp.feed(b"\x01\x02" + PING[:3]) == []
-    assert [shape(r) for r in sp.feed(PING[3:])] == [J(b"\x01\x02"), F(PING)]
+    assert [shape(r) for r in sp.feed(PING[3:])] == [J(b"\x01\x02", "capture_start"), F(PING)]
     assert sp.flush() == []
 
 

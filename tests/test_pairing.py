@@ -91,23 +91,92 @@ def test_response_just_inside_the_timeout_is_answered():
     assert fired(stream) == {"timing.response_latency": [2]}
 
 
-def test_missing_when_the_master_moves_on_to_the_same_servo():
+def test_a_command_to_a_servo_that_still_owes_an_answer_is_a_collision():
+    # The master does not wait: the earlier question stays open, the answer pairs with it.
     evs = events([cmd("read_position", servo_id=1), Gap(7), *FIXED["read_position"]])
+    assert pairs(evs) == [(1, None, [3]), (2, None, []), (3, 1, None)]
+    # the second question's answer could not be due before the capture ended
+    assert [(f.rule, f.frames) for f in evs[1].findings] == [("resp.collision", (2, 1)), ("capture.edge", (2,))]
+    assert "answer to frame 1 was still due (6.566 ms after it" in evs[1].findings[0].message
+    assert not evs[0].findings and not evs[2].findings  # answered: neither missing nor unsolicited
+
+
+def test_the_question_asked_over_another_goes_missing_when_no_second_answer_comes():
+    stream = [cmd("read_position", servo_id=1), Gap(7), *FIXED["read_position"], Gap(101), *ping(2)]
+    evs = events(stream)
+    assert fired(stream) == {"resp.collision": [2], "resp.missing": [2]}
+    assert "sent before frame 1 was answered" in by_n(evs)[2].findings[1].message
+
+
+def test_both_answered_when_the_servo_answers_both():
+    stream = [cmd("ping", servo_id=1), Gap(5), cmd("ping", servo_id=1), rsp("ping", servo_id=1),
+              rsp("ping", servo_id=1)]
+    assert pairs(events(stream)) == [(1, None, [3]), (2, None, [4]), (3, 1, None), (4, 2, None)]
+    assert fired(stream) == {"resp.collision": [2]}
+
+
+def test_an_optional_answer_still_due_is_a_collision_too():
+    stream = [*SWITCH_ON, move(1), Gap(5), cmd("read_position", servo_id=1), ack("single_turn_basic"),
+              rsp("read_position", servo_id=1, position=0)]
+    evs = events(stream)
+    assert pairs(evs)[2:] == [(3, None, [5]), (4, None, [6]), (5, 3, None), (6, 4, None)]
+    assert without(fired(stream), "config.changed") == {"resp.collision": [4]}
+
+
+def test_an_optional_answer_not_known_to_come_is_no_collision():
+    # The switch is unknown: nothing is owed, but a late answer still pairs.
+    stream = [move(1), Gap(5), cmd("read_position", servo_id=1), ack("single_turn_basic"),
+              rsp("read_position", servo_id=1, position=0)]
+    assert pairs(events(stream)) == [(1, None, [3]), (2, None, [4]), (3, 1, None), (4, 2, None)]
+    assert fired(stream) == {"resp.collision": [2]}  # found on the answer: the master did not wait
+
+
+def test_an_offline_servo_owes_nothing():
+    # Once its silence has outlasted the timeout, asking it again is no collision.
+    stream = [cmd("ping", servo_id=1), Gap(101), cmd("ping", servo_id=1), Gap(7), cmd("ping", servo_id=1),
+              Gap(101), *ping(2)]
+    assert fired(stream) == {"resp.missing": [1, 2, 3]}
+
+
+def test_without_times_a_later_command_to_the_same_servo_closes_the_question():
+    evs = events([cmd("read_position", servo_id=1), Gap(7), *FIXED["read_position"]], timed=False)
     assert pairs(evs) == [(1, None, []), (2, None, [3]), (3, 2, None)]
     assert [(f.rule, f.frames) for f in evs[0].findings] == [("resp.missing", (1,))]
     assert not evs[1].findings and not evs[2].findings
 
 
 def test_a_command_to_another_servo_does_not_close_the_expectation():
-    # Servo 1 answers after the master has already asked servo 2: paired, and a collision.
+    # Servo 1 answers after the master has already asked servo 2: paired, and a collision on the
+    # command that did not wait, found when the answer came.
     evs = events([cmd("ping", servo_id=1), Gap(6), cmd("ping", servo_id=2), rsp("ping", servo_id=1),
                   rsp("ping", servo_id=2)])
     assert pairs(evs) == [(1, None, [3]), (2, None, [4]), (3, 1, None), (4, 2, None)]
-    assert [(f.rule, f.frames) for e in evs for f in e.findings] == [("resp.collision", (2, 3))]
+    assert [(e.n, f.rule, f.frames) for e in evs for f in e.findings] == [(2, "resp.collision", (2, 3, 1))]
 
 
 def test_missing_at_the_end_of_the_capture():
-    assert fired([*ping(2), cmd("data_monitor", servo_id=1)]) == {"resp.missing": [3]}
+    # Due long before the capture ended: missing.
+    assert fired([*ping(2), cmd("data_monitor", servo_id=1), Gap(101), *ping(2)]) == {"resp.missing": [3]}
+
+
+def test_an_answer_not_yet_due_when_the_capture_ends_is_not_missing():
+    got = events([*ping(2), cmd("data_monitor", servo_id=1), Gap(60), *ping(2)])
+    assert [(e.n, f.rule, f.severity) for e in got for f in e.findings] == [(3, "capture.edge", "info")]
+    assert "before servo 1's data_monitor answer was due" in got[2].findings[0].message
+    # Without times: the last command is at the edge, an earlier one with traffic after it is not.
+    assert fired([*ping(2), cmd("data_monitor", servo_id=1)], timed=False) == {"capture.edge": [3]}
+    assert fired([cmd("data_monitor", servo_id=1), *ping(2)], timed=False) == {"resp.missing": [1]}
+
+
+def test_an_answer_at_the_start_of_the_capture_answers_a_command_before_it():
+    got = events([rsp("ping", servo_id=1), *ping(2)])
+    assert [(e.n, f.rule, f.severity) for e in got for f in e.findings] == [(1, "capture.edge", "info")]
+    assert "sent before the capture started" in got[0].findings[0].message
+    assert fired([rsp("ping", servo_id=1), *ping(2)], timed=False) == {"capture.edge": [1]}
+    # after the first timeout, or once a command was seen, it answers nothing
+    assert fired([*ping(2), rsp("ping", servo_id=1)]) == {"resp.unsolicited": [3]}
+    assert fired([cmd("ping", servo_id=2), Late(150), rsp("ping", servo_id=1)]) == {
+        "resp.missing": [1], "resp.unsolicited": [2]}
 
 
 def test_a_damaged_command_expects_nothing():
@@ -141,13 +210,13 @@ def test_optional_missing_once_the_switch_was_written_on(name):
 
 @pytest.mark.parametrize("name", list(OPTIONAL))
 def test_optional_missing_once_the_servo_answered_one(name):
-    stream = [OPTIONAL["stop"], ack("stop"), OPTIONAL[name], *ping(1)]
+    stream = [OPTIONAL["stop"], ack("stop"), OPTIONAL[name], Gap(105), *ping(1)]
     assert fired(stream) == {"resp.missing": [3]}
 
 
 def test_optional_missing_once_a_read_showed_the_switch_on():
     stream = [cmd("read_data", servo_id=1, data_id=33), rsp("read_data", servo_id=1, data_id=33, value=1),
-              move(1), *ping(1)]
+              move(1), Gap(105), *ping(1)]
     assert fired(stream) == {"resp.missing": [3]}
 
 
@@ -187,7 +256,7 @@ def test_a_response_to_a_broadcast_is_unsolicited():
 def test_broadcast_does_not_supersede_a_question():
     evs = events([cmd("ping", servo_id=1), Gap(6), move(0xFF), rsp("ping", servo_id=1)])
     assert pairs(evs) == [(1, None, [3]), (2, None, None), (3, 1, None)]
-    assert [(f.rule, f.frames) for e in evs for f in e.findings] == [("resp.collision", (2, 3))]
+    assert [(f.rule, f.frames) for e in evs for f in e.findings] == [("resp.collision", (2, 3, 1))]
 
 
 # -- sync --------------------------------------------------------------------------
@@ -205,19 +274,24 @@ def test_sync_data_monitor_answered_in_order():
 
 
 def test_sync_data_monitor_one_missing():
-    evs = events([monitor_sync(1, 2, 3), monitor_rsp(1), monitor_rsp(3), *ping(4)])
+    evs = events([monitor_sync(1, 2, 3), monitor_rsp(1), monitor_rsp(3), Gap(101), *ping(4)])
     assert pairs(evs)[:3] == [(1, None, [2, 3]), (2, 1, None), (3, 1, None)]
-    assert [(f.rule, f.frames) for e in evs for f in e.findings] == [("resp.missing", (1,))]
+    assert [(f.rule, f.frames) for e in evs for f in e.findings] == [
+        ("resp.missing", (1,)), ("resp.out_of_order", (3,))]
     assert "servo 2" in evs[0].findings[0].message
 
 
 def test_sync_data_monitor_out_of_order():
-    # Servo 2 answers first: servo 1's turn has passed, and its late answer answers nothing.
+    # Servo 2 answers first: every answer still pairs with the sync, and the order is its own finding.
     evs = events([monitor_sync(1, 2, 3), monitor_rsp(2), monitor_rsp(1), monitor_rsp(3), *ping(4)])
-    assert pairs(evs)[:4] == [(1, None, [2, 4]), (2, 1, None), (3, None, None), (4, 1, None)]
-    found = [(f.rule, f.frames) for e in evs for f in e.findings]
-    assert found == [("resp.missing", (1,)), ("resp.unsolicited", (3,))]
-    assert "servo 1" in evs[0].findings[0].message
+    assert pairs(evs)[:4] == [(1, None, [2, 3, 4]), (2, 1, None), (3, 1, None), (4, 1, None)]
+    found = [(f.rule, f.severity, f.frames) for e in evs for f in e.findings]
+    assert found == [("resp.out_of_order", "warning", (2,))]
+    assert "servo 2 answered sync frame 1 before servo 1" in evs[1].findings[0].message
+    untimed = events([monitor_sync(1, 2, 3), monitor_rsp(3), monitor_rsp(2), monitor_rsp(1), *ping(4)], timed=False)
+    assert pairs(untimed)[:4] == [(1, None, [2, 3, 4]), (2, 1, None), (3, 1, None), (4, 1, None)]
+    assert [(f.rule, f.frames) for e in untimed for f in e.findings] == [
+        ("resp.out_of_order", (2,)), ("resp.out_of_order", (3,))]
 
 
 def test_sync_data_monitor_all_missing_by_timeout():
@@ -226,8 +300,14 @@ def test_sync_data_monitor_all_missing_by_timeout():
 
 
 def test_sync_data_monitor_one_servo_superseded():
-    # The master asks servo 2 again before its turn in the sync came.
-    evs = events([monitor_sync(1, 2), monitor_rsp(1), Gap(7), cmd("ping", servo_id=2), rsp("ping", servo_id=2)])
+    # The master asks servo 2 again before its turn in the sync came: a collision with times,
+    # without them the sync's question is closed.
+    stream = [monitor_sync(1, 2), monitor_rsp(1), Gap(7), cmd("ping", servo_id=2), rsp("ping", servo_id=2)]
+    evs = events(stream)
+    assert pairs(evs) == [(1, None, [2]), (2, 1, None), (3, None, [4]), (4, 3, None)]
+    assert [(f.rule, f.frames) for e in evs for f in e.findings] == [
+        ("capture.edge", (1,)), ("resp.collision", (3, 1))]
+    evs = events(stream, timed=False)
     assert pairs(evs) == [(1, None, [2]), (2, 1, None), (3, None, [4]), (4, 3, None)]
     assert [(f.rule, f.frames) for e in evs for f in e.findings] == [("resp.missing", (1,))]
 
@@ -240,13 +320,13 @@ def test_sync_moves_are_optional_per_servo():
     assert pairs(evs)[2:4] == [(3, None, [4]), (4, 3, None)]  # servo 2's switch is not known
     assert without(fired(on), "config.changed") == {}
     on_both = [*SWITCH_ON, move(2), ack("single_turn_basic", 2), sync(0x08, 7, recs), ack("single_turn_basic", 1),
-               *ping(3)]
+               Gap(101), *ping(3)]
     assert without(fired(on_both), "config.changed") == {"resp.missing": [5]}
 
 
 # -- unsolicited and collision --------------------------------------------------------
 @pytest.mark.parametrize("stream,frame", [
-    ([rsp("ping", servo_id=1)], 1),  # nothing asked
+    ([*ping(2), rsp("ping", servo_id=1)], 3),  # nothing asked
     ([cmd("ping", servo_id=1), rsp("ping", servo_id=2)], 2),  # another servo
     ([cmd("ping", servo_id=1), rsp("read_position", servo_id=1, position=0)], 2),  # another command
     ([*ping(1), rsp("ping", servo_id=1)], 3),  # answered twice (an echo)
@@ -264,9 +344,10 @@ def test_collision_names_the_command_and_the_response():
     evs = events([cmd("read_position", servo_id=1), Gap(6), cmd("ping", servo_id=2),
                   rsp("read_position", servo_id=1, position=0), rsp("ping", servo_id=2)])
     (f,) = [f for e in evs for f in e.findings]
-    assert (f.rule, f.severity, f.frames) == ("resp.collision", "error", (2, 3))
-    assert f in evs[2].findings  # found when the late response came
-    assert "frame 2" in f.message and "frame 1" in f.message
+    # Found when the late response came, on the command that did not wait for it.
+    assert (f.rule, f.severity, f.frames) == ("resp.collision", "error", (2, 3, 1))
+    assert f in evs[1].findings
+    assert "frame 1" in f.message and "frame 3" in f.message
 
 
 # -- output ---------------------------------------------------------------------------
@@ -277,7 +358,7 @@ def test_jsonl_request_in_response_in_latency():
         (1, None, [2, 3]), (2, 1, None), (3, 1, None), (4, None, None)]
     assert recs[0]["latency_s"] is None
     assert recs[1]["latency_s"] == pytest.approx(evs[1].latency_ns / 1e9)
-    unanswered = json.loads(lines(events([cmd("ping", servo_id=1)])[0])[0])
+    unanswered = json.loads(lines(events([cmd("ping", servo_id=1), Gap(101), *ping(2)])[0])[0])
     assert unanswered["response_in"] == [] and unanswered["findings"] == ["resp.missing"]
 
 
@@ -289,7 +370,7 @@ def test_untimed_capture_pairs_by_order():
     assert pairs(evs) == [(1, None, [2]), (2, 1, None), (3, None, []), (4, None, [5]), (5, 4, None),
                           (6, None, []), (7, None, [])]  # 500 ms is invisible without times
     assert all(e.latency_ns is None for e in evs)
-    assert fired(stream, timed=False) == {"resp.missing": [3, 7]}
+    assert fired(stream, timed=False) == {"resp.missing": [3], "capture.edge": [7]}
 
 
 def feed_all(analyzer: Analyzer, chunks) -> list[tuple[int, list[int]]]:
@@ -354,6 +435,6 @@ def test_timed_holding_ends_with_the_timeout():
 def test_a_data_answer_must_echo_the_data_id_asked_for():
     asked = cmd("read_data", servo_id=1, data_id=3)
     wrong = rsp("read_data", servo_id=1, data_id=4, value=1836)
-    evs = events([asked, wrong, *ping(2)])
+    evs = events([asked, wrong, Gap(101), *ping(2)])
     assert evs[1].request_in is None
     assert {f.rule for e in evs for f in e.findings} >= {"resp.unsolicited", "resp.missing"}

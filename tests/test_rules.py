@@ -163,6 +163,9 @@ CASES = {
     "bus.junk": (
         [*ping(), b"\x00\xff\x55", *ping()], [3],
         [*ping(), *ping()]),
+    "capture.edge": (
+        [rsp("ping", servo_id=1), *ping(2)], [1],
+        [*ping(1), *ping(2)]),
     "param.servo_id": (
         [cmd("ping", servo_id=0xFF), *ping(2)], [1],
         [*ping(0xFE), *ping(2)]),
@@ -228,6 +231,9 @@ CASES = {
          rsp("ping", servo_id=2)], [2],
         [cmd("ping", servo_id=1), rsp("ping", servo_id=1), Gap(6), cmd("ping", servo_id=2),
          rsp("ping", servo_id=2)]),
+    "resp.out_of_order": (
+        [sync(0x16, 1, [dict(servo_id=1), dict(servo_id=2)]), monitor_rsp(2), monitor_rsp(1), *ping(3)], [2],
+        [sync(0x16, 1, [dict(servo_id=1), dict(servo_id=2)]), monitor_rsp(1), monitor_rsp(2), *ping(3)]),
     "resp.failure": (
         [move(), ack("single_turn_basic", result=0), *ping()], [2],
         [move(), ack("single_turn_basic", result=1), *ping()]),
@@ -261,6 +267,7 @@ def test_rule_quiet_on_near_identical_stream(rule_id):
 CATALOG = {
     "frame.checksum": "error", "frame.length": "error", "frame.unknown_command": "warning",
     "frame.undocumented_command": "info", "frame.truncated": "error", "bus.junk": "warning",
+    "capture.edge": "info",
     "param.servo_id": "error", "param.position_range": "error", "param.accel_min": "warning",
     "param.accel_exceeds_time": "warning", "param.speed_zero": "warning", "param.stop_mode": "error",
     "param.async_action": "error", "param.data_id": "error", "param.config_value": "error",
@@ -268,7 +275,7 @@ CATALOG = {
     "seq.sync_inner_command": "error", "param.sync_duplicate_servo": "error",
     "timing.command_interval": "warning", "timing.command_interval_slow": "info",
     "timing.intra_frame_gap": "warning", "timing.response_latency": "info", "resp.missing": "warning",
-    "resp.unsolicited": "error", "resp.collision": "error", "resp.failure": "warning",
+    "resp.unsolicited": "error", "resp.collision": "error", "resp.out_of_order": "warning", "resp.failure": "warning",
     "servo.protection": "warning", "config.changed": "info",
 }
 
@@ -298,12 +305,41 @@ def test_levels_option_changes_severity_or_switches_a_rule_off():
 # -- frames ------------------------------------------------------------------
 def test_checksum_on_a_damaged_response_leaves_its_command_unanswered():
     got = fired([cmd("read_position", servo_id=1), bad_checksum(rsp("read_position", servo_id=1, position=5)),
-                 *ping(2)])
+                 Gap(101), *ping(2)])
     assert got == {"frame.checksum": [2], "resp.missing": [1]}
 
 
-def test_truncated_at_the_end_of_the_capture():
-    assert fired([*ping(), cmd("data_monitor", servo_id=1)[:4]]) == {"frame.truncated": [3]}
+def test_truncated_at_the_end_of_the_capture_is_the_capture_edge():
+    evs = events([*ping(), cmd("data_monitor", servo_id=1)[:4]])
+    assert [(e.n, f.rule, f.severity) for e in evs for f in e.findings] == [(3, "capture.edge", "info")]
+    assert "only 4 of 6 bytes: the capture ended inside this frame" in evs[2].findings[0].message
+
+
+def test_bytes_before_the_first_frame_are_the_capture_edge():
+    # The tail of a frame that began before the capture did.
+    tail = cmd("read_position", servo_id=1)[3:]
+    evs = events([tail, *ping(1)])
+    assert evs[0].item.reason == "capture_start"
+    assert [(e.n, f.rule, f.severity) for e in evs for f in e.findings] == [(1, "capture.edge", "info")]
+    # Later, or as long as a frame can be, they are junk.
+    assert fired([*ping(1), tail, *ping(1)]) == {"bus.junk": [3]}
+    assert fired([b"\x00" * 4000, *ping(1)]) == {"bus.junk": [1]}
+
+
+def test_a_frame_cut_short_by_the_next_gets_no_meaning():
+    # A false header 12 4C 08 07 and three noise bytes: not a move of servo 0x99 beyond its range.
+    false = b"\x12\x4c\x08\x07\x99\xff\x7f"
+    stream = [*ping(1), false, Gap(3), *ping(2)]
+    evs = events(stream)
+    d = evs[2].item
+    assert d.frame.truncated and d.servo is None and d.fields == {} and d.units == {}
+    assert fired(stream) == {"frame.truncated": [3]}
+    assert evs[2].interval_ns is None and evs[3].interval_ns is not None
+    from analyzer.analysis import Analyzer
+    a = Analyzer()
+    for item in decode(lay_out(stream)):
+        a.feed(item)
+    assert set(a.state.servos) == {1, 2}
 
 
 def test_response_of_the_wrong_length():

@@ -6,7 +6,7 @@ import pytest
 from analyzer.analysis import Analyzer
 from analyzer.pipeline import decode
 from analyzer.state import DAMPING, HOLDING, RELEASED
-from test_rules import START, cmd, lay_out, monitor_rsp, move, ping, rsp, stop, sync
+from test_rules import START, Gap, cmd, lay_out, monitor_rsp, move, ping, rsp, stop, sync
 
 
 def state_after(items, timed: bool = True):
@@ -39,7 +39,7 @@ def test_nothing_seen_nothing_known():
 
 
 def test_online_from_a_response_offline_from_a_missing_fixed_one():
-    s = state_after([*ping(1), cmd("ping", servo_id=2)])
+    s = state_after([*ping(1), cmd("ping", servo_id=2), Gap(101), *ping(1)])
     assert s.servos[1].online is True and s.servos[2].online is False
     assert s.servos[1].last_seen_ns is not None and s.servos[1].last_seen_ns > START
     # An optional response not coming says nothing about being online.

@@ -159,7 +159,7 @@ def test_text_shows_the_json_numbers(cli):
 def test_stats_counts_findings_under_rule_levels(cli):
     doc = run_json(cli, NOISY, "--rule", "bus.junk=error", "--rule", "resp.missing=off")
     counts = {f["rule"]: (f["severity"], f["count"]) for f in doc["findings"]}
-    assert counts["bus.junk"] == ("error", 2) and "resp.missing" not in counts
+    assert counts["bus.junk"] == ("error", 1) and "resp.missing" not in counts
 
 
 @pytest.mark.parametrize("p", [0, 1, 25, 50, 75, 99, 100])
