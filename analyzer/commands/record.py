@@ -67,7 +67,7 @@ def _do_record(args) -> int:
         warn(f"a servo acknowledged a baud rate of {new}: now recording at {new}")
 
     try:
-        nbytes, packets, frames, errors, failed = record(chunks, files, rate, Status(), follow)
+        nbytes, packets, frames, errors, failed = record(chunks, files, rate, Status(sys.stderr), follow)
     finally:
         chunks.close()  # after a write error the reading is unfinished: end it, close the ports
         live.close()

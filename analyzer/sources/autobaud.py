@@ -2,7 +2,7 @@
 
 At a wrong rate a UART delivers garbage or framing errors; at the right one the
 splitter finds frames with good checksums. Each rate is scored by good frames
-against junk bytes.
+against junk bytes. The port is opened once and set to each rate in turn.
 """
 from __future__ import annotations
 
@@ -52,18 +52,21 @@ def score(data: bytes, baud: int) -> tuple[int, int]:
 def detect(url: str, warn: Callable[[str], None], listen_s: float = LISTEN_S) -> tuple[int | None, str]:
     """(the best rate or None, one line saying why and how sure). PortError if the port fails."""
     results = []
-    for baud in RATES:
-        port = open_port(url, baud, lambda m: None)
-        s, end = _Score(baud), time.monotonic() + listen_s
-        try:
+    # One open for every rate: on a real tty each open() raises DTR and RTS until they are lowered again.
+    port = open_port(url, RATES[0], lambda m: None)
+    try:
+        for baud in RATES:
+            port.baudrate = baud
+            port.reset_input_buffer()  # what came at the rate before
+            s, end = _Score(baud), time.monotonic() + listen_s
             while time.monotonic() < end and s.good < ENOUGH_FRAMES:
                 s.feed(port.read(max(1, port.in_waiting)))
-        except (serial.SerialException, OSError) as e:
-            raise PortError(f"{url}: {_reason(e)} (adapter unplugged?)") from None
-        finally:
-            port.close()
-        s.flush()
-        results.append((s.good * 10 - s.junk, s.good, s.junk, baud))
+            s.flush()
+            results.append((s.good * 10 - s.junk, s.good, s.junk, baud))
+    except (serial.SerialException, OSError) as e:
+        raise PortError(f"{url}: {_reason(e)} (adapter unplugged?)") from None
+    finally:
+        port.close()
     results.sort(key=lambda r: (-r[0], RATES.index(r[3])))
     best, runner = results[0], results[1]
     if best[1] == 0:

@@ -1,6 +1,6 @@
 """Live serial ports: device paths (/dev/ttyUSB0, COM3, a pty) and pyserial URLs.
 
-The port is opened and never written to. A reader thread per port loops on
+The port is opened with DTR and RTS low and never written to. A reader thread per port loops on
 `read(max(1, in_waiting))` with a short timeout and stamps each chunk with
 `time.time_ns()` when the read returns; the splitter places earlier bytes of a
 chunk one character time before it. pyserial's inter_byte_timeout does not
@@ -44,10 +44,14 @@ def is_port(path: str) -> bool:
     if _URL.match(path) or _COM.fullmatch(path):
         return True
     try:
-        if not stat.S_ISCHR(os.stat(path).st_mode):
-            return False
+        st = os.stat(path)
     except OSError:
         return False
+    if not stat.S_ISCHR(st.st_mode):
+        return False
+    tty = _is_tty_by_sysfs(st.st_rdev)
+    if tty is not None:
+        return tty
     try:
         # Non-blocking: a modem line must not hold up the check; no controlling terminal taken.
         fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_NOCTTY)
@@ -59,13 +63,25 @@ def is_port(path: str) -> bool:
         os.close(fd)
 
 
+def _is_tty_by_sysfs(rdev: int) -> bool | None:
+    """Linux: whether a character device is a tty, without opening it (an open raises
+    a real tty's DTR and RTS). None when /sys does not list it (ptys, other systems)."""
+    try:
+        return os.path.basename(os.readlink(f"/sys/dev/char/{os.major(rdev)}:{os.minor(rdev)}/subsystem")) == "tty"
+    except OSError:
+        return None
+
+
 def open_port(url: str, baud: int, warn: Callable[[str], None]) -> serial.SerialBase:
-    """Open `url` for reading only: no flow control, nothing written."""
+    """Open `url` for reading only: no flow control, DTR and RTS low, nothing written."""
     try:
         port = serial.serial_for_url(url, do_not_open=True)
         port.baudrate = baud
         port.timeout = READ_TIMEOUT_S
         port.xonxoff = port.rtscts = port.dsrdtr = False
+        # Many RS485 adapters drive the bus while DTR or RTS is up: pyserial raises both
+        # on open unless told, before it, to lower them.
+        port.dtr = port.rts = False
         port.open()
     except (serial.SerialException, OSError, ValueError) as e:
         raise PortError(f"{url}: cannot open: {_reason(e)}") from None
