@@ -26,7 +26,7 @@ from serial.serialposix import TIOCINQ
 
 from analyzer.cli import main
 from analyzer.sources import autobaud, serial_port
-from conftest import ROOT
+from conftest import ROOT, one_error_line
 from dissectors import build
 
 from livebus import pty
@@ -250,3 +250,23 @@ def test_under_strace_the_port_gets_no_tiocmbis_and_no_write(args, tmp_path):
     assert [line for line in on_port if "TIOCMBIS" in line or "TIOCMSET" in line] == []
     assert any("TIOCMBIC, [TIOCM_DTR]" in line for line in on_port)
     assert [line for line in on_port if re.search(r"\b(write|writev|pwrite64)\(", line)] == []
+
+
+@pytest.mark.parametrize("path,expect", [
+    ("captures/polling.pcapng", "not a serial port"),
+    ("/dev/null", "not a serial port"),
+    ("captures", "not a serial port"),
+    ("/dev/ttyNOSUCH0", "no such port"),
+])
+def test_record_on_what_is_not_a_port_says_so(path, expect, cli, tmp_path):
+    line = one_error_line(cli("record", path, "-o", str(tmp_path / "x.pcapng"), "--duration", "1"))
+    assert line.startswith(f"servoshark: error: {path}: {expect}")
+    if expect == "not a serial port":
+        assert "servoshark decode" in line
+    assert not (tmp_path / "x.pcapng").exists()
+
+
+def test_record_with_a_second_path_that_is_not_a_port(cli, tmp_path):
+    with pty() as p:
+        line = one_error_line(cli("record", p.path, "captures/polling.pcapng", "-o", str(tmp_path / "x.pcapng")))
+    assert line.startswith("servoshark: error: captures/polling.pcapng: not a serial port")

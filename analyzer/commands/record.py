@@ -2,13 +2,14 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
 from analyzer.errors import UsageError
 from analyzer.pipeline import DEFAULT_BAUD
 from analyzer.recorder import RingFiles, Status, record
-from analyzer.sources.serial_port import LiveCapture, PortError
+from analyzer.sources.serial_port import LiveCapture, PortError, is_port
 
 from .argtypes import baud, megabytes, positive_int, seconds
 from .common import auto_baud, port_lost
@@ -38,14 +39,15 @@ def add_subparser(subparsers) -> None:
     p.set_defaults(func=_do_record)
 
 
-
-
-
 def _do_record(args) -> int:
     if len(args.ports) > 2:
         raise UsageError("record takes one port, or two for a tap with separate master and servo lines")
     if args.ring is not None and args.max_size is None:
         raise UsageError("--ring needs --max-size: the size at which a file is full")
+    for port in args.ports:
+        if not is_port(port):
+            raise UsageError(f"{port}: not a serial port (record reads live ports; to decode a file use "
+                             "servoshark decode)" if os.path.exists(port) else f"{port}: no such port")
     out = Path(args.output)
     if out.is_dir():
         raise UsageError(f"{out}: is a directory")
