@@ -130,6 +130,8 @@ def test_live_capture_and_autobaud_lower_the_lines_and_write_nothing(monkeypatch
         calls.install(monkeypatch)
         with fed(p):
             rate, why = autobaud.detect(p.path, lambda m: None, listen_s=0.05)
+            # once for all eight rates: each open() of a real tty has the kernel raise DTR and RTS
+            assert calls.opens == 1
             live = serial_port.LiveCapture([p.path], rate)
             got = b""
             for chunk in live.chunks(duration_s=5):
@@ -142,17 +144,6 @@ def test_live_capture_and_autobaud_lower_the_lines_and_write_nothing(monkeypatch
     assert FRAMES[:8] in got
     assert calls.ioctls.count((termios.TIOCMBIC, termios.TIOCM_DTR)) == 2  # one per open: autobaud's, then live
     assert calls.raised() == [] and calls.writes == []
-
-
-def test_autobaud_opens_the_port_once_for_all_rates(monkeypatch):
-    # each open() of a real tty raises DTR and RTS in the kernel until they are lowered again
-    with pty() as p:
-        calls = Syscalls(p.path)
-        calls.install(monkeypatch)
-        with fed(p):
-            rate, _ = autobaud.detect(p.path, lambda m: None, listen_s=0.05)
-    assert rate is not None
-    assert calls.opens == 1
 
 
 @pytest.mark.skipif(not os.path.exists("/sys/dev/char/5:0/subsystem"), reason="no /sys/dev/char (not Linux)")
