@@ -2,10 +2,11 @@
 field tree (-V) and the hex with field boundaries (-x). Shared by text and TUI."""
 from __future__ import annotations
 
-import struct
+from construct import ConstructError
 
 from analyzer.model import Decoded, Junk
 from dissectors import header_length, lookup
+from dissectors.syncasync import SYNC_INNER
 from dissectors.units import DATA_IDS
 
 # Raw fields shown with their document unit when no conversion applies.
@@ -21,7 +22,7 @@ _NAMED = {"mode": "mode_name", "action": "action_name", "result": "result_name",
 _DATA_UNIT = {"mV": "mV", "mA": "mA", "mW": "mW", "ms": "ms"}
 
 
-def _value(name: str, value, units: dict) -> str:
+def _value(name: str, value, units: dict, documented: bool = True) -> str:
     if name in _CONVERTED:
         key, suffix, fmt = _CONVERTED[name]
         conv = units.get(key)
@@ -31,7 +32,10 @@ def _value(name: str, value, units: dict) -> str:
     if name == "status":
         flags = units.get("status_flags")
         return ",".join(flags) if flags else "ok"
-    return f"{value}{_UNITS.get(name, '')}"
+    if isinstance(value, str):  # bytes, as hex: the first few
+        return value if len(value) <= 16 else f"{value[:16]}... ({len(value) // 2} bytes)"
+    # The vendor commands' units are not published (board_power's power is one byte, not mW).
+    return f"{value}{_UNITS.get(name, '') if documented else ''}"
 
 
 def _data_value(fields: dict, units: dict) -> str:
@@ -48,16 +52,23 @@ def _data_value(fields: dict, units: dict) -> str:
     return f"{value}{_DATA_UNIT.get(info.unit, '') if info else ''}"
 
 
-def _fields(fields: dict, units: dict) -> str:
+def _fields(fields: dict, units: dict, documented: bool = True) -> str:
+    if units.get("no_data"):
+        # ERRATA: the vendor SDK's "no data" marker, not a position.
+        fields = {k: v for k, v in fields.items() if k not in ("position", "turns")}
     parts = []
     for name, value in fields.items():
-        if name in ("servo_id", "data_id", "value", "records", "cmd", "length", "count"):
+        if name in ("servo_id", "data_id", "records", "cmd", "length", "count") or (
+                name == "value" and "data_id" in fields):
             continue
-        parts.append(f"{name}={_value(name, value, units)}")
+        parts.append(f"{name}={_value(name, value, units, documented)}")
+        if name == "method" and "clockwise" in units:
+            parts.append("clockwise" if units["clockwise"] else "counterclockwise")
     if "data_id" in fields:
         head = f"{units.get('data_name', fields['data_id'])}"
         parts.insert(0, f"{head}={_data_value(fields, units)}" if "value" in fields else head)
-    return " ".join(parts)
+    text = " ".join(parts)
+    return f"no data ({text})" if units.get("no_data") else text
 
 
 def summary(item: Decoded | Junk) -> str:
@@ -66,16 +77,17 @@ def summary(item: Decoded | Junk) -> str:
         more = " ..." if len(item.raw) > 16 else ""
         return f"{len(item.raw)} byte{'s' if len(item.raw) != 1 else ''} {item.reason}: {shown}{more}"
     fields, units = item.fields, item.units
-    text = _fields(fields, units)
-    if "records" in fields and isinstance(fields.get("records"), list):
-        spec = lookup("command", fields["cmd"])
-        inner = spec.name if spec else f"0x{fields['cmd']:02x}"
-        recs = "; ".join(
-            f"[{r.get('servo_id', '?')}] {_fields(r, u)}".rstrip() if isinstance(r, dict) else f"[?] {r}"
-            for r, u in zip(fields["records"], units.get("records", []))
-        )
-        text = f"{inner} x{fields['count']}: {recs}"
-    return text
+    if item.name != "sync" or "cmd" not in fields:
+        return _fields(fields, units, item.documented)
+    # A sync names its inner command, even when its records did not parse.
+    spec = lookup("command", fields["cmd"])
+    inner = spec.name if spec else f"0x{fields['cmd']:02x}"
+    count = f" x{fields['count']}" if "count" in fields else ""
+    recs = "; ".join(
+        f"[{r.get('servo_id', '?')}] {_fields(r, u)}".rstrip() if isinstance(r, dict) else f"[?] {r}"
+        for r, u in zip(fields.get("records", ()), units.get("records", ()))
+    )
+    return f"{inner}{count}: {recs}" if recs else f"{inner}{count}"
 
 
 def marks(d: Decoded) -> list[str]:
@@ -116,18 +128,37 @@ def _content_spans(d: Decoded, start: int, end: int) -> list[tuple[int, int, str
     if start >= end:
         return []
     spec = lookup(d.frame.kind, d.frame.cmd_id) if d.frame.cmd_id is not None else None
-    if spec is None or spec.flat is None:
+    if spec is None:
         return [(start, end, "content")]
-    out, pos = [], start
-    st, names = spec.flat
-    for code, name in zip(st.format[1:], names):
-        size = struct.calcsize("<" + code)
-        if pos + size > end:
+    return _layout_spans(spec.struct, d.fields, start, end, "")
+
+
+def _layout_spans(layout, fields: dict, start: int, end: int, prefix: str) -> list[tuple[int, int, str]]:
+    """The spans of `fields` as `layout` lays them out from `start`; what is left is named after the
+    field it should hold, or `extra` past the layout's end."""
+    out, pos, rest = [], start, "extra"
+    for sc in getattr(layout, "subcons", ()):
+        if sc.name == "records" and isinstance(fields.get("records"), list):
+            # Each sync record is `length` bytes, laid out as its inner command (18.3).
+            inner = SYNC_INNER.get(fields["cmd"])
+            for i, rec in enumerate(fields["records"]):
+                rec_end = min(pos + fields["length"], end)
+                label = f"{prefix}record {i + 1}"
+                out += (_layout_spans(inner, rec, pos, rec_end, label + " ") if inner and isinstance(rec, dict)
+                        else [(pos, rec_end, label)])
+                pos = rec_end
+            continue
+        try:
+            size = sc.sizeof()
+        except ConstructError:
+            size = end - pos  # sized by the content (a data value, opaque bytes): the rest
+        if sc.name not in fields or pos + size > end:
+            rest = sc.name
             break
-        out.append((pos, pos + size, name))
+        out.append((pos, pos + size, prefix + sc.name))
         pos += size
     if pos < end:
-        out.append((pos, end, "extra"))
+        out.append((pos, end, prefix + rest))
     return out
 
 
@@ -143,7 +174,7 @@ def tree(d: Decoded) -> list[str]:
         lines.append(f"    Command ID: 0x{f.cmd_id:02x} {d.name} ({title})")
     if f.length is not None:
         lines.append(f"    Length: {f.length}")
-    lines += _tree_fields(d.fields, d.units, "    ")
+    lines += _tree_fields(d.fields, d.units, "    ", d.documented)
     if not f.truncated:
         state = "correct" if f.checksum_ok else f"incorrect, should be 0x{sum(f.raw[:-1]) & 0xFF:02x}"
         lines.append(f"    Checksum: 0x{f.raw[-1]:02x} [{state}]")
@@ -152,7 +183,7 @@ def tree(d: Decoded) -> list[str]:
     return lines
 
 
-def _tree_fields(fields: dict, units: dict, indent: str) -> list[str]:
+def _tree_fields(fields: dict, units: dict, indent: str, documented: bool = True) -> list[str]:
     lines = []
     for name, value in fields.items():
         if name == "records" and isinstance(value, list):
@@ -161,7 +192,14 @@ def _tree_fields(fields: dict, units: dict, indent: str) -> list[str]:
                 lines += _tree_fields(rec, u, indent + "    ") if isinstance(rec, dict) else [
                     f"{indent}    {rec}"]
             continue
-        shown = _value(name, value, units)
+        shown = str(value) if isinstance(value, str) else _value(name, value, units, documented)
+        if name == "method" and "clockwise" in units:
+            shown += ", clockwise" if units["clockwise"] else ", counterclockwise"
+        elif name == "cmd" and "records" in fields:
+            spec = lookup("command", value)
+            shown = spec.name if spec else "not a command"
+        elif name in ("position", "turns") and units.get("no_data"):
+            shown = "no data"
         extra = f" ({shown})" if shown != str(value) else ""
         if name == "data_id" and "data_name" in units:
             extra = f" ({units['data_name']})"
@@ -172,6 +210,12 @@ def _tree_fields(fields: dict, units: dict, indent: str) -> list[str]:
     return lines
 
 
-def hexdump(d: Decoded) -> list[str]:
-    raw = d.frame.raw
-    return [f"    {a:04x}  {raw[a:b].hex(' '):<24} {name}" for a, b, name in spans(d)]
+HEX_BYTES = 8  # bytes a hex line shows: longer fields go on, unlabelled, on the next lines
+
+
+def hexdump(item: Decoded | Junk) -> list[str]:
+    """The bytes, one field a line (a junk run is one field, named by its reason)."""
+    raw = item.raw if isinstance(item, Junk) else item.frame.raw
+    parts = [(0, len(raw), item.reason)] if isinstance(item, Junk) else spans(item)
+    return [f"    {at:04x}  {raw[at:min(at + HEX_BYTES, b)].hex(' '):<{3 * HEX_BYTES}} {name if at == a else ''}".rstrip()
+            for a, b, name in parts for at in range(a, b, HEX_BYTES)]

@@ -59,20 +59,19 @@ class TextSink:
 
     def write(self, ev: Event) -> None:
         item = ev.item
-        flags = "".join(f" [{r}]" for r in dict.fromkeys(f.rule for f in ev.findings if f.rule not in _SHOWN))
         if not isinstance(item, Decoded):
             rel, delta = self._times(item.t_ns)
             self.out.write(f"{item.n:6} {rel} {delta}  junk {'':>3}  {'':<18} {summary(item)}\n")
             if self.hex:
-                self.out.write(f"    0000  {item.raw.hex(' ')}\n")
+                self.out.write("\n".join(hexdump(item)) + "\n")
             return
         f = item.frame
         rel, delta = self._times(f.t_ns)
         servo = "all" if item.servo == 0xFF else ("" if item.servo is None else str(item.servo))
-        text = " ".join(x for x in (summary(item), pairing(ev)) if x)
-        flags = "".join(f" [{m}]" for m in marks(item)) + flags
-        self.out.write(f"{f.n:6} {rel} {delta}  {_DIR[f.kind]}  {servo:>3}  {item.name:<18} {text}{flags}".rstrip()
-                       + "\n")
+        # Info, pairing and marks in one column, whichever of them there is.
+        rules = dict.fromkeys(x.rule for x in ev.findings if x.rule not in _SHOWN)
+        text = " ".join([x for x in (summary(item), pairing(ev)) if x] + [f"[{m}]" for m in [*marks(item), *rules]])
+        self.out.write(f"{f.n:6} {rel} {delta}  {_DIR[f.kind]}  {servo:>3}  {item.name:<18} {text}".rstrip() + "\n")
         if self.verbose:
             self.out.write("\n".join(tree(item)) + "\n")
             for line in _analysis_tree(ev):
