@@ -172,7 +172,7 @@ def test_json_reflects_rule_levels(cli):
 # -- JUnit ----------------------------------------------------------------
 @pytest.mark.parametrize("off", [(), ("bus.junk", "resp.missing", "timing.command_interval")])
 @pytest.mark.parametrize("level", SEVERITIES)
-def test_junit_has_one_testcase_per_active_rule_and_a_failure_per_finding(cli, off, level):
+def test_junit_has_one_testcase_per_active_rule_and_one_failure_per_failed_rule(cli, off, level):
     result = cli("check", NOISY, "--format", "junit", "--fail-on", level, *rules_off(*off))
     assert result.returncode == 1
     root = ET.fromstring(result.stdout)
@@ -183,19 +183,29 @@ def test_junit_has_one_testcase_per_active_rule_and_a_failure_per_finding(cli, o
     active = [rid for rid in RULES if rid not in off]
     assert [c.get("name") for c in cases] == active
     assert all(c.get("classname") == "servoshark." + c.get("name").split(".")[0] for c in cases)
-    assert suite.get("tests") == str(len(RULES) - len(off))
+    assert suite.get("tests") == root.get("tests") == str(len(RULES) - len(off))
 
-    findings = [f for f in decoded_records(cli, NOISY, *rules_off(*off)) if f["type"] == "finding"]
-    due = [f for f in findings if at_or_above(f["severity"], level)]
-    failures = [(c.get("name"), x.get("type"), x.get("message"), x.text)
-                for c in cases for x in c.findall("failure")]
-    order = list(RULES)
-    # Testcases in catalog order, each rule's failures in capture order.
-    assert failures == [(f["rule"], f["severity"], f["message"], f"frames {', '.join(map(str, f['frames']))}; "
-                         f"section {f['section']}: {RULES[f['rule']].description}")
-                        for f in sorted(due, key=lambda f: order.index(f["rule"]))]
-    assert suite.get("failures") == str(len(due))
-    below = [f for f in findings if not at_or_above(f["severity"], level)]
+    # The same capture's JSON report: each rule with findings at or above fail-on is one failed testcase
+    # that lists them all, in capture order.
+    _, doc = check_json(cli, NOISY, "--fail-on", level, *rules_off(*off))
+    due: dict[str, list[dict]] = {}
+    for f in doc["findings"]:
+        if at_or_above(f["severity"], level):
+            due.setdefault(f["rule"], []).append(f)
+    assert due
+    for case in cases:
+        fails = case.findall("failure")
+        assert len(fails) == (1 if case.get("name") in due else 0)
+        if fails:
+            found = due[case.get("name")]
+            (x,) = fails
+            assert x.get("type") == max((f["severity"] for f in found), key=SEVERITIES.index)
+            assert x.get("message").startswith(found[0]["message"])
+            assert ("more finding" in x.get("message")) == (len(found) > 1)
+            listed = x.text.splitlines()[1:]
+            assert [line.split(": ", 2)[2] for line in listed] == [f["message"] for f in found]
+    assert suite.get("failures") == root.get("failures") == str(len(due))
+    below = [f for f in doc["findings"] if not at_or_above(f["severity"], level)]
     for f in below:
         case = next(c for c in cases if c.get("name") == f["rule"])
         assert f["message"] in case.findtext("system-out")

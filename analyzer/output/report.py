@@ -160,7 +160,8 @@ def _member(key: str, value: object) -> str:
 
 # -- JUnit XML --------------------------------------------------------------
 def write_junit(report: CheckReport, out: TextIO) -> None:
-    """One testcase per active rule; a failure per finding at or above fail-on, the others in system-out."""
+    """One testcase per active rule. A rule with findings at or above fail-on has one failure, of the most
+    severe of them, whose text lists them all, one a line; findings below fail-on go to its system-out."""
     by_rule: dict[str, list[Finding]] = {}
     for f in report.findings:
         by_rule.setdefault(f.rule, []).append(f)
@@ -175,14 +176,15 @@ def write_junit(report: CheckReport, out: TextIO) -> None:
         case = ET.SubElement(suite, "testcase", classname=f"servoshark.{r.id.split('.')[0]}", name=r.id)
         if r.id in not_run:
             ET.SubElement(case, "skipped", message="the capture has no times")
-        below = []
-        for f in by_rule.get(r.id, ()):
-            text = f"frames {', '.join(map(str, f.frames))}; section {f.section}: {r.description}"
-            if at_or_above(f.severity, report.fail_on):
-                ET.SubElement(case, "failure", type=f.severity, message=f.message).text = text
-                failures += 1
-            else:
-                below.append(f"{f.severity}: {f.message} ({text})")
+        found = by_rule.get(r.id, [])
+        due = [f for f in found if at_or_above(f.severity, report.fail_on)]
+        if due:
+            worst = max((f.severity for f in due), key=SEVERITIES.index)
+            more = f" (and {_plural(len(due) - 1, 'more finding')})" if len(due) > 1 else ""
+            ET.SubElement(case, "failure", type=worst, message=due[0].message + more).text = (
+                f"section {r.section}: {r.description}\n" + "".join(_junit_line(f) + "\n" for f in due))
+            failures += 1
+        below = [_junit_line(f) for f in found if not at_or_above(f.severity, report.fail_on)]
         if below:
             ET.SubElement(case, "system-out").text = "\n".join(below) + "\n"
     counts = {"tests": len(report.active), "failures": failures, "errors": 0, "skipped": len(not_run)}
@@ -191,6 +193,10 @@ def write_junit(report: CheckReport, out: TextIO) -> None:
             element.set(key, str(value))
     ET.indent(suites)
     out.write(ET.tostring(suites, encoding="unicode", xml_declaration=True) + "\n")
+
+
+def _junit_line(f: Finding) -> str:
+    return f"{f.severity}: frame{'s' if len(f.frames) > 1 else ''} {', '.join(map(str, f.frames))}: {f.message}"
 
 
 SINKS = {"text": write_text, "json": write_json, "junit": write_junit}
