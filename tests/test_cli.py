@@ -1,4 +1,6 @@
 """The command line as a user meets it: real child processes, real files."""
+import csv
+import io
 import json
 import os
 import shutil
@@ -102,8 +104,27 @@ def test_json_and_csv_formats(cli):
     array = json.loads(cli("decode", "captures/logic2.csv", "--format", "json").stdout)
     assert array == jsonl
     rows = cli("decode", "captures/logic2.csv", "--format", "csv").stdout.decode().splitlines()
-    assert rows[0].startswith("n,type,t,t_end,dir,cmd_id,cmd,servo")
+    assert rows[0].startswith("n,type,t,t_end,channel,dir,cmd_id,cmd,servo")
     assert len(rows) == len([r for r in jsonl if r["type"] != "finding"]) + 1
+
+
+@pytest.mark.parametrize("capture", ["captures/misbehaving.pcapng", "captures/compliant.pcapng", "captures/noisy.bin"])
+def test_csv_reads_back_as_the_json_lines_say(cli, capture):
+    records = [json.loads(x) for x in cli("decode", capture, "--format", "jsonl").stdout.splitlines()]
+    records = [r for r in records if r["type"] != "finding"]
+    text = cli("decode", capture, "--format", "csv").stdout.decode()
+    rows = list(csv.DictReader(io.StringIO(text)))
+    assert list(rows[0]) == ["n", "type", "t", "t_end", "channel", "dir", "cmd_id", "cmd", "servo", "length",
+                             "checksum_ok", "raw", "request_in", "response_in", "latency_s", "findings", "info"]
+    assert len(rows) == len(records)
+    answered = 0
+    for row, rec in zip(rows, records):
+        assert int(row["n"]) == rec["n"] and int(row["channel"]) == rec["channel"] and row["raw"] == rec["raw"]
+        assert row["checksum_ok"] == {True: "true", False: "false", None: ""}[rec.get("checksum_ok")]
+        assert row["response_in"] == " ".join(map(str, rec.get("response_in") or []))
+        assert row["findings"] == " ".join(rec["findings"])
+        answered += bool(rec.get("response_in"))
+    assert answered and any(r["checksum_ok"] == "true" for r in rows)
 
 
 def test_jsonl_contract_keys(cli):

@@ -79,8 +79,19 @@ class JsonSink:
         self.out.write("\n]\n" if not self.first else "]\n")
 
 
-CSV_COLUMNS = ("n", "type", "t", "t_end", "dir", "cmd_id", "cmd", "servo", "length",
-               "checksum_ok", "raw", "request_in", "latency_s", "findings", "info")
+CSV_COLUMNS = ("n", "type", "t", "t_end", "channel", "dir", "cmd_id", "cmd", "servo", "length",
+               "checksum_ok", "raw", "request_in", "response_in", "latency_s", "findings", "info")
+
+
+def _cell(value) -> str | int | float:
+    """A JSON value as a CSV cell: null empty, booleans as JSON spells them, lists space-separated."""
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, list):
+        return " ".join(map(str, value))
+    return value
 
 
 class CsvSink:
@@ -92,10 +103,8 @@ class CsvSink:
 
     def write(self, ev: Event) -> None:
         rec = record(ev)
-        rec["findings"] = " ".join(rec["findings"])
         rec["info"] = summary(ev.item)
-        self.writer.writerow(["" if rec.get(c) is None else rec.get(c) for c in CSV_COLUMNS])
+        self.writer.writerow([_cell(rec.get(c)) for c in CSV_COLUMNS])
 
     def close(self) -> None:
         pass
-
