@@ -284,7 +284,7 @@ def test_no_progress_when_stderr_is_not_a_terminal(cli, long_capture):
 
 
 # -- a live port ----------------------------------------------------------
-@pytest.mark.parametrize("command,code", [("check", 2), ("stats", 1)])
+@pytest.mark.parametrize("command,code", [("check", 2), ("stats", 1), ("decode", 1)])
 def test_a_port_lost_midway_reports_what_it_received(command, code):
     """A socket:// port that sends one ping and hangs up, like an adapter pulled out."""
     server = socket.create_server(("127.0.0.1", 0))
@@ -304,6 +304,25 @@ def test_a_port_lost_midway_reports_what_it_received(command, code):
     finally:
         server.close()
     assert result.returncode == code, result.stderr
-    assert result.stdout.decode().startswith(f"socket://127.0.0.1:{port}: 1 frames")
     err = result.stderr.decode().splitlines()
+    if command == "decode":  # the frames on stdout, their count on stderr
+        assert "ping" in result.stdout.decode()
+        summary = err.pop(0)
+        assert summary.startswith(f"servoshark: socket://127.0.0.1:{port}: 1 frame, 0 junk runs, ")
+        assert summary.endswith(", 6 bytes")
+    else:
+        assert result.stdout.decode().startswith(f"socket://127.0.0.1:{port}: 1 frame, 0 junk bytes")
     assert len(err) == 1 and err[0].startswith("servoshark: error: ") and "socket disconnected" in err[0]
+
+
+def test_counts_of_one_are_said_in_the_singular(cli, tmp_path):
+    bad = bytearray(build("command", "ping", servo_id=1))
+    bad[-1] ^= 0xFF
+    path = tmp_path / "one.bin"
+    path.write_bytes(b"\x00" + bytes(bad))
+    report = cli("check", str(path)).stdout.decode()
+    assert f"{path}: 1 frame, 1 junk byte, timing none" in report
+    assert report.endswith("1 error, 1 warning, 0 info; fail-on error: FAIL\n")
+    stats = cli("stats", str(path)).stdout.decode()
+    assert stats.startswith(f"{path}: 1 frame, 1 junk byte, 7 bytes, timing none")
+    assert "1 frames" not in report + stats and "1 bytes" not in report + stats

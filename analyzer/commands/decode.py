@@ -10,6 +10,7 @@ from analyzer.filters import FilterError, compile_filter
 from analyzer.model import Decoded, Event
 from analyzer.output.jsonl import CsvSink, JsonlSink, JsonSink
 from analyzer.output.records import record
+from analyzer.output.summary import plural
 from analyzer.output.text import TextSink
 from dissectors import field_names
 
@@ -77,6 +78,6 @@ def _do_decode(args) -> int:
         sink.close()
         out.flush()
     if live is not None:
-        print(f"servoshark: {capture.name}: {counts['frames']} frames, {counts['junk']} junk runs, "
-              f"{counts['findings']} findings, {live.bytes} bytes", file=sys.stderr)
+        print(f"servoshark: {capture.name}: {plural(counts['frames'], 'frame')}, {plural(counts['junk'], 'junk run')}, "
+              f"{plural(counts['findings'], 'finding')}, {plural(live.bytes, 'byte')}", file=sys.stderr)
     return 1 if port_lost(live, "everything received before it is shown") else 0

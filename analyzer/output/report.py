@@ -16,6 +16,7 @@ from analyzer.options import Options
 from analyzer.rules import RULES, SEVERITIES, Rule
 
 from .stats import Extent
+from .summary import plural
 
 FIRST_FRAMES = 5  # frame numbers shown per rule in the text report
 _QUALITY = {EXACT: "exact (sample clock)", ESTIMATED: "estimated (from read times)", NONE: "none (no times)"}
@@ -98,7 +99,7 @@ def _first_frames(frames: list[int]) -> str:
 def write_text(report: CheckReport, out: TextIO) -> None:
     e = report.extent
     duration = "" if e.duration_ns is None else f", {e.duration_ns / 1e9:.6f} s"
-    lines = [f"{report.capture}: {e.frames} frames, {e.junk_bytes} junk bytes, "
+    lines = [f"{report.capture}: {plural(e.frames, 'frame')}, {plural(e.junk_bytes, 'junk byte')}, "
              f"timing {_QUALITY[report.timing]}{duration}"]
     if report.not_run:
         lines.append(f"not run, the capture has no times: {', '.join(report.not_run)}")
@@ -114,13 +115,9 @@ def write_text(report: CheckReport, out: TextIO) -> None:
     else:
         lines.append("no findings")
     c = report.counts
-    lines += ["", f"{_plural(c['error'], 'error')}, {_plural(c['warning'], 'warning')}, {c['info']} info; "
+    lines += ["", f"{plural(c['error'], 'error')}, {plural(c['warning'], 'warning')}, {c['info']} info; "
               f"fail-on {report.fail_on}: {'FAIL' if report.failed else 'PASS'}"]
     out.write("\n".join(lines) + "\n")
-
-
-def _plural(n: int, word: str) -> str:
-    return f"{n} {word}{'' if n == 1 else 's'}"
 
 
 # -- JSON -------------------------------------------------------------------
@@ -180,7 +177,7 @@ def write_junit(report: CheckReport, out: TextIO) -> None:
         due = [f for f in found if at_or_above(f.severity, report.fail_on)]
         if due:
             worst = max((f.severity for f in due), key=SEVERITIES.index)
-            more = f" (and {_plural(len(due) - 1, 'more finding')})" if len(due) > 1 else ""
+            more = f" (and {plural(len(due) - 1, 'more finding')})" if len(due) > 1 else ""
             ET.SubElement(case, "failure", type=worst, message=due[0].message + more).text = (
                 f"section {r.section}: {r.description}\n" + "".join(_junit_line(f) + "\n" for f in due))
             failures += 1

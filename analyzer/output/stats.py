@@ -15,6 +15,8 @@ from typing import TextIO
 from analyzer.model import COMMAND, NONE, Decoded, Event, Junk
 from analyzer.rules import RULES
 
+from .summary import plural
+
 # Histogram bucket edges in ns: a 1-2-5 series from 1 us to 100 s, so bus timings of any scale read at a glance.
 EDGES = tuple(m * 10**e for e in range(3, 11) for m in (1, 2, 5)) + (10**11,)
 
@@ -151,7 +153,8 @@ def write_json(doc: dict, out: TextIO) -> None:
 
 def write_text(doc: dict, out: TextIO) -> None:
     timed = doc["timing"] != NONE
-    lines = [f"{doc['capture']}: {doc['frames']} frames, {doc['junk_bytes']} junk bytes, {doc['bytes']} bytes, "
+    lines = [f"{doc['capture']}: {plural(doc['frames'], 'frame')}, {plural(doc['junk_bytes'], 'junk byte')}, "
+             f"{plural(doc['bytes'], 'byte')}, "
              f"timing {doc['timing']}" + (f", {doc['duration_s']:.6f} s" if doc["duration_s"] is not None else ""),
              "", "frames per command"]
     lines += _table(("cmd_id", "command", "commands", "responses"),
@@ -166,7 +169,7 @@ def write_text(doc: dict, out: TextIO) -> None:
     for key, title in (("latency", "response latency"), ("interval", "command interval (start to start)")):
         lines += ["", title] + _distribution(doc[key], timed)
     load = doc["bus_load"]
-    lines += ["", "bus load", f"  {load['percent']:.2f}% of {load['baud']} baud ({load['bytes']} bytes in "
+    lines += ["", "bus load", f"  {load['percent']:.2f}% of {load['baud']} baud ({plural(load['bytes'], 'byte')} in "
               f"{load['duration_s']:.6f} s)" if load else "  " + ("no traffic" if timed else "no times")]
     out.write("\n".join(lines) + "\n")
 

@@ -22,6 +22,11 @@ _NAMED = {"mode": "mode_name", "action": "action_name", "result": "result_name",
 _DATA_UNIT = {"mV": "mV", "mA": "mA", "mW": "mW", "ms": "ms"}
 
 
+def plural(n: int, word: str) -> str:
+    """`1 frame`, `2 frames`: a count as it is said."""
+    return f"{n} {word}{'' if n == 1 else 's'}"
+
+
 def _value(name: str, value, units: dict, documented: bool = True) -> str:
     if name in _CONVERTED:
         key, suffix, fmt = _CONVERTED[name]
@@ -75,7 +80,7 @@ def summary(item: Decoded | Junk) -> str:
     if isinstance(item, Junk):
         shown = item.raw[:16].hex(" ")
         more = " ..." if len(item.raw) > 16 else ""
-        return f"{len(item.raw)} byte{'s' if len(item.raw) != 1 else ''} {item.reason}: {shown}{more}"
+        return f"{plural(len(item.raw), 'byte')} {item.reason}: {shown}{more}"
     fields, units = item.fields, item.units
     if item.name != "sync" or "cmd" not in fields:
         return _fields(fields, units, item.documented)
@@ -217,5 +222,6 @@ def hexdump(item: Decoded | Junk) -> list[str]:
     """The bytes, one field a line (a junk run is one field, named by its reason)."""
     raw = item.raw if isinstance(item, Junk) else item.frame.raw
     parts = [(0, len(raw), item.reason)] if isinstance(item, Junk) else spans(item)
-    return [f"    {at:04x}  {raw[at:min(at + HEX_BYTES, b)].hex(' '):<{3 * HEX_BYTES}} {name if at == a else ''}".rstrip()
+    width = 3 * HEX_BYTES
+    return [f"    {at:04x}  {raw[at:min(at + HEX_BYTES, b)].hex(' '):<{width}} {name if at == a else ''}".rstrip()
             for a, b, name in parts for at in range(a, b, HEX_BYTES)]
