@@ -7,7 +7,11 @@ into one line (`--debug` shows the traceback).
 from __future__ import annotations
 
 import argparse
+import codecs
 import importlib
+import io
+import json
+import os
 import sys
 
 from . import __version__
@@ -15,6 +19,7 @@ from .errors import UsageError
 
 SUBCOMMANDS = ("decode", "check", "stats", "record", "sim", "demo", "ports")
 EXIT_USAGE = 2
+DEBUG_HELP = "show the traceback of an error"
 
 
 class _Parser(argparse.ArgumentParser):
@@ -22,6 +27,71 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message: str):  # noqa: D401 - argparse's name
         raise UsageError(f"{message} (see '{self.prog} --help')")
+
+    def parse_args(self, args=None, namespace=None):
+        # What no parser knows is the subcommand's to report, so its help is the one named.
+        argv = sys.argv[1:] if args is None else list(args)
+        parsed, extra = self.parse_known_args(argv, namespace)
+        if extra:
+            sub = getattr(parsed, "command", None)
+            after = sub is not None and argv.index(sub) < argv.index(extra[0])
+            (self._commands.choices[sub] if after else self).error(f"unrecognized arguments: {' '.join(extra)}")
+        return parsed
+
+
+class OutputError(Exception):
+    """Standard output cannot be written (a full disk, an I/O error): not a bug, and not the input's fault."""
+
+
+class _Stdout(io.TextIOWrapper):
+    """Standard output whose write errors are OutputErrors; a closed pipe stays a BrokenPipeError."""
+
+    def write(self, s: str) -> int:
+        try:
+            return super().write(s)
+        except BrokenPipeError:
+            raise
+        except OSError as e:
+            raise OutputError(f"{self.name}: {e.strerror or e}") from None
+
+    def flush(self) -> None:
+        try:
+            super().flush()
+        except BrokenPipeError:
+            raise
+        except OSError as e:
+            raise OutputError(f"{self.name}: {e.strerror or e}") from None
+
+
+# What an output encoding without them (ASCII, say) gets for the characters of the text view;
+# any other character is escaped as JSON escapes it, so that JSON stays JSON.
+_PLAIN = {"°": "deg", "µ": "u"}
+
+
+def _plain(e: UnicodeError) -> tuple[str, int]:
+    text = e.object[e.start:e.end]
+    return "".join(_PLAIN.get(c) or json.dumps(c)[1:-1] for c in text), e.end
+
+
+codecs.register_error("servoshark.plain", _plain)
+
+
+def _open_stdout() -> None:
+    out = sys.stdout
+    if type(out) is io.TextIOWrapper:  # not under a test's capture
+        out.flush()
+        sys.stdout = _Stdout(out.detach(), encoding=out.encoding, errors="servoshark.plain",
+                             line_buffering=out.line_buffering)
+
+
+def _drop_stdout() -> None:
+    """What standard output could not take is dropped, so Python's own flush at exit fails no more."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError, io.UnsupportedOperation):
+        pass
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -31,26 +101,35 @@ def build_parser() -> argparse.ArgumentParser:
         "(commands 12 4C, responses 05 1C).",
     )
     parser.add_argument("--version", action="version", version=f"servoshark {__version__}")
-    parser.add_argument("--debug", action="store_true", help="show the traceback of an error")
-    subparsers = parser.add_subparsers(title="commands", metavar="COMMAND", parser_class=_Parser)
+    parser.add_argument("--debug", action="store_true", help=DEBUG_HELP)
+    subparsers = parser.add_subparsers(title="commands", metavar="COMMAND", dest="command", parser_class=_Parser)
+    parser._commands = subparsers
     for name in SUBCOMMANDS:
         importlib.import_module(f".commands.{name}", __package__).add_subparser(subparsers)
+    for sub in {id(p): p for p in subparsers.choices.values()}.values():
+        # After the subcommand too; SUPPRESS, so that its absence there does not undo it before.
+        sub.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help=DEBUG_HELP)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     debug = "--debug" in argv
+    _open_stdout()
     try:
         args = build_parser().parse_args(argv)
         if not hasattr(args, "func"):
             build_parser().print_help(sys.stderr)
             return EXIT_USAGE
-        return args.func(args) or 0
-    except UsageError as e:
+        code = args.func(args) or 0
+        sys.stdout.flush()  # a full disk is found here, while it can still be said
+        return code
+    except (UsageError, OutputError) as e:
         if debug:
             raise
         print(f"servoshark: error: {e}", file=sys.stderr)
+        if isinstance(e, OutputError):
+            _drop_stdout()
         return EXIT_USAGE
     except KeyboardInterrupt:
         return 130

@@ -24,7 +24,9 @@ PONG = build("response", "ping", servo_id=1)
     (["decode", "no/such/file.bin"], "no/such/file.bin"),
     (["decode", "captures"], "directory"),
     (["decode", "captures/noisy.bin", "--format", "xml"], "invalid choice"),
-    (["decode", "captures/noisy.bin", "--bogus"], "unrecognized arguments: --bogus"),
+    (["decode", "captures/noisy.bin", "--bogus"], "unrecognized arguments: --bogus (see 'servoshark decode --help')"),
+    (["stats", "--bogus", "captures/noisy.bin"], "unrecognized arguments: --bogus (see 'servoshark stats --help')"),
+    (["--bogus", "check", "captures/noisy.bin"], "unrecognized arguments: --bogus (see 'servoshark --help')"),
     (["decode"], "CAPTURE"),
     (["decode", "captures/noisy.bin", "--baud", "fast"], "--baud: not a whole number"),
     (["decode", "captures/noisy.bin", "--timeout", "-3"], "--timeout: must be more than 0"),
@@ -149,16 +151,56 @@ def test_help_explains(cli):
         assert word in out
 
 
-def test_output_into_a_closed_pipe_is_quiet(tmp_path):
+@pytest.mark.parametrize("fmt", ["text", "jsonl", "csv"])
+def test_output_into_a_closed_pipe_is_quiet(tmp_path, fmt):
     big = tmp_path / "big.bin"
     big.write_bytes((PING + PONG) * 20000)
-    proc = subprocess.Popen([sys.executable, "-m", "analyzer", "decode", str(big)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, cwd=ROOT)
+    proc = subprocess.Popen([sys.executable, "-m", "analyzer", "decode", str(big), "--format", fmt],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT)
     proc.stdout.readline()
     proc.stdout.close()
     err = proc.stderr.read()
-    proc.wait(timeout=60)
-    assert b"Traceback" not in err
+    assert proc.wait(timeout=60) == 0 and err == b""
+
+
+@pytest.mark.parametrize("args", [
+    *(["decode", "captures/polling.pcapng", "--format", fmt] for fmt in ("text", "jsonl", "json", "csv")),
+    ["decode", "captures/noisy.bin", "-V", "-x"],
+    ["check", "captures/polling.pcapng"],
+    ["check", "captures/noisy.bin", "--format", "junit"],
+    ["stats", "captures/polling.pcapng"],
+])
+def test_a_full_disk_is_one_error_line(args):
+    with open("/dev/full", "w") as full:
+        result = subprocess.run([sys.executable, "-m", "analyzer", *args], stdout=full, stderr=subprocess.PIPE,
+                                cwd=ROOT, timeout=120)
+    assert one_error_line(result) == "servoshark: error: <stdout>: No space left on device"
+
+
+@pytest.mark.parametrize("env", [{"PYTHONIOENCODING": "ascii"}, {"LC_ALL": "C", "PYTHONUTF8": "0"}],
+                         ids=["PYTHONIOENCODING=ascii", "LC_ALL=C"])
+def test_an_output_encoding_without_the_degree_sign_gets_deg(env):
+    base = {k: v for k, v in os.environ.items() if not k.startswith(("LC_", "LANG", "PYTHONIO", "PYTHONUTF8"))}
+    run = lambda *args: subprocess.run([sys.executable, "-m", "analyzer", *args], capture_output=True,  # noqa: E731
+                                       cwd=ROOT, timeout=120, env={**base, **env})
+    result = run("decode", "captures/polling.pcapng")
+    assert result.returncode == 0 and result.stderr == b""
+    text = result.stdout.decode("ascii")
+    assert "temperature=30.2degC" in text and "position=-61.5deg " in text
+    utf8 = subprocess.run([sys.executable, "-m", "analyzer", "decode", "captures/polling.pcapng"],
+                          capture_output=True, cwd=ROOT, timeout=120).stdout.decode()
+    assert text == utf8.replace("°", "deg")
+    csv_out = run("decode", "captures/polling.pcapng", "--format", "csv")
+    assert csv_out.returncode == 0 and "30.2degC" in csv_out.stdout.decode("ascii")
+
+
+def test_debug_after_the_subcommand_means_the_same(cli):
+    plain = cli("decode", "captures/noisy.bin")
+    after = cli("decode", "captures/noisy.bin", "--debug")
+    assert after.returncode == plain.returncode == 0 and after.stdout == plain.stdout and after.stderr == b""
+    result = cli("decode", "no/such/file.bin", "--debug")
+    assert result.returncode != 0 and b"Traceback" in result.stderr and b"no/such/file.bin" in result.stderr
+    assert b"Traceback" in cli("check", "--debug", "no/such/file.bin").stderr
 
 
 @pytest.mark.skipif(shutil.which("servoshark") is None and not (Path(sys.executable).parent / "servoshark").exists(),
