@@ -213,6 +213,15 @@ def test_console_script():
     assert len(result.stdout.splitlines()) == 25
 
 
+def test_readmes_json_example_is_a_real_line_of_polling(cli):
+    readme = (ROOT / "README.md").read_text()
+    block = readme.split("```json\n", 1)[1].split("```", 1)[0]
+    example = json.loads(block)
+    lines = cli("decode", "captures/polling.pcapng", "--format", "jsonl").stdout.decode().splitlines()
+    real = next(json.loads(x) for x in lines if json.loads(x).get("n") == example["n"])
+    assert list(example) == list(real) and example == real
+
+
 def test_readme_names_every_rule_and_command():
     """The rule ids and the subcommands are a public contract: the README lists them all."""
     from analyzer.cli import SUBCOMMANDS
