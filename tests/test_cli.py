@@ -222,6 +222,23 @@ def test_readmes_json_example_is_a_real_line_of_polling(cli):
     assert list(example) == list(real) and example == real
 
 
+def test_captures_readme_names_what_the_captures_hold(cli):
+    text = (ROOT / "captures" / "README.md").read_text()
+    captures = sorted(p.name for p in (ROOT / "captures").iterdir() if p.suffix in (".txt", ".pcapng", ".bin", ".csv"))
+    rows = [line.split("|")[1].strip(" `") for line in text.splitlines() if line.startswith("| `")]
+    assert sorted(rows) == captures
+    for p in (ROOT / "captures" / "expected").iterdir():  # each golden file, by its name or its pattern
+        name = p.name
+        for capture in captures:
+            name = name.replace(capture, "NAME")
+        assert f"`{p.name}`" in text or f"`{name}`" in text, p.name
+    polling = json.loads(cli("stats", "captures/polling.pcapng", "--format", "json").stdout)
+    assert [(c["cmd"], c["commands"], c["responses"]) for c in polling["commands"]] == [
+        ("read_position", 15, 15), ("data_monitor", 15, 15)]  # "30 commands, 30 responses"
+    assert "25 example packets" in text and len(
+        [x for x in (ROOT / "captures" / "document-examples.txt").read_text().splitlines() if x[:1].isdigit()]) == 25
+
+
 def test_readme_names_every_rule_and_command():
     """The rule ids and the subcommands are a public contract: the README lists them all."""
     from analyzer.cli import SUBCOMMANDS
