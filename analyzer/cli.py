@@ -35,7 +35,7 @@ class _Parser(argparse.ArgumentParser):
         if extra:
             sub = getattr(parsed, "command", None)
             after = sub is not None and argv.index(sub) < argv.index(extra[0])
-            (self._commands.choices[sub] if after else self).error(f"unrecognized arguments: {' '.join(extra)}")
+            (self.commands.choices[sub] if after else self).error(f"unrecognized arguments: {' '.join(extra)}")
         return parsed
 
 
@@ -79,8 +79,9 @@ codecs.register_error("servoshark.plain", _plain)
 def _open_stdout() -> None:
     out = sys.stdout
     if type(out) is io.TextIOWrapper:  # not under a test's capture
+        # A second writer on the same buffer: sys.__stdout__ stays usable for whoever holds it.
         out.flush()
-        sys.stdout = _Stdout(out.detach(), encoding=out.encoding, errors="servoshark.plain",
+        sys.stdout = _Stdout(out.buffer, encoding=out.encoding, errors="servoshark.plain",
                              line_buffering=out.line_buffering)
 
 
@@ -103,7 +104,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"servoshark {__version__}")
     parser.add_argument("--debug", action="store_true", help=DEBUG_HELP)
     subparsers = parser.add_subparsers(title="commands", metavar="COMMAND", dest="command", parser_class=_Parser)
-    parser._commands = subparsers
+    parser.commands = subparsers
     for name in SUBCOMMANDS:
         importlib.import_module(f".commands.{name}", __package__).add_subparser(subparsers)
     for sub in {id(p): p for p in subparsers.choices.values()}.values():
