@@ -1,13 +1,22 @@
-"""The fast JSON-lines writer says exactly what the record dicts (the filter's view) say."""
+"""The outputs say what the records know: the fast JSON-lines writer exactly what the record dicts
+(the filter's view) say, and the text view each field, in units, with -x naming every byte."""
 import json
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from analyzer.analysis import analyze
+from analyzer.model import Chunk, Decoded
 from analyzer.output.jsonl import lines
 from analyzer.output.records import finding_record, record
+from analyzer.output.summary import HEX_BYTES, hexdump, spans, summary
 from analyzer.pipeline import decode
 from analyzer.sources import open_capture
+from dissectors import REGISTRY, build
+from dissectors.common import envelope
+from dissectors.syncasync import SYNC_INNER, SYNC_LENGTHS
+from dissectors.units import NO_DATA_POSITION
 
 from conftest import ROOT
 
@@ -26,13 +35,6 @@ def test_lines_equal_records(path):
 
 
 # -- the text view ------------------------------------------------------------
-from analyzer.model import Chunk, Decoded, Event  # noqa: E402
-from analyzer.output.summary import HEX_BYTES, hexdump, spans, summary  # noqa: E402
-from dissectors import REGISTRY, build  # noqa: E402
-from dissectors.common import envelope  # noqa: E402
-from dissectors.syncasync import SYNC_INNER, SYNC_LENGTHS  # noqa: E402
-from dissectors.units import DATA_IDS, NO_DATA_POSITION  # noqa: E402
-
 SAMPLE = dict(servo_id=3, position=900, time=500, power=0, speed=300, accel=100, decel=100, mode=0x11, reset=1,
               result=1, action=0, data="ab" * 32, method=0x81, value=2, voltage=7400, current=100,
               temperature=2048, status=4, turns=1, data_id=1)
@@ -152,3 +154,17 @@ def test_marks_line_up_with_the_info_column(cli):
     assert any("[" == x[info_at] for x in rows) and any(x[info_at].isalpha() for x in rows)
     for line in rows:
         assert len(line) <= info_at or (line[info_at - 1] == " " and line[info_at] != " "), line
+
+
+@settings(max_examples=300, deadline=None)
+@given(key=st.sampled_from(sorted(REGISTRY)), content=st.binary(max_size=40), cut=st.integers(0, 50))
+def test_hex_accounts_for_every_byte_of_any_content(key, content, cut):
+    kind, cmd_id = key
+    raw = envelope(kind, cmd_id, content)
+    raw = raw[:max(4, len(raw) - cut)] if cut > 40 else raw  # now and then cut short
+    for item in decode([Chunk(None, raw)]):
+        lines = hexdump(item)
+        assert bytes.fromhex("".join(line[10:34] for line in lines)) == item.frame.raw if isinstance(
+            item, Decoded) else item.raw
+        assert all(len(line) <= 80 for line in lines)
+        summary(item)

@@ -85,14 +85,18 @@ def summary(item: Decoded | Junk) -> str:
     if item.name != "sync" or "cmd" not in fields:
         return _fields(fields, units, item.documented)
     # A sync names its inner command, even when its records did not parse.
-    spec = lookup("command", fields["cmd"])
-    inner = spec.name if spec else f"0x{fields['cmd']:02x}"
+    inner = _command_name(fields["cmd"])
     count = f" x{fields['count']}" if "count" in fields else ""
     recs = "; ".join(
         f"[{r.get('servo_id', '?')}] {_fields(r, u)}".rstrip() if isinstance(r, dict) else f"[?] {r}"
         for r, u in zip(fields.get("records", ()), units.get("records", ()))
     )
     return f"{inner}{count}: {recs}" if recs else f"{inner}{count}"
+
+
+def _command_name(cmd_id: int) -> str:
+    spec = lookup("command", cmd_id)
+    return spec.name if spec else f"0x{cmd_id:02x}"
 
 
 def marks(d: Decoded) -> list[str]:
@@ -201,8 +205,7 @@ def _tree_fields(fields: dict, units: dict, indent: str, documented: bool = True
         if name == "method" and "clockwise" in units:
             shown += ", clockwise" if units["clockwise"] else ", counterclockwise"
         elif name == "cmd" and "records" in fields:
-            spec = lookup("command", value)
-            shown = spec.name if spec else "not a command"
+            shown = _command_name(value)
         elif name in ("position", "turns") and units.get("no_data"):
             shown = "no data"
         extra = f" ({shown})" if shown != str(value) else ""
