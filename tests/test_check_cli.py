@@ -174,7 +174,7 @@ def test_json_reflects_rule_levels(cli):
 # -- JUnit ----------------------------------------------------------------
 @pytest.mark.parametrize("off", [(), ("bus.junk", "resp.missing", "timing.command_interval")])
 @pytest.mark.parametrize("level", SEVERITIES)
-def test_junit_has_one_testcase_per_active_rule_and_a_failure_per_finding(cli, off, level):
+def test_junit_has_one_testcase_per_active_rule_and_one_failure_per_failed_rule(cli, off, level):
     result = cli("check", NOISY, "--format", "junit", "--fail-on", level, *rules_off(*off))
     assert result.returncode == 1
     root = ET.fromstring(result.stdout)
@@ -185,19 +185,29 @@ def test_junit_has_one_testcase_per_active_rule_and_a_failure_per_finding(cli, o
     active = [rid for rid in RULES if rid not in off]
     assert [c.get("name") for c in cases] == active
     assert all(c.get("classname") == "servoshark." + c.get("name").split(".")[0] for c in cases)
-    assert suite.get("tests") == str(len(RULES) - len(off))
+    assert suite.get("tests") == root.get("tests") == str(len(RULES) - len(off))
 
-    findings = [f for f in decoded_records(cli, NOISY, *rules_off(*off)) if f["type"] == "finding"]
-    due = [f for f in findings if at_or_above(f["severity"], level)]
-    failures = [(c.get("name"), x.get("type"), x.get("message"), x.text)
-                for c in cases for x in c.findall("failure")]
-    order = list(RULES)
-    # Testcases in catalog order, each rule's failures in capture order.
-    assert failures == [(f["rule"], f["severity"], f["message"], f"frames {', '.join(map(str, f['frames']))}; "
-                         f"section {f['section']}: {RULES[f['rule']].description}")
-                        for f in sorted(due, key=lambda f: order.index(f["rule"]))]
-    assert suite.get("failures") == str(len(due))
-    below = [f for f in findings if not at_or_above(f["severity"], level)]
+    # The same capture's JSON report: each rule with findings at or above fail-on is one failed testcase
+    # that lists them all, in capture order.
+    _, doc = check_json(cli, NOISY, "--fail-on", level, *rules_off(*off))
+    due: dict[str, list[dict]] = {}
+    for f in doc["findings"]:
+        if at_or_above(f["severity"], level):
+            due.setdefault(f["rule"], []).append(f)
+    assert due
+    for case in cases:
+        fails = case.findall("failure")
+        assert len(fails) == (1 if case.get("name") in due else 0)
+        if fails:
+            found = due[case.get("name")]
+            (x,) = fails
+            assert x.get("type") == max((f["severity"] for f in found), key=SEVERITIES.index)
+            assert x.get("message").startswith(found[0]["message"])
+            assert ("more finding" in x.get("message")) == (len(found) > 1)
+            listed = x.text.splitlines()[1:]
+            assert [line.split(": ", 2)[2] for line in listed] == [f["message"] for f in found]
+    assert suite.get("failures") == root.get("failures") == str(len(due))
+    below = [f for f in doc["findings"] if not at_or_above(f["severity"], level)]
     for f in below:
         case = next(c for c in cases if c.get("name") == f["rule"])
         assert f["message"] in case.findtext("system-out")
@@ -276,7 +286,7 @@ def test_no_progress_when_stderr_is_not_a_terminal(cli, long_capture):
 
 
 # -- a live port ----------------------------------------------------------
-@pytest.mark.parametrize("command,code", [("check", 2), ("stats", 1)])
+@pytest.mark.parametrize("command,code", [("check", 2), ("stats", 1), ("decode", 1)])
 def test_a_port_lost_midway_reports_what_it_received(command, code):
     """A socket:// port that sends one ping and hangs up, like an adapter pulled out."""
     server = socket.create_server(("127.0.0.1", 0))
@@ -296,6 +306,26 @@ def test_a_port_lost_midway_reports_what_it_received(command, code):
     finally:
         server.close()
     assert result.returncode == code, result.stderr
-    assert result.stdout.decode().startswith(f"socket://127.0.0.1:{port}: 1 frames")
     err = result.stderr.decode().splitlines()
+    if command == "decode":  # the frames on stdout, their count on stderr
+        assert "ping" in result.stdout.decode()
+        summary = err.pop(0)
+        assert summary.startswith(f"servoshark: socket://127.0.0.1:{port}: 1 frame, 0 junk runs, ")
+        assert summary.endswith(", 6 bytes")
+    else:
+        assert result.stdout.decode().startswith(f"socket://127.0.0.1:{port}: 1 frame, 0 junk bytes")
     assert len(err) == 1 and err[0].startswith("servoshark: error: ") and "socket disconnected" in err[0]
+
+
+def test_counts_of_one_are_said_in_the_singular(cli, tmp_path):
+    bad = bytearray(build("command", "ping", servo_id=1))
+    bad[-1] ^= 0xFF
+    path = tmp_path / "one.bin"
+    path.write_bytes(b"\x00" + bytes(bad))
+    # the byte before the frame is the capture's edge: made a warning, it is the one warning
+    report = cli("check", str(path), "--rule", "capture.edge=warning").stdout.decode()
+    assert f"{path}: 1 frame, 1 junk byte, timing none" in report
+    assert report.endswith("1 error, 1 warning, 0 info; fail-on error: FAIL\n")
+    stats = cli("stats", str(path)).stdout.decode()
+    assert stats.startswith(f"{path}: 1 frame, 1 junk byte, 7 bytes, timing none")
+    assert "1 frames" not in report + stats and "1 bytes" not in report + stats
