@@ -83,10 +83,12 @@ class Splitter:
     """Streaming splitter for one channel. Feed chunks, then `flush` at the end."""
 
     def __init__(self, *, char_ns: int = 0, channel: int = 0, numbers: Iterator[int] | None = None,
-                 max_junk: int = MAX_JUNK):
+                 max_junk: int = MAX_JUNK, warn: Callable[[str], None] | None = None):
         self.char_ns = char_ns  # one character on the wire, for back-computing byte times
         self.max_junk = max_junk
         self.channel = channel
+        self.warn = warn
+        self.backwards = 0  # reads stamped before the one before them
         self._numbers = numbers if numbers is not None else count(1)
         self._buf = bytearray()
         self._base = 0  # stream offset of _buf[0]
@@ -108,6 +110,7 @@ class Splitter:
                 t_ns += (len(data) - 1) * self.char_ns
             floor = self._last_t
             if t_ns is not None and floor is not None and t_ns < floor:
+                self._went_back(floor - t_ns)
                 t_ns = floor  # a host clock stepped back: keep byte times in order
             self._buf += data
             self._ends.append(self._base + len(self._buf))
@@ -122,7 +125,17 @@ class Splitter:
         """The capture has ended: decide everything still pending."""
         self._run(final=True)
         self._emit_junk(len(self._buf))
+        if self.backwards > 1 and self.warn is not None:
+            self.warn(f"{_channel(self.channel)}time went backwards at {self.backwards} reads in all")
         return self._take()
+
+    def _went_back(self, by_ns: int) -> None:
+        """Say so the first time; the times are kept in order by holding them at the last one."""
+        self.backwards += 1
+        if self.backwards == 1 and self.warn is not None:
+            self.warn(f"{_channel(self.channel)}time goes back {by_ns / 1e6:.3f} ms at byte "
+                      f"{self._base + len(self._buf)}: a read stamped earlier than one before it; its bytes are "
+                      f"placed at the latest time so far (further ones are counted at the end)")
 
     def _take(self) -> list[Frame | Junk]:
         out, self._out = self._out, []
@@ -346,8 +359,12 @@ class Splitter:
                 del self._floors[:drop]
 
 
-def split(chunks: Iterable[Chunk], *, char_ns: int = 0,
-          on_splitter: Callable[[Splitter], None] | None = None) -> Iterator[Frame | Junk | Tick]:
+def _channel(channel: int) -> str:
+    return f"channel {channel}: " if channel else ""
+
+
+def split(chunks: Iterable[Chunk], *, char_ns: int = 0, on_splitter: Callable[[Splitter], None] | None = None,
+          warn: Callable[[str], None] | None = None) -> Iterator[Frame | Junk | Tick]:
     """Frames and junk of a whole capture; one splitter per channel, numbered in one sequence.
 
     An empty chunk with a time (an idle live port) comes out as a Tick.
@@ -361,7 +378,8 @@ def split(chunks: Iterable[Chunk], *, char_ns: int = 0,
             continue
         sp = splitters.get(chunk.channel)
         if sp is None:
-            sp = splitters[chunk.channel] = Splitter(char_ns=char_ns, channel=chunk.channel, numbers=numbers)
+            sp = splitters[chunk.channel] = Splitter(char_ns=char_ns, channel=chunk.channel, numbers=numbers,
+                                                     warn=warn)
             if on_splitter:
                 on_splitter(sp)
         yield from sp.feed(chunk.data, chunk.t_ns, chunk.start)

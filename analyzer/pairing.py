@@ -20,8 +20,9 @@ command was sent and when it closed) and whether the capture ended before it
 could be.
 
 Latency is the silence between the command's last byte and the response's
-first. When both came in one serial read (estimated times) there is no
-measure of it, and it is None, never 0.
+first. When both came in one serial read (estimated times), or the reads'
+stamps leave no silence between them, there is no measure of it, and it is
+None, never 0.
 """
 from __future__ import annotations
 
@@ -177,7 +178,10 @@ class Pairer:
         c = cmd.item.frame
         if f.t_ns is not None and c.t_end_ns is not None and not (
                 self.estimated and c.channel == f.channel and c.last_read == f.first_read):
-            ev.latency_ns = max(0, f.t_ns - self.char_ns - c.t_end_ns)
+            silence = f.t_ns - self.char_ns - c.t_end_ns
+            # From read times, no silence at all means the reads' stamps cannot tell it.
+            if silence > 0 or not self.estimated:
+                ev.latency_ns = max(0, silence)
         if not e.fixed:
             self.state.servo(e.servo).answers_optional = True
         last = self.last_command

@@ -1,17 +1,99 @@
-"""source -> splitter -> dissector: the decode half of DESIGN's pipeline."""
+"""source -> splitter -> dissector: the decode half of DESIGN's pipeline.
+
+It also follows the line rate: when a servo acknowledges a new baud rate
+(data_id 36 written, result 1), the splitters' character time changes from
+the next chunk on and `on_baud` is told, so a live port, the analysis and
+`record` all follow through this one path.
+"""
 from __future__ import annotations
 
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 
 from dissectors import dissect
 
-from .framing import split
-from .model import Chunk, Decoded, Frame, Junk, Tick
+from .framing import Splitter, split
+from .model import COMMAND, RESPONSE, Chunk, Decoded, Frame, Junk, Tick
 from .options import char_ns
 
 DEFAULT_BAUD = 115200
+WRITE_DATA, BAUD_RATE = 0x04, 36  # section 23, appendix B
 
 
-def decode(chunks: Iterable[Chunk], *, baud: int = DEFAULT_BAUD) -> Iterator[Decoded | Junk | Tick]:
-    for item in split(chunks, char_ns=char_ns(baud)):
-        yield dissect(item) if isinstance(item, Frame) else item
+class BaudWatch:
+    """Sees a servo acknowledge a new baud rate in the decoded frames."""
+
+    def __init__(self):
+        self.asked: dict[int, int] = {}  # servo -> the rate it was asked to take
+
+    def rate(self, d: Decoded) -> int | None:
+        """The rate to follow when `d` is the acknowledgement, else None."""
+        f = d.frame
+        if f.cmd_id != WRITE_DATA or not f.checksum_ok or d.fields.get("data_id") != BAUD_RATE:
+            return None
+        if f.kind == COMMAND and d.units.get("baud"):
+            self.asked[d.servo] = d.units["baud"]
+        elif f.kind == RESPONSE and d.fields.get("result") == 1:
+            return self.asked.pop(d.servo, None)
+        return None
+
+
+def decode(chunks: Iterable[Chunk], *, baud: int = DEFAULT_BAUD, warn: Callable[[str], None] | None = None,
+           on_baud: Callable[[int, Decoded], None] | None = None) -> Iterator[Decoded | Junk | Tick]:
+    splitters: list[Splitter] = []
+    watch = BaudWatch()
+    for item in split(chunks, char_ns=char_ns(baud), on_splitter=splitters.append, warn=warn):
+        if not isinstance(item, Frame):
+            yield item
+            continue
+        d = dissect(item)
+        if item.cmd_id == WRITE_DATA and (rate := watch.rate(d)) is not None:
+            for sp in splitters:
+                sp.char_ns = char_ns(rate)
+            if on_baud is not None:
+                on_baud(rate, d)
+        yield d
+
+
+class LineLoad:
+    """The bytes a capture's reads delivered, and the time they span: to tell a --baud
+    that cannot be right (the bytes would need more than the whole line)."""
+
+    def __init__(self) -> None:
+        self.bytes = 0
+        self.first: Chunk | None = None
+        self.last: Chunk | None = None
+
+    def count(self, chunks: Iterable[Chunk]) -> Iterator[Chunk]:
+        for chunk in chunks:
+            if chunk.data and chunk.t_ns is not None:
+                self.bytes += len(chunk.data)
+                if self.first is None:
+                    self.first = chunk
+                self.last = chunk
+            yield chunk
+
+    SLACK_NS = 100_000_000  # what a host, an adapter or a socket may hold back and hand over at once
+
+    def percent(self, baud: int) -> float | None:
+        """% of the line at `baud` the bytes needed, or None when it cannot be told."""
+        first, last = self.first, self.last
+        if first is None or last is first:
+            return None
+        # A stamp is the time of its read's last byte (of its first, with `start`): the bytes
+        # after the first stamp are on the wire between the two stamps.
+        after = self.bytes - (len(last.data) if last.start else len(first.data))
+        span = last.t_ns - first.t_ns
+        if span <= 0 or after <= 0:
+            return None
+        return 100 * after * char_ns(baud) / span
+
+    def warning(self, baud: int) -> str | None:
+        pct = self.percent(baud)
+        if pct is None or pct <= 100:
+            return None
+        span_ns = self.last.t_ns - self.first.t_ns
+        if pct * span_ns <= 100 * (span_ns + self.SLACK_NS):
+            return None  # a burst that buffering explains
+        span = span_ns / 1e9
+        return (f"{self.bytes} bytes came in {span:.6f} s, more than {baud} baud can carry: "
+                f"--baud is probably not the bus's rate")

@@ -10,15 +10,12 @@ from __future__ import annotations
 
 import sys
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import TextIO
 
-from dissectors import dissect
-
-from .framing import Splitter
-from .model import COMMAND, RESPONSE, Chunk, Frame
-from .pipeline import char_ns
+from .model import Chunk, Decoded, Junk
+from .pipeline import decode
 from .sources.pcapng import PcapngWriter
 
 FLUSH_NS = 1_000_000_000
@@ -97,8 +94,8 @@ class RingFiles:
 class Status:
     """bytes, frames, errors and rate on one stderr line, redrawn in place; silent when not a terminal."""
 
-    def __init__(self, out: TextIO = sys.stderr):
-        self.out = out
+    def __init__(self, out: TextIO | None = None):
+        self.out = out or sys.stderr  # looked up when made: stderr may have been replaced since import
         self.on = out.isatty()
         self.start = time.monotonic_ns()
         self.next = 0
@@ -118,64 +115,40 @@ class Status:
             self.out.flush()
 
 
-class BaudWatch:
-    """Sees a servo acknowledge a new baud rate (data_id 36 written, result 1) in the frames."""
-
-    def __init__(self):
-        self.asked: dict[int, int] = {}  # servo -> the rate it was asked to take
-
-    def rate(self, frame: Frame) -> int | None:
-        """The rate to follow when `frame` is the acknowledgement, else None."""
-        if frame.cmd_id != 0x04 or not frame.checksum_ok:
-            return None
-        d = dissect(frame)
-        if frame.kind == COMMAND and d.fields.get("data_id") == 36 and d.units.get("baud"):
-            self.asked[d.servo] = d.units["baud"]
-        elif frame.kind == RESPONSE and d.fields.get("result") == 1 and d.fields.get("data_id") == 36:
-            return self.asked.pop(d.servo, None)
-        return None
-
-
 def record(chunks: Iterable[Chunk], files: RingFiles, baud: int, status: Status,
            follow: Callable[[int], None] | None = None) -> tuple[int, int, int, int, str | None]:
     """Write every chunk; returns (bytes, packets, frames, errors, why writing failed or None).
 
-    Counting frames never delays writing. On a write error the recording stops
-    and the files are closed; the counts are of what was handed to them. When a
-    servo acknowledges a new baud rate, `follow` is told it.
+    Each chunk is written before it is split, so counting frames never delays
+    writing. On a write error the recording stops and the files are closed; the
+    counts are of what was handed to them. When a servo acknowledges a new baud
+    rate, `follow` is told it (through the pipeline's one baud-following path).
     """
-    splitters: dict[int, Splitter] = {}
     nbytes = packets = frames = errors = 0
-    failed = None
     last_flush = time.monotonic_ns()
-    watch = BaudWatch()
 
-    def count(out) -> None:
-        nonlocal frames, errors
-        for r in out:
-            is_frame = isinstance(r, Frame)
-            frames += is_frame
-            errors += not is_frame or r.checksum_ok is not True
-            if is_frame and follow is not None and (rate := watch.rate(r)) is not None:
-                follow(rate)
-                for sp in splitters.values():
-                    sp.char_ns = char_ns(rate)
-
-    try:
+    def written() -> Iterator[Chunk]:
+        nonlocal nbytes, packets, last_flush
         for chunk in chunks:
             if chunk.data:
                 files.write(chunk)
                 nbytes += len(chunk.data)
                 packets += 1
-                sp = splitters.get(chunk.channel)
-                if sp is None:
-                    sp = splitters[chunk.channel] = Splitter(char_ns=char_ns(baud))
-                count(sp.feed(chunk.data))
             now = time.monotonic_ns()
             if now - last_flush >= FLUSH_NS:
                 files.flush()
                 last_flush = now
             status.show(nbytes, frames, errors)
+            yield chunk
+
+    failed = None
+    try:
+        for item in decode(written(), baud=baud, on_baud=None if follow is None else lambda rate, d: follow(rate)):
+            if isinstance(item, Decoded):
+                frames += 1
+                errors += item.frame.checksum_ok is not True
+            elif isinstance(item, Junk):
+                errors += 1
     except WriteError as e:
         failed = str(e)
     finally:
@@ -184,7 +157,4 @@ def record(chunks: Iterable[Chunk], files: RingFiles, baud: int, status: Status,
         except WriteError as e:
             failed = failed or str(e)
         status.clear()
-    # The bytes still held by a splitter (the last frame, trailing junk) count too.
-    for sp in splitters.values():
-        count(sp.flush())
     return nbytes, packets, frames, errors, failed

@@ -8,11 +8,11 @@ import time
 from collections.abc import Callable, Iterator
 from typing import TextIO
 
-from analyzer.analysis import analyze
+from analyzer.analysis import Analyzer
 from analyzer.errors import UsageError
-from analyzer.model import COMMAND, Chunk, Decoded, Event
+from analyzer.model import Chunk, Decoded, Event
 from analyzer.options import Options
-from analyzer.pipeline import DEFAULT_BAUD, decode
+from analyzer.pipeline import DEFAULT_BAUD, LineLoad, decode
 from analyzer.rules import RULES, SEVERITIES
 from analyzer.sources import Capture, CaptureError, autobaud, formats, open_capture, serial_port
 from analyzer.sources.serial_port import LiveCapture
@@ -76,8 +76,24 @@ def open_events(args, warnings: list[str]) -> tuple[Capture, Iterator[Event]]:
 
     def stream() -> Iterator[Event]:
         failed: list[str] = []
-        evs = analyze(decode(_until_error(capture.chunks, failed), baud=args.baud), options(args), capture.timing)
-        yield from (evs if capture.live is None else _follow_baud(evs, capture, warnings))
+        analyzer = Analyzer(options(args), capture.timing)
+        load = LineLoad()
+
+        def on_baud(rate: int, d: Decoded) -> None:
+            if capture.live is not None:
+                capture.live.set_baud(rate)
+            analyzer.set_baud(rate)
+            args.baud = rate
+            now = "now listening at it" if capture.live is not None else "times from here on are at that rate"
+            warnings.append(f"servo {d.servo} acknowledged a baud rate of {rate} (frame {d.frame.n}): {now}")
+
+        baud = args.baud
+        for item in decode(load.count(_until_error(capture.chunks, failed)), baud=baud, warn=warnings.append,
+                           on_baud=on_baud):
+            yield from analyzer.feed(item)
+        yield from analyzer.flush()
+        if args.baud == baud and (too_fast := load.warning(baud)):
+            warnings.append(f"{capture.name}: {too_fast}")
         if failed:
             raise UsageError(failed[0])
 
@@ -107,22 +123,6 @@ def _until_error(chunks: Iterator[Chunk], failed: list[str]) -> Iterator[Chunk]:
         failed.append(str(e))
 
 
-def _follow_baud(evs: Iterator[Event], capture: Capture, warnings: list[str]) -> Iterator[Event]:
-    """On a live port, switch to the rate a servo acknowledged (data_id 36 written, result 1)."""
-    asked: dict[int, int] = {}  # command frame number -> baud it asks for
-    for ev in evs:
-        yield ev
-        d = ev.item
-        if not isinstance(d, Decoded) or d.frame.cmd_id != 0x04:
-            continue
-        if d.frame.kind == COMMAND and d.fields.get("data_id") == 36 and d.units.get("baud"):
-            asked[d.frame.n] = d.units["baud"]
-        elif ev.request_in in asked and d.fields.get("result") == 1:
-            baud = asked.pop(ev.request_in)
-            capture.live.set_baud(baud)
-            warnings.append(f"servo {d.servo} acknowledged a baud rate of {baud}: now listening at {baud}")
-
-
 def port_lost(live: LiveCapture | None, kept: str) -> bool:
     """Say so when a live port went away part way (`kept`: where what came before it is)."""
     if live is None or not live.lost:
@@ -134,12 +134,6 @@ def port_lost(live: LiveCapture | None, kept: str) -> bool:
 def print_warnings(warnings: list[str]) -> None:
     while warnings:
         print(f"servoshark: warning: {warnings.pop(0)}", file=sys.stderr)
-
-
-
-
-
-
 
 
 def _rule_level(text: str) -> tuple[str, str]:

@@ -39,10 +39,13 @@ class Extent:
         else:
             self.junk_bytes += len(item.raw)
         self.bytes += len(rec.raw)
-        if rec.t_ns is not None:
-            self.first_ns = rec.t_ns if self.first_ns is None else min(self.first_ns, rec.t_ns)
-        if rec.t_end_ns is not None:
-            self.last_ns = rec.t_end_ns if self.last_ns is None else max(self.last_ns, rec.t_end_ns)
+        # A record may have one time and not the other (a run of junk over untimed and timed reads).
+        first = rec.t_ns if rec.t_ns is not None else rec.t_end_ns
+        last = rec.t_end_ns if rec.t_end_ns is not None else rec.t_ns
+        if first is not None:
+            self.first_ns = first if self.first_ns is None else min(self.first_ns, first)
+        if last is not None:
+            self.last_ns = last if self.last_ns is None else max(self.last_ns, last)
 
     @property
     def duration_ns(self) -> int | None:
@@ -100,6 +103,10 @@ class Stats:
         self.per_rule: Counter[tuple[str, str]] = Counter()  # (rule, severity)
         self.latency = Distribution()
         self.interval = Distribution()
+        # With times, answers and commands whose silence before them the times could not measure.
+        self.latency_unmeasured = 0
+        self.interval_unmeasured = 0
+        self._commands = 0
 
     def add(self, ev: Event) -> None:
         item = ev.item
@@ -113,14 +120,20 @@ class Stats:
         self.per_servo[(item.servo, f.kind)] += 1
         if ev.latency_ns is not None:
             self.latency.add(ev.latency_ns)
-        if ev.interval_ns is not None:  # start to start, as analysis measured it (section 1.3)
-            self.interval.add(ev.interval_ns)
+        elif ev.request_in is not None and f.t_ns is not None:
+            self.latency_unmeasured += 1
+        if f.kind == COMMAND and not f.truncated:
+            self._commands += 1
+            if ev.interval_ns is not None:  # start to start, as analysis measured it (section 1.3)
+                self.interval.add(ev.interval_ns)
+            elif f.t_ns is not None and self._commands > 1:
+                self.interval_unmeasured += 1
 
     def document(self, capture: str, timing: str, baud: int) -> dict:
         """The numbers, as `stats --format json` prints them."""
         e = self.extent
         duration = e.duration_ns
-        load = None if duration is None else {
+        load = None if not duration or duration < 0 else {
             "percent": 100 * e.bytes * 10 / (duration / 1e9 * baud), "bytes": e.bytes,
             "duration_s": duration / 1e9, "baud": baud}
         order = list(RULES)
@@ -136,7 +149,9 @@ class Stats:
             "findings": [{"rule": r, "severity": sev, "count": n} for (r, sev), n in
                          sorted(self.per_rule.items(), key=lambda kv: order.index(kv[0][0]))],
             "latency": self.latency.summary(),
+            "latency_unmeasured": self.latency_unmeasured,
             "interval": self.interval.summary(),
+            "interval_unmeasured": self.interval_unmeasured,
             "bus_load": load,
         }
 
@@ -166,11 +181,18 @@ def write_text(doc: dict, out: TextIO) -> None:
     lines += ["", "findings per rule"]
     lines += _table(("rule", "severity", "count"), [(f["rule"], f["severity"], f["count"]) for f in doc["findings"]]) \
         if doc["findings"] else ["  none"]
-    for key, title in (("latency", "response latency"), ("interval", "command interval (start to start)")):
+    for key, title, what in (("latency", "response latency", "answer"),
+                             ("interval", "command interval (start to start)", "command")):
         lines += ["", title] + _distribution(doc[key], timed)
+        if doc[f"{key}_unmeasured"]:
+            lines.append(f"  {plural(doc[f'{key}_unmeasured'], what)} not measured: the silence before "
+                         f"{'them' if doc[f'{key}_unmeasured'] > 1 else 'it'} fell inside one serial read. "
+                         "For it, capture with a logic analyser (exact times) or lower the adapter's latency_timer.")
     load = doc["bus_load"]
     lines += ["", "bus load", f"  {load['percent']:.2f}% of {load['baud']} baud ({plural(load['bytes'], 'byte')} in "
               f"{load['duration_s']:.6f} s)" if load else "  " + ("no traffic" if timed else "no times")]
+    if load and load["percent"] > 100:
+        lines.append("  more than the line can carry: --baud is probably not the bus's rate")
     out.write("\n".join(lines) + "\n")
 
 

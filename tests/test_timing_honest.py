@@ -1,0 +1,147 @@
+"""Times are reported only as well as they were measured: bytes of one serial read have no
+silence measured between them, a clock that steps back is said, a --baud the bytes cannot
+fit is said, and after an acknowledged baud change every character time follows it."""
+from __future__ import annotations
+
+import json
+
+from analyzer.analysis import analyze
+from analyzer.model import ESTIMATED, Chunk
+from analyzer.options import MS, Options
+from analyzer.output.stats import Stats
+from analyzer.pipeline import char_ns, decode
+from analyzer.sources.pcapng import PcapngWriter
+from dissectors import build
+
+from test_rules import CHAR, START, cmd, rsp
+
+PING, PONG = cmd("ping", servo_id=1), rsp("ping", servo_id=1)
+PING2, PONG2 = cmd("ping", servo_id=2), rsp("ping", servo_id=2)
+
+
+def read_events(reads: list[tuple[int, bytes]], quality: str = ESTIMATED, **options):
+    """Serial reads: (time of the read's last byte, its bytes)."""
+    return list(analyze(decode([Chunk(t, data) for t, data in reads]), Options(**options), quality))
+
+
+def write_pcapng(path, reads) -> None:
+    with open(path, "wb") as f:
+        w = PcapngWriter(f, ["ttyUSB0"])
+        for t, data in reads:
+            w.write(Chunk(t, data))
+
+
+# -- one read: no silence measured -------------------------------------------------
+def test_an_answer_in_the_same_read_as_its_command_has_no_latency():
+    evs = read_events([(START, PING + PONG), (START + 7 * MS, PING2), (START + 8 * MS, PONG2)])
+    assert evs[1].request_in == 1 and evs[1].latency_ns is None  # one read: not measured, never 0
+    assert evs[3].request_in == 3 and evs[3].latency_ns is not None and evs[3].latency_ns > 0
+    # With exact times (a logic analyser's), the same bytes are measured.
+    exact = read_events([(START, PING + PONG)], quality="exact")
+    assert exact[1].latency_ns == 0
+
+
+def test_no_silence_left_between_reads_is_not_measured_either():
+    # The answer's read is stamped so early that its first byte would precede the command's end.
+    evs = read_events([(START, PING), (START + 2 * CHAR, PONG)])
+    assert evs[1].request_in == 1 and evs[1].latency_ns is None
+
+
+def test_a_burst_of_commands_in_one_read_is_no_interval_finding():
+    burst = PING + PONG + PING2 + PONG2
+    evs = read_events([(START, burst), (START + 7 * MS, PING), (START + 8 * MS, PONG)])
+    assert [f.rule for e in evs for f in e.findings] == []
+    assert evs[2].interval_ns is None  # ping 2 came in the read with ping 1
+    assert evs[4].interval_ns is not None
+    # The same bytes 1 ms apart on a logic analyser are too close.
+    exact = [(START, PING + PONG), (START + 1 * MS, PING2 + PONG2)]
+    assert "timing.command_interval" in {f.rule for e in read_events(exact, quality="exact") for f in e.findings}
+
+
+def test_stats_counts_what_was_not_measured_apart(cli, tmp_path):
+    path = tmp_path / "reads.pcapng"
+    write_pcapng(path, [(START, PING + PONG), (START + 7 * MS, PING2), (START + 8 * MS, PONG2),
+                        (START + 14 * MS, PING + PONG + PING2 + PONG2)])
+    doc = json.loads(cli("stats", str(path), "--format", "json").stdout)
+    assert doc["latency"]["count"] == 1 and doc["latency_unmeasured"] == 3
+    assert doc["interval"]["count"] == 2 and doc["interval_unmeasured"] == 1
+    text = cli("stats", str(path)).stdout.decode()
+    assert "3 answers not measured: the silence before them fell inside one serial read" in text
+    assert "1 command not measured" in text and "logic analyser" in text and "latency_timer" in text
+    records = [json.loads(x) for x in cli("decode", str(path), "--format", "jsonl").stdout.splitlines()]
+    # pong 2's first byte is 5 characters before its read; the silence runs from ping 2's end
+    measured = (MS - 5 * CHAR - CHAR) / 1e9
+    assert [r["latency_s"] for r in records if r["dir"] == "response"][:2] == [None, measured]
+
+
+def test_stats_survives_any_baud(cli, tmp_path):
+    path = tmp_path / "one.txt"
+    path.write_text("0.5 00\n")
+    result = cli("stats", str(path), "--baud", "30000000000")
+    assert result.returncode == 0, result.stderr
+    assert "bus load" in result.stdout.decode()
+
+
+# -- a clock that steps back ------------------------------------------------------
+def test_time_going_backwards_is_a_warning(cli, tmp_path):
+    path = tmp_path / "back.pcapng"
+    write_pcapng(path, [(START, PING), (START + MS, PONG), (START - 5 * MS, PING2), (START - 4 * MS, PONG2),
+                        (START - 20 * MS, PING)])
+    result = cli("decode", str(path), "--format", "jsonl")
+    assert result.returncode == 0
+    err = result.stderr.decode().splitlines()
+    assert err[0].startswith("servoshark: warning: time goes back 6.000 ms at byte 12") and "placed at" in err[0]
+    assert err[1] == "servoshark: warning: time went backwards at 3 reads in all"
+    times = [json.loads(x)["t"] for x in result.stdout.splitlines() if json.loads(x)["type"] == "frame"]
+    assert times == sorted(times)  # kept in order, held at the last time
+    assert cli("decode", str(path), "-Y", "frame").stderr.count(b"time goes back") == 1
+
+
+def test_no_warning_when_time_only_goes_forward(cli):
+    assert cli("decode", "captures/polling.pcapng").stderr == b""
+
+
+# -- a --baud the bytes cannot fit --------------------------------------------------
+def test_a_baud_the_bytes_do_not_fit_is_a_warning(cli):
+    for command in ("decode", "check", "stats"):
+        result = cli(command, "captures/polling.pcapng", "--baud", "9600")
+        assert (b"servoshark: warning: captures/polling.pcapng: 615 bytes came in 0.204094 s, more than 9600 baud "
+                b"can carry: --baud is probably not the bus's rate") in result.stderr, command
+    stats = cli("stats", "captures/polling.pcapng", "--baud", "300").stdout.decode()
+    assert "more than the line can carry: --baud is probably not the bus's rate" in stats
+    assert b"baud" not in cli("stats", "captures/polling.pcapng", "--baud", "115200").stderr
+
+
+def test_a_short_burst_is_not_taken_for_a_wrong_baud(tmp_path, cli):
+    # Six bytes handed over 0.1 ms apart, as a socket or an adapter's buffer does.
+    path = tmp_path / "burst.pcapng"
+    write_pcapng(path, [(START, PING), (START + 100_000, PONG)])
+    assert b"baud" not in cli("decode", str(path)).stderr
+
+
+# -- an acknowledged baud change ----------------------------------------------------
+def test_after_an_acknowledged_baud_change_character_times_follow(cli, tmp_path):
+    fast = char_ns(1_000_000)
+    change = [(START, build("command", "write_data", servo_id=1, data_id=36, value=8)),
+              (START + MS, build("response", "write_data", servo_id=1, data_id=36, result=1))]
+    # At 1 Mbaud: the ping's read, and its answer's read stamped 200 us after the ping ended.
+    t = START + 10 * MS
+    reads = [*change, (t, PING), (t + 200_000 + len(PONG) * fast, PONG)]
+    path = tmp_path / "change.pcapng"
+    write_pcapng(path, reads)
+    result = cli("decode", str(path), "--format", "jsonl")
+    assert b"servo 1 acknowledged a baud rate of 1000000 (frame 2): times from here on are at that rate" \
+        in result.stderr
+    recs = [json.loads(x) for x in result.stdout.splitlines() if json.loads(x)["type"] == "frame"]
+    pong = recs[3]
+    assert pong["request_in"] == 3
+    # The answer's first byte is placed 6 characters of 10 us before its read, so the silence is 200 us.
+    assert abs(pong["latency_s"] - 0.0002) < 1e-9
+    assert abs((recs[2]["t_end"] - recs[2]["t"]) - 5 * fast / 1e9) < 1e-6  # epoch floats: us precision
+
+
+def test_stats_of_events_counts_unmeasured_only_with_times():
+    s = Stats(CHAR)
+    for ev in analyze(decode([Chunk(None, PING + PONG)])):
+        s.add(ev)
+    assert s.latency_unmeasured == 0 and s.interval_unmeasured == 0
