@@ -1,7 +1,10 @@
 """Display filters: a small Wireshark-style language for selecting records.
 
-A filter is compiled once into nested closures and applied to each record
-(the JSON-lines object printed for a frame or junk run).
+A filter is compiled once into closures and applied to each record (the
+JSON-lines object printed for a frame or junk run). A chain of `||` or `&&` is
+one list tested in a loop, and `!` only swaps a test with its negation, so no
+length of chain makes parsing or testing recurse deeper; only parentheses do,
+and they nest at most MAX_NESTING deep.
 
 Grammar (EBNF)::
 
@@ -44,15 +47,23 @@ Semantics:
 - `in {...}` is set membership; `a..b` inside a set is an inclusive range.
 - `!` on a comparison or a combination is its plain negation, as in
   Wireshark: `!(servo == 3)` matches junk.
+- Integers are exact in any length of writing (`000...3`, `0x...`), and
+  numbers compare exactly; a number beyond a float's range (about 1.8e308:
+  `1e999`, a 400-digit integer) is an error, never infinity.
+
+A FilterError names the column and shows at most EXCERPT characters of the
+filter around it, on one line.
 """
 from __future__ import annotations
 
 import difflib
+import math
 import operator
 import re
+import sys
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 Record = dict[str, Any]
 Predicate = Callable[[Record], bool]
@@ -97,15 +108,51 @@ _TOKEN = re.compile(
     re.VERBOSE | re.DOTALL,
 )
 _BAD_OPERATORS = {"=": "==", "&": "&&", "|": "||"}
+_FLOAT_DIGITS = len(str(int(sys.float_info.max)))  # a longer integer is beyond every float
+# Each level of parentheses is a few frames of the parser's recursion and of the
+# predicate's; this keeps both far from Python's limit, whoever calls them.
+MAX_NESTING = 100
 
 
 class FilterError(ValueError):
-    """A filter that does not parse; `column` is 1-based into the filter text."""
+    """A filter that does not compile: `message` about `column` (1-based) of `text`, the filter.
 
-    def __init__(self, message: str, column: int) -> None:
-        super().__init__(f"{message} at column {column}")
+    str() is one line however long the filter: the column, the filter around it
+    (at most EXCERPT characters) and the message.
+    """
+
+    def __init__(self, message: str, column: int, text: str = "") -> None:
+        super().__init__(message, column)
         self.message = message
         self.column = column
+        self.text = text
+
+    def __str__(self) -> str:
+        return f"at column {self.column}: '{_excerpt(self.text, self.column)}': {self.message}"
+
+
+EXCERPT = 80
+
+
+def _printable(text: str) -> str:
+    """`text` with control characters (newlines too) escaped, so a message stays one line."""
+    return text if text.isprintable() else "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+
+
+def _quote(text: str, limit: int = 24) -> str:
+    """A piece of the filter, quoted for a message: short and printable."""
+    if len(text) > limit:
+        text = text[: limit - 3] + "..."
+    return f"'{_printable(text)}'"
+
+
+def _excerpt(text: str, column: int) -> str:
+    """The filter around `column`: all of it when short, else EXCERPT characters with '...' where cut."""
+    if len(text) <= EXCERPT:
+        return _printable(text)
+    start = max(0, min(column - 1 - EXCERPT // 4, len(text) - EXCERPT))
+    end = start + EXCERPT
+    return ("..." if start else "") + _printable(text[start:end]) + ("..." if end < len(text) else "")
 
 
 class _Missing:
@@ -120,8 +167,7 @@ class _Missing:
 _MISSING = _Missing()
 
 
-@dataclass(frozen=True, slots=True)
-class _Token:
+class _Token(NamedTuple):
     kind: str  # "op", "word", "number", "string" or "end"
     text: str  # as written
     column: int
@@ -137,22 +183,30 @@ class _Literal:
 
 @dataclass(frozen=True, slots=True)
 class _Node:
-    """A compiled test with its negation, so `!x` can differ from `not x`."""
+    """A compiled test and, when it differs from `not test`, its negation (`!x` on a bare name)."""
 
     test: Predicate
-    negated: Predicate
+    negated: Predicate | None = None
+
+    def negate(self) -> _Node:
+        test, negated = self.test, self.negated
+        return _Node(negated if negated is not None else lambda r: not test(r), test)
 
 
-def _plain(test: Predicate) -> _Node:
-    return _Node(test, lambda r: not test(r))
-
-
-def _number(text: str) -> int | float:
-    if "x" in text or "X" in text:
-        return int(text, 16)
-    if any(c in text for c in ".eE"):
-        return float(text)
-    return int(text)
+def _number(text: str, column: int) -> int | float:
+    """The value of a number token; integers exact, anything beyond a float's range refused."""
+    digits = text.lstrip("-").lstrip("0")
+    if digits[:1] in ("x", "X"):
+        value: int | float = int(text, 16)  # linear in the digits, unlike decimal
+    elif any(c in text for c in ".eE"):
+        value = float(text)
+    elif len(digits) > _FLOAT_DIGITS:
+        value = math.inf  # int() would refuse it, and it is out of range anyway
+    else:
+        value = int(digits or "0") * (-1 if text[0] == "-" else 1)
+    if not abs(value) <= sys.float_info.max:
+        raise FilterError(f"number {_quote(text)} is out of range (at most about 1.8e308)", column)
+    return value
 
 
 def _scan_string(text: str, start: int) -> tuple[str, int]:
@@ -168,7 +222,8 @@ def _scan_string(text: str, start: int) -> tuple[str, int]:
             if not escaped:
                 break
             if escaped not in ('"', "\\"):
-                raise FilterError(f"invalid escape '\\{escaped}'; only \\\" and \\\\ are allowed", i + 1)
+                bad = _quote("\\" + escaped)
+                raise FilterError(f"invalid escape {bad}; only \\\" and \\\\ are allowed", i + 1)
             c = escaped
             i += 1
         out.append(c)
@@ -191,9 +246,9 @@ def _tokenize(text: str) -> list[_Token]:
             char = m.group()
             if char in _BAD_OPERATORS:
                 raise FilterError(f"unknown operator '{char}'; did you mean '{_BAD_OPERATORS[char]}'?", column)
-            raise FilterError(f"unexpected character '{char}'", column)
+            raise FilterError(f"unexpected character {_quote(char)}", column)
         if kind == "number":
-            tokens.append(_Token(kind, m.group(), column, _number(m.group())))
+            tokens.append(_Token(kind, m.group(), column, _number(m.group(), column)))
         elif kind != "space":
             tokens.append(_Token(kind, m.group(), column, m.group()))
         pos = m.end()
@@ -286,14 +341,34 @@ def _truthy(get: Callable[[Record], Any]) -> _Node:
     return _Node(lambda r: bool(get(r)), falsy)
 
 
-def _or(a: _Node, b: _Node) -> _Node:
-    at, bt = a.test, b.test
-    return _plain(lambda r: at(r) or bt(r))
+def _any(nodes: list[_Node]) -> _Node:
+    """`a || b || ...` as one loop: no recursion per term, however many there are."""
+    if len(nodes) == 1:
+        return nodes[0]
+    tests = tuple(n.test for n in nodes)
+
+    def test(r: Record) -> bool:
+        for t in tests:
+            if t(r):
+                return True
+        return False
+
+    return _Node(test)
 
 
-def _and(a: _Node, b: _Node) -> _Node:
-    at, bt = a.test, b.test
-    return _plain(lambda r: at(r) and bt(r))
+def _all(nodes: list[_Node]) -> _Node:
+    """`a && b && ...` as one loop."""
+    if len(nodes) == 1:
+        return nodes[0]
+    tests = tuple(n.test for n in nodes)
+
+    def test(r: Record) -> bool:
+        for t in tests:
+            if not t(r):
+                return False
+        return True
+
+    return _Node(test)
 
 
 class _Parser:
@@ -301,6 +376,8 @@ class _Parser:
         self.tokens = _tokenize(text)
         self.pos = 0
         self.known = known
+        self.depth = 0  # parentheses open around the current position
+        self.getters: dict[str, Callable[[Record], Any]] = {}  # one a name, however often it is used
 
     def parse(self) -> Predicate:
         if self._peek().kind == "end":
@@ -310,7 +387,7 @@ class _Parser:
         if tok.kind != "end":
             if self._at(")"):
                 raise FilterError("unmatched ')'", tok.column)
-            raise FilterError(f"expected '&&', '||' or end of filter, found '{tok.text}'", tok.column)
+            raise FilterError(f"expected '&&', '||' or end of filter, found {_quote(tok.text)}", tok.column)
         return node.test
 
     def _peek(self) -> _Token:
@@ -329,42 +406,47 @@ class _Parser:
         tok = self._peek()
         message = f"expected {what}"
         if after is not None:
-            message += f" after '{after.text}'"
+            message += f" after {_quote(after.text)}"
         if tok.kind != "end":
-            message += f", found '{tok.text}'"
+            message += f", found {_quote(tok.text)}"
         return FilterError(message, tok.column)
 
     def _or(self, after: _Token | None) -> _Node:
-        node = self._and(after)
+        nodes = [self._and(after)]
         while self._at(*_OR):
             op = self._advance()
-            node = _or(node, self._and(op))
-        return node
+            nodes.append(self._and(op))
+        return _any(nodes)
 
     def _and(self, after: _Token | None) -> _Node:
-        node = self._not(after)
+        nodes = [self._not(after)]
         while self._at(*_AND):
             op = self._advance()
-            node = _and(node, self._not(op))
-        return node
+            nodes.append(self._not(op))
+        return _all(nodes)
 
     def _not(self, after: _Token | None) -> _Node:
-        if self._at(*_NOT):
-            op = self._advance()
-            inner = self._not(op)
-            return _Node(inner.negated, inner.test)
-        return self._primary(after)
+        negate = False
+        while self._at(*_NOT):  # a loop, so a chain of any length is no deeper than one
+            after = self._advance()
+            negate = not negate
+        node = self._primary(after)
+        return node.negate() if negate else node
 
     def _primary(self, after: _Token | None) -> _Node:
         if not self._at("("):
             return self._test(after)
         lparen = self._advance()
+        if self.depth == MAX_NESTING:
+            raise FilterError(f"the filter nests too deeply (more than {MAX_NESTING} parentheses)", lparen.column)
+        self.depth += 1
         node = self._or(lparen)
+        self.depth -= 1
         tok = self._peek()
         if tok.kind == "end":
             raise FilterError("unclosed '('", lparen.column)
         if not self._at(")"):
-            raise FilterError(f"expected '&&', '||' or ')', found '{tok.text}'", tok.column)
+            raise FilterError(f"expected '&&', '||' or ')', found {_quote(tok.text)}", tok.column)
         self._advance()
         return node
 
@@ -375,18 +457,18 @@ class _Parser:
         name = self._advance().text
         if name in RECORD_TESTS:
             if self._at(*_RELATIONS, *_WORD_RELATIONS, "contains", "in"):
-                raise FilterError(f"'{name}' is a record test and cannot be compared", self._peek().column)
-            return _plain(RECORD_TESTS[name])
+                raise FilterError(f"{_quote(name)} is a record test and cannot be compared", self._peek().column)
+            return _Node(RECORD_TESTS[name])
         self._check_name(name, tok.column)
-        get = _getter(name)
+        get = self.getters.get(name) or self.getters.setdefault(name, _getter(name))
         if self._at(*_RELATIONS, *_WORD_RELATIONS):
             op = self._advance()
-            return _plain(_compare(get, _WORD_RELATIONS.get(op.text, op.text), self._value(op)))
+            return _Node(_compare(get, _WORD_RELATIONS.get(op.text, op.text), self._value(op)))
         if self._at("contains"):
             op = self._advance()
-            return _plain(_contains(get, self._value(op)))
+            return _Node(_contains(get, self._value(op)))
         if self._at("in"):
-            return _plain(self._set(get, self._advance()))
+            return _Node(self._set(get, self._advance()))
         return _truthy(get)
 
     def _check_name(self, name: str, column: int) -> None:
@@ -401,7 +483,7 @@ class _Parser:
             if name in self.known or name in RECORD_KEYS:
                 return
             candidates = [*self.known, *RECORD_KEYS, *RECORD_TESTS]
-        message = f"unknown field '{name}'"
+        message = f"unknown field {_quote(name)}"
         close = difflib.get_close_matches(name, candidates, n=1)
         if close:
             message += f"; did you mean '{close[0]}'?"
@@ -434,7 +516,7 @@ class _Parser:
                     if _kind(bound.value) is not _NUM:
                         raise FilterError("range bounds must be numbers", bound.column)
                 if lo.value > hi.value:
-                    raise FilterError(f"empty range {lo.text}..{hi.text}", lo.column)
+                    raise FilterError(f"empty range {_quote(f'{lo.text}..{hi.text}')}", lo.column)
                 ranges.append((lo.value, hi.value))
             else:
                 values.append(lo)
@@ -455,5 +537,6 @@ def compile_filter(text: str, known_fields: Iterable[str] | None = None) -> Pred
     known = None if known_fields is None else frozenset(known_fields)
     try:
         return _Parser(text, known).parse()
-    except RecursionError:
-        raise FilterError("the filter nests too deeply", 1) from None
+    except FilterError as e:
+        e.text = text
+        raise

@@ -2,7 +2,9 @@ from __future__ import annotations
 
 import pytest
 
-from analyzer.filters import FilterError, compile_filter
+from analyzer.filters import EXCERPT, MAX_NESTING, FilterError, compile_filter
+
+from conftest import one_error_line
 
 COMMAND = {
     "type": "frame", "n": 3, "t": 0.0123, "t_end": 0.0125, "dir": "command", "cmd_id": 22,
@@ -357,7 +359,7 @@ def test_predicate_returns_bool() -> None:
         ("servo in {1..}", "expected a value after '..', found '}'", 14),
         ("servo in {a..3}", "range bounds must be numbers", 11),
         ("servo in {1..true}", "range bounds must be numbers", 14),
-        ("servo in {5..1}", "empty range 5..1", 11),
+        ("servo in {5..1}", "empty range '5..1'", 11),
         ("frame == 1", "'frame' is a record test and cannot be compared", 7),
         ("junk contains x", "'junk' is a record test and cannot be compared", 6),
         ("command in {1}", "'command' is a record test and cannot be compared", 9),
@@ -366,7 +368,7 @@ def test_predicate_returns_bool() -> None:
 def test_syntax_errors(text: str, message: str, column: int) -> None:
     e = error(text)
     assert (e.message, e.column) == (message, column)
-    assert str(e) == f"{message} at column {column}"
+    assert str(e) == f"at column {column}: '{text}': {message}"
 
 
 def test_error_is_a_value_error() -> None:
@@ -420,7 +422,145 @@ def test_known_fields_accepts_any_iterable() -> None:
     assert compile_filter("position > 3", iter(KNOWN))(RESPONSE)
 
 
-@pytest.mark.parametrize("text", ["(" * 5000 + "frame" + ")" * 5000, "!" * 5000 + "frame"])
-def test_a_filter_nested_too_deeply_is_an_error(text):
-    with pytest.raises(FilterError, match="nests too deeply"):
-        compile_filter(text)
+def terms(op: str, n: int) -> str:
+    return f" {op} ".join(f"servo == {i}" for i in range(n))
+
+
+@pytest.mark.parametrize("n", [4, 1000, 10_000])
+def test_long_chains_evaluate_without_recursion(n):
+    assert selected(terms("||", n)) == {"command", "response"}
+    assert selected(" || ".join(["junk"] * n + ["servo == 3"])) == {"junk", "response"}
+    assert selected(" && ".join(["frame"] * n)) == {"command", "response", "linked"}
+    assert selected(" && ".join(["frame"] * n + ["junk"])) == set()
+    assert selected(" or ".join(f"servo == {i} and command" for i in range(n))) == {"command"}
+    assert selected("!(" + terms("||", n) + ")") == {"junk", "linked"}
+
+
+@pytest.mark.parametrize("n", [1, 2, 9_999, 10_000])
+def test_a_chain_of_nots_of_any_length(n):
+    assert selected("!" * n + "junk") == ({"junk"} if n % 2 == 0 else {"command", "response", "linked"})
+    assert selected("not " * n + "checksum_ok") == ({"command", "linked"} if n % 2 == 0 else {"response"})
+
+
+def test_parentheses_nest_up_to_the_limit():
+    depth = MAX_NESTING
+    assert selected("(" * depth + "junk" + ")" * depth) == {"junk"}
+    assert selected("(!" * depth + "junk" + ")" * depth) == {"junk"}
+    inner = "junk"
+    for i in range(depth):
+        inner = f"(servo == {i} || {inner}) && !servo == -2"
+    assert selected(inner) == {"junk", "command", "response"}
+
+
+@pytest.mark.parametrize(
+    "text, column",
+    [
+        ("(" * (MAX_NESTING + 1) + "frame" + ")" * (MAX_NESTING + 1), MAX_NESTING + 1),
+        ("(" * 5000 + "frame" + ")" * 5000, MAX_NESTING + 1),
+        ("junk || " + "(!" * 5000 + "frame", 8 + 2 * MAX_NESTING + 1),
+    ],
+)
+def test_a_filter_nested_too_deeply_is_an_error(text, column):
+    e = error(text)
+    assert e.message == f"the filter nests too deeply (more than {MAX_NESTING} parentheses)"
+    assert e.column == column
+
+
+@pytest.mark.parametrize(
+    "text, expected",
+    [
+        # Integers are exact, however they are written, up to the largest float.
+        ("servo < " + "9" * 300, {"command", "response", "linked"}),
+        ("servo == " + "0" * 5000 + "3", {"response"}),
+        ("servo > -" + "9" * 300, {"command", "response", "linked"}),
+        ("servo < 0x" + "f" * 200, {"command", "response", "linked"}),
+        ("latency_s < " + "1" * 300, {"response"}),
+        ("latency_s > 1e-999", {"response"}),
+        ("voltage_v < 1e308", {"response"}),
+    ],
+)
+def test_large_numbers_compare_exactly(text, expected):
+    assert selected(text) == expected
+
+
+@pytest.mark.parametrize(
+    "number",
+    ["9" * 310, "9" * 5000, "-" + "9" * 5000, "1" + "0" * 309, "0x" + "f" * 5000, "0x1" + "0" * 256,
+     "1e999", "-1e999", "1.0e99999999999999999999", "1" * 400 + ".5", "1.8e308"],
+)
+def test_a_number_beyond_a_float_is_an_error(number):
+    e = error(f"servo == 1 || servo < {number}")
+    assert e.message.startswith("number '")
+    assert e.message.endswith("' is out of range (at most about 1.8e308)")
+    assert len(e.message) < 80
+    assert e.column == 23
+
+
+def test_an_error_shows_the_filter_around_its_column():
+    head = terms("||", 1000)
+    text = f"{head} || servo = 3 || {head}"
+    e = error(text)
+    assert e.column == len(head) + 11
+    shown = str(e)
+    assert shown.startswith(f"at column {e.column}: '...")
+    assert shown.endswith("...': unknown operator '='; did you mean '=='?")
+    window = shown.split("'")[1]
+    assert "servo = 3" in window and len(window) == EXCERPT + 6
+    assert text[e.column - 1 - EXCERPT // 4 : e.column - 1 + EXCERPT * 3 // 4] == window[3:-3]
+
+
+def test_an_error_near_an_end_shows_the_end():
+    text = terms("||", 1000)
+    for bad, column in [(text + " ||", len(text) + 4), ("||" + text, 1)]:
+        shown = str(error(bad))
+        window = shown.split("'")[1]
+        assert len(window) == EXCERPT + 3
+        assert window.endswith("||") if column > 1 else window.startswith("||")
+
+
+@pytest.mark.parametrize(
+    "text, known, message",
+    [
+        ("servo == 1 \x01", None, "unexpected character '\\x01'"),
+        ('"a\nb" == 1', None, "expected a test, found '\"a\\nb\"'"),
+        ("servo == 1 " + "z" * 5000, None, f"expected '&&', '||' or end of filter, found '{'z' * 21}...'"),
+        ("z" * 5000, KNOWN, f"unknown field '{'z' * 21}...'"),
+        ("servo in {1.." + "5" * 300 + " 7.." + "0" * 300 + "}", None, "empty range '7..000000000000000000...'"),
+    ],
+)
+def test_messages_quote_a_short_printable_piece(text, known, message):
+    e = error(text, known)
+    assert e.message == message
+    assert "\n" not in str(e) and len(str(e)) < 200
+
+
+# Through the real command line. One argument may hold at most 128 KiB (Linux's MAX_ARG_STRLEN).
+POLLING = "captures/polling.pcapng"
+
+
+@pytest.mark.parametrize("text", ["||".join(["servo==1"] * 10_000), "&&".join(["servo==1"] * 10_000),
+                                  "!" * 10_000 + "!(servo != 1)", "||".join(["servo==1&&frame"] * 5_000)])
+def test_cli_decodes_with_a_filter_of_10000_terms(cli, text):
+    result = cli("decode", POLLING, "-Y", text)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout == cli("decode", POLLING, "-Y", "servo == 1").stdout
+    assert result.stdout.count(b"\n") > 5
+
+
+@pytest.mark.parametrize(
+    "text, expect",
+    [
+        ("servo == " + "9" * 5000, "number '999999999999999999999...' is out of range"),
+        ("servo < 0x" + "f" * 5000, "number '0xfffffffffffffffffff...' is out of range"),
+        ("latency_s < 1e999", "number '1e999' is out of range"),
+        ("(" * 3000 + "frame" + ")" * 3000, "at column 101: '...((((("),
+        ("servo == 1 ||" * 4000 + " servo = 3" + " || servo == 1" * 4000,
+         "at column 52008: '...servo == 1 || servo = 3 || servo == 1"),
+        ("servo == 1\n&& cmd = ping", "at column 19: 'servo == 1\\n&& cmd = ping': unknown operator '='"),
+    ],
+)
+def test_cli_bad_filter_is_one_short_line(cli, text, expect):
+    line = one_error_line(cli("decode", POLLING, "-Y", text))
+    assert line.startswith("servoshark: error: bad filter at column ")
+    assert expect in line
+    assert len(line) < 250

@@ -51,7 +51,7 @@ def _do_decode(args) -> int:
         try:
             keep = compile_filter(args.filter, field_names())
         except FilterError as e:
-            raise UsageError(f"bad filter {args.filter!r}: {e}") from None
+            raise UsageError(f"bad filter {e}") from None
     warnings: list[str] = []
     capture, stream = open_events(args, warnings)
     out = sys.stdout
