@@ -36,17 +36,41 @@ Semantics:
 - Any other bare name is true when the value is present and truthy. `!x` is
   true when `x` is present and falsy (null counts as present), so
   `!checksum_ok` selects bad checksums and never matches junk.
-- A comparison on a missing field is false, `!=` included. Values compare only
-  with their own kind: numbers with numbers, strings with strings, booleans
-  with booleans; anything else is false (`cmd == 22`, `checksum_ok == 1`).
-  `true` and `false` are booleans; other bare words are strings
+- Every name has a kind, known before the filter runs: a number, a string, a
+  boolean, a name from a closed set, or a list of one of these. Record keys
+  are as RECORD_KEYS says (README "JSON lines"); fields as the dissectors'
+  layouts declare them; units as `derive` makes them (`_tables`). The closed
+  sets: `cmd` the command names and `unknown`, `dir`, `type`, `reason`,
+  `findings` the rule ids of the catalog as the filter compiles,
+  `status_flags` the status bits, `finding.severity` the severities.
+- As in Wireshark, a value a name can never hold is an error, not a test
+  that is always false: `servo == abc` (a number), `checksum_ok == 1` (a
+  boolean), `cmd == 3`, `servo contains 3`; and so is a name outside its
+  closed set, with the closest one suggested (`cmd == pingg`, `findings
+  contains resp.mising`). Command names have no order: `cmd < m` compares
+  text, its bound need not be a command. A name of no known kind (one no
+  dissector gives, with `known_fields` None) is not checked: its values
+  compare only with their own kind, anything else is false.
+- `true` and `false` are booleans; other bare words are strings
   (`cmd == read_position`); keywords such as `and` or `in` need quotes.
+- A comparison on a missing field is false, `!=` included. On a list (a
+  repeated field) a comparison or `in` holds when it holds for one element;
+  `!=` when the list has elements and none is equal, so an empty list, like a
+  missing field, matches no comparison.
 - `contains` is a substring test on strings and a membership test on lists.
-  Against strings an unquoted value is taken as written, so `raw contains 0012`
-  matches the hex text.
+  Against a string an unquoted value is taken as written, so `raw contains
+  0012` matches the hex text; `==` needs a string there (`raw == "0012"`).
 - `in {...}` is set membership; `a..b` inside a set is an inclusive range.
 - `!` on a comparison or a combination is its plain negation, as in
   Wireshark: `!(servo == 3)` matches junk.
+- `finding.severity` is the severities of a record's findings, ordered info <
+  warning < error: `finding.severity >= warning` keeps the records with a
+  finding of warning or error. They are the findings' own (`--rule` may have
+  changed them), so they come from the Event: the filter's view of a record
+  (`records.filter_record`) is the printed record plus this one key, which
+  the output never prints. The predicate stays a function of one dict, and
+  the JSON-lines contract is untouched. `findings contains ID` (or
+  `findings == ID`) tests the rule ids.
 - Integers are exact in any length of writing (`000...3`, `0x...`), and
   numbers compare exactly; a number beyond a float's range (about 1.8e308:
   `1e999`, a 400-digit integer) is an error, never infinity.
@@ -61,18 +85,71 @@ import math
 import operator
 import re
 import sys
-from collections.abc import Callable, Iterable
-from dataclasses import dataclass
+from collections import defaultdict
+from collections.abc import Callable, Collection, Iterable
+from dataclasses import dataclass, replace
+from functools import cache
 from typing import Any, NamedTuple
+
+from analyzer.model import COMMAND, RESPONSE
+from analyzer.output.records import SEVERITY
+from analyzer.rules import RULES, SEVERITIES
+from dissectors import BY_NAME, REGISTRY, UNKNOWN, layout_fields
+from dissectors.units import DATA_IDS, NO_DATA_POSITION, STATUS_BITS
 
 Record = dict[str, Any]
 Predicate = Callable[[Record], bool]
 
-# Top-level keys a record may carry; always accepted as names.
-RECORD_KEYS = frozenset(
-    "type n t t_end dir cmd_id cmd servo length raw checksum_ok truncated malformed "
-    "documented reason channel findings request_in response_in latency_s".split()
-)
+# Exact types, so that bools never pass for numbers (True == 1 in Python).
+_NUM = frozenset({int, float})
+_STR = frozenset({str})
+_BOOL = frozenset({bool})
+
+
+@dataclass(frozen=True)
+class Kind:
+    """What a name holds, so that a filter is checked against it before it runs."""
+
+    noun: str  # "number", "string", "boolean", or what `names` are, e.g. "command name"
+    types: frozenset[type]  # the values it compares with: _NUM, _STR or _BOOL
+    many: bool = False  # a list of such values
+    names: Collection[str] | None = None  # all the values there are, read as each filter compiles
+    ordered: bool = False  # `names` are in rank order
+
+    def __str__(self) -> str:
+        if not self.many:
+            return f"a {self.noun}"
+        return f"a list of {self.noun[:-1] + 'ies' if self.noun.endswith('y') else self.noun + 's'}"
+
+
+NUMBER, STRING, BOOLEAN = Kind("number", _NUM), Kind("string", _STR), Kind("boolean", _BOOL)
+
+
+def _names(noun: str, names: Collection[str], many: bool = False, ordered: bool = False) -> Kind:
+    return Kind(noun, _STR, many, names, ordered)
+
+
+# Junk.reason as framing.py gives it; capture_start: the bytes before a capture's first header.
+JUNK_REASONS = ("noise", "false_header", "capture_start")
+
+# The top-level keys of a record (README "JSON lines") and what each holds, and
+# finding.severity, which the filter's view of a record adds (records.filter_record).
+# Always accepted as names.
+RECORD_KEYS: dict[str, Kind] = {
+    "type": _names("record type", ("frame", "junk")),
+    "n": NUMBER, "t": NUMBER, "t_end": NUMBER, "channel": NUMBER,
+    "dir": _names("direction", (COMMAND, RESPONSE)),
+    "cmd_id": NUMBER,
+    "cmd": _names("command name", (*BY_NAME, UNKNOWN)),
+    "servo": NUMBER, "length": NUMBER, "raw": STRING,
+    "checksum_ok": BOOLEAN, "truncated": BOOLEAN, "malformed": STRING, "documented": BOOLEAN,
+    "reason": _names("junk reason", JUNK_REASONS),
+    "findings": _names("rule id", RULES, many=True),  # the live catalog: rules may be added
+    "request_in": NUMBER, "response_in": replace(NUMBER, many=True), "latency_s": NUMBER,
+    SEVERITY: _names("severity", SEVERITIES, many=True, ordered=True),
+}
+# Units whose values are names from a closed set.
+_NAMED_UNITS = {"status_flags": _names("status flag", STATUS_BITS, many=True)}
 
 RECORD_TESTS: dict[str, Predicate] = {
     "frame": lambda r: r.get("type") == "frame",
@@ -90,11 +167,6 @@ _RELATIONS: dict[str, Callable[[Any, Any], bool]] = {
 }
 _WORD_RELATIONS = {"eq": "==", "ne": "!=", "lt": "<", "le": "<=", "gt": ">", "ge": ">="}
 _KEYWORDS = frozenset({"or", "and", "not", "contains", "in", *_WORD_RELATIONS})
-
-# Exact types, so that bools never pass for numbers (True == 1 in Python).
-_NUM = frozenset({int, float})
-_STR = frozenset({str})
-_BOOL = frozenset({bool})
 
 _TOKEN = re.compile(
     r"""
@@ -139,11 +211,13 @@ def _printable(text: str) -> str:
     return text if text.isprintable() else "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
 
 
-def _quote(text: str, limit: int = 24) -> str:
-    """A piece of the filter, quoted for a message: short and printable."""
-    if len(text) > limit:
-        text = text[: limit - 3] + "..."
-    return f"'{_printable(text)}'"
+def _short(text: str, limit: int = 24) -> str:
+    """A piece of the filter for a message: short and printable."""
+    return _printable(text if len(text) <= limit else text[: limit - 3] + "...")
+
+
+def _quote(text: str) -> str:
+    return f"'{_short(text)}'"
 
 
 def _excerpt(text: str, column: int) -> str:
@@ -174,11 +248,11 @@ class _Token(NamedTuple):
     value: Any = None
 
 
-@dataclass(frozen=True, slots=True)
-class _Literal:
+class _Literal(NamedTuple):
     value: Any
     text: str  # what `contains` looks for in a string
     column: int
+    written: str  # as in the filter
 
 
 @dataclass(frozen=True, slots=True)
@@ -282,22 +356,33 @@ def _getter(name: str) -> Callable[[Record], Any]:
     return get
 
 
-def _kind(value: Any) -> frozenset[type]:
+def _types(value: Any) -> frozenset[type]:
     return _BOOL if type(value) is bool else _NUM if type(value) in _NUM else _STR
 
 
 def _compare(get: Callable[[Record], Any], op: str, lit: _Literal) -> Predicate:
-    rel, want, types = _RELATIONS[op], lit.value, _kind(lit.value)
+    rel, want, types = _RELATIONS[op], lit.value, _types(lit.value)
+    if op == "!=":
+
+        def none_equal(r: Record) -> bool:
+            v = get(r)
+            if type(v) is list:
+                return bool(v) and not any(type(e) in types and e == want for e in v)
+            return type(v) in types and v != want
+
+        return none_equal
 
     def test(r: Record) -> bool:
         v = get(r)
+        if type(v) is list:
+            return any(type(e) in types and rel(e, want) for e in v)
         return type(v) in types and rel(v, want)
 
     return test
 
 
 def _contains(get: Callable[[Record], Any], lit: _Literal) -> Predicate:
-    want, text, types = lit.value, lit.text, _kind(lit.value)
+    want, text, types = lit.value, lit.text, _types(lit.value)
 
     def matches(e: Any) -> bool:
         return e == text if type(e) is str else type(e) in types and e == want
@@ -315,12 +400,11 @@ def _contains(get: Callable[[Record], Any], lit: _Literal) -> Predicate:
 
 def _member(get: Callable[[Record], Any], values: list[_Literal], ranges: list[tuple[float, float]]) -> Predicate:
     # One set per kind, so that {1} never holds True.
-    nums = {v.value for v in values if _kind(v.value) is _NUM}
-    strs = {v.value for v in values if _kind(v.value) is _STR}
-    bools = {v.value for v in values if _kind(v.value) is _BOOL}
+    nums = {v.value for v in values if _types(v.value) is _NUM}
+    strs = {v.value for v in values if _types(v.value) is _STR}
+    bools = {v.value for v in values if _types(v.value) is _BOOL}
 
-    def test(r: Record) -> bool:
-        v = get(r)
+    def one(v: Any) -> bool:
         t = type(v)
         if t is str:
             return v in strs
@@ -330,7 +414,64 @@ def _member(get: Callable[[Record], Any], values: list[_Literal], ranges: list[t
             return v in nums or any(lo <= v <= hi for lo, hi in ranges)
         return False
 
+    def test(r: Record) -> bool:
+        v = get(r)
+        return any(one(e) for e in v) if type(v) is list else one(v)
+
     return test
+
+
+# A value of each type, for sample fields.
+_SAMPLE: dict[type, Any] = {int: 1, float: 1.0, bool: True, str: "00", list: [], dict: {}}
+
+
+def _kind_of(types: set[type], elements: set[type]) -> Kind | None:
+    """The kind of values of these types (lists: of these elements), None when they are of no one kind."""
+    types = types - {type(None)}  # null may stand for any value
+    if types == {list}:
+        kind = _kind_of(elements, set())
+        return replace(kind, many=True) if kind is not None and not kind.many else None
+    kinds = {NUMBER if t in _NUM else STRING if t is str else BOOLEAN if t is bool else None for t in types}
+    return kinds.pop() if len(kinds) == 1 else None
+
+
+@cache
+def _tables() -> tuple[dict[str, Kind | None], dict[str, Kind | None], dict[str, Kind | None]]:
+    """The kinds of bare names, of `fields.x` and of `units.x`.
+
+    Fields are as the dissectors' layouts say; units as `Spec.units` (`derive`) makes
+    them from sample fields: each layout's fields, with every data_id, and the
+    vendor's "no data" position.
+    """
+    types: dict[str, dict[str, set[type]]] = {"fields": defaultdict(set), "units": defaultdict(set)}
+    elements: dict[str, set[type]] = defaultdict(set)
+    variants = [{}, *({"data_id": d} for d in DATA_IDS), {"position": NO_DATA_POSITION, "turns": 0}]
+    for spec in REGISTRY.values():
+        sample = {}
+        for name, value_types in layout_fields(spec.struct):
+            types["fields"][name] |= value_types
+            sample.update((name, _SAMPLE[t]) for t in value_types)
+        for variant in variants:
+            for name, value in spec.units({**sample, **variant}).items():
+                types["units"][name].add(type(value))
+                if type(value) is list:
+                    elements[name].update(map(type, value))
+    fields = {name: _kind_of(t, set()) for name, t in types["fields"].items()}
+    units = {name: _NAMED_UNITS.get(name) or _kind_of(t, elements[name]) for name, t in types["units"].items()}
+    bare: dict[str, Kind | None] = {}
+    for name in fields.keys() | units.keys():
+        f, u = fields.get(name), units.get(name)
+        bare[name] = f if name not in units else u if name not in fields or f == u else None
+    return {**bare, **RECORD_KEYS}, fields, units
+
+
+def _kind(name: str) -> Kind | None:
+    """What `name` holds, None when that is not known (a name no dissector gives)."""
+    bare, fields, units = _tables()
+    container, dot, key = name.partition(".")
+    if dot and container in _CONTAINERS:
+        return (fields if container == "fields" else units).get(key)
+    return bare.get(name)
 
 
 def _truthy(get: Callable[[Record], Any]) -> _Node:
@@ -341,34 +482,45 @@ def _truthy(get: Callable[[Record], Any]) -> _Node:
     return _Node(lambda r: bool(get(r)), falsy)
 
 
-def _any(nodes: list[_Node]) -> _Node:
-    """`a || b || ...` as one loop: no recursion per term, however many there are."""
+def _chain(nodes: list[_Node], decisive: bool) -> _Node:
+    """`a || b || ...` (True decides) or `a && b && ...` (False does) as one loop: no recursion per term.
+
+    Every test returns a real bool, so `is` is enough.
+    """
     if len(nodes) == 1:
         return nodes[0]
     tests = tuple(n.test for n in nodes)
 
     def test(r: Record) -> bool:
         for t in tests:
-            if t(r):
-                return True
-        return False
+            if t(r) is decisive:
+                return decisive
+        return not decisive
 
     return _Node(test)
 
 
-def _all(nodes: list[_Node]) -> _Node:
-    """`a && b && ...` as one loop."""
-    if len(nodes) == 1:
-        return nodes[0]
-    tests = tuple(n.test for n in nodes)
+def _check(name: str, kind: Kind, lit: _Literal, named: bool = True) -> None:
+    """A value that `name` can never hold is an error, as in Wireshark; `named`: check it is one of its names."""
+    if _types(lit.value) != kind.types:
+        what = f" a {kind.noun}" if kind.many else ""
+        raise FilterError(f"{name} is {kind}; {_short(lit.written)} is not{what}", lit.column)
+    names = kind.names
+    if named and names is not None and lit.value not in names:
+        message = f"unknown {kind.noun} {_quote(lit.value)}"
+        close = difflib.get_close_matches(lit.value, list(names), n=1)
+        if close:
+            message += f"; did you mean '{close[0]}'?"
+        elif len(names) <= 8:
+            message += f" (one of {', '.join(names)})"
+        raise FilterError(message, lit.column)
 
-    def test(r: Record) -> bool:
-        for t in tests:
-            if not t(r):
-                return False
-        return True
 
-    return _Node(test)
+def _ranked(kind: Kind, rel: str, lit: _Literal) -> list[_Literal]:
+    """The names that `rel` holds for against `lit`, by their rank: `>= warning` is {warning, error}."""
+    order = list(kind.names)
+    want = order.index(lit.value)
+    return [lit._replace(value=v, text=v) for i, v in enumerate(order) if _RELATIONS[rel](i, want)]
 
 
 class _Parser:
@@ -416,14 +568,14 @@ class _Parser:
         while self._at(*_OR):
             op = self._advance()
             nodes.append(self._and(op))
-        return _any(nodes)
+        return _chain(nodes, True)
 
     def _and(self, after: _Token | None) -> _Node:
         nodes = [self._not(after)]
         while self._at(*_AND):
             op = self._advance()
             nodes.append(self._not(op))
-        return _all(nodes)
+        return _chain(nodes, False)
 
     def _not(self, after: _Token | None) -> _Node:
         negate = False
@@ -461,14 +613,27 @@ class _Parser:
             return _Node(RECORD_TESTS[name])
         self._check_name(name, tok.column)
         get = self.getters.get(name) or self.getters.setdefault(name, _getter(name))
+        kind = _kind(name)
         if self._at(*_RELATIONS, *_WORD_RELATIONS):
             op = self._advance()
-            return _Node(_compare(get, _WORD_RELATIONS.get(op.text, op.text), self._value(op)))
+            rel, lit = _WORD_RELATIONS.get(op.text, op.text), self._value(op)
+            if kind is None:
+                return _Node(_compare(get, rel, lit))
+            # Names in no order (commands) compare as text, a bound need not be one of them.
+            _check(name, kind, lit, named=rel in ("==", "!=") or kind.ordered)
+            if kind.ordered and rel not in ("==", "!="):
+                return _Node(_member(get, _ranked(kind, rel, lit), []))
+            return _Node(_compare(get, rel, lit))
         if self._at("contains"):
             op = self._advance()
-            return _Node(_contains(get, self._value(op)))
+            lit = self._value(op)
+            if kind is not None and kind.many:
+                _check(name, kind, lit)
+            elif kind is not None and kind.types != _STR:
+                raise FilterError(f"{name} is {kind}; 'contains' needs a string or a list", op.column)
+            return _Node(_contains(get, lit))
         if self._at("in"):
-            return _Node(self._set(get, self._advance()))
+            return _Node(self._set(get, self._advance(), name, kind))
         return _truthy(get)
 
     def _check_name(self, name: str, column: int) -> None:
@@ -493,14 +658,14 @@ class _Parser:
         tok = self._peek()
         if tok.kind in ("number", "string"):
             self._advance()
-            return _Literal(tok.value, tok.value if tok.kind == "string" else tok.text, tok.column)
+            return _Literal(tok.value, tok.value if tok.kind == "string" else tok.text, tok.column, tok.text)
         if tok.kind == "word" and tok.text not in _KEYWORDS:
             self._advance()
             value = {"true": True, "false": False}.get(tok.text, tok.text)
-            return _Literal(value, tok.text, tok.column)
+            return _Literal(value, tok.text, tok.column, tok.text)
         raise self._expected("a value", after)
 
-    def _set(self, get: Callable[[Record], Any], in_tok: _Token) -> Predicate:
+    def _set(self, get: Callable[[Record], Any], in_tok: _Token, name: str, kind: Kind | None) -> Predicate:
         if not self._at("{"):
             raise self._expected("'{'", in_tok)
         brace = self._advance()
@@ -513,12 +678,16 @@ class _Parser:
                 dots = self._advance()
                 hi = self._value(dots)
                 for bound in (lo, hi):
-                    if _kind(bound.value) is not _NUM:
+                    if _types(bound.value) is not _NUM:
                         raise FilterError("range bounds must be numbers", bound.column)
                 if lo.value > hi.value:
                     raise FilterError(f"empty range {_quote(f'{lo.text}..{hi.text}')}", lo.column)
+                if kind is not None:
+                    _check(name, kind, lo._replace(written=f"{lo.written}..{hi.written}"))
                 ranges.append((lo.value, hi.value))
             else:
+                if kind is not None:
+                    _check(name, kind, lo)
                 values.append(lo)
             if self._at("}"):
                 self._advance()

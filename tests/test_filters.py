@@ -1,8 +1,12 @@
 from __future__ import annotations
 
+import json
+
 import pytest
 
-from analyzer.filters import EXCERPT, MAX_NESTING, FilterError, compile_filter
+from analyzer.filters import EXCERPT, MAX_NESTING, RECORD_KEYS, FilterError, compile_filter
+from dissectors import field_names
+from dissectors.units import STATUS_BITS, UNIT_KEYS
 
 from conftest import one_error_line
 
@@ -97,33 +101,145 @@ def test_number_forms(text: str, expected: set[str]) -> None:
         ("checksum_ok == false", {"response"}),
         ("checksum_ok != true", {"response"}),
         ("truncated == false", {"command", "response"}),
-        # Bools and numbers never equal each other, whatever Python thinks.
-        ("checksum_ok == 1", set()),
-        ("checksum_ok == 0", set()),
-        ("checksum_ok in {1}", set()),
         ("checksum_ok in {true}", {"command", "linked"}),
-        ("servo == true", set()),
-        ("servo in {false}", set()),
+        # Bools and numbers never equal each other, whatever Python thinks.
+        ("level == true", set()),
+        ("name == 0", set()),
     ],
 )
 def test_booleans(text: str, expected: set[str]) -> None:
     assert selected(text) == expected
+    assert not compile_filter(text)({"level": 1, "name": False})
 
 
 @pytest.mark.parametrize(
     "text, expected",
     [
-        ("cmd == 22", set()),
-        ("cmd != 22", set()),
-        ("cmd > 5", set()),
-        ("servo > abc", set()),
-        ("servo == \"3\"", set()),
-        ("findings == \"frame.checksum\"", set()),
+        # Names whose kind is not known (no dissector gives them) compare only with their own kind.
+        ("name == 3", set()),
+        ("name != 3", set()),
+        ("name > 3", set()),
+        ("name contains 3", set()),
+        ("units.servo == \"99\"", set()),
+        ("fields.fields == true", set()),
+        ("fields.fields in {\"1\"}", set()),
         ("malformed != x", {"response"}),
     ],
 )
 def test_mismatched_kinds_are_false(text: str, expected: set[str]) -> None:
     assert selected(text) == expected
+
+
+@pytest.mark.parametrize(
+    "text, message, column",
+    [
+        ("servo == abc", "servo is a number; abc is not", 10),
+        ("servo > abc", "servo is a number; abc is not", 9),
+        ('servo == "3"', 'servo is a number; "3" is not', 10),
+        ("servo == true", "servo is a number; true is not", 10),
+        ("servo in {1 false}", "servo is a number; false is not", 13),
+        ("servo in {1 a}", "servo is a number; a is not", 13),
+        ("checksum_ok == 1", "checksum_ok is a boolean; 1 is not", 16),
+        ("checksum_ok != 0", "checksum_ok is a boolean; 0 is not", 16),
+        ("checksum_ok in {1}", "checksum_ok is a boolean; 1 is not", 17),
+        ("checksum_ok == yes", "checksum_ok is a boolean; yes is not", 16),
+        ("latency_s > fast", "latency_s is a number; fast is not", 13),
+        ("cmd == 3", "cmd is a command name; 3 is not", 8),
+        ("cmd != 22", "cmd is a command name; 22 is not", 8),
+        ("cmd > 5", "cmd is a command name; 5 is not", 7),
+        ("cmd in {22}", "cmd is a command name; 22 is not", 9),
+        ("cmd in {1..3}", "cmd is a command name; 1..3 is not", 9),
+        ("raw == 0012", "raw is a string; 0012 is not", 8),
+        ("malformed == true", "malformed is a string; true is not", 14),
+        ("response_in contains \"7\"", 'response_in is a list of numbers; "7" is not a number', 22),
+        ("response_in == x", "response_in is a list of numbers; x is not a number", 16),
+        ("findings contains 3", "findings is a list of rule ids; 3 is not a rule id", 19),
+        ("status_flags contains 4", "status_flags is a list of status flags; 4 is not a status flag", 23),
+        ("finding.severity >= 1", "finding.severity is a list of severities; 1 is not a severity", 21),
+        ("fields.servo_id == x", "fields.servo_id is a number; x is not", 20),
+        ("units.voltage_v < low", "units.voltage_v is a number; low is not", 19),
+        ("clockwise == 1", "clockwise is a boolean; 1 is not", 14),
+        ("data_name == 33", "data_name is a string; 33 is not", 14),
+        ("servo contains 3", "servo is a number; 'contains' needs a string or a list", 7),
+        ("checksum_ok contains true", "checksum_ok is a boolean; 'contains' needs a string or a list", 13),
+        ("servo == " + "x" * 500, f"servo is a number; {'x' * 21}... is not", 10),
+    ],
+)
+def test_a_value_of_the_wrong_type_is_an_error(text: str, message: str, column: int) -> None:
+    e = error(text)
+    assert (e.message, e.column) == (message, column)
+
+
+@pytest.mark.parametrize(
+    "text, message, column",
+    [
+        ("cmd == pingg", "unknown command name 'pingg'; did you mean 'ping'?", 8),
+        ("cmd != read_postion", "unknown command name 'read_postion'; did you mean 'read_position'?", 8),
+        ('cmd == "read position"', "unknown command name 'read position'; did you mean 'read_position'?", 8),
+        ("cmd in {ping pongg}", "unknown command name 'pongg'; did you mean 'ping'?", 14),
+        ("cmd == zzzzzz", "unknown command name 'zzzzzz'", 8),
+        ('cmd == ""', "unknown command name ''", 8),
+        ("findings contains resp.mising", "unknown rule id 'resp.mising'; did you mean 'resp.missing'?", 19),
+        ("findings == frame", "unknown rule id 'frame'", 13),
+        ("status_flags contains stal", "unknown status flag 'stal'; did you mean 'stall'?", 23),
+        ("status_flags contains hot", "unknown status flag 'hot' (one of executing, execution_error, stall, "
+         "overvoltage, undervoltage, overcurrent, overpower, overtemperature)", 23),
+        ("units.status_flags == overheat", "unknown status flag 'overheat'; did you mean 'overcurrent'?", 23),
+        ("dir == sideways", "unknown direction 'sideways' (one of command, response)", 8),
+        ("dir == commands", "unknown direction 'commands'; did you mean 'command'?", 8),
+        ("type == frames", "unknown record type 'frames'; did you mean 'frame'?", 9),
+        ("type == finding", "unknown record type 'finding' (one of frame, junk)", 9),
+        ("reason == nois", "unknown junk reason 'nois'; did you mean 'noise'?", 11),
+        ("reason in {noise, header}", "unknown junk reason 'header'; did you mean 'false_header'?", 19),
+        ("reason == x", "unknown junk reason 'x' (one of noise, false_header, capture_start)", 11),
+        ("finding.severity == warn", "unknown severity 'warn'; did you mean 'warning'?", 21),
+        ("finding.severity >= fatal", "unknown severity 'fatal' (one of info, warning, error)", 21),
+        ("finding.severity in {info errors}", "unknown severity 'errors'; did you mean 'error'?", 27),
+    ],
+)
+def test_a_name_that_is_none_of_its_kind_is_an_error(text: str, message: str, column: int) -> None:
+    e = error(text)
+    assert (e.message, e.column) == (message, column)
+
+
+def test_rule_ids_are_read_as_a_filter_compiles(monkeypatch) -> None:
+    from analyzer import rules
+
+    with pytest.raises(FilterError, match="unknown rule id 'test.added'"):
+        compile_filter("findings contains test.added")
+    monkeypatch.setitem(rules.RULES, "test.added", rules.RULES["resp.missing"])
+    assert compile_filter("findings contains test.added")({"findings": ["test.added"]})
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        "dir == response", "dir == command", "type == frame || type == junk", "servo in {1..3}",
+        "status_flags contains stall", "findings contains resp.missing", "raw contains 0012", "raw contains ff",
+        "cmd == unknown", "cmd in {ping sync board_power}", 'cmd == "read_position"', "cmd contains monitor",
+        "cmd < e", "cmd >= read", "reason == noise || reason == false_header || reason == capture_start",
+        "malformed == x", "malformed contains 2", "latency_s > 1e-3", "t > 0", "checksum_ok == false",
+        "response_in contains 7", "finding.severity >= warning", "finding.severity in {info error}",
+        "finding.severity contains error", "no_data == true", "baud == 115200", "data_name == baud_rate",
+        "fields.cmd == 22", "fields.length > 3", "data contains 00", "records", "records contains x",
+        "mode_name == hold", "units.status_flags contains overtemperature",
+    ],
+)
+def test_values_of_the_right_type_are_accepted(text: str) -> None:
+    compile_filter(text, field_names())
+
+
+def test_every_field_and_unit_has_a_kind() -> None:
+    from analyzer.filters import _tables
+
+    bare, fields, units = _tables()
+    assert set(bare) == field_names() | set(RECORD_KEYS)
+    assert set(units) == UNIT_KEYS
+    # Only the nested sync records have no one kind; everything else can be checked.
+    assert [name for name, kind in bare.items() if kind is None] == ["records"]
+    assert units["temperature_c"] == units["position_deg"] == fields["position"] == RECORD_KEYS["servo"]
+    assert units["status_flags"].names == STATUS_BITS and fields["data"] == RECORD_KEYS["raw"]
+    assert units["no_data"] == units["clockwise"] == RECORD_KEYS["checksum_ok"]
 
 
 @pytest.mark.parametrize(
@@ -150,8 +266,9 @@ def test_name_lookup(text: str, expected: set[str]) -> None:
 
 @pytest.mark.parametrize(
     "text",
-    ["position == 1", "position != 1", "position < 1", "position >= 1", "position contains 1",
-     "position in {1..9999}", "units.nothing == 1", "fields.nothing != 1", "nothing.deep == 1"],
+    ["position == 1", "position != 1", "position < 1", "position >= 1",
+     "status_flags contains stall", "position in {1..9999}", "units.nothing == 1", "fields.nothing != 1",
+     "nothing.deep == 1", "findings == bus.junk", "findings != bus.junk"],
 )
 def test_missing_field_is_false(text: str) -> None:
     assert not compile_filter(text)(JUNK)
@@ -252,8 +369,9 @@ def test_logic_and_precedence(text: str, expected: set[str]) -> None:
         ("servo in {4..9}", set()),
         ("cmd in {read_position, \"data_monitor\"}", {"command", "response", "linked"}),
         ("reason in {noise}", {"junk"}),
-        ("cmd in {22}", set()),
-        ("servo in {\"3\"}", set()),
+        ("response_in in {6..7}", {"linked"}),
+        ("response_in in {4 6}", set()),
+        ("findings in {frame.checksum}", {"response"}),
         ("!(servo in {0 3})", {"junk", "linked"}),
     ],
 )
@@ -265,20 +383,18 @@ def test_sets_and_ranges(text: str, expected: set[str]) -> None:
     "text, expected",
     [
         ("status_flags contains stall", {"response"}),
-        ("status_flags contains overheat", set()),
+        ("status_flags contains overtemperature", set()),
         ('findings contains "frame.checksum"', {"response"}),
         ("findings contains frame.checksum", {"response"}),
-        ("findings contains frame", set()),
+        ("findings contains frame.length", set()),
         ("response_in contains 7", {"linked"}),
         ("response_in contains 6", set()),
-        ("response_in contains \"7\"", set()),
         ("cmd contains monitor", {"command", "response"}),
         ('cmd contains "_"', {"command", "response", "linked"}),
         ("raw contains 4c16", {"command"}),
         ("raw contains 0075", {"command"}),
         ("raw contains ff", {"junk"}),
         ("raw contains FF", set()),
-        ("servo contains 3", set()),
         ("name contains \"\\\"left\\\"\"", {"response"}),
     ],
 )
@@ -290,12 +406,12 @@ def test_contains(text: str, expected: set[str]) -> None:
     "text, expected",
     [
         (r'name == "arm \"left\""', {"response"}),
-        (r'cmd == "read\\position"', set()),
-        ('cmd == "read position"', set()),
+        (r'malformed == "short\\content"', set()),
+        ('malformed == "short content"', {"response"}),
         ('cmd == "read_position"', {"linked"}),
-        ('cmd == ""', set()),
+        ('malformed == ""', set()),
         ('cmd contains ""', {"command", "response", "linked"}),
-        ('cmd == "and"', set()),
+        ('name == "and"', set()),
     ],
 )
 def test_strings(text: str, expected: set[str]) -> None:
@@ -405,7 +521,7 @@ def test_unknown_fields(text: str, message: str, column: int) -> None:
         "servo == 1 && cmd == read_position && checksum_ok",
         "type == frame && n > 1 && t < 1 && t_end < 1 && dir == command && cmd_id == 1",
         "length > 1 && raw contains 00 && truncated && malformed && documented",
-        "reason == noise || channel == 1 || findings contains x",
+        "reason == noise || channel == 1 || findings contains resp.missing",
         "request_in == 1 || response_in contains 1 || latency_s > 0",
         "frame || junk || command || response || finding",
     ],
@@ -564,3 +680,141 @@ def test_cli_bad_filter_is_one_short_line(cli, text, expect):
     assert line.startswith("servoshark: error: bad filter at column ")
     assert expect in line
     assert len(line) < 250
+
+
+@pytest.mark.parametrize(
+    "text, expected",
+    [
+        # A comparison on a list holds when it holds for one of its elements; != when it holds for all.
+        ("findings == frame.checksum", {"response"}),
+        ("findings != frame.checksum", set()),
+        ("findings != bus.junk", {"response"}),
+        ("!(findings == frame.checksum)", {"command", "junk", "linked"}),
+        ("response_in == 7", {"linked"}),
+        ("response_in != 7", set()),
+        ("response_in != 6", {"linked"}),
+        ("response_in > 6", {"linked"}),
+        ("response_in <= 4", set()),
+        ("status_flags == stall", {"response"}),
+        ("status_flags != stall", set()),
+    ],
+)
+def test_a_comparison_on_a_list_is_on_its_elements(text: str, expected: set[str]) -> None:
+    assert selected(text) == expected
+
+
+SEVERE = {"type": "frame", "findings": ["frame.checksum", "resp.failure"], "finding.severity": ["error", "warning"]}
+MILD = {"type": "frame", "findings": ["config.changed"], "finding.severity": ["info"]}
+CLEAN = {"type": "frame", "findings": [], "finding.severity": []}
+
+
+@pytest.mark.parametrize(
+    "text, expected",
+    [
+        ("finding.severity >= warning", {"severe"}),
+        ("finding.severity > warning", {"severe"}),
+        ("finding.severity >= info", {"severe", "mild"}),
+        ("finding.severity > error", set()),
+        ("finding.severity < warning", {"mild"}),
+        ("finding.severity <= error", {"severe", "mild"}),
+        ("finding.severity ge warning", {"severe"}),
+        ("finding.severity == warning", {"severe"}),
+        ("finding.severity != error", {"mild"}),
+        ("finding.severity != info", {"severe"}),
+        ("finding.severity in {info warning}", {"severe", "mild"}),
+        ("finding.severity contains info", {"mild"}),
+        ("finding.severity", {"severe", "mild"}),
+        ("!finding.severity", {"clean"}),
+        ("!(finding.severity >= warning)", {"mild", "clean", "plain"}),
+        ("finding.severity >= warning && findings contains resp.failure", {"severe"}),
+    ],
+)
+def test_finding_severity_is_ordered_and_any_of(text: str, expected: set[str]) -> None:
+    records = {"severe": SEVERE, "mild": MILD, "clean": CLEAN, "plain": COMMAND}
+    predicate = compile_filter(text, field_names())
+    assert {name for name, r in records.items() if predicate(r)} == expected
+
+
+def test_the_filters_view_adds_severities_and_the_output_does_not() -> None:
+    from analyzer.analysis import analyze
+    from analyzer.output.records import filter_record, record
+    from analyzer.pipeline import decode
+    from analyzer.sources import open_capture
+
+    seen = 0
+    for ev in analyze(decode(open_capture("captures/misbehaving.pcapng").chunks)):
+        shown, view = record(ev), filter_record(ev)
+        assert "finding.severity" not in shown
+        assert view == {**shown, "finding.severity": [f.severity for f in ev.findings]}
+        seen += bool(ev.findings)
+    assert seen > 10
+
+
+def decoded(cli, *args: str) -> list[dict]:
+    """The frame and junk records of a jsonl decode, each with the severities of the findings after it."""
+    result = cli("decode", "--format", "jsonl", *args)
+    assert result.returncode == 0, result.stderr
+    out: list[dict] = []
+    for line in result.stdout.decode().splitlines():
+        rec = json.loads(line)
+        if rec["type"] == "finding":
+            out[-1]["severities"].append(rec["severity"])
+        else:
+            out.append({**rec, "severities": []})
+    return out
+
+
+MISBEHAVING = "captures/misbehaving.pcapng"
+RANK = {"info": 0, "warning": 1, "error": 2}
+
+
+@pytest.mark.parametrize("rules", [[], ["--rule", "frame.checksum=info", "--rule", "resp.failure=error",
+                                        "--rule", "bus.junk=off"]])
+@pytest.mark.parametrize(
+    "text, keep",
+    [
+        ("finding.severity >= warning", lambda s: any(RANK[x] >= 1 for x in s)),
+        ("finding.severity == error", lambda s: "error" in s),
+        ("finding.severity < warning", lambda s: "info" in s),
+        ("finding.severity != error", lambda s: s and "error" not in s),
+        ("!finding.severity", lambda s: not s),
+    ],
+)
+def test_cli_filters_by_the_severities_the_findings_have(cli, rules, text, keep):
+    everything = decoded(cli, MISBEHAVING, *rules)
+    expected = [r["n"] for r in everything if keep(r["severities"])]
+    shown = decoded(cli, MISBEHAVING, *rules, "-Y", text)
+    assert [r["n"] for r in shown] == expected
+    assert 0 < len(expected) < len(everything)
+    assert all("finding.severity" not in r for r in shown)
+    assert [r for r in everything if r["n"] in expected] == shown
+
+
+def test_cli_severity_follows_rule_levels(cli):
+    # frame.checksum is an error by default; made info, its frame is not an error any more.
+    default = decoded(cli, MISBEHAVING, "-Y", "findings contains frame.checksum && finding.severity == error")
+    lowered = decoded(cli, MISBEHAVING, "--rule", "frame.checksum=info", "-Y",
+                      "findings contains frame.checksum && finding.severity == error")
+    assert len(default) == 1 and lowered == []
+
+
+@pytest.mark.parametrize(
+    "text, expect",
+    [
+        ("servo == abc", "at column 10: 'servo == abc': servo is a number; abc is not"),
+        ("checksum_ok == 1", "at column 16: 'checksum_ok == 1': checksum_ok is a boolean; 1 is not"),
+        ("latency_s > fast", "latency_s is a number; fast is not"),
+        ("cmd == 3", "cmd is a command name; 3 is not"),
+        ("cmd == pingg", "unknown command name 'pingg'; did you mean 'ping'?"),
+        ("findings contains resp.mising", "unknown rule id 'resp.mising'; did you mean 'resp.missing'?"),
+        ("status_flags contains stal", "unknown status flag 'stal'; did you mean 'stall'?"),
+        ("dir == sideways", "unknown direction 'sideways' (one of command, response)"),
+        ("type == frames", "unknown record type 'frames'; did you mean 'frame'?"),
+        ("reason == nois", "unknown junk reason 'nois'; did you mean 'noise'?"),
+        ("finding.severity >= warn", "unknown severity 'warn'; did you mean 'warning'?"),
+        ("finding.sevrity >= warning", "unknown field 'finding.sevrity'; did you mean 'finding.severity'?"),
+    ],
+)
+def test_cli_rejects_what_wireshark_rejects(cli, text, expect):
+    line = one_error_line(cli("decode", POLLING, "-Y", text))
+    assert line.startswith("servoshark: error: bad filter at column ") and line.endswith(expect)

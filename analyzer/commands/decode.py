@@ -9,7 +9,7 @@ from analyzer.errors import UsageError
 from analyzer.filters import FilterError, compile_filter
 from analyzer.model import Decoded, Event
 from analyzer.output.jsonl import CsvSink, JsonlSink, JsonSink
-from analyzer.output.records import record
+from analyzer.output.records import filter_record
 from analyzer.output.text import TextSink
 from dissectors import field_names
 
@@ -63,7 +63,7 @@ def _do_decode(args) -> int:
     def write(ev: Event) -> None:
         counts["frames" if isinstance(ev.item, Decoded) else "junk"] += 1
         counts["findings"] += len(ev.findings)
-        if keep is None or keep(record(ev)):
+        if keep is None or keep(filter_record(ev)):
             sink.write(ev)
             if live is not None:
                 out.flush()  # live: each frame as it comes, even into a pipe

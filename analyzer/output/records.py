@@ -62,6 +62,17 @@ def record(ev: Event) -> dict:
             **body(item), **analysis(ev)}
 
 
+# Never printed: what the display filter's view of a record adds to it.
+SEVERITY = "finding.severity"
+
+
+def filter_record(ev: Event) -> dict:
+    """`record(ev)` for the display filter: with its findings' severities, as --rule left them."""
+    rec = record(ev)
+    rec[SEVERITY] = [f.severity for f in ev.findings]
+    return rec
+
+
 def finding_record(f: Finding) -> dict:
     return {"type": "finding", "rule": f.rule, "severity": f.severity, "frames": list(f.frames),
             "message": f.message, "section": f.section}
