@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import pytest
 
@@ -8,7 +9,7 @@ from analyzer.filters import EXCERPT, MAX_NESTING, RECORD_KEYS, FilterError, com
 from dissectors import field_names
 from dissectors.units import STATUS_BITS, UNIT_KEYS
 
-from conftest import one_error_line
+from conftest import ROOT, one_error_line
 
 COMMAND = {
     "type": "frame", "n": 3, "t": 0.0123, "t_end": 0.0125, "dir": "command", "cmd_id": 22,
@@ -733,6 +734,38 @@ def test_finding_severity_is_ordered_and_any_of(text: str, expected: set[str]) -
     records = {"severe": SEVERE, "mild": MILD, "clean": CLEAN, "plain": COMMAND}
     predicate = compile_filter(text, field_names())
     assert {name for name, r in records.items() if predicate(r)} == expected
+
+
+def fits(kind, value) -> bool:
+    if value is None:
+        return True
+    if kind.many:
+        return type(value) is list and all(fits(replace(kind, many=False), e) for e in value)
+    return type(value) in kind.types and (kind.names is None or value in kind.names)
+
+
+@pytest.mark.parametrize("path", sorted(p.name for p in (ROOT / "captures").iterdir()
+                                        if p.suffix in (".txt", ".pcapng", ".bin", ".csv")))
+def test_every_record_of_the_captures_fits_the_kinds(path: str) -> None:
+    """The kinds are derived or, for the record keys, written down: what decoding gives must fit them."""
+    from analyzer.analysis import analyze
+    from analyzer.filters import _tables
+    from analyzer.output.records import filter_record
+    from analyzer.pipeline import decode
+    from analyzer.sources import open_capture
+
+    _, fields, units = _tables()
+    checked = 0
+    for ev in analyze(decode(open_capture(str(ROOT / "captures" / path)).chunks)):
+        rec = filter_record(ev)
+        for key, value in rec.items():
+            if key not in ("fields", "units"):
+                assert fits(RECORD_KEYS[key], value), (key, value)
+        for table, values in ((fields, rec.get("fields", {})), (units, rec.get("units", {}))):
+            for key, value in values.items():
+                assert table[key] is None or fits(table[key], value), (key, value)
+                checked += 1
+    assert checked
 
 
 def test_the_filters_view_adds_severities_and_the_output_does_not() -> None:
