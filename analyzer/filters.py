@@ -91,7 +91,7 @@ from dataclasses import dataclass, replace
 from functools import cache
 from typing import Any, NamedTuple
 
-from analyzer.model import COMMAND, RESPONSE
+from analyzer.model import COMMAND, JUNK_REASONS, RESPONSE
 from analyzer.output.records import SEVERITY
 from analyzer.rules import RULES, SEVERITIES
 from dissectors import BY_NAME, REGISTRY, UNKNOWN, layout_fields
@@ -129,8 +129,6 @@ def _names(noun: str, names: Collection[str], many: bool = False, ordered: bool 
     return Kind(noun, _STR, many, names, ordered)
 
 
-# Junk.reason as framing.py gives it; capture_start: the bytes before a capture's first header.
-JUNK_REASONS = ("noise", "false_header", "capture_start")
 
 # The top-level keys of a record (README "JSON lines") and what each holds, and
 # finding.severity, which the filter's view of a record adds (records.filter_record).

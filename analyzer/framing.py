@@ -54,7 +54,7 @@ from itertools import count
 
 from dissectors import REGISTRY
 
-from .model import COMMAND, RESPONSE, Chunk, Frame, Junk, Tick
+from .model import CAPTURE_START, COMMAND, FALSE_HEADER, NOISE, RESPONSE, Chunk, Frame, Junk, Tick
 
 HEADER = re.compile(b"\x12\x4c|\x05\x1c")
 FIRST_HEADER_BYTES = (0x12, 0x05)
@@ -278,11 +278,11 @@ class Splitter:
             return
         raw = bytes(self._buf[start:upto])
         if HEADER.match(raw):
-            reason = "false_header"
+            reason = FALSE_HEADER
         elif before_frame and self._base + start == 0 and len(raw) < MAX_FRAME:
-            reason = "capture_start"  # the tail of a frame whose start was before the capture's
+            reason = CAPTURE_START  # the tail of a frame whose start was before the capture's
         else:
-            reason = "noise"
+            reason = NOISE
         self._out.append(
             Junk(next(self._numbers), self._time(start), self._time(upto - 1), raw, reason, self.channel,
                  self._base + start)

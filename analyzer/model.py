@@ -64,6 +64,12 @@ class Frame(NamedTuple):
         return self.raw[len(self.raw) - 1 - self.length : -1]
 
 
+# Why bytes are junk: no frame there; a header whose frame did not check out; the tail of a
+# frame that began before the capture did (the bytes before a channel's first frame).
+NOISE, FALSE_HEADER, CAPTURE_START = "noise", "false_header", "capture_start"
+JUNK_REASONS = (NOISE, FALSE_HEADER, CAPTURE_START)
+
+
 class Junk(NamedTuple):
     """Bytes that belong to no frame; numbered in the same sequence as frames."""
 
@@ -71,7 +77,7 @@ class Junk(NamedTuple):
     t_ns: int | None
     t_end_ns: int | None
     raw: bytes
-    reason: str
+    reason: str  # one of JUNK_REASONS
     channel: int = 0
     offset: int = 0  # of its first byte in its channel's byte stream
 

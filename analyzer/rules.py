@@ -14,7 +14,7 @@ from dissectors import REGISTRY, lookup
 from dissectors.syncasync import SYNC_LENGTHS
 from dissectors.units import BAUD_CODES, DATA_IDS, STOP_MODES
 
-from .model import Decoded, Event, Junk
+from .model import CAPTURE_START, Decoded, Event, Junk
 from .options import Options
 from .pairing import END, Expectation, owed
 from .state import BROADCAST, MOVES, RELEASED, BusState
@@ -174,7 +174,7 @@ def _truncated(x: Facts):
 @rule("bus.junk", "warning", "1.1", "bytes outside any frame (noise, wrong baud, collision)", on=JUNK)
 def _junk(x: Facts):
     j = x.junk
-    if j.reason != "capture_start":
+    if j.reason != CAPTURE_START:
         return f"{_bytes(len(j.raw))} outside any frame ({j.reason})"
 
 
@@ -187,7 +187,7 @@ def _bytes(n: int) -> str:
 def _edge(x: Facts):
     # What a ring-buffer file or a timed capture of a healthy bus shows at its edges: not the bus's fault.
     if x.junk is not None:
-        if x.junk.reason == "capture_start":
+        if x.junk.reason == CAPTURE_START:
             return f"{_bytes(len(x.junk.raw))} before the first frame: the capture started inside a frame"
         return None
     f = x.d.frame
