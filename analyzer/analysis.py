@@ -76,7 +76,8 @@ class Analyzer:
             closed, x.collided = pairer.command(ev, item)
             self._closed(closed)
         elif f.checksum_ok:
-            x.paired, x.early, x.meanwhile = pairer.response(ev, item)
+            x.paired, x.early, x.meanwhile, closed = pairer.response(ev, item)
+            self._closed(closed)
         clean = f.checksum_ok is True and not (f.gap_ns or item.malformed) and item.documented
         self._run(self._for(f.kind, f.cmd_id, not clean), x, ev)
         self.state.update(item)

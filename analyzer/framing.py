@@ -38,7 +38,8 @@ Recovery cases:
 - A frame cut off at the end of the capture: a Frame with ``truncated = True``,
   ``at_end = True`` and ``checksum_ok = None``, never dropped.
 - Bytes before the first frame of a channel, shorter than a frame: Junk with
-  reason ``capture_start`` (the capture began inside a frame), not ``noise``.
+  reason ``capture_start`` (the capture began inside a frame), not ``noise``;
+  a lone first header byte at its very end: Junk with reason ``capture_end``.
 
 Contract: every input byte ends in exactly one Frame or Junk, in stream order;
 the output does not depend on how the input is cut into chunks (each decision
@@ -54,7 +55,7 @@ from itertools import count
 
 from dissectors import REGISTRY
 
-from .model import CAPTURE_START, COMMAND, FALSE_HEADER, NOISE, RESPONSE, Chunk, Frame, Junk, Tick
+from .model import CAPTURE_END, CAPTURE_START, COMMAND, FALSE_HEADER, NOISE, RESPONSE, Chunk, Frame, Junk, Tick
 
 HEADER = re.compile(b"\x12\x4c|\x05\x1c")
 FIRST_HEADER_BYTES = (0x12, 0x05)
@@ -95,7 +96,8 @@ class Splitter:
         self._pos = 0  # where the hunt goes on, in _buf
         self._junk: int | None = None  # start of the pending junk run, in _buf
         self._ends: list[int] = []  # stream offset after each chunk still in _buf
-        self._dropped = 0  # chunks trimmed from the lists: _ends[k] is read number _dropped + k
+        self._begins: list[int] = []  # and of its first byte
+        self._starts: list[bool] = []  # whether it was stamped at its first byte (else at its last)
         self._times: list[int | None] = []  # each such chunk's t_ns
         # each such chunk's floor: no byte of it is placed before the last byte of the one before
         self._floors: list[int | None] = []
@@ -112,8 +114,10 @@ class Splitter:
             if t_ns is not None and floor is not None and t_ns < floor:
                 self._went_back(floor - t_ns)
                 t_ns = floor  # a host clock stepped back: keep byte times in order
+            self._begins.append(self._base + len(self._buf))
             self._buf += data
             self._ends.append(self._base + len(self._buf))
+            self._starts.append(start)
             self._times.append(t_ns)
             self._floors.append(floor)
             if t_ns is not None:
@@ -124,7 +128,7 @@ class Splitter:
     def flush(self) -> list[Frame | Junk]:
         """The capture has ended: decide everything still pending."""
         self._run(final=True)
-        self._emit_junk(len(self._buf))
+        self._emit_junk(len(self._buf), at_end=True)
         if self.backwards > 1 and self.warn is not None:
             self.warn(f"{_channel(self.channel)}time went backwards at {self.backwards} reads in all")
         return self._take()
@@ -272,15 +276,17 @@ class Splitter:
             while self._junk is not None and self._pos - self._junk >= self.max_junk:
                 self._emit_junk(self._junk + self.max_junk)
 
-    def _emit_junk(self, upto: int, before_frame: bool = False) -> None:
+    def _emit_junk(self, upto: int, before_frame: bool = False, at_end: bool = False) -> None:
         start = self._junk
         if start is None:
             return
         raw = bytes(self._buf[start:upto])
         if HEADER.match(raw):
             reason = FALSE_HEADER
-        elif before_frame and self._base + start == 0 and len(raw) < MAX_FRAME:
+        elif (before_frame or at_end and upto == len(self._buf)) and self._base + start == 0 and len(raw) < MAX_FRAME:
             reason = CAPTURE_START  # the tail of a frame whose start was before the capture's
+        elif at_end and len(raw) == 1 and raw[0] in FIRST_HEADER_BYTES:
+            reason = CAPTURE_END  # a frame's first byte, and the capture ended
         else:
             reason = NOISE
         self._out.append(
@@ -294,20 +300,27 @@ class Splitter:
         if self._junk is not None:
             self._emit_junk(h, before_frame=True)
         buf, ends, base = self._buf, self._ends, self._base
-        first, last = bisect_right(ends, base + h), bisect_right(ends, base + end - 1)
+        fs, fe = base + h, base + end
+        first, last = bisect_right(ends, fs), bisect_right(ends, fe - 1)
         self._out.append(
             Frame(next(self._numbers), self._time(h, first), self._time(end - 1, last), bytes(buf[h:end]),
                   _KIND[buf[h]], cmd, length, ok, self.channel, truncated,
-                  self._gap(first, last) if first != last else 0, base + h,
-                  self._dropped + first, self._dropped + last, at_end)
+                  self._gap(first, last, fs, fe) if first != last else 0, fs,
+                  self._measured(first, fs, fe), self._measured(last, fs, fe), at_end)
         )
         self._pos = end
 
-    def _gap(self, k: int, last: int) -> int:
+    def _measured(self, k: int, start: int, end: int) -> bool:
+        """Are the times of chunk k's bytes in the frame [start, end) measured? They are placed a
+        character apart from the chunk's stamp, which is right only when no byte outside the frame
+        (and so no silence of unknown length) lies between them and the stamp."""
+        return self._begins[k] >= start if self._starts[k] else self._ends[k] <= end
+
+    def _gap(self, k: int, last: int, start: int, end: int) -> int:
         """The longest pause between the bytes of chunks k..last, beyond one character time.
 
-        Bytes of one read are back-computed a character apart, so pauses can
-        only show between reads.
+        Bytes of one read are placed a character apart, so pauses can only show
+        between reads, and only where both sides' times were measured.
         """
         ends, times = self._ends, self._times
         gap = 0
@@ -315,8 +328,9 @@ class Splitter:
             t0, t1 = times[k], times[k + 1]
             if t0 is None or t1 is None:
                 return 0
-            first_next = max(t1 - (ends[k + 1] - 1 - ends[k]) * self.char_ns, t0)
-            gap = max(gap, first_next - t0 - self.char_ns)
+            if self._measured(k, start, end) and self._measured(k + 1, start, end):
+                first_next = max(t1 - (ends[k + 1] - 1 - ends[k]) * self.char_ns, t0)
+                gap = max(gap, first_next - t0 - self.char_ns)
             k += 1
         return gap
 
@@ -340,9 +354,10 @@ class Splitter:
             self._base += keep
             self._pos = 0
             self._junk = None
-            self._dropped += len(self._ends)
             self._buf.clear()
             self._ends.clear()
+            self._begins.clear()
+            self._starts.clear()
             self._times.clear()
             self._floors.clear()
         elif keep:
@@ -353,8 +368,9 @@ class Splitter:
                 self._junk -= keep
             drop = bisect_right(self._ends, self._base)
             if drop:
-                self._dropped += drop
                 del self._ends[:drop]
+                del self._begins[:drop]
+                del self._starts[:drop]
                 del self._times[:drop]
                 del self._floors[:drop]
 

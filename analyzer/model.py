@@ -50,10 +50,11 @@ class Frame(NamedTuple):
     truncated: bool = False  # the capture ended, or the next frame started, inside it
     gap_ns: int = 0  # the longest pause between two of its bytes, beyond one character time
     offset: int = 0  # of its first byte in its channel's byte stream
-    # The source reads (chunks, counted from 0 per channel) its first and last bytes came in:
-    # two bytes of one serial read have no measured time between them.
-    first_read: int = 0
-    last_read: int = 0
+    # Whether the times of its first and last bytes were measured: a read's bytes are placed a
+    # character apart from its stamp, which holds only up to the frame's own bytes (a read that
+    # also holds other frames has silence of unknown length in it).
+    start_measured: bool = True
+    end_measured: bool = True
     at_end: bool = False  # truncated by the end of the capture, not by a frame
 
     @property
@@ -65,9 +66,11 @@ class Frame(NamedTuple):
 
 
 # Why bytes are junk: no frame there; a header whose frame did not check out; the tail of a
-# frame that began before the capture did (the bytes before a channel's first frame).
-NOISE, FALSE_HEADER, CAPTURE_START = "noise", "false_header", "capture_start"
-JUNK_REASONS = (NOISE, FALSE_HEADER, CAPTURE_START)
+# frame that began before the capture did (the bytes before a channel's first frame); the
+# first byte of a header, and then the capture ended.
+NOISE, FALSE_HEADER, CAPTURE_START, CAPTURE_END = "noise", "false_header", "capture_start", "capture_end"
+JUNK_REASONS = (NOISE, FALSE_HEADER, CAPTURE_START, CAPTURE_END)
+EDGE_JUNK = frozenset((CAPTURE_START, CAPTURE_END))  # the capture's edges, not the bus's fault
 
 
 class Junk(NamedTuple):

@@ -8,7 +8,8 @@ group, one that comes before an earlier record's servo has answered is out of
 order, and the earlier ones stay open.
 
 An expectation closes when it is answered; when its timeout passes (captures
-with times); at the end of the capture. A later command to the same servo
+with times); when its servo answers a later question (a servo answers in
+order); at the end of the capture. A later command to the same servo
 while its answer is still due does not close it when the capture has times:
 the master did not wait (`resp.collision`), and the answer may still come.
 Without times a later command to the same servo closes it (the master has
@@ -20,9 +21,10 @@ command was sent and when it closed) and whether the capture ended before it
 could be.
 
 Latency is the silence between the command's last byte and the response's
-first. When both came in one serial read (estimated times), or the reads'
-stamps leave no silence between them, there is no measure of it, and it is
-None, never 0.
+first. With estimated times, when either byte's time was not measured (both
+came in one serial read, or a read that also held other frames), or the
+reads' stamps leave no silence between them, there is no measure of it, and
+it is None, never 0.
 """
 from __future__ import annotations
 
@@ -158,9 +160,11 @@ class Pairer:
         self.open += new
         return new
 
-    def response(self, ev: Event, d: Decoded) -> tuple[Expectation | None, list[Expectation], Event | None]:
+    def response(self, ev: Event, d: Decoded
+                 ) -> tuple[Expectation | None, list[Expectation], Event | None, list[Expectation]]:
         """(the expectation `d` answers or None, the earlier ones of its sync group still unanswered,
-        a command sent meanwhile that no collision was reported for yet)."""
+        a command sent meanwhile that no collision was reported for yet, the expectations it closed:
+        a servo answers in order, so its questions older than the one answered get no answer)."""
         f = d.frame
         for i, e in enumerate(self.open):
             # read/write data answers echo the data_id (ERRATA 13, 15): it must be the one asked for
@@ -168,7 +172,7 @@ class Pairer:
                     f.cmd_id not in (0x03, 0x04) or d.fields.get("data_id") == e.command.item.fields.get("data_id")):
                 break
         else:
-            return None, [], None
+            return None, [], None, []
         del self.open[i]
         cmd = e.command
         cmd.waiting -= 1
@@ -177,7 +181,7 @@ class Pairer:
         ev.request_in = cmd.n
         c = cmd.item.frame
         if f.t_ns is not None and c.t_end_ns is not None and not (
-                self.estimated and c.channel == f.channel and c.last_read == f.first_read):
+                self.estimated and not (c.end_measured and f.start_measured)):
             silence = f.t_ns - self.char_ns - c.t_end_ns
             # From read times, no silence at all means the reads' stamps cannot tell it.
             if silence > 0 or not self.estimated:
@@ -186,7 +190,12 @@ class Pairer:
             self.state.servo(e.servo).answers_optional = True
         last = self.last_command
         meanwhile = last if last is not cmd and last is not None and last not in e.owed_by else None
-        return e, early, meanwhile
+        older = [x for x in self.open if x.servo == e.servo and x.seq < e.seq]
+        for x in older:
+            x.closed_by = SUPERSEDED
+        if older:
+            self._close(older)
+        return e, early, meanwhile, older
 
     def expire(self, t_ns: int) -> list[Expectation]:
         """Close the expectations whose timeout has passed by `t_ns`."""

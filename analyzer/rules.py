@@ -14,7 +14,7 @@ from dissectors import REGISTRY, lookup
 from dissectors.syncasync import SYNC_LENGTHS
 from dissectors.units import BAUD_CODES, DATA_IDS, STOP_MODES
 
-from .model import CAPTURE_START, Decoded, Event, Junk
+from .model import CAPTURE_END, CAPTURE_START, EDGE_JUNK, Decoded, Event, Junk
 from .options import Options
 from .pairing import END, Expectation, owed
 from .state import BROADCAST, MOVES, RELEASED, BusState
@@ -174,7 +174,7 @@ def _truncated(x: Facts):
 @rule("bus.junk", "warning", "1.1", "bytes outside any frame (noise, wrong baud, collision)", on=JUNK)
 def _junk(x: Facts):
     j = x.junk
-    if j.reason != CAPTURE_START:
+    if j.reason not in EDGE_JUNK:
         return f"{_bytes(len(j.raw))} outside any frame ({j.reason})"
 
 
@@ -189,6 +189,8 @@ def _edge(x: Facts):
     if x.junk is not None:
         if x.junk.reason == CAPTURE_START:
             return f"{_bytes(len(x.junk.raw))} before the first frame: the capture started inside a frame"
+        if x.junk.reason == CAPTURE_END:
+            return f"a header's first byte (0x{x.junk.raw[0]:02x}), and the capture ended"
         return None
     f = x.d.frame
     if x.unanswered:

@@ -5,10 +5,10 @@ Only captures with times have them; `quality` says how good those times are:
 times back-computed at the baud), `none`. Gaps inside a frame come from the
 splitter (`Frame.gap_ns`), response latency from pairing.
 
-With estimated times, the silence between two frames whose bytes met in one
-serial read was not measured (the read's bytes are placed one character
-apart): the interval is None then, so a burst delivered in one read is not
-taken for commands sent too close together.
+With estimated times, a frame's start is measured only when the read it
+begins in holds no later frame (the read's bytes are placed one character
+apart from its stamp): otherwise the interval is None, so a burst delivered
+in one read is not taken for commands sent too close together.
 """
 from __future__ import annotations
 
@@ -26,7 +26,6 @@ class Timing:
         if prev is None:
             return None, None
         a, b = prev.item.frame, ev.item.frame
-        if a.t_ns is None or b.t_ns is None or (
-                self.estimated and a.channel == b.channel and a.last_read == b.first_read):
+        if a.t_ns is None or b.t_ns is None or (self.estimated and not (a.start_measured and b.start_measured)):
             return prev, None
         return prev, b.t_ns - a.t_ns

@@ -192,7 +192,7 @@ def test_a_value_of_the_wrong_type_is_an_error(text: str, message: str, column: 
         ("type == finding", "unknown record type 'finding' (one of frame, junk)", 9),
         ("reason == nois", "unknown junk reason 'nois'; did you mean 'noise'?", 11),
         ("reason in {noise, header}", "unknown junk reason 'header'; did you mean 'false_header'?", 19),
-        ("reason == x", "unknown junk reason 'x' (one of noise, false_header, capture_start)", 11),
+        ("reason == x", "unknown junk reason 'x' (one of noise, false_header, capture_start, capture_end)", 11),
         ("finding.severity == warn", "unknown severity 'warn'; did you mean 'warning'?", 21),
         ("finding.severity >= fatal", "unknown severity 'fatal' (one of info, warning, error)", 21),
         ("finding.severity in {info errors}", "unknown severity 'errors'; did you mean 'error'?", 27),

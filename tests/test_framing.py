@@ -36,10 +36,12 @@ def feed(data: bytes, cuts=(), *, char_ns: int = 0, timed: bool = False, max_jun
 
     With `timed`, the wire carries one byte every char_ns from T0 and each chunk
     is stamped with the time of its last byte, as a serial read is. The reads a
-    frame came in depend on the cuts by nature: they are zeroed unless `reads`.
+    frame came in, and so which of its times were measured, depend on the cuts by nature:
+    those flags are set unless `reads`.
     """
     out = _feed(data, cuts, char_ns, timed, max_junk)
-    return out if reads else [r._replace(first_read=0, last_read=0) if isinstance(r, Frame) else r for r in out]
+    return out if reads else [r._replace(start_measured=True, end_measured=True) if isinstance(r, Frame) else r
+                              for r in out]
 
 
 def _feed(data, cuts, char_ns, timed, max_junk):
@@ -206,7 +208,7 @@ def test_lone_first_header_byte_followed_by_something_else(first):
 
 @pytest.mark.parametrize("first", [0x12, 0x05], ids=["command", "response"])
 def test_lone_first_header_byte_at_the_end_of_the_capture(run, first):
-    assert run(PING + bytes((first,))) == [F(PING), J(bytes((first,)))]
+    assert run(PING + bytes((first,))) == [F(PING), J(bytes((first,)), "capture_end")]
 
 
 def test_corrupted_checksum_followed_by_a_good_frame(run):
@@ -554,7 +556,7 @@ def test_channels_are_split_independently_with_shared_numbering():
     ]
     out = list(split(chunks, char_ns=10))
     assert [(r.n, r.channel, shape(r)) for r in out] == [
-        (1, 1, F(PING)), (2, 2, F(READ_POS)), (3, 1, J(b"\x12")), (4, 2, J(b"\x99"))]
+        (1, 1, F(PING)), (2, 2, F(READ_POS)), (3, 1, J(b"\x12", "capture_end")), (4, 2, J(b"\x99"))]
     assert (out[0].t_ns, out[0].t_end_ns) == (1_000 - 20, 3_000)
     assert (out[1].t_ns, out[1].t_end_ns) == (2_000 - 40, 4_000 - 10)
 
@@ -632,11 +634,31 @@ def test_a_clock_stepping_back_keeps_times_in_order():
     assert out[0].t_end_ns <= out[1].t_ns
 
 
-def test_records_know_their_offset_and_reads():
+def test_records_know_their_offset_and_which_times_were_measured():
     ping, pong = build("command", "ping", servo_id=1), build("response", "ping", servo_id=1)
     data = b"\x00\x00" + ping + pong + ping
-    # reads: [junk + first half of ping] [rest of ping + pong] [ping]
+    # reads stamped at their last byte: [junk + first half of ping] [rest of ping + pong] [ping]
     cuts = (4, len(b"\x00\x00" + ping + pong))
     out = feed(data, cuts, char_ns=CHAR_NS, timed=True, reads=True)
     assert [r.offset for r in out] == [0, 2, 2 + len(ping), 2 + len(ping) + len(pong)]
-    assert [(r.first_read, r.last_read) for r in out[1:]] == [(0, 1), (1, 1), (2, 2)]
+    # the ping's last byte shares a read with the pong after it: placed from the pong's stamp
+    assert [(r.start_measured, r.end_measured) for r in out[1:]] == [(True, False), (True, True), (True, True)]
+    # stamped at their first byte (hex text lines): the other way round
+    sp = Splitter(char_ns=CHAR_NS)
+    out = [*sp.feed(b"\x00\x00" + ping[:2], T0, start=True), *sp.feed(ping[2:] + pong, T0 + MS_, start=True),
+           *sp.feed(ping, T0 + 2 * MS_, start=True), *sp.flush()]
+    assert [(r.start_measured, r.end_measured) for r in out[1:]] == [(False, True), (False, False), (True, True)]
+
+
+MS_ = 1_000_000
+
+
+def test_a_pause_is_measured_only_where_both_reads_hold_the_frame_alone():
+    ping, pong = build("command", "ping", servo_id=1), build("response", "ping", servo_id=1)
+    # ping split over two reads 2 ms apart; its second read also holds the pong, 3 ms later
+    sp = Splitter(char_ns=CHAR_NS)
+    out = [*sp.feed(ping[:3], T0), *sp.feed(ping[3:] + pong, T0 + 5 * MS_), *sp.flush()]
+    assert out[0].gap_ns == 0  # the pause cannot be told from the pong's stamp
+    sp = Splitter(char_ns=CHAR_NS)
+    out = [*sp.feed(ping[:3], T0), *sp.feed(ping[3:], T0 + 2 * MS_), *sp.feed(pong, T0 + 3 * MS_), *sp.flush()]
+    assert out[0].gap_ns == 2 * MS_ - 3 * CHAR_NS

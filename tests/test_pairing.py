@@ -4,12 +4,15 @@ from __future__ import annotations
 import json
 
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
-from analyzer.analysis import Analyzer
-from analyzer.model import Chunk
+from analyzer.analysis import Analyzer, analyze
+from analyzer.model import ESTIMATED, Chunk
 from analyzer.options import MS, Options
 from analyzer.output.jsonl import lines
 from analyzer.pipeline import decode
+from analyzer.synth import polling
 from test_rules import CHAR, TURNAROUND, Gap, Late, cmd, events, fired, lay_out, monitor_rsp, move, ping, rsp, sync
 
 FIXED = {
@@ -305,8 +308,9 @@ def test_sync_data_monitor_one_servo_superseded():
     stream = [monitor_sync(1, 2), monitor_rsp(1), Gap(7), cmd("ping", servo_id=2), rsp("ping", servo_id=2)]
     evs = events(stream)
     assert pairs(evs) == [(1, None, [2]), (2, 1, None), (3, None, [4]), (4, 3, None)]
+    # servo 2 answered the later ping: the sync's question to it is not coming
     assert [(f.rule, f.frames) for e in evs for f in e.findings] == [
-        ("capture.edge", (1,)), ("resp.collision", (3, 1))]
+        ("resp.missing", (1,)), ("resp.collision", (3, 1))]
     evs = events(stream, timed=False)
     assert pairs(evs) == [(1, None, [2]), (2, 1, None), (3, None, [4]), (4, 3, None)]
     assert [(f.rule, f.frames) for e in evs for f in e.findings] == [("resp.missing", (1,))]
@@ -438,3 +442,43 @@ def test_a_data_answer_must_echo_the_data_id_asked_for():
     evs = events([asked, wrong, Gap(101), *ping(2)])
     assert evs[1].request_in is None
     assert {f.rule for e in evs for f in e.findings} >= {"resp.unsolicited", "resp.missing"}
+
+
+# -- a healthy bus cut anywhere ------------------------------------------------------
+def _reads(chunks, cuts):
+    """The same wire read in other pieces: each byte keeps its time, each read is stamped at its last byte."""
+    times = [c.t_ns - (len(c.data) - 1 - i) * CHAR for c in chunks for i in range(len(c.data))]
+    data = b"".join(c.data for c in chunks)
+    bounds = [0, *sorted(set(cuts)), len(data)]
+    return [Chunk(times[b - 1], data[a:b]) for a, b in zip(bounds, bounds[1:]) if b > a]
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(data=st.data())
+def test_a_window_of_a_healthy_bus_passes_at_warning(data):
+    # What a ring-buffer file or a --duration capture holds: reads from anywhere to anywhere.
+    wire = list(polling(cycles=6))
+    total = sum(len(c.data) for c in wire)
+    cuts = data.draw(st.lists(st.integers(1, total - 1), max_size=40))
+    reads = _reads(wire, cuts)
+    i = data.draw(st.integers(0, len(reads) - 1))
+    j = data.draw(st.integers(i + 1, len(reads)))
+    found = [(e.n, f.rule, f.severity) for e in analyze(decode(reads[i:j]), Options(), ESTIMATED)
+             for f in e.findings]
+    assert [x for x in found if x[2] != "info"] == []
+    assert {x[1] for x in found} <= {"capture.edge"}
+
+
+def test_a_servo_answers_in_order_so_an_older_question_is_closed_by_a_later_answer():
+    # Servo 0 drops one read_position answer; its answer to a later question closes that one,
+    # so the next read_position answer pairs with its own command, not the dropped one.
+    stream = [cmd("read_position", servo_id=0), *ping(1), cmd("data_monitor", servo_id=0), monitor_rsp(0), *ping(1),
+              cmd("read_position", servo_id=0), rsp("read_position", servo_id=0, position=5)]
+    evs = events(stream)
+    assert pairs(evs) == [(1, None, []), (2, None, [3]), (3, 2, None), (4, None, [5]), (5, 4, None),
+                          (6, None, [7]), (7, 6, None), (8, None, [9]), (9, 8, None)]
+    assert evs[8].latency_ns == TURNAROUND
+    assert fired(stream, timeout_ns=10 * MS) == {"resp.missing": [1]}
+    # With the SDKs' 100 ms the data monitor was sent while the first answer was still due.
+    assert fired(stream) == {"resp.missing": [1], "resp.collision": [4]}
+    assert "frame 4 was sent to it before the answer was due" in evs[0].findings[0].message

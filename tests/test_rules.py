@@ -326,6 +326,16 @@ def test_bytes_before_the_first_frame_are_the_capture_edge():
     assert fired([b"\x00" * 4000, *ping(1)]) == {"bus.junk": [1]}
 
 
+def test_a_header_byte_at_the_very_end_is_the_capture_edge():
+    for first in (b"\x12", b"\x05"):
+        evs = events([*ping(1), first])
+        assert evs[-1].item.reason == "capture_end"
+        assert [(e.n, f.rule) for e in evs for f in e.findings] == [(3, "capture.edge")]
+    # Not at the end, or after other noise, it is junk.
+    assert fired([*ping(1), b"\x12", *ping(1)]) == {"bus.junk": [3]}
+    assert fired([*ping(1), b"\x00\x12"]) == {"bus.junk": [3]}
+
+
 def test_a_frame_cut_short_by_the_next_gets_no_meaning():
     # A false header 12 4C 08 07 and three noise bytes: not a move of servo 0x99 beyond its range.
     false = b"\x12\x4c\x08\x07\x99\xff\x7f"

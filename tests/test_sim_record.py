@@ -32,7 +32,7 @@ def test_record_on_the_sniffer_captures_what_the_master_and_servos_said(tmp_path
     wire = b"".join(c + a for (c, _, _), (a, _) in zip(steps, answers))
     chunks = list(open_capture(str(out)).chunks)
     assert b"".join(c.data for c in chunks) == wire
-    assert all(a.t_ns < b.t_ns for a, b in zip(chunks, chunks[1:]))
+    assert all(a.t_ns <= b.t_ns for a, b in zip(chunks, chunks[1:]))  # the host clock may stamp two reads alike
 
     records = [json.loads(x) for x in cli("decode", str(out), "--format", "jsonl").stdout.splitlines()]
     frames = [r for r in records if r["type"] == "frame"]

@@ -49,10 +49,12 @@ def test_no_silence_left_between_reads_is_not_measured_either():
 
 def test_a_burst_of_commands_in_one_read_is_no_interval_finding():
     burst = PING + PONG + PING2 + PONG2
-    evs = read_events([(START, burst), (START + 7 * MS, PING), (START + 8 * MS, PONG)])
+    evs = read_events([(START, burst), (START + 7 * MS, PING), (START + 8 * MS, PONG), (START + 14 * MS, PING2),
+                       (START + 15 * MS, PONG2)])
     assert [f.rule for e in evs for f in e.findings] == []
     assert evs[2].interval_ns is None  # ping 2 came in the read with ping 1
-    assert evs[4].interval_ns is not None
+    assert evs[4].interval_ns is None  # from ping 2, whose read held more than it
+    assert evs[6].interval_ns == 7 * MS
     # The same bytes 1 ms apart on a logic analyser are too close.
     exact = [(START, PING + PONG), (START + 1 * MS, PING2 + PONG2)]
     assert "timing.command_interval" in {f.rule for e in read_events(exact, quality="exact") for f in e.findings}
@@ -61,13 +63,15 @@ def test_a_burst_of_commands_in_one_read_is_no_interval_finding():
 def test_stats_counts_what_was_not_measured_apart(cli, tmp_path):
     path = tmp_path / "reads.pcapng"
     write_pcapng(path, [(START, PING + PONG), (START + 7 * MS, PING2), (START + 8 * MS, PONG2),
-                        (START + 14 * MS, PING + PONG + PING2 + PONG2)])
+                        (START + 14 * MS, PING + PONG + PING2 + PONG2),
+                        (START + 21 * MS, PING), (START + 22 * MS, PONG), (START + 28 * MS, PING2),
+                        (START + 29 * MS, PONG2)])
     doc = json.loads(cli("stats", str(path), "--format", "json").stdout)
-    assert doc["latency"]["count"] == 1 and doc["latency_unmeasured"] == 3
-    assert doc["interval"]["count"] == 2 and doc["interval_unmeasured"] == 1
+    assert doc["latency"]["count"] == 3 and doc["latency_unmeasured"] == 3
+    assert doc["interval"]["count"] == 1 and doc["interval_unmeasured"] == 4
     text = cli("stats", str(path)).stdout.decode()
-    assert "3 answers not measured: the silence before them fell inside one serial read" in text
-    assert "1 command not measured" in text and "logic analyser" in text and "latency_timer" in text
+    assert "3 answers not measured: they came in a serial read with other frames" in text
+    assert "4 commands not measured" in text and "logic analyser" in text and "latency_timer" in text
     records = [json.loads(x) for x in cli("decode", str(path), "--format", "jsonl").stdout.splitlines()]
     # pong 2's first byte is 5 characters before its read; the silence runs from ping 2's end
     measured = (MS - 5 * CHAR - CHAR) / 1e9

@@ -185,8 +185,9 @@ def write_text(doc: dict, out: TextIO) -> None:
                              ("interval", "command interval (start to start)", "command")):
         lines += ["", title] + _distribution(doc[key], timed)
         if doc[f"{key}_unmeasured"]:
-            lines.append(f"  {plural(doc[f'{key}_unmeasured'], what)} not measured: the silence before "
-                         f"{'them' if doc[f'{key}_unmeasured'] > 1 else 'it'} fell inside one serial read. "
+            n = doc[f"{key}_unmeasured"]
+            lines.append(f"  {plural(n, what)} not measured: {'they' if n > 1 else 'it'} came in a serial read "
+                         f"with other frames, so the silence before {'them' if n > 1 else 'it'} is unknown. "
                          "For it, capture with a logic analyser (exact times) or lower the adapter's latency_timer.")
     load = doc["bus_load"]
     lines += ["", "bus load", f"  {load['percent']:.2f}% of {load['baud']} baud ({plural(load['bytes'], 'byte')} in "
