@@ -20,11 +20,13 @@ from analyzer.sources.serial_port import LiveCapture
 from .argtypes import baud, interval_ns, ms_to_ns, number, seconds
 
 
-def add_capture_args(p: argparse.ArgumentParser) -> None:
+def add_capture_args(p: argparse.ArgumentParser, names: tuple[str, ...] = ("capture",)) -> None:
+    """The capture positional(s) (`names`: one per capture, e.g. golden and new), --baud and --duration."""
     fmts = ", ".join(name for name, _ in formats())
-    p.add_argument("capture", metavar="CAPTURE",
-                   help=f"capture file ({fmts}; recognised by content, then suffix), - for standard input, "
-                   "or a live port: /dev/ttyUSB0, COM3, a pyserial URL (socket://host:port, rfc2217://...)")
+    for name in names:
+        p.add_argument(name, metavar=name.upper(),
+                       help=f"capture file ({fmts}; recognised by content, then suffix), - for standard input, "
+                       "or a live port: /dev/ttyUSB0, COM3, a pyserial URL (socket://host:port, rfc2217://...)")
     p.add_argument("--baud", type=baud, default=DEFAULT_BAUD,
                    help=f"line rate: a live port is opened at it ('auto' finds it from the traffic); "
                    f"timestamped reads are placed in time and bus load measured with it (default {DEFAULT_BAUD})")

@@ -1,0 +1,81 @@
+"""`servoshark diff GOLDEN NEW`: two captures compared transaction by transaction, for CI."""
+from __future__ import annotations
+
+import argparse
+import difflib
+import re
+import sys
+
+from analyzer.diff import WRITERS, Builder, Ignore, Keys, Report, Side, compare
+from analyzer.errors import UsageError
+from analyzer.options import MS
+from dissectors import field_names
+
+from .common import add_analysis_args, add_capture_args, consume, open_events
+
+EXIT_EQUAL, EXIT_DIFFER = 0, 1  # 2, an error, is the CLI's
+_UNITS_NS = {"": MS, "ms": MS, "us": 1_000, "s": 1_000_000_000}
+# Frame facts a key holds beside the fields and units (see analyzer.diff.frame_key).
+_OTHER_NAMES = ("checksum_ok", "truncated", "malformed", "content", "raw")
+
+
+def add_subparser(subparsers) -> None:
+    p = subparsers.add_parser(
+        "diff",
+        help="compare two captures transaction by transaction: exit 1 when they differ",
+        description="Compare a capture with a golden one, transaction by transaction (a command and the\n"
+        "answers it got), aligned as a sequence and never by absolute time: commands and answers\n"
+        "missing or added, fields that changed (in units), findings that appeared or cleared,\n"
+        "intervals and latencies that moved by more than --time-tolerance.\n"
+        "Exit 0 when they are equal, 1 when they differ, 2 for bad input.",
+        epilog="examples:\n  servoshark diff golden.pcapng run.pcapng\n"
+        "  servoshark diff golden.pcapng run.pcapng --ignore temperature --ignore voltage\n"
+        "  servoshark diff golden.pcapng run.pcapng --time-tolerance 2ms --format junit > diff.xml",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    add_capture_args(p, ("golden", "new"))
+    p.add_argument("--ignore", action="append", default=[], metavar="FIELD", type=_field,
+                   help="a field or unit not to compare, e.g. temperature (its units go with it; repeatable)")
+    p.add_argument("--time-tolerance", type=_duration_ns, default=MS, metavar="TIME",
+                   help="intervals and latencies may move this much: 1ms (the default), 500us, 0.002s; "
+                   "a bare number is ms")
+    p.add_argument("--no-timing", action="store_true",
+                   help="compare no intervals, latencies or timing findings")
+    p.add_argument("--format", choices=tuple(WRITERS), default="text",
+                   help="output format (default: text); junit has one testcase per command and servo, for CI")
+    add_analysis_args(p)
+    p.set_defaults(func=_do_diff)
+
+
+def _field(name: str) -> str:
+    known = field_names()
+    if name in known or name in _OTHER_NAMES:
+        return name
+    near = difflib.get_close_matches(name, [*known, *_OTHER_NAMES], n=1)
+    raise argparse.ArgumentTypeError(f"no field {name!r}" + (f"; did you mean {near[0]!r}?" if near else ""))
+
+
+def _duration_ns(text: str) -> int:
+    m = re.fullmatch(r"\s*(\d+(?:\.\d*)?|\.\d+)\s*(ms|us|s|)\s*", text)
+    if not m:
+        raise argparse.ArgumentTypeError(f"not a time such as 1ms, 500us or 0.002s: {text!r}")
+    return round(float(m[1]) * _UNITS_NS[m[2]])
+
+
+def _do_diff(args) -> int:
+    if args.golden == "-" and args.new == "-":
+        raise UsageError("only one of GOLDEN and NEW can be standard input")
+    keys, ignore = Keys(), Ignore(args.ignore)
+    sides = []
+    for path in (args.golden, args.new):
+        warnings: list[str] = []
+        capture, stream = open_events(argparse.Namespace(**{**vars(args), "capture": path}), warnings)
+        builder = Builder(Side(keys, capture.timing), ignore)
+        consume(stream, builder.add, "read", warnings)
+        sides.append(builder.finish())
+    golden, new = sides
+    result = compare(golden, new, tolerance_ns=args.time_tolerance, timing=not args.no_timing)
+    WRITERS[args.format](Report(args.golden, args.new, golden, new, result, args.time_tolerance, args.ignore),
+                         sys.stdout)
+    sys.stdout.flush()
+    return EXIT_EQUAL if result.equal else EXIT_DIFFER

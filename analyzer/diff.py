@@ -1,0 +1,529 @@
+"""Two captures compared transaction by transaction, for CI (`servoshark diff`).
+
+A transaction is a command and the responses that answer it (`Event.response_in`,
+`Event.request_in`), or a record that answers nothing: an unsolicited response, a
+junk run. Each has a key that ignores time: per frame its direction, command,
+servo, fields and units (minus the ignored names) and whether it checked out.
+The two sequences of keys are aligned as difflib aligns lines, never by time:
+runs of equal transactions, and between them transactions missing from the new
+capture, added to it, or changed (the same command to the same servo, with other
+values or answers). Matched transactions are then compared for findings that
+appeared or cleared, and for intervals and latencies that moved by more than a
+tolerance.
+
+Memory: no Event is kept. Each capture is held as columns of machine integers per
+transaction (its key's id, first frame number, command interval; per answer its
+frame number and latency) and, per transaction, its findings as one shared tuple
+(the empty one for most). Each distinct key is held once, in a table shared by
+both captures: a polling master's transactions repeat, and repeats cost 8 bytes.
+"""
+from __future__ import annotations
+
+import json
+import xml.etree.ElementTree as ET
+from array import array
+from collections import Counter, deque
+from collections.abc import Iterable, Iterator, Sequence
+from dataclasses import dataclass, field
+from difflib import SequenceMatcher
+
+from .model import COMMAND, Decoded, Event
+from .rules import RULES
+
+# Findings that only times make: not compared when timing is not.
+TIME_RULES = frozenset(r.id for r in RULES.values() if r.needs_time)
+# Frame facts beside the fields that are part of a key, at their usual values (not shown then).
+_NORMAL = {"checksum_ok": True, "truncated": False, "malformed": None}
+WINDOW = 2000  # transactions of each capture aligned at once (difflib is quadratic in the worst case)
+_NONE = -(2**63)  # "no value" in an array of times
+
+
+class Keys:
+    """The table of distinct keys, shared by both captures so that equal keys get one id."""
+
+    def __init__(self) -> None:
+        self.ids: dict[tuple, int] = {}
+        self.keys: list[tuple] = []
+
+    def id(self, key: tuple) -> int:
+        i = self.ids.get(key)
+        if i is None:
+            i = self.ids[key] = len(self.keys)
+            self.keys.append(key)
+        return i
+
+
+class Side:
+    """One capture's transactions, as columns (see the module's docstring)."""
+
+    def __init__(self, keys: Keys, timing: str) -> None:
+        self.table = keys
+        self.timing = timing
+        self.key = array("q")
+        self.n = array("q")
+        self.interval = array("q")
+        self.first_answer = array("q", [0])  # answers of transaction i: first_answer[i]:first_answer[i + 1]
+        self.answer_n = array("q")
+        self.latency = array("q")
+        self.findings: list[tuple[tuple[str, str], ...]] = []
+        self._findings: dict[tuple, tuple] = {(): ()}
+
+    def __len__(self) -> int:
+        return len(self.key)
+
+    def add(self, key: tuple, n: int, interval: int | None, answers: list[tuple[int, int | None]],
+            findings: tuple[tuple[str, str], ...]) -> None:
+        self.key.append(self.table.id(key))
+        self.n.append(n)
+        self.interval.append(_NONE if interval is None else interval)
+        for an, latency in answers:
+            self.answer_n.append(an)
+            self.latency.append(_NONE if latency is None else latency)
+        self.first_answer.append(len(self.answer_n))
+        self.findings.append(self._findings.setdefault(findings, findings))
+
+    def get(self, i: int) -> tuple:
+        return self.table.keys[self.key[i]]
+
+    def frames(self, i: int) -> list[int]:
+        return [self.n[i], *self.answer_n[self.first_answer[i]:self.first_answer[i + 1]]]
+
+    def latencies(self, i: int) -> list[int | None]:
+        return [None if x == _NONE else x for x in self.latency[self.first_answer[i]:self.first_answer[i + 1]]]
+
+    def interval_ns(self, i: int) -> int | None:
+        x = self.interval[i]
+        return None if x == _NONE else x
+
+    def is_command(self, i: int) -> bool:
+        return self.get(i)[0][0] == COMMAND
+
+
+# -- transactions from events --------------------------------------------
+def frame_key(d: Decoded, ignore: Ignore) -> tuple:
+    """(dir, cmd_id, cmd, servo, ((name, value), ...)): fields, units and status, flattened, minus ignored names."""
+    f = d.frame
+    items: dict[str, object] = {}
+    _flatten("", d.fields, items)
+    _flatten("", d.units, items)
+    if d.name == "unknown":
+        items["content"] = f.content.hex()  # no fields to tell two unknown commands apart
+    items.update(checksum_ok=f.checksum_ok, truncated=f.truncated, malformed=d.malformed)
+    return f.kind, f.cmd_id, d.name, d.servo, tuple((k, v) for k, v in items.items() if not ignore(k))
+
+
+def _flatten(prefix: str, values: dict, out: dict) -> None:
+    for name, value in values.items():
+        if isinstance(value, list) and value and isinstance(value[0], dict):  # sync records
+            for i, rec in enumerate(value):
+                _flatten(f"{prefix}{name}[{i}].", rec, out)
+        else:
+            out[prefix + name] = tuple(value) if isinstance(value, list) else value
+
+
+class Ignore:
+    """Names not compared: `position` also drops `position_deg`, `temperature_c` also `temperature`."""
+
+    def __init__(self, names: Iterable[str] = ()) -> None:
+        self.names = frozenset(names)
+
+    def __call__(self, name: str) -> bool:
+        if not self.names:
+            return False
+        base = name.rpartition(".")[2]
+        return base in self.names or any(base.startswith(n + "_") or n.startswith(base + "_") for n in self.names)
+
+
+@dataclass
+class _Open:
+    head: tuple
+    n: int
+    interval: int | None
+    waiting: set[int]
+    answers: list[tuple[int, int | None]] = field(default_factory=list)
+    answer_keys: list[tuple] = field(default_factory=list)
+    findings: list = field(default_factory=list)
+
+
+class Builder:
+    """Turns a capture's analysed events, in capture order, into the transactions of `side`."""
+
+    def __init__(self, side: Side, ignore: Ignore = Ignore()) -> None:
+        self.side = side
+        self.ignore = ignore
+        self.pending: deque[_Open] = deque()  # in order of their first frame; the head waits for its answers
+        self.by_n: dict[int, _Open] = {}  # command frame number -> its transaction, while answers may come
+
+    def add(self, ev: Event) -> None:
+        item = ev.item
+        if isinstance(item, Decoded):
+            t = self.by_n.get(ev.request_in) if ev.request_in is not None else None
+            if t is not None:
+                t.waiting.discard(ev.n)
+                t.answers.append((ev.n, ev.latency_ns))
+                t.answer_keys.append(frame_key(item, self.ignore))
+                t.findings += ev.findings
+            else:
+                t = _Open(frame_key(item, self.ignore), ev.n, ev.interval_ns, set(ev.response_in or ()),
+                          findings=list(ev.findings))
+                self.pending.append(t)
+                if t.waiting:
+                    self.by_n[ev.n] = t
+        else:
+            raw = () if self.ignore("raw") else (("raw", item.raw.hex()),)
+            self.pending.append(_Open(("junk", None, item.reason, None, raw), item.n, None, set(),
+                                      findings=list(ev.findings)))
+        self._close()
+
+    def finish(self) -> Side:
+        """The capture has ended: nothing more can come."""
+        for t in self.pending:
+            t.waiting.clear()
+        self._close()
+        return self.side
+
+    def _close(self) -> None:
+        pending = self.pending
+        while pending and not pending[0].waiting:
+            t = pending.popleft()
+            self.by_n.pop(t.n, None)
+            findings = tuple(sorted((f.rule, f.message) for f in t.findings))
+            self.side.add((t.head, tuple(t.answer_keys)), t.n, t.interval, t.answers, findings)
+
+
+def transactions(events: Iterable[Event], side: Side, ignore: Ignore = Ignore()) -> Side:
+    """Fill `side` from a capture's analysed events."""
+    builder = Builder(side, ignore)
+    for ev in events:
+        builder.add(ev)
+    return builder.finish()
+
+
+# -- alignment --------------------------------------------------------------
+def align(a: Sequence[int], b: Sequence[int], window: int = WINDOW) -> Iterator[tuple[str, int, int, int, int]]:
+    """difflib's opcodes for `a` and `b`, found a window at a time.
+
+    Equal runs are walked in step, at no cost; where they part, difflib aligns the
+    next `window` elements of each, and its opcodes are taken up to its last match
+    (which the window's end did not cut), from where the walk goes on.
+    """
+    i = j = 0
+    na, nb = len(a), len(b)
+    while i < na or j < nb:
+        k = 0
+        while i + k < na and j + k < nb and a[i + k] == b[j + k]:
+            k += 1
+        if k:
+            yield "equal", i, i + k, j, j + k
+            i, j = i + k, j + k
+            continue
+        ea, eb = min(na, i + window), min(nb, j + window)
+        ops = SequenceMatcher(None, a[i:ea], b[j:eb], autojunk=False).get_opcodes()
+        if ea < na or eb < nb:
+            last = max((x for x, op in enumerate(ops) if op[0] == "equal"), default=None)
+            if last is None:
+                ops = [("replace" if ea > i and eb > j else "delete" if ea > i else "insert", 0, ea - i, 0, eb - j)]
+            else:
+                ops = ops[:last]
+        for tag, a0, a1, b0, b1 in ops:
+            yield tag, i + a0, i + a1, j + b0, j + b1
+        i, j = i + ops[-1][2], j + ops[-1][4]
+
+
+# -- differences -----------------------------------------------------------
+@dataclass
+class Change:
+    name: str  # a field or unit (answer.position_deg), interval_ms, latency_ms, answers, finding
+    golden: object
+    new: object
+    note: str = ""  # a finding's message
+
+
+@dataclass
+class Difference:
+    kind: str  # "missing" (in golden only), "added" (in new only), "changed"
+    golden: list[int]  # the transaction's frame numbers in each capture; empty when it is not there
+    new: list[int]
+    what: str  # e.g. "read_position servo 1"
+    changes: list[Change] = field(default_factory=list)
+    detail: str = ""  # for missing and added: the transaction's values
+
+
+@dataclass
+class Result:
+    golden_transactions: int
+    new_transactions: int
+    timing: str  # "compared", or why not
+    differences: list[Difference]
+
+    @property
+    def equal(self) -> bool:
+        return not self.differences
+
+
+def compare(golden: Side, new: Side, *, tolerance_ns: int = 1_000_000, timing: bool = True) -> Result:
+    if not timing:
+        why = "not compared (--no-timing)"
+    elif golden.timing == "none" or new.timing == "none":
+        why = f"not compared: {'golden' if golden.timing == 'none' else 'new'} has no times"
+    else:
+        why = "compared"
+    walk = _Walk(golden, new, tolerance_ns, why == "compared")
+    for tag, a0, a1, b0, b1 in align(golden.key, new.key):
+        if tag == "equal":
+            for k in range(a1 - a0):
+                walk.matched(a0 + k, b0 + k)
+        else:
+            walk.replaced(a0, a1, b0, b1)
+    return Result(len(golden), len(new), why, walk.out)
+
+
+class _Walk:
+    """The aligned transactions in order; an interval is compared only where the command before was matched too."""
+
+    def __init__(self, golden: Side, new: Side, tolerance_ns: int, timing: bool) -> None:
+        self.a, self.b = golden, new
+        self.tolerance = tolerance_ns
+        self.timing = timing
+        self.out: list[Difference] = []
+        self.prev = (None, None)  # the last command seen in each capture
+        self.last_pair = (None, None)  # the last pair of commands matched
+
+    def replaced(self, a0: int, a1: int, b0: int, b1: int) -> None:
+        """Between two equal runs: the same command to the same servo is a change, the rest missing or added."""
+        la = [label(self.a.get(i)) for i in range(a0, a1)]
+        lb = [label(self.b.get(j)) for j in range(b0, b1)]
+        for tag, x0, x1, y0, y1 in SequenceMatcher(None, la, lb, autojunk=False).get_opcodes():
+            if tag == "equal":
+                for k in range(x1 - x0):
+                    self.matched(a0 + x0 + k, b0 + y0 + k)
+                continue
+            for i in range(a0 + x0, a0 + x1):
+                self._alone(self.a, i, "missing")
+            for j in range(b0 + y0, b0 + y1):
+                self._alone(self.b, j, "added")
+
+    def _alone(self, side: Side, i: int, kind: str) -> None:
+        if side.is_command(i):
+            self.prev = (i, self.prev[1]) if side is self.a else (self.prev[0], i)
+        key = side.get(i)
+        frames = side.frames(i)
+        self.out.append(Difference(kind, frames if kind == "missing" else [], frames if kind == "added" else [],
+                                   describe(key[0]), detail=_detail(key)))
+
+    def matched(self, i: int, j: int) -> None:
+        a, b = self.a, self.b
+        ka, kb = a.get(i), b.get(j)
+        changes = [] if ka is kb else _field_changes(ka, kb)
+        changes += self._findings(a.findings[i], b.findings[j])
+        if a.is_command(i):
+            if self.timing and self.prev == self.last_pair:
+                self._time("interval_ms", a.interval_ns(i), b.interval_ns(j), changes)
+            self.prev = self.last_pair = (i, j)
+        if self.timing:
+            la, lb = a.latencies(i), b.latencies(j)
+            for x, (ta, tb) in enumerate(zip(la, lb)):
+                self._time(f"{_answer(x, min(len(la), len(lb)))}latency_ms", ta, tb, changes)
+        if changes:
+            self.out.append(Difference("changed", a.frames(i), b.frames(j), describe(ka[0]), changes))
+
+    def _time(self, name: str, ta: int | None, tb: int | None, changes: list[Change]) -> None:
+        if ta is not None and tb is not None and abs(ta - tb) > self.tolerance:
+            changes.append(Change(name, round(ta / 1e6, 3), round(tb / 1e6, 3)))
+
+    def _findings(self, fa: tuple, fb: tuple) -> list[Change]:
+        if fa == fb:
+            return []
+        kept = (lambda rule: True) if self.timing else (lambda rule: rule not in TIME_RULES)
+        ca = Counter(r for r, _ in fa if kept(r))
+        cb = Counter(r for r, _ in fb if kept(r))
+        out = [Change("finding", r, None, dict(fa)[r]) for r in sorted(ca - cb)]
+        return out + [Change("finding", None, r, dict(fb)[r]) for r in sorted(cb - ca)]
+
+
+def _field_changes(ka: tuple, kb: tuple) -> list[Change]:
+    (ha, answers_a), (hb, answers_b) = ka, kb
+    changes = _frame_changes("", ha, hb)
+    if len(answers_a) != len(answers_b):
+        changes.append(Change("answers", len(answers_a), len(answers_b)))
+    count = min(len(answers_a), len(answers_b))
+    for x in range(count):
+        changes += _frame_changes(_answer(x, count), answers_a[x], answers_b[x])
+    return changes
+
+
+def _answer(x: int, count: int) -> str:
+    return "answer." if count == 1 else f"answer[{x + 1}]."
+
+
+def _frame_changes(prefix: str, fa: tuple, fb: tuple) -> list[Change]:
+    """The names whose values differ; a field is shown by its unit when it has one (position as position_deg)."""
+    out = []
+    for name, (ga, gb) in zip(("dir", "cmd_id", "cmd", "servo"), zip(fa[:4], fb[:4])):
+        if ga != gb and name != "cmd_id":
+            out.append(Change(prefix + name, ga, gb))
+    va, vb = dict(fa[4]), dict(fb[4])
+    differ = [k for k in dict.fromkeys([*va, *vb]) if va.get(k) != vb.get(k)]
+    for k in _in_units(differ):
+        out.append(Change(prefix + k, va.get(k), vb.get(k)))
+    return out
+
+
+def _in_units(names: list[str]) -> list[str]:
+    """`names` less the raw fields that a unit among them shows (position beside position_deg)."""
+    return [k for k in names if not any(u.startswith(k + "_") for u in names)]
+
+
+def label(key: tuple) -> tuple:
+    """What a transaction is, whatever its values: (dir, cmd_id, cmd, servo) of its first frame."""
+    return key[0][:4]
+
+
+def describe(head: tuple) -> str:
+    kind, _cmd_id, name, servo, _ = head
+    if kind == "junk":
+        return f"junk ({name})"
+    text = name if kind == COMMAND else f"{name} response"
+    if servo is not None:
+        text += f" servo {'all' if servo == 0xFF else servo}"
+    return text
+
+
+def _detail(key: tuple) -> str:
+    head, answers = key
+    parts = [_values(head)]
+    if head[0] == COMMAND:
+        parts += [f"answer {_values(a)}".rstrip() for a in answers] or ["no answer"]
+    return "; ".join(p for p in parts if p)
+
+
+def _values(frame: tuple) -> str:
+    values = dict(frame[4])
+    shown = _in_units([k for k, v in values.items() if k != "servo_id" and (k not in _NORMAL or v != _NORMAL[k])])
+    return " ".join(f"{k}={fmt(values[k])}" for k in shown)
+
+
+def fmt(value: object) -> str:
+    if value is None:
+        return "none"
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, tuple):
+        return "[" + ",".join(map(str, value)) + "]"
+    return str(value)
+
+
+# -- output -----------------------------------------------------------------
+@dataclass
+class Report:
+    """A comparison with what it compared: the writers' input."""
+
+    golden: str  # the captures' names
+    new: str
+    golden_side: Side
+    new_side: Side
+    result: Result
+    tolerance_ns: int
+    ignored: list[str]
+
+    @property
+    def counts(self) -> dict[str, int]:
+        counts = Counter(d.kind for d in self.result.differences)
+        return {kind: counts[kind] for kind in ("changed", "missing", "added")}
+
+
+def change_text(c: Change) -> str:
+    if c.name == "finding":
+        verb, rule = ("appeared", c.new) if c.golden is None else ("cleared", c.golden)
+        return f"finding {verb}: {rule} ({c.note})"
+    return f"{c.name} {fmt(c.golden)} -> {fmt(c.new)}"
+
+
+def _frames(frames: list[int]) -> str:
+    return ",".join(map(str, frames)) or "-"
+
+
+def write_text(report: Report, out) -> None:
+    r = report.result
+    lines = [f"golden {report.golden}: {r.golden_transactions} transactions, timing {report.golden_side.timing}",
+             f"new    {report.new}: {r.new_transactions} transactions, timing {report.new_side.timing}",
+             f"timing {r.timing}" + (f", tolerance {report.tolerance_ns / 1e6:.3f} ms" if r.timing == "compared"
+                                     else "")]
+    if report.ignored:
+        lines.append(f"ignored: {', '.join(report.ignored)}")
+    lines.append("")
+    wa = max((len(_frames(d.golden)) for d in r.differences), default=1)
+    wb = max((len(_frames(d.new)) for d in r.differences), default=1)
+    for d in r.differences:
+        head = f"{d.kind:<8} golden {_frames(d.golden):<{wa}}  new {_frames(d.new):<{wb}}  {d.what}"
+        if d.kind == "changed":
+            lines.append(head)
+            lines += [f"         {change_text(c)}" for c in d.changes]
+        else:
+            lines.append(f"{head}: {d.detail}" if d.detail else head)
+    if r.equal:
+        lines.append(f"equal: {r.golden_transactions} transactions match")
+    else:
+        c = report.counts
+        lines += ["", f"{len(r.differences)} difference{'' if len(r.differences) == 1 else 's'}: "
+                  f"{c['changed']} changed, {c['missing']} missing, {c['added']} added"]
+    out.write("\n".join(lines) + "\n")
+
+
+def _json_difference(d: Difference) -> dict:
+    out = {"kind": d.kind, "golden": d.golden, "new": d.new, "transaction": d.what}
+    if d.kind == "changed":
+        out["changes"] = [{"name": c.name, "golden": c.golden, "new": c.new, **({"message": c.note} if c.note else {})}
+                          for c in d.changes]
+    else:
+        out["detail"] = d.detail
+    return out
+
+
+def write_json(report: Report, out) -> None:
+    """One difference a line, written as it goes."""
+    r = report.result
+    head = {
+        "golden": {"capture": report.golden, "transactions": r.golden_transactions, "timing": report.golden_side.timing},
+        "new": {"capture": report.new, "transactions": r.new_transactions, "timing": report.new_side.timing},
+        "timing": r.timing,
+        "tolerance_ms": report.tolerance_ns / 1e6,
+        "ignored": report.ignored,
+    }
+    out.write("{\n" + "".join(f"  {json.dumps(k)}: {json.dumps(v)},\n" for k, v in head.items()))
+    out.write('  "differences": [')
+    for i, d in enumerate(r.differences):
+        out.write(("\n    " if i == 0 else ",\n    ") + json.dumps(_json_difference(d), ensure_ascii=False))
+    out.write("\n  ],\n" if r.differences else "],\n")
+    out.write(f'  "counts": {json.dumps(report.counts)},\n  "result": "{"equal" if r.equal else "differ"}"\n}}\n')
+
+
+def write_junit(report: Report, out) -> None:
+    """One testcase per kind of transaction (command and servo) in either capture; a failure per difference."""
+    r = report.result
+    whats: dict[str, list[Difference]] = {}
+    for side in (report.golden_side, report.new_side):
+        for key_id in dict.fromkeys(side.key):
+            whats.setdefault(describe(side.table.keys[key_id][0]), [])
+    for d in r.differences:
+        whats.setdefault(d.what, []).append(d)
+    suites = ET.Element("testsuites", name="servoshark diff")
+    suite = ET.SubElement(suites, "testsuite", name="servoshark diff")
+    props = ET.SubElement(suite, "properties")
+    for name, value in (("golden", report.golden), ("new", report.new), ("timing", r.timing)):
+        ET.SubElement(props, "property", name=name, value=value)
+    for what, diffs in whats.items():
+        case = ET.SubElement(suite, "testcase", classname="servoshark.diff", name=what)
+        for d in diffs:
+            where = f"golden {_frames(d.golden)}, new {_frames(d.new)}"
+            text = "\n".join(change_text(c) for c in d.changes) if d.kind == "changed" else d.detail
+            ET.SubElement(case, "failure", type=d.kind, message=f"{d.kind} {where}: {what}").text = text
+    counts = {"tests": len(whats), "failures": len(r.differences), "errors": 0, "skipped": 0}
+    for element in (suites, suite):
+        for key, value in counts.items():
+            element.set(key, str(value))
+    ET.indent(suites)
+    out.write(ET.tostring(suites, encoding="unicode", xml_declaration=True) + "\n")
+
+
+WRITERS = {"text": write_text, "json": write_json, "junit": write_junit}
