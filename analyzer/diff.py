@@ -12,10 +12,11 @@ appeared or cleared, and for intervals and latencies that moved by more than a
 tolerance.
 
 Memory: no Event is kept. Each capture is held as columns of machine integers per
-transaction (its key's id, first frame number, command interval; per answer its
-frame number and latency) and, per transaction, its findings as one shared tuple
-(the empty one for most). Each distinct key is held once, in a table shared by
-both captures: a polling master's transactions repeat, and repeats cost 8 bytes.
+transaction: a 64-bit hash of its key, what it is (command and servo, an index into
+a short table), its first frame number and command interval; per answer its frame
+number and latency; its frames' bytes, back to back; and its findings as one shared
+tuple (the empty one for most): about 100 bytes a transaction. The values of a
+transaction that differs are dissected again from its bytes to say what changed.
 """
 from __future__ import annotations
 
@@ -27,7 +28,8 @@ from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from difflib import SequenceMatcher
 
-from .model import COMMAND, Decoded, Event
+from .model import COMMAND, Chunk, Decoded, Event
+from .pipeline import decode
 from .rules import RULES
 
 # Findings that only times make: not compared when timing is not.
@@ -38,52 +40,62 @@ WINDOW = 2000  # transactions of each capture aligned at once (difflib is quadra
 _NONE = -(2**63)  # "no value" in an array of times
 
 
-class Keys:
-    """The table of distinct keys, shared by both captures so that equal keys get one id."""
-
-    def __init__(self) -> None:
-        self.ids: dict[tuple, int] = {}
-        self.keys: list[tuple] = []
-
-    def id(self, key: tuple) -> int:
-        i = self.ids.get(key)
-        if i is None:
-            i = self.ids[key] = len(self.keys)
-            self.keys.append(key)
-        return i
-
-
 class Side:
     """One capture's transactions, as columns (see the module's docstring)."""
 
-    def __init__(self, keys: Keys, timing: str) -> None:
-        self.table = keys
+    def __init__(self, timing: str, ignore: Ignore | None = None) -> None:
         self.timing = timing
-        self.key = array("q")
+        self.ignore = ignore or Ignore()
+        self.key = array("q")  # hash of the key
+        self.label = array("q")  # index into labels
+        self.labels: list[tuple] = []  # (dir, cmd_id, cmd, servo) of a first frame
+        self._label_ids: dict[tuple, int] = {}
         self.n = array("q")
         self.interval = array("q")
         self.first_answer = array("q", [0])  # answers of transaction i: first_answer[i]:first_answer[i + 1]
         self.answer_n = array("q")
         self.latency = array("q")
+        self.raw = bytearray()
+        self.frame_end = array("q", [0])  # transaction i's frames: frame_end[i + first_answer[i]] and on
         self.findings: list[tuple[tuple[str, str], ...]] = []
         self._findings: dict[tuple, tuple] = {(): ()}
 
     def __len__(self) -> int:
         return len(self.key)
 
-    def add(self, key: tuple, n: int, interval: int | None, answers: list[tuple[int, int | None]],
+    def add(self, key: tuple, raws: list[bytes], n: int, interval: int | None, answers: list[tuple[int, int | None]],
             findings: tuple[tuple[str, str], ...]) -> None:
-        self.key.append(self.table.id(key))
+        self.key.append(hash(key))
+        head = key[0][:4]
+        label = self._label_ids.get(head)
+        if label is None:
+            label = self._label_ids[head] = len(self.labels)
+            self.labels.append(head)
+        self.label.append(label)
         self.n.append(n)
         self.interval.append(_NONE if interval is None else interval)
         for an, latency in answers:
             self.answer_n.append(an)
             self.latency.append(_NONE if latency is None else latency)
         self.first_answer.append(len(self.answer_n))
+        for raw in raws:
+            self.raw += raw
+            self.frame_end.append(len(self.raw))
         self.findings.append(self._findings.setdefault(findings, findings))
 
+    def what(self, i: int) -> tuple:
+        """(dir, cmd_id, cmd, servo) of its first frame: what it is, whatever its values."""
+        return self.labels[self.label[i]]
+
     def get(self, i: int) -> tuple:
-        return self.table.keys[self.key[i]]
+        """The transaction's key, from its bytes dissected again."""
+        first = i + self.first_answer[i]  # frames before it: one head per transaction and the answers
+        ends = self.frame_end[first : first + 2 + self.first_answer[i + 1] - self.first_answer[i]]
+        frames = [bytes(self.raw[a:b]) for a, b in zip(ends, ends[1:])]
+        if self.what(i)[0] == "junk":
+            return _junk_key(self.what(i)[2], frames[0], self.ignore), ()
+        head, *answers = (frame_key(_dissected(raw), self.ignore) for raw in frames)
+        return head, tuple(answers)
 
     def frames(self, i: int) -> list[int]:
         return [self.n[i], *self.answer_n[self.first_answer[i]:self.first_answer[i + 1]]]
@@ -96,7 +108,12 @@ class Side:
         return None if x == _NONE else x
 
     def is_command(self, i: int) -> bool:
-        return self.get(i)[0][0] == COMMAND
+        return self.what(i)[0] == COMMAND
+
+
+def _dissected(raw: bytes) -> Decoded:
+    [d] = decode([Chunk(None, raw)])  # one frame's bytes alone split into that frame again
+    return d
 
 
 # -- transactions from events --------------------------------------------
@@ -110,6 +127,10 @@ def frame_key(d: Decoded, ignore: Ignore) -> tuple:
         items["content"] = f.content.hex()  # no fields to tell two unknown commands apart
     items.update(checksum_ok=f.checksum_ok, truncated=f.truncated, malformed=d.malformed)
     return f.kind, f.cmd_id, d.name, d.servo, tuple((k, v) for k, v in items.items() if not ignore(k))
+
+
+def _junk_key(reason: str, raw: bytes, ignore: Ignore) -> tuple:
+    return "junk", None, reason, None, () if ignore("raw") else (("raw", raw.hex()),)
 
 
 def _flatten(prefix: str, values: dict, out: dict) -> None:
@@ -142,15 +163,16 @@ class _Open:
     waiting: set[int]
     answers: list[tuple[int, int | None]] = field(default_factory=list)
     answer_keys: list[tuple] = field(default_factory=list)
+    raws: list[bytes] = field(default_factory=list)
     findings: list = field(default_factory=list)
 
 
 class Builder:
     """Turns a capture's analysed events, in capture order, into the transactions of `side`."""
 
-    def __init__(self, side: Side, ignore: Ignore = Ignore()) -> None:
+    def __init__(self, side: Side) -> None:
         self.side = side
-        self.ignore = ignore
+        self.ignore = side.ignore
         self.pending: deque[_Open] = deque()  # in order of their first frame; the head waits for its answers
         self.by_n: dict[int, _Open] = {}  # command frame number -> its transaction, while answers may come
 
@@ -162,17 +184,20 @@ class Builder:
                 t.waiting.discard(ev.n)
                 t.answers.append((ev.n, ev.latency_ns))
                 t.answer_keys.append(frame_key(item, self.ignore))
+                t.raws.append(item.frame.raw)
                 t.findings += ev.findings
             else:
                 t = _Open(frame_key(item, self.ignore), ev.n, ev.interval_ns, set(ev.response_in or ()),
                           findings=list(ev.findings))
+                t.raws.append(item.frame.raw)
                 self.pending.append(t)
                 if t.waiting:
                     self.by_n[ev.n] = t
         else:
-            raw = () if self.ignore("raw") else (("raw", item.raw.hex()),)
-            self.pending.append(_Open(("junk", None, item.reason, None, raw), item.n, None, set(),
-                                      findings=list(ev.findings)))
+            t = _Open(_junk_key(item.reason, item.raw, self.ignore), item.n, None, set(),
+                      findings=list(ev.findings))
+            t.raws.append(item.raw)
+            self.pending.append(t)
         self._close()
 
     def finish(self) -> Side:
@@ -188,12 +213,12 @@ class Builder:
             t = pending.popleft()
             self.by_n.pop(t.n, None)
             findings = tuple(sorted((f.rule, f.message) for f in t.findings))
-            self.side.add((t.head, tuple(t.answer_keys)), t.n, t.interval, t.answers, findings)
+            self.side.add((t.head, tuple(t.answer_keys)), t.raws, t.n, t.interval, t.answers, findings)
 
 
-def transactions(events: Iterable[Event], side: Side, ignore: Ignore = Ignore()) -> Side:
+def transactions(events: Iterable[Event], side: Side) -> Side:
     """Fill `side` from a capture's analysed events."""
-    builder = Builder(side, ignore)
+    builder = Builder(side)
     for ev in events:
         builder.add(ev)
     return builder.finish()
@@ -291,8 +316,8 @@ class _Walk:
 
     def replaced(self, a0: int, a1: int, b0: int, b1: int) -> None:
         """Between two equal runs: the same command to the same servo is a change, the rest missing or added."""
-        la = [label(self.a.get(i)) for i in range(a0, a1)]
-        lb = [label(self.b.get(j)) for j in range(b0, b1)]
+        la = [self.a.what(i) for i in range(a0, a1)]
+        lb = [self.b.what(j) for j in range(b0, b1)]
         for tag, x0, x1, y0, y1 in SequenceMatcher(None, la, lb, autojunk=False).get_opcodes():
             if tag == "equal":
                 for k in range(x1 - x0):
@@ -309,12 +334,11 @@ class _Walk:
         key = side.get(i)
         frames = side.frames(i)
         self.out.append(Difference(kind, frames if kind == "missing" else [], frames if kind == "added" else [],
-                                   describe(key[0]), detail=_detail(key)))
+                                   describe(side.what(i)), detail=_detail(key)))
 
     def matched(self, i: int, j: int) -> None:
         a, b = self.a, self.b
-        ka, kb = a.get(i), b.get(j)
-        changes = [] if ka is kb else _field_changes(ka, kb)
+        changes = [] if a.key[i] == b.key[j] else _field_changes(a.get(i), b.get(j))
         changes += self._findings(a.findings[i], b.findings[j])
         if a.is_command(i):
             if self.timing and self.prev == self.last_pair:
@@ -325,7 +349,7 @@ class _Walk:
             for x, (ta, tb) in enumerate(zip(la, lb)):
                 self._time(f"{_answer(x, min(len(la), len(lb)))}latency_ms", ta, tb, changes)
         if changes:
-            self.out.append(Difference("changed", a.frames(i), b.frames(j), describe(ka[0]), changes))
+            self.out.append(Difference("changed", a.frames(i), b.frames(j), describe(a.what(i)), changes))
 
     def _time(self, name: str, ta: int | None, tb: int | None, changes: list[Change]) -> None:
         if ta is not None and tb is not None and abs(ta - tb) > self.tolerance:
@@ -374,13 +398,9 @@ def _in_units(names: list[str]) -> list[str]:
     return [k for k in names if not any(u.startswith(k + "_") for u in names)]
 
 
-def label(key: tuple) -> tuple:
-    """What a transaction is, whatever its values: (dir, cmd_id, cmd, servo) of its first frame."""
-    return key[0][:4]
-
-
-def describe(head: tuple) -> str:
-    kind, _cmd_id, name, servo, _ = head
+def describe(what: tuple) -> str:
+    """(dir, cmd_id, cmd, servo) in words: `read_position servo 1`."""
+    kind, _cmd_id, name, servo = what
     if kind == "junk":
         return f"junk ({name})"
     text = name if kind == COMMAND else f"{name} response"
@@ -503,8 +523,8 @@ def write_junit(report: Report, out) -> None:
     r = report.result
     whats: dict[str, list[Difference]] = {}
     for side in (report.golden_side, report.new_side):
-        for key_id in dict.fromkeys(side.key):
-            whats.setdefault(describe(side.table.keys[key_id][0]), [])
+        for what in side.labels:
+            whats.setdefault(describe(what), [])
     for d in r.differences:
         whats.setdefault(d.what, []).append(d)
     suites = ET.Element("testsuites", name="servoshark diff")

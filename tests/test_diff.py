@@ -9,7 +9,7 @@ from difflib import SequenceMatcher
 import pytest
 
 from analyzer.analysis import analyze
-from analyzer.diff import Builder, Ignore, Keys, Side, align, compare, transactions
+from analyzer.diff import Builder, Side, align, compare, transactions
 from analyzer.model import Chunk, Event
 from analyzer.pipeline import char_ns, decode
 from analyzer.sources import open_capture
@@ -246,8 +246,8 @@ def test_stdin_as_new(cli):
 
 
 # -- the library ---------------------------------------------------------------
-def side_of(chunks, keys: Keys, ignore=Ignore()) -> Side:
-    return transactions(analyze(decode(chunks)), Side(keys, "estimated"), ignore)
+def side_of(chunks) -> Side:
+    return transactions(analyze(decode(chunks)), Side("estimated"))
 
 
 def test_a_long_capture_with_differences_far_apart():
@@ -262,8 +262,7 @@ def test_a_long_capture_with_differences_far_apart():
         if name == "data_monitor":
             fields.update(voltage=7000, current=0, power=0, temperature=1800, status=0, turns=0)
         changed[k] = changed[k]._replace(data=build("response", name, **fields))
-    keys = Keys()
-    a, b = side_of(chunks, keys), side_of(changed, keys)
+    a, b = side_of(chunks), side_of(changed)
     result = compare(a, b)
     assert [d.golden for d in result.differences] == [[1001, 1002], [11001, 11002], [20001, 20002]]
     assert {d.kind for d in result.differences} == {"changed"}
@@ -304,7 +303,7 @@ def test_no_event_is_kept():
         alive.append(sum(isinstance(o, Event) for o in gc.get_objects()))
 
     alive: list[int] = []
-    builder = Builder(Side(Keys(), "estimated"))
+    builder = Builder(Side("estimated"))
     for ev in events():
         builder.add(ev)
         del ev

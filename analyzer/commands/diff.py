@@ -6,7 +6,7 @@ import difflib
 import re
 import sys
 
-from analyzer.diff import WRITERS, Builder, Ignore, Keys, Report, Side, compare
+from analyzer.diff import WRITERS, Builder, Ignore, Report, Side, compare
 from analyzer.errors import UsageError
 from analyzer.options import MS
 from dissectors import field_names
@@ -65,12 +65,12 @@ def _duration_ns(text: str) -> int:
 def _do_diff(args) -> int:
     if args.golden == "-" and args.new == "-":
         raise UsageError("only one of GOLDEN and NEW can be standard input")
-    keys, ignore = Keys(), Ignore(args.ignore)
+    ignore = Ignore(args.ignore)
     sides = []
     for path in (args.golden, args.new):
         warnings: list[str] = []
         capture, stream = open_events(argparse.Namespace(**{**vars(args), "capture": path}), warnings)
-        builder = Builder(Side(keys, capture.timing), ignore)
+        builder = Builder(Side(capture.timing, ignore))
         consume(stream, builder.add, "read", warnings)
         sides.append(builder.finish())
     golden, new = sides
