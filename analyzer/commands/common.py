@@ -20,13 +20,19 @@ from analyzer.sources.serial_port import LiveCapture
 from .argtypes import baud, interval_ns, ms_to_ns, number, seconds
 
 
-def add_capture_args(p: argparse.ArgumentParser, names: tuple[str, ...] = ("capture",)) -> None:
-    """The capture positional(s) (`names`: one per capture, e.g. golden and new), --baud and --duration."""
+def add_capture_args(p: argparse.ArgumentParser, names: tuple[str, ...] = ("capture",), *,
+                     read_option: bool = False) -> None:
+    """The capture positional(s) (`names`: one per capture, e.g. golden and new), --baud and --duration.
+
+    With `read_option`, the capture may be given as tshark's `-r FILE` instead (args.read_file).
+    """
     fmts = ", ".join(name for name, _ in formats())
     for name in names:
-        p.add_argument(name, metavar=name.upper(),
+        p.add_argument(name, metavar=name.upper(), nargs="?" if read_option else None,
                        help=f"capture file ({fmts}; recognised by content, then suffix), - for standard input, "
                        "or a live port: /dev/ttyUSB0, COM3, a pyserial URL (socket://host:port, rfc2217://...)")
+    if read_option:
+        p.add_argument("-r", "--read-file", metavar="FILE", help="the capture, as tshark takes it")
     p.add_argument("--baud", type=baud, default=DEFAULT_BAUD,
                    help=f"line rate: a live port is opened at it ('auto' finds it from the traffic); "
                    f"timestamped reads are placed in time and bus load measured with it (default {DEFAULT_BAUD})")

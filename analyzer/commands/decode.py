@@ -2,20 +2,26 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections import Counter
+from itertools import islice
 
 from analyzer.errors import UsageError
 from analyzer.filters import FilterError, compile_filter
 from analyzer.model import Decoded, Event
+from analyzer.output import fields
+from analyzer.output.fields import FieldsSink
 from analyzer.output.jsonl import CsvSink, JsonlSink, JsonSink
+from analyzer.output.pcapng import FrameWriter
 from analyzer.output.records import record
-from analyzer.output.text import TextSink
+from analyzer.output.text import TIME_FORMATS, ColorTextSink, TextSink
 from dissectors import field_names
 
+from .argtypes import positive_int
 from .common import add_analysis_args, add_capture_args, consume, open_events, port_lost
 
-SINKS = {"text": TextSink, "jsonl": JsonlSink, "json": JsonSink, "csv": CsvSink}
+SINKS = {"text": TextSink, "jsonl": JsonlSink, "json": JsonSink, "csv": CsvSink, "fields": FieldsSink}
 
 
 def add_subparser(subparsers) -> None:
@@ -25,19 +31,38 @@ def add_subparser(subparsers) -> None:
         description="Decode a capture of the servo bus: every frame and every run of junk bytes,\n"
         "in order, with the command each response answers and the findings of the rules.\n"
         "Capture formats are recognised by their content, then their suffix; '-' reads\n"
-        "standard input.",
+        "standard input. tshark's -r, -c, -w, -t, -T fields -e -E and -q mean what they mean there.",
         epilog="examples:\n  servoshark decode captures/polling.pcapng\n"
         "  servoshark decode bus.pcapng -Y 'servo == 1 && cmd == data_monitor' -V\n"
         "  servoshark decode bus.bin --format jsonl | jq .units\n"
-        "  servoshark decode bus.pcapng -Y finding",
+        "  servoshark decode bus.pcapng -Y finding\n"
+        "  servoshark decode -r bus.pcapng -T fields -e n -e cmd -e position_deg -E separator=,\n"
+        "  servoshark decode bus.pcapng -Y @servo1.filter -w servo1.pcapng",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    add_capture_args(p)
+    add_capture_args(p, read_option=True)
     p.add_argument("-Y", "--filter", metavar="FILTER",
                    help="display filter, e.g. 'servo == 3 && cmd == read_position', '!checksum_ok', "
-                   "'position_deg > 90', 'junk', 'finding'")
-    p.add_argument("--format", choices=tuple(SINKS), default="text",
-                   help="output format (default: text); jsonl is the stable machine-readable stream")
+                   "'position_deg > 90', 'junk', 'finding'; @FILE reads it from FILE")
+    p.add_argument("-T", "--format", choices=tuple(SINKS), default="text",
+                   help="output format (default: text); jsonl is the stable machine-readable stream; "
+                   "fields prints the -e columns")
+    p.add_argument("-e", dest="columns", action="append", default=[], metavar="NAME",
+                   help="-T fields: a column, any filter name (n, t, cmd, servo, position_deg, findings...); "
+                   "repeatable")
+    p.add_argument("-E", dest="field_options", action="append", default=[], metavar="OPTION=VALUE",
+                   help="-T fields: separator=C (/t tab, /s space), header=y|n, quote=d|s|n")
+    p.add_argument("-t", dest="time_format", choices=tuple(TIME_FORMATS),
+                   help="text: one time column, " + ", ".join(f"{k} {v}" for k, v in TIME_FORMATS.items())
+                   + " (default: relative and delta)")
+    p.add_argument("-c", dest="count", type=positive_int, metavar="N", help="stop after N records")
+    p.add_argument("-w", dest="write", metavar="FILE",
+                   help="write the records the filter keeps to a pcapng file (- for standard output), "
+                   "one packet each, findings as packet comments; nothing is printed unless -P")
+    p.add_argument("-P", dest="print_too", action="store_true", help="with -w: print the records as well")
+    p.add_argument("-q", "--quiet", action="store_true", help="print no records, only the summary line")
+    p.add_argument("--color", choices=("auto", "always", "never"), default="auto",
+                   help="text: colour by command family, errors red; auto: on a terminal, unless NO_COLOR is set")
     p.add_argument("-V", "--verbose", action="store_true",
                    help="text: print the field tree of each frame, its pairing and findings")
     p.add_argument("-x", "--hex", action="store_true", help="text: print each frame's bytes by field")
@@ -45,17 +70,85 @@ def add_subparser(subparsers) -> None:
     p.set_defaults(func=_do_decode)
 
 
-def _do_decode(args) -> int:
-    keep = None
-    if args.filter is not None:
+def display_filter(text: str | None):
+    """The compiled -Y filter, or None; `@FILE` reads the filter from FILE (# comments allowed)."""
+    if text is None:
+        return None
+    if text.startswith("@"):
+        path = text[1:]
         try:
-            keep = compile_filter(args.filter, field_names())
+            with open(path, encoding="utf-8") as f:
+                text = " ".join(ln.split("#", 1)[0].strip() for ln in f).strip()
+        except OSError as e:
+            raise UsageError(f"-Y {path}: cannot read the filter: {e.strerror or e}") from None
+        except UnicodeDecodeError:
+            raise UsageError(f"-Y {path}: the filter is not UTF-8 text") from None
+    try:
+        return compile_filter(text, field_names())
+    except FilterError as e:
+        raise UsageError(f"bad filter {text!r}: {e}") from None
+
+
+def _columns(args) -> dict:
+    if args.format != "fields":
+        if args.columns or args.field_options:
+            raise UsageError("-e and -E need -T fields")
+        return {}
+    if not args.columns:
+        raise UsageError("-T fields needs at least one -e NAME")
+    for name in args.columns:
+        try:
+            compile_filter(name, field_names())  # the filter's own check of a name, with its suggestion
         except FilterError as e:
-            raise UsageError(f"bad filter {args.filter!r}: {e}") from None
+            raise UsageError(f"-e {name}: {e.message}") from None
+    try:
+        return fields.options(args.field_options)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+
+
+def use_color(choice: str, out) -> bool:
+    """--color: always and never as said; auto only on a terminal, and not when NO_COLOR is set."""
+    if choice != "auto":
+        return choice == "always"
+    return not os.environ.get("NO_COLOR") and out.isatty()
+
+
+def _sink(args, out, columns: dict):
+    if args.format == "fields":
+        return FieldsSink(out, args.columns, **columns)
+    if args.format != "text":
+        return SINKS[args.format](out)
+    sink = ColorTextSink if use_color(args.color, out) else TextSink
+    return sink(out, verbose=args.verbose, hex=args.hex, time_format=args.time_format)
+
+
+def _writer(path: str) -> FrameWriter:
+    try:
+        return FrameWriter(sys.stdout.buffer if path == "-" else open(path, "wb"))
+    except OSError as e:
+        raise UsageError(f"{path}: cannot write: {e.strerror or e}") from None
+
+
+def _do_decode(args) -> int:
+    if args.read_file is not None:
+        if args.capture is not None:
+            raise UsageError(f"two captures: {args.capture} and -r {args.read_file}")
+        args.capture = args.read_file
+    if args.capture is None:
+        raise UsageError("the following arguments are required: CAPTURE (or -r FILE)")
+    if args.print_too and args.write is None:
+        raise UsageError("-P prints records beside -w; without -w they are printed anyway")
+    if args.write == "-" and (args.print_too and not args.quiet):
+        raise UsageError("-w - writes the pcapng to standard output: the records cannot be printed there too")
+    keep = display_filter(args.filter)
+    columns = _columns(args)
     warnings: list[str] = []
     capture, stream = open_events(args, warnings)
     out = sys.stdout
-    sink = TextSink(out, verbose=args.verbose, hex=args.hex) if args.format == "text" else SINKS[args.format](out)
+    printing = not args.quiet and (args.write is None or args.print_too)
+    sink = _sink(args, out, columns) if printing else None
+    writer = _writer(args.write) if args.write is not None else None
     live = capture.live
     counts = Counter()
     passed = getattr(sink, "passed", None)  # the text listing keeps tshark's clock across hidden records
@@ -64,19 +157,37 @@ def _do_decode(args) -> int:
         counts["frames" if isinstance(ev.item, Decoded) else "junk"] += 1
         counts["findings"] += len(ev.findings)
         if keep is None or keep(record(ev)):
-            sink.write(ev)
+            counts["shown"] += 1
+            if writer is not None:
+                writer.write(ev)
+            if sink is not None:
+                sink.write(ev)
             if live is not None:
                 out.flush()  # live: each frame as it comes, even into a pipe
+                if writer is not None:
+                    writer.flush()
         elif passed is not None:
             passed(ev)
 
+    events = stream if args.count is None else islice(stream, args.count)
     try:
         # Progress only when the frames go elsewhere than the terminal it would be drawn on.
-        consume(stream, write, "decoded", warnings, progress=live is None and not out.isatty())
+        consume(events, write, "decoded", warnings, progress=live is None and not out.isatty())
     finally:
-        sink.close()
+        stream.close()
+        capture.close()
+        if sink is not None:
+            sink.close()
+        if writer is not None:
+            writer.flush() if args.write == "-" else writer.close()
         out.flush()
-    if live is not None:
-        print(f"servoshark: {capture.name}: {counts['frames']} frames, {counts['junk']} junk runs, "
-              f"{counts['findings']} findings, {live.bytes} bytes", file=sys.stderr)
+    summary = (f"{capture.name}: {counts['frames']} frames, {counts['junk']} junk runs, {counts['findings']} findings"
+               + (f", {counts['shown']} shown" if keep is not None else "")
+               + (f", {live.bytes} bytes" if live is not None else ""))
+    if args.quiet:
+        print(summary, file=sys.stderr if args.write == "-" else sys.stdout)
+    elif live is not None:
+        print(f"servoshark: {summary}", file=sys.stderr)
+    if writer is not None and not args.quiet and args.write != "-":
+        print(f"servoshark: wrote {args.write}: {counts['shown']} records", file=sys.stderr)
     return 1 if port_lost(live, "everything received before it is shown") else 0

@@ -1,13 +1,17 @@
 """The tshark-like text listing: one line a frame or junk run."""
 from __future__ import annotations
 
+import time
 from typing import TextIO
 
 from analyzer.model import Decoded, Event
+from dissectors import basic, modes, position, syncasync, vendor
 
 from .summary import hexdump, marks, summary, tree
 
 _DIR = {"command": "cmd", "response": "rsp"}
+TIME_FORMATS = {"r": "relative", "a": "absolute", "d": "delta", "e": "epoch"}
+_WIDTH = {"r": 10, "a": 15, "d": 10, "e": 17}  # a -t column, less the space an empty delta adds
 # Findings whose mark the dissection already prints ([bad checksum], [truncated], ...).
 _SHOWN = frozenset({"frame.checksum", "frame.truncated", "frame.unknown_command",
                     "frame.undocumented_command", "frame.length"})
@@ -31,10 +35,11 @@ class TextSink:
     sink of the records it is not given.
     """
 
-    def __init__(self, out: TextIO, *, verbose: bool = False, hex: bool = False):
+    def __init__(self, out: TextIO, *, verbose: bool = False, hex: bool = False, time_format: str | None = None):
         self.out = out
         self.verbose = verbose
         self.hex = hex
+        self.time_format = time_format  # tshark's -t: r, a, d or e in one column; None: relative and delta
         self.first: int | None = None
         self.prev: int | None = None
 
@@ -48,14 +53,32 @@ class TextSink:
             self.prev = t
 
     def _times(self, t: int | None) -> tuple[str, str]:
+        if self.time_format is not None:
+            return self._time(t), ""  # one column; the space before the empty delta pads it
         if t is None:
             return f"{'-':>11}", f"{'-':>10}"
+        rel, delta = self._clock(t)
+        return f"{rel / 1e9:11.6f}", f"{delta / 1e9:10.6f}"
+
+    def _clock(self, t: int) -> tuple[int, int]:
+        """(since the first record, since the one before), in ns."""
         if self.first is None:
             self.first = t
         prev = t if self.prev is None else self.prev
-        rel, delta = (t - self.first) / 1e9, (t - prev) / 1e9
         self.prev = t
-        return f"{rel:11.6f}", f"{delta:10.6f}"
+        return t - self.first, t - prev
+
+    def _time(self, t: int | None) -> str:
+        """tshark's -t: r relative, a absolute (local time of day), d delta, e epoch."""
+        fmt = self.time_format
+        if t is None:
+            return f"{'-':>{_WIDTH[fmt]}}"
+        rel, delta = self._clock(t)
+        if fmt in "ae":
+            us = (t + 500) // 1000
+            seconds = time.strftime("%H:%M:%S", time.localtime(us // 10**6)) if fmt == "a" else us // 10**6
+            return f"{seconds}.{us % 10**6:06d}"
+        return f"{(rel if fmt == 'r' else delta) / 1e9:{_WIDTH[fmt]}.6f}"
 
     def write(self, ev: Event) -> None:
         item = ev.item
@@ -97,3 +120,48 @@ def _analysis_tree(ev: Event) -> list[str]:
     for f in ev.findings:
         out.append(f"    [Expert: {f.severity} {f.rule} (section {f.section}): {f.message}]")
     return out
+
+
+# -- colour ---------------------------------------------------------------
+# SGR colours by command family (the dissector module a command is in); errors red.
+_FAMILY_COLOR = {basic: "36", position: "32", modes: "35", syncasync: "34", vendor: "33"}
+_COLOR = {(spec.kind, spec.cmd_id): code for family, code in _FAMILY_COLOR.items() for spec in family.SPECS}
+_ERROR_COLOR = "31"
+
+
+class ColorTextSink(TextSink):
+    """The listing with each record's lines coloured: its command's family, red for an error."""
+
+    def __init__(self, out: TextIO, **kw):
+        self._painter = _Painter(out)
+        super().__init__(self._painter, **kw)
+
+    def write(self, ev: Event) -> None:
+        self._painter.code = color_of(ev)
+        super().write(ev)
+
+
+def color_of(ev: Event) -> str | None:
+    item = ev.item
+    if not isinstance(item, Decoded) or item.frame.checksum_ok is not True or any(
+            f.severity == "error" for f in ev.findings):
+        return _ERROR_COLOR
+    return _COLOR.get((item.frame.kind, item.frame.cmd_id))
+
+
+class _Painter:
+    """A text stream that wraps every line it is given in an SGR colour."""
+
+    def __init__(self, out: TextIO):
+        self.out = out
+        self.code: str | None = None
+
+    def write(self, text: str) -> None:
+        if self.code is None:
+            self.out.write(text)
+            return
+        lines = text.split("\n")
+        self.out.write("\n".join(f"\x1b[{self.code}m{ln}\x1b[0m" if ln else ln for ln in lines))
+
+    def __getattr__(self, name: str):
+        return getattr(self.out, name)

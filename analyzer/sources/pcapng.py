@@ -32,7 +32,9 @@ _SHB, _IDB, _SPB, _EPB = 0x0A0D0D0A, 1, 3, 6
 _SHB_MAGIC = b"\x0a\x0d\x0d\x0a"
 _BYTE_ORDERS = {b"\x4d\x3c\x2b\x1a": "<", b"\x1a\x2b\x3c\x4d": ">"}
 _CLASSIC_MAGICS = {bytes.fromhex(m) for m in ("a1b2c3d4", "d4c3b2a1", "a1b23c4d", "4d3cb2a1")}
-_OPT_END, _IF_NAME, _IF_TSRESOL, _IF_TSOFFSET = 0, 2, 9, 14
+_OPT_END, _OPT_COMMENT, _IF_NAME, _IF_TSRESOL, _IF_TSOFFSET = 0, 1, 2, 9, 14
+_EPB_FLAGS = 2
+EPB_INBOUND, EPB_OUTBOUND = 1, 2  # epb_flags bits 0-1: the packet's direction
 _MAX_BLOCK = 16 * 1024 * 1024  # Wireshark's own limit; a longer length is corruption
 _NS = 1_000_000_000
 
@@ -243,10 +245,24 @@ class PcapngWriter:
         iface_id = chunk.channel - 1 if self._interfaces > 1 else chunk.channel
         if not 0 <= iface_id < self._interfaces:
             raise ValueError(f"channel {chunk.channel} has no interface (there are {self._interfaces})")
-        ticks = chunk.t_ns or 0
-        size = len(chunk.data)
+        self.packet(iface_id, chunk.t_ns, chunk.data)
+
+    def packet(self, iface_id: int, t_ns: int | None, data: bytes, *, flags: int | None = None,
+               comments: Sequence[str] = ()) -> None:
+        """One EPB, with an epb_flags option (direction: EPB_INBOUND, EPB_OUTBOUND) and opt_comments."""
+        ticks = t_ns or 0
+        size = len(data)
+        options = b"".join(_option(_OPT_COMMENT, c.encode()) for c in comments)
+        if flags is not None:
+            options += _option(_EPB_FLAGS, struct.pack("<I", flags))
+        if options:
+            options += _option(_OPT_END, b"")
         header = struct.pack("<IIIII", iface_id, ticks >> 32, ticks & 0xFFFFFFFF, size, size)
-        self._stream.write(_block(_EPB, header + _padded(chunk.data)))
+        self._stream.write(_block(_EPB, header + _padded(data) + options))
+
+    def simple_packet(self, data: bytes) -> None:
+        """One Simple Packet Block: interface 0, and no time (nor options)."""
+        self._stream.write(_block(_SPB, struct.pack("<I", len(data)) + _padded(data)))
 
     def flush(self) -> None:
         self._stream.flush()
