@@ -23,6 +23,7 @@ def add_subparser(subparsers) -> None:
         "Timing rules need a capture with times; the report says how good they are.",
         epilog="examples:\n  servoshark check captures/polling.pcapng\n"
         "  servoshark check bus.pcapng --fail-on warning --rule timing.command_interval=off\n"
+        "  servoshark check bus.pcapng --min-severity warning\n"
         "  servoshark check bus.pcapng --format junit > servoshark.xml",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -31,6 +32,9 @@ def add_subparser(subparsers) -> None:
                    help="report format (default: text); junit has one testcase per rule, for CI")
     p.add_argument("--fail-on", choices=SEVERITIES, default="error",
                    help="exit 1 when a finding of this severity or above exists (default: error)")
+    p.add_argument("--min-severity", choices=SEVERITIES, default=SEVERITIES[0],
+                   help="count only findings of this severity or above (default: info, all); "
+                   "--rule ID=off leaves out one rule")
     add_analysis_args(p)
     p.set_defaults(func=_do_check)
 
@@ -39,7 +43,7 @@ def _do_check(args) -> int:
     warnings: list[str] = []
     capture, stream = open_events(args, warnings)
     report = CheckReport(args.capture, capture.timing, args.fail_on, dict(args.rule), char_ns(args.baud),
-                         keep_findings=args.format != "text")
+                         keep_findings=args.format != "text", min_severity=args.min_severity)
     consume(stream, report.add, "checked", warnings)
     SINKS[args.format](report, sys.stdout)
     sys.stdout.flush()

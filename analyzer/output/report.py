@@ -42,11 +42,14 @@ class Tally:
 
 class CheckReport:
     def __init__(self, capture: str, timing: str, fail_on: str, levels: dict[str, str], char_ns: int, *,
-                 keep_findings: bool):
+                 keep_findings: bool, min_severity: str = SEVERITIES[0]):
         self.capture = capture
         self.timing = timing
         self.fail_on = fail_on
-        self.active: list[Rule] = active_rules(Options(levels=levels))
+        # Findings below min_severity do not count: neither their rules nor they are reported.
+        self.min_severity = min_severity
+        self.active: list[Rule] = [r for r in active_rules(Options(levels=levels))
+                                   if at_or_above(levels.get(r.id, r.severity), min_severity)]
         self.extent = Extent(char_ns)
         self.tallies: dict[str, Tally] = {}
         self.findings: list[Finding] | None = [] if keep_findings else None
@@ -54,6 +57,8 @@ class CheckReport:
     def add(self, ev: Event) -> None:
         self.extent.add(ev.item)
         for f in ev.findings:
+            if not at_or_above(f.severity, self.min_severity):
+                continue
             tally = self.tallies.get(f.rule)
             if tally is None:
                 tally = self.tallies[f.rule] = Tally(f.severity, f.message)
