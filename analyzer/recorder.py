@@ -3,7 +3,8 @@
 The file's bytes are the port's bytes. It is flushed at least once a second,
 so a crash or a kill leaves a file that decodes up to the last second. With a
 size limit it rotates like tshark's ring buffer: FILE_00001_YYYYmmddHHMMSS.pcapng,
-keeping the last N files. A file that cannot be written (a full disk, a rotation
+keeping the last N files. To "-" (standard output) every read is flushed as it
+comes, for a reader at the other end of a pipe. A file that cannot be written (a full disk, a rotation
 that cannot create its file) ends the recording; what was written stays.
 """
 from __future__ import annotations
@@ -46,6 +47,7 @@ class RingFiles:
         self.stream = None
         self.writer: PcapngWriter | None = None
         self.current = path  # the file being written, for an error message
+        self.to_stdout = str(path) == "-"  # a pipe to a live reader: each read goes out as it comes
         self._open()
 
     def _name(self) -> Path:
@@ -57,7 +59,7 @@ class RingFiles:
     def _open(self) -> None:
         self.opened += 1
         name = self.current = self._name()
-        self.stream = open(name, "wb")
+        self.stream = sys.stdout.buffer if self.to_stdout else open(name, "wb")
         self.writer = PcapngWriter(self.stream, self.interfaces)
         self.files.append(name)
         if self.keep is not None:
@@ -71,6 +73,8 @@ class RingFiles:
                 writer.close()
                 self._open()
             self.writer.write(chunk)
+            if self.to_stdout:
+                self.writer.flush()
         except OSError as e:
             raise self._error(e) from None
 

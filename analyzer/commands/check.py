@@ -27,7 +27,7 @@ def add_subparser(subparsers) -> None:
         "  servoshark check bus.pcapng --format junit > servoshark.xml",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    add_capture_args(p)
+    add_capture_args(p, follow_option=True)
     p.add_argument("--format", choices=tuple(SINKS), default="text",
                    help="report format (default: text); junit has one testcase per rule, for CI")
     p.add_argument("--fail-on", choices=SEVERITIES, default="error",

@@ -21,10 +21,11 @@ from .argtypes import baud, interval_ns, ms_to_ns, number, seconds
 
 
 def add_capture_args(p: argparse.ArgumentParser, names: tuple[str, ...] = ("capture",), *,
-                     read_option: bool = False) -> None:
+                     read_option: bool = False, follow_option: bool = False) -> None:
     """The capture positional(s) (`names`: one per capture, e.g. golden and new), --baud and --duration.
 
-    With `read_option`, the capture may be given as tshark's `-r FILE` instead (args.read_file).
+    With `read_option`, the capture may be given as tshark's `-r FILE` instead (args.read_file);
+    with `follow_option`, --follow reads a file that is still being written.
     """
     fmts = ", ".join(name for name, _ in formats())
     for name in names:
@@ -37,7 +38,11 @@ def add_capture_args(p: argparse.ArgumentParser, names: tuple[str, ...] = ("capt
                    help=f"line rate: a live port is opened at it ('auto' finds it from the traffic); "
                    f"timestamped reads are placed in time and bus load measured with it (default {DEFAULT_BAUD})")
     p.add_argument("--duration", type=seconds, metavar="S",
-                   help="a live port: stop after S seconds (default: until Ctrl-C)")
+                   help="a live port or --follow: stop after S seconds (default: until Ctrl-C)")
+    if follow_option:
+        p.add_argument("--follow", action="store_true",
+                       help="read a capture file that is still being written, like tail -f: at its end, "
+                       "wait for more until Ctrl-C or --duration")
 
 
 def add_analysis_args(p: argparse.ArgumentParser) -> None:
@@ -78,7 +83,7 @@ def open_events(args, warnings: list[str]) -> tuple[Capture, Iterator[Event]]:
         args.baud = auto_baud(args.capture)
     try:
         capture = open_capture(args.capture, warn=warnings.append, baud=args.baud,
-                               duration_s=getattr(args, "duration", None))
+                               duration_s=getattr(args, "duration", None), follow=getattr(args, "follow", False))
     except CaptureError as e:
         raise UsageError(str(e)) from None
 

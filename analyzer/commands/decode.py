@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import stat
 import sys
 from collections import Counter
 from itertools import islice
@@ -40,7 +41,7 @@ def add_subparser(subparsers) -> None:
         "  servoshark decode bus.pcapng -Y @servo1.filter -w servo1.pcapng",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    add_capture_args(p, read_option=True)
+    add_capture_args(p, read_option=True, follow_option=True)
     p.add_argument("-Y", "--filter", metavar="FILTER",
                    help="display filter, e.g. 'servo == 3 && cmd == read_position', '!checksum_ok', "
                    "'position_deg > 90', 'junk', 'finding'; @FILE reads it from FILE")
@@ -130,6 +131,13 @@ def _writer(path: str) -> FrameWriter:
         raise UsageError(f"{path}: cannot write: {e.strerror or e}") from None
 
 
+def _regular(f) -> bool:
+    try:
+        return stat.S_ISREG(os.fstat(f.fileno()).st_mode)
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
 def _do_decode(args) -> int:
     if args.read_file is not None:
         if args.capture is not None:
@@ -150,6 +158,7 @@ def _do_decode(args) -> int:
     sink = _sink(args, out, columns) if printing else None
     writer = _writer(args.write) if args.write is not None else None
     live = capture.live
+    streaming = live is not None or args.follow or (args.capture == "-" and not _regular(sys.stdin))
     counts = Counter()
     passed = getattr(sink, "passed", None)  # the text listing keeps tshark's clock across hidden records
 
@@ -162,7 +171,7 @@ def _do_decode(args) -> int:
                 writer.write(ev)
             if sink is not None:
                 sink.write(ev)
-            if live is not None:
+            if streaming:
                 out.flush()  # live: each frame as it comes, even into a pipe
                 if writer is not None:
                     writer.flush()

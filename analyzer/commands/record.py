@@ -24,11 +24,13 @@ def add_subparser(subparsers) -> None:
         epilog="examples:\n  servoshark record /dev/ttyUSB0 -o bus.pcapng\n"
         "  servoshark record /dev/ttyUSB0 --baud auto --duration 60 -o bus.pcapng\n"
         "  servoshark record /dev/ttyUSB0 /dev/ttyUSB1 -o tap.pcapng\n"
-        "  servoshark record /dev/ttyUSB0 -o bus.pcapng --ring 10 --max-size 100",
+        "  servoshark record /dev/ttyUSB0 -o bus.pcapng --ring 10 --max-size 100\n"
+        "  servoshark record /dev/ttyUSB0 -o - | servoshark decode -",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("ports", nargs="+", metavar="PORT", help="device path or pyserial URL; at most two")
-    p.add_argument("-o", "--output", required=True, metavar="FILE.pcapng", help="the pcapng file to write")
+    p.add_argument("-o", "--output", required=True, metavar="FILE.pcapng",
+                   help="the pcapng file to write; - for standard output, e.g. into servoshark decode -")
     p.add_argument("--baud", type=baud, default=DEFAULT_BAUD,
                    help=f"line rate, or 'auto' to find it from the traffic (default {DEFAULT_BAUD})")
     p.add_argument("--duration", type=seconds, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
@@ -49,6 +51,12 @@ def _do_record(args) -> int:
     out = Path(args.output)
     if out.is_dir():
         raise UsageError(f"{out}: is a directory")
+    if args.output == "-":
+        if args.max_size is not None:
+            raise UsageError("-o - writes one stream to standard output: it cannot rotate (--max-size)")
+        if sys.stdout.isatty():
+            raise UsageError("-o - would write pcapng to the terminal; pipe it (servoshark record PORT -o - | "
+                             "servoshark decode -) or give a file")
     warn = lambda m: print(f"servoshark: warning: {m}", file=sys.stderr)  # noqa: E731
     rate = auto_baud(args.ports[0]) if args.baud == "auto" else args.baud
     try:
@@ -75,6 +83,7 @@ def _do_record(args) -> int:
         print(f"servoshark: error: {failed}", file=sys.stderr)
         return 1
     names = str(files.files[-1]) if len(files.files) == 1 else f"{len(files.files)} files, the last {files.files[-1]}"
+    names = "standard output" if files.to_stdout else names
     print(f"servoshark: wrote {names}: {nbytes:,} bytes in {packets:,} packets, {frames:,} frames, "
           f"{errors:,} errors", file=sys.stderr)
     return 1 if port_lost(live, "everything received before it is in the file") else 0

@@ -35,6 +35,7 @@ def seconds_to_ns(text: str) -> int:
 # The format modules use CaptureError and seconds_to_ns, so they come after them.
 from analyzer.sources import hextext, pcapng, raw, saleae, serial_port  # noqa: E402
 from analyzer.sources.serial_port import LiveCapture  # noqa: E402
+from analyzer.sources.follow import FollowedFile as follow_file  # noqa: E402
 
 _LISTED = (raw, hextext, pcapng, saleae)
 # Strong magic first; raw's sniff (a header anywhere) is weak and yields to a suffix.
@@ -75,10 +76,11 @@ def formats() -> list[tuple[str, str]]:
 
 
 def open_capture(path: str, *, warn: Callable[[str], None] = _ignore, baud: int = 115200,
-                 duration_s: float | None = None) -> Capture:
+                 duration_s: float | None = None, follow: bool = False) -> Capture:
     """Open a capture file, stdin for "-", or a live serial port, and pick its format. Raises CaptureError.
 
-    `baud` and `duration_s` apply to a port: its line rate, and when to stop reading.
+    `baud` and `duration_s` apply to a port: its line rate, and when to stop reading. With `follow`,
+    a file is read as it is written (sources.follow), until Ctrl-C or `duration_s`.
     """
     if path != "-" and serial_port.is_port(path):
         try:
@@ -93,7 +95,7 @@ def open_capture(path: str, *, warn: Callable[[str], None] = _ignore, baud: int 
         file: BinaryIO = sys.stdin.buffer
     else:
         try:
-            file = open(path, "rb")
+            file = follow_file(path, duration_s) if follow else open(path, "rb")
         except OSError as e:
             raise CaptureError(f"{label}: {_os_reason(e)}") from None
     try:

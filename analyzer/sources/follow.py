@@ -1,0 +1,43 @@
+"""A capture file that is still being written, read like `tail -f` (`decode --follow`).
+
+At the file's current end the reader waits for more instead of ending, so a
+block or line cut at the end is waited for, not reported as cut off. It ends at
+Ctrl-C (or SIGTERM: the first ends it cleanly, a second as usual) or after
+`duration_s`; whatever was read by then is decoded to the end.
+"""
+from __future__ import annotations
+
+import io
+import threading
+import time
+
+from analyzer.sources.serial_port import _first_interrupt_stops
+
+POLL_S = 0.1  # how often the end of the file is looked at again
+
+
+class FollowedFile(io.RawIOBase):
+    def __init__(self, path: str, duration_s: float | None = None) -> None:
+        self._file = open(path, "rb", buffering=0)
+        self._end = None if duration_s is None else time.monotonic() + duration_s
+        self._stopped = threading.Event()
+        self._signals = _first_interrupt_stops(self._stopped)
+        self._signals.__enter__()
+
+    def readable(self) -> bool:
+        return True
+
+    def readinto(self, buffer) -> int:
+        while True:
+            n = self._file.readinto(buffer)
+            if n:
+                return n
+            if self._stopped.is_set() or (self._end is not None and time.monotonic() >= self._end):
+                return 0
+            self._stopped.wait(POLL_S if self._end is None else min(POLL_S, max(0.0, self._end - time.monotonic())))
+
+    def close(self) -> None:
+        if not self.closed:
+            self._signals.__exit__(None, None, None)
+            self._file.close()
+        super().close()
