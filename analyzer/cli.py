@@ -13,7 +13,7 @@ import sys
 from . import __version__
 from .errors import UsageError
 
-SUBCOMMANDS = ("decode", "check", "stats", "diff", "record", "sim", "demo", "ports")
+SUBCOMMANDS = ("decode", "check", "stats", "diff", "record", "sim", "demo", "ports", "completion")
 EXIT_USAGE = 2
 
 
