@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 from difflib import SequenceMatcher
 
 from .model import COMMAND, Chunk, Decoded, Event
+from .output.report import junit_suite, write_junit_suite
 from .pipeline import decode
 from .rules import RULES
 
@@ -527,23 +528,14 @@ def write_junit(report: Report, out) -> None:
             whats.setdefault(describe(what), [])
     for d in r.differences:
         whats.setdefault(d.what, []).append(d)
-    suites = ET.Element("testsuites", name="servoshark diff")
-    suite = ET.SubElement(suites, "testsuite", name="servoshark diff")
-    props = ET.SubElement(suite, "properties")
-    for name, value in (("golden", report.golden), ("new", report.new), ("timing", r.timing)):
-        ET.SubElement(props, "property", name=name, value=value)
+    suite = junit_suite("servoshark diff", (("golden", report.golden), ("new", report.new), ("timing", r.timing)))
     for what, diffs in whats.items():
         case = ET.SubElement(suite, "testcase", classname="servoshark.diff", name=what)
         for d in diffs:
             where = f"golden {_frames(d.golden)}, new {_frames(d.new)}"
             text = "\n".join(change_text(c) for c in d.changes) if d.kind == "changed" else d.detail
             ET.SubElement(case, "failure", type=d.kind, message=f"{d.kind} {where}: {what}").text = text
-    counts = {"tests": len(whats), "failures": len(r.differences), "errors": 0, "skipped": 0}
-    for element in (suites, suite):
-        for key, value in counts.items():
-            element.set(key, str(value))
-    ET.indent(suites)
-    out.write(ET.tostring(suites, encoding="unicode", xml_declaration=True) + "\n")
+    write_junit_suite(suite, {"tests": len(whats), "failures": len(r.differences), "errors": 0, "skipped": 0}, out)
 
 
 WRITERS = {"text": write_text, "json": write_json, "junit": write_junit}

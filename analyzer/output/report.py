@@ -170,11 +170,8 @@ def write_junit(report: CheckReport, out: TextIO) -> None:
     for f in report.findings:
         by_rule.setdefault(f.rule, []).append(f)
     not_run = set(report.not_run)
-    suites = ET.Element("testsuites", name="servoshark check")
-    suite = ET.SubElement(suites, "testsuite", name="servoshark check")
-    props = ET.SubElement(suite, "properties")
-    for name, value in (("capture", report.capture), ("timing", report.timing), ("fail_on", report.fail_on)):
-        ET.SubElement(props, "property", name=name, value=value)
+    suite = junit_suite("servoshark check",
+                        (("capture", report.capture), ("timing", report.timing), ("fail_on", report.fail_on)))
     failures = 0
     for r in report.active:
         case = ET.SubElement(suite, "testcase", classname=f"servoshark.{r.id.split('.')[0]}", name=r.id)
@@ -190,7 +187,23 @@ def write_junit(report: CheckReport, out: TextIO) -> None:
                 below.append(f"{f.severity}: {f.message} ({text})")
         if below:
             ET.SubElement(case, "system-out").text = "\n".join(below) + "\n"
-    counts = {"tests": len(report.active), "failures": failures, "errors": 0, "skipped": len(not_run)}
+    write_junit_suite(suite, {"tests": len(report.active), "failures": failures, "errors": 0,
+                              "skipped": len(not_run)}, out)
+
+
+def junit_suite(name: str, properties) -> ET.Element:
+    """A testsuite named `name` with its (name, value) properties, for the testcases to go in."""
+    suite = ET.Element("testsuite", name=name)
+    props = ET.SubElement(suite, "properties")
+    for key, value in properties:
+        ET.SubElement(props, "property", name=key, value=value)
+    return suite
+
+
+def write_junit_suite(suite: ET.Element, counts: dict[str, int], out: TextIO) -> None:
+    """The suite inside a testsuites of its name, both with the counts, as an XML document."""
+    suites = ET.Element("testsuites", name=suite.get("name"))
+    suites.append(suite)
     for element in (suites, suite):
         for key, value in counts.items():
             element.set(key, str(value))
