@@ -275,16 +275,25 @@ class Difference:
     detail: str = ""  # for missing and added: the transaction's values
 
 
-@dataclass
 class Result:
-    golden_transactions: int
-    new_transactions: int
-    timing: str  # "compared", or why not
-    differences: list[Difference]
+    """A comparison. Its differences are found as they are iterated, so that a long capture's are never
+    all held; `counts` and `equal` tell of those iterated so far."""
+
+    def __init__(self, golden: Side, new: Side, timing: str, differences: Iterator[Difference]) -> None:
+        self.golden_transactions = len(golden)
+        self.new_transactions = len(new)
+        self.timing = timing  # "compared", or why not
+        self.counts = dict.fromkeys(("changed", "missing", "added"), 0)
+        self._differences = differences
+
+    def __iter__(self) -> Iterator[Difference]:
+        for d in self._differences:
+            self.counts[d.kind] += 1
+            yield d
 
     @property
     def equal(self) -> bool:
-        return not self.differences
+        return not any(self.counts.values())
 
 
 def compare(golden: Side, new: Side, *, tolerance_ns: int = 1_000_000, timing: bool = True) -> Result:
@@ -294,14 +303,22 @@ def compare(golden: Side, new: Side, *, tolerance_ns: int = 1_000_000, timing: b
         why = f"not compared: {'golden' if golden.timing == 'none' else 'new'} has no times"
     else:
         why = "compared"
-    walk = _Walk(golden, new, tolerance_ns, why == "compared")
+    return Result(golden, new, why, _differences(golden, new, tolerance_ns, why == "compared"))
+
+
+def _differences(golden: Side, new: Side, tolerance_ns: int, timing: bool) -> Iterator[Difference]:
+    walk = _Walk(golden, new, tolerance_ns, timing)
     for tag, a0, a1, b0, b1 in align(golden.key, new.key):
         if tag == "equal":
             for k in range(a1 - a0):
                 walk.matched(a0 + k, b0 + k)
+                if walk.out:
+                    yield from walk.out
+                    walk.out.clear()
         else:
             walk.replaced(a0, a1, b0, b1)
-    return Result(len(golden), len(new), why, walk.out)
+            yield from walk.out
+            walk.out.clear()
 
 
 class _Walk:
@@ -447,11 +464,6 @@ class Report:
     tolerance_ns: int
     ignored: list[str]
 
-    @property
-    def counts(self) -> dict[str, int]:
-        counts = Counter(d.kind for d in self.result.differences)
-        return {kind: counts[kind] for kind in ("changed", "missing", "added")}
-
 
 def change_text(c: Change) -> str:
     if c.name == "finding":
@@ -464,7 +476,14 @@ def _frames(frames: list[int]) -> str:
     return ",".join(map(str, frames)) or "-"
 
 
+def _width(side: Side) -> int:
+    """Room for a command's and its answer's frame numbers: the common transaction lines up."""
+    last = max(side.n[-1] if len(side.n) else 0, side.answer_n[-1] if len(side.answer_n) else 0)
+    return 2 * len(str(last)) + 1
+
+
 def write_text(report: Report, out) -> None:
+    """A header, then each difference as it is found, then the verdict."""
     r = report.result
     lines = [f"golden {report.golden}: {r.golden_transactions} transactions, timing {report.golden_side.timing}",
              f"new    {report.new}: {r.new_transactions} transactions, timing {report.new_side.timing}",
@@ -472,23 +491,20 @@ def write_text(report: Report, out) -> None:
                                      else "")]
     if report.ignored:
         lines.append(f"ignored: {', '.join(report.ignored)}")
-    lines.append("")
-    wa = max((len(_frames(d.golden)) for d in r.differences), default=1)
-    wb = max((len(_frames(d.new)) for d in r.differences), default=1)
-    for d in r.differences:
+    out.write("\n".join(lines) + "\n\n")
+    wa, wb = _width(report.golden_side), _width(report.new_side)
+    for d in r:
         head = f"{d.kind:<8} golden {_frames(d.golden):<{wa}}  new {_frames(d.new):<{wb}}  {d.what}"
         if d.kind == "changed":
-            lines.append(head)
-            lines += [f"         {change_text(c)}" for c in d.changes]
+            out.write("\n".join([head, *(f"         {change_text(c)}" for c in d.changes)]) + "\n")
         else:
-            lines.append(f"{head}: {d.detail}" if d.detail else head)
+            out.write((f"{head}: {d.detail}" if d.detail else head) + "\n")
     if r.equal:
-        lines.append(f"equal: {r.golden_transactions} transactions match")
+        out.write(f"equal: {r.golden_transactions} transactions match\n")
     else:
-        c = report.counts
-        lines += ["", f"{len(r.differences)} difference{'' if len(r.differences) == 1 else 's'}: "
-                  f"{c['changed']} changed, {c['missing']} missing, {c['added']} added"]
-    out.write("\n".join(lines) + "\n")
+        c, n = r.counts, sum(r.counts.values())
+        out.write(f"\n{n} difference{'' if n == 1 else 's'}: "
+                  f"{c['changed']} changed, {c['missing']} missing, {c['added']} added\n")
 
 
 def _json_difference(d: Difference) -> dict:
@@ -513,10 +529,10 @@ def write_json(report: Report, out) -> None:
     }
     out.write("{\n" + "".join(f"  {json.dumps(k)}: {json.dumps(v)},\n" for k, v in head.items()))
     out.write('  "differences": [')
-    for i, d in enumerate(r.differences):
+    for i, d in enumerate(r):
         out.write(("\n    " if i == 0 else ",\n    ") + json.dumps(_json_difference(d), ensure_ascii=False))
-    out.write("\n  ],\n" if r.differences else "],\n")
-    out.write(f'  "counts": {json.dumps(report.counts)},\n  "result": "{"equal" if r.equal else "differ"}"\n}}\n')
+    out.write("],\n" if r.equal else "\n  ],\n")
+    out.write(f'  "counts": {json.dumps(r.counts)},\n  "result": "{"equal" if r.equal else "differ"}"\n}}\n')
 
 
 def write_junit(report: Report, out) -> None:
@@ -526,7 +542,7 @@ def write_junit(report: Report, out) -> None:
     for side in (report.golden_side, report.new_side):
         for what in side.labels:
             whats.setdefault(describe(what), [])
-    for d in r.differences:
+    for d in r:  # held: the testcases are grouped by transaction
         whats.setdefault(d.what, []).append(d)
     suite = junit_suite("servoshark diff", (("golden", report.golden), ("new", report.new), ("timing", r.timing)))
     for what, diffs in whats.items():
@@ -535,7 +551,8 @@ def write_junit(report: Report, out) -> None:
             where = f"golden {_frames(d.golden)}, new {_frames(d.new)}"
             text = "\n".join(change_text(c) for c in d.changes) if d.kind == "changed" else d.detail
             ET.SubElement(case, "failure", type=d.kind, message=f"{d.kind} {where}: {what}").text = text
-    write_junit_suite(suite, {"tests": len(whats), "failures": len(r.differences), "errors": 0, "skipped": 0}, out)
+    write_junit_suite(suite, {"tests": len(whats), "failures": sum(r.counts.values()), "errors": 0, "skipped": 0},
+                      out)
 
 
 WRITERS = {"text": write_text, "json": write_json, "junit": write_junit}

@@ -263,9 +263,9 @@ def test_a_long_capture_with_differences_far_apart():
             fields.update(voltage=7000, current=0, power=0, temperature=1800, status=0, turns=0)
         changed[k] = changed[k]._replace(data=build("response", name, **fields))
     a, b = side_of(chunks), side_of(changed)
-    result = compare(a, b)
-    assert [d.golden for d in result.differences] == [[1001, 1002], [11001, 11002], [20001, 20002]]
-    assert {d.kind for d in result.differences} == {"changed"}
+    differences = list(compare(a, b))
+    assert [d.golden for d in differences] == [[1001, 1002], [11001, 11002], [20001, 20002]]
+    assert {d.kind for d in differences} == {"changed"}
 
 
 def test_align_covers_both_sequences_with_true_matches():
