@@ -15,8 +15,10 @@ Memory: no Event is kept. Each capture is held as columns of machine integers pe
 transaction: a 64-bit hash of its key, what it is (command and servo, an index into
 a short table), its first frame number and command interval; per answer its frame
 number and latency; its frames' bytes, back to back; and its findings as one shared
-tuple (the empty one for most): about 100 bytes a transaction. The values of a
-transaction that differs are dissected again from its bytes to say what changed.
+tuple (the empty one for most): about 100 bytes a transaction. Two keys are taken
+as equal when their hashes are. The values of a transaction that differs are
+dissected again from its bytes to say what changed; differences are yielded as
+they are found, never all held.
 """
 from __future__ import annotations
 
