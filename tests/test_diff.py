@@ -310,3 +310,19 @@ def test_no_event_is_kept():
     side = builder.finish()
     assert len(side) == 900
     assert alive == [0]
+
+
+def test_swapped_the_other_way_round(cli, tmp_path):
+    """New against golden: what was added is missing, what appeared has cleared."""
+    def only(variant):
+        result = cli("diff", differing(tmp_path, variant), GOLDEN, "--format", "json")
+        assert result.returncode == 1, result.stderr
+        return json.loads(result.stdout)["differences"]
+
+    [missing, _] = only(extra_command)
+    assert (missing["kind"], missing["golden"], missing["new"], missing["transaction"]) == (
+        "missing", [9], [], "ping servo 9")
+    [changed] = only(dropped_answer)
+    assert [(c["name"], c["golden"], c["new"]) for c in changed["changes"]] == [
+        ("answers", 0, 1), ("finding", "resp.missing", None)]
+    assert changed["changes"][1]["message"].startswith("no read_position response from servo 0")
