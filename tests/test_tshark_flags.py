@@ -173,6 +173,7 @@ def test_w_to_standard_output(cli):
 
 def test_w_unwritable_is_one_error_line(cli, tmp_path):
     assert "cannot write" in one_error_line(cli("decode", NOISY, "-w", str(tmp_path / "no" / "such.pcapng")))
+    assert "/dev/full: cannot write: No space left on device" in one_error_line(cli("decode", NOISY, "-w", "/dev/full"))
 
 
 def test_P_prints_beside_w(cli, tmp_path):

@@ -128,7 +128,11 @@ def _writer(path: str) -> FrameWriter:
     try:
         return FrameWriter(sys.stdout.buffer if path == "-" else open(path, "wb"))
     except OSError as e:
-        raise UsageError(f"{path}: cannot write: {e.strerror or e}") from None
+        raise _cannot_write(path, e) from None
+
+
+def _cannot_write(path: str, e: OSError) -> UsageError:
+    return UsageError(f"{path}: cannot write: {e.strerror or e}")
 
 
 def _regular(f) -> bool:
@@ -151,12 +155,12 @@ def _do_decode(args) -> int:
         raise UsageError("-w - writes the pcapng to standard output: the records cannot be printed there too")
     keep = display_filter(args.filter)
     columns = _columns(args)
+    writer = _writer(args.write) if args.write is not None else None
     warnings: list[str] = []
     capture, stream = open_events(args, warnings)
     out = sys.stdout
     printing = not args.quiet and (args.write is None or args.print_too)
     sink = _sink(args, out, columns) if printing else None
-    writer = _writer(args.write) if args.write is not None else None
     live = capture.live
     streaming = live is not None or args.follow or (args.capture == "-" and not _regular(sys.stdin))
     counts = Counter()
@@ -168,7 +172,10 @@ def _do_decode(args) -> int:
         if keep is None or keep(record(ev)):
             counts["shown"] += 1
             if writer is not None:
-                writer.write(ev)
+                try:
+                    writer.write(ev)
+                except OSError as e:
+                    raise _cannot_write(args.write, e) from None
             if sink is not None:
                 sink.write(ev)
             if streaming:
@@ -188,7 +195,10 @@ def _do_decode(args) -> int:
         if sink is not None:
             sink.close()
         if writer is not None:
-            writer.flush() if args.write == "-" else writer.close()
+            try:
+                writer.flush() if args.write == "-" else writer.close()
+            except OSError as e:
+                raise _cannot_write(args.write, e) from None
         out.flush()
     summary = (f"{capture.name}: {counts['frames']} frames, {counts['junk']} junk runs, {counts['findings']} findings"
                + (f", {counts['shown']} shown" if keep is not None else "")
