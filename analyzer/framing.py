@@ -35,8 +35,10 @@ Recovery cases:
   cannot hold the output back for 64 KiB.
 - An unknown cmd_id with a good checksum and a header (or the end) after it: a
   Frame like any other; a false header in noise rarely passes both tests.
-- A frame cut off at the end of the capture: a Frame with ``truncated = True``
-  and ``checksum_ok = None``, never dropped.
+- A frame cut off at the end of the capture: a Frame with ``truncated = True``,
+  ``at_end = True`` and ``checksum_ok = None``, never dropped.
+- Bytes before the first frame of a channel, shorter than a frame: Junk with
+  reason ``capture_start`` (the capture began inside a frame), not ``noise``.
 
 Contract: every input byte ends in exactly one Frame or Junk, in stream order;
 the output does not depend on how the input is cut into chunks (each decision
@@ -52,7 +54,7 @@ from itertools import count
 
 from dissectors import REGISTRY
 
-from .model import COMMAND, RESPONSE, Chunk, Frame, Junk, Tick
+from .model import CAPTURE_START, COMMAND, FALSE_HEADER, NOISE, RESPONSE, Chunk, Frame, Junk, Tick
 
 HEADER = re.compile(b"\x12\x4c|\x05\x1c")
 FIRST_HEADER_BYTES = (0x12, 0x05)
@@ -65,6 +67,7 @@ _LIMITS = {
     for (kind, cmd), spec in REGISTRY.items()
 }
 _KIND = {0x12: COMMAND, 0x05: RESPONSE}
+MAX_FRAME = 6 + max(longest for longest, _, _ in _LIMITS.values()) + 1  # header, extended length, content, checksum
 # The same limits as flat tables for the fast path: [header byte][cmd_id] -> the lengths
 # taken at once; empty for unknown commands and extended forms, which take the careful path.
 _TAKEN = {b: [frozenset()] * 256 for b in (0x12, 0x05)}
@@ -80,10 +83,12 @@ class Splitter:
     """Streaming splitter for one channel. Feed chunks, then `flush` at the end."""
 
     def __init__(self, *, char_ns: int = 0, channel: int = 0, numbers: Iterator[int] | None = None,
-                 max_junk: int = MAX_JUNK):
+                 max_junk: int = MAX_JUNK, warn: Callable[[str], None] | None = None):
         self.char_ns = char_ns  # one character on the wire, for back-computing byte times
         self.max_junk = max_junk
         self.channel = channel
+        self.warn = warn
+        self.backwards = 0  # reads stamped before the one before them
         self._numbers = numbers if numbers is not None else count(1)
         self._buf = bytearray()
         self._base = 0  # stream offset of _buf[0]
@@ -105,6 +110,7 @@ class Splitter:
                 t_ns += (len(data) - 1) * self.char_ns
             floor = self._last_t
             if t_ns is not None and floor is not None and t_ns < floor:
+                self._went_back(floor - t_ns)
                 t_ns = floor  # a host clock stepped back: keep byte times in order
             self._buf += data
             self._ends.append(self._base + len(self._buf))
@@ -119,7 +125,17 @@ class Splitter:
         """The capture has ended: decide everything still pending."""
         self._run(final=True)
         self._emit_junk(len(self._buf))
+        if self.backwards > 1 and self.warn is not None:
+            self.warn(f"{_channel(self.channel)}time went backwards at {self.backwards} reads in all")
         return self._take()
+
+    def _went_back(self, by_ns: int) -> None:
+        """Say so the first time; the times are kept in order by holding them at the last one."""
+        self.backwards += 1
+        if self.backwards == 1 and self.warn is not None:
+            self.warn(f"{_channel(self.channel)}time goes back {by_ns / 1e6:.3f} ms at byte "
+                      f"{self._base + len(self._buf)}: a read stamped earlier than one before it; its bytes are "
+                      f"placed at the latest time so far (further ones are counted at the end)")
 
     def _take(self) -> list[Frame | Junk]:
         out, self._out = self._out, []
@@ -173,7 +189,7 @@ class Splitter:
                 self._skip_to(inner)
             return True
         if state == CUT:
-            self._frame(h, len(self._buf), cmd, length, None, truncated=True)
+            self._frame(h, len(self._buf), cmd, length, None, truncated=True, at_end=True)
             return True
         after = self._next_is_frame(end, final)
         if after is None:
@@ -256,12 +272,17 @@ class Splitter:
             while self._junk is not None and self._pos - self._junk >= self.max_junk:
                 self._emit_junk(self._junk + self.max_junk)
 
-    def _emit_junk(self, upto: int) -> None:
+    def _emit_junk(self, upto: int, before_frame: bool = False) -> None:
         start = self._junk
         if start is None:
             return
         raw = bytes(self._buf[start:upto])
-        reason = "false_header" if HEADER.match(raw) else "noise"
+        if HEADER.match(raw):
+            reason = FALSE_HEADER
+        elif before_frame and self._base + start == 0 and len(raw) < MAX_FRAME:
+            reason = CAPTURE_START  # the tail of a frame whose start was before the capture's
+        else:
+            reason = NOISE
         self._out.append(
             Junk(next(self._numbers), self._time(start), self._time(upto - 1), raw, reason, self.channel,
                  self._base + start)
@@ -269,16 +290,16 @@ class Splitter:
         self._junk = upto if upto < self._pos else None
 
     def _frame(self, h: int, end: int, cmd: int | None, length: int | None, ok: bool | None,
-               truncated: bool = False) -> None:
+               truncated: bool = False, at_end: bool = False) -> None:
         if self._junk is not None:
-            self._emit_junk(h)
+            self._emit_junk(h, before_frame=True)
         buf, ends, base = self._buf, self._ends, self._base
         first, last = bisect_right(ends, base + h), bisect_right(ends, base + end - 1)
         self._out.append(
             Frame(next(self._numbers), self._time(h, first), self._time(end - 1, last), bytes(buf[h:end]),
                   _KIND[buf[h]], cmd, length, ok, self.channel, truncated,
                   self._gap(first, last) if first != last else 0, base + h,
-                  self._dropped + first, self._dropped + last)
+                  self._dropped + first, self._dropped + last, at_end)
         )
         self._pos = end
 
@@ -338,8 +359,12 @@ class Splitter:
                 del self._floors[:drop]
 
 
-def split(chunks: Iterable[Chunk], *, char_ns: int = 0,
-          on_splitter: Callable[[Splitter], None] | None = None) -> Iterator[Frame | Junk | Tick]:
+def _channel(channel: int) -> str:
+    return f"channel {channel}: " if channel else ""
+
+
+def split(chunks: Iterable[Chunk], *, char_ns: int = 0, on_splitter: Callable[[Splitter], None] | None = None,
+          warn: Callable[[str], None] | None = None) -> Iterator[Frame | Junk | Tick]:
     """Frames and junk of a whole capture; one splitter per channel, numbered in one sequence.
 
     An empty chunk with a time (an idle live port) comes out as a Tick.
@@ -353,7 +378,8 @@ def split(chunks: Iterable[Chunk], *, char_ns: int = 0,
             continue
         sp = splitters.get(chunk.channel)
         if sp is None:
-            sp = splitters[chunk.channel] = Splitter(char_ns=char_ns, channel=chunk.channel, numbers=numbers)
+            sp = splitters[chunk.channel] = Splitter(char_ns=char_ns, channel=chunk.channel, numbers=numbers,
+                                                     warn=warn)
             if on_splitter:
                 on_splitter(sp)
         yield from sp.feed(chunk.data, chunk.t_ns, chunk.start)

@@ -50,8 +50,10 @@ def test_junit_has_only_the_rules_that_count(cli):
 
 
 def test_text_counts(cli):
+    c = report(cli, NOISY)[1]["counts"]
+    assert c["info"] > 0
     out = cli("check", NOISY, "--min-severity", "warning").stdout.decode().splitlines()
-    assert out[-1] == "5 errors, 7 warnings, 0 info; fail-on error: FAIL"
+    assert out[-1] == f"{c['error']} errors, {c['warning']} warnings, 0 info; fail-on error: FAIL"
     assert not any(ln.startswith("info ") for ln in out)
 
 

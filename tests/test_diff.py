@@ -115,7 +115,7 @@ def changed_field(chunks):
 
 
 def dropped_answer(chunks):
-    del chunks[POSITION_ANSWER]
+    del chunks[-1]  # the last poll's answer: read_position from servo 2
     return chunks
 
 
@@ -142,8 +142,9 @@ def early_command(chunks):
 EXPECTED = {
     # variant: the differences, each (kind, golden frames, new frames, transaction, changes as (name, golden, new))
     changed_field: [("changed", [7, 8], [7, 8], "read_position servo 0", [("answer.position_deg", -60.2, 15.0)])],
-    dropped_answer: [("changed", [7, 8], [7], "read_position servo 0",
-                      [("answers", 1, 0), ("finding", None, "resp.missing")])],
+    # At the end of the capture: the answer was not due yet, and analysis says so.
+    dropped_answer: [("changed", [59, 60], [59], "read_position servo 2",
+                      [("answers", 1, 0), ("finding", None, "capture.edge")])],
     # The poll after the ping comes 2.9 ms after it: that is a finding of the new capture too.
     extra_command: [("added", [], [9], "ping servo 9", []),
                     ("changed", [9, 10], [10, 11], "read_position servo 1",
@@ -324,5 +325,5 @@ def test_swapped_the_other_way_round(cli, tmp_path):
         "missing", [9], [], "ping servo 9")
     [changed] = only(dropped_answer)
     assert [(c["name"], c["golden"], c["new"]) for c in changed["changes"]] == [
-        ("answers", 0, 1), ("finding", "resp.missing", None)]
-    assert changed["changes"][1]["message"].startswith("no read_position response from servo 0")
+        ("answers", 0, 1), ("finding", "capture.edge", None)]
+    assert "servo 2's read_position answer" in changed["changes"][1]["message"]

@@ -15,7 +15,8 @@ from analyzer.output import fields
 from analyzer.output.fields import FieldsSink
 from analyzer.output.jsonl import CsvSink, JsonlSink, JsonSink
 from analyzer.output.pcapng import FrameWriter
-from analyzer.output.records import record
+from analyzer.output.records import filter_record
+from analyzer.output.summary import plural
 from analyzer.output.text import TIME_FORMATS, ColorTextSink, TextSink
 from dissectors import field_names
 
@@ -87,7 +88,7 @@ def display_filter(text: str | None):
     try:
         return compile_filter(text, field_names())
     except FilterError as e:
-        raise UsageError(f"bad filter {text!r}: {e}") from None
+        raise UsageError(f"bad filter {e}") from None
 
 
 def _columns(args) -> dict:
@@ -169,7 +170,7 @@ def _do_decode(args) -> int:
     def write(ev: Event) -> None:
         counts["frames" if isinstance(ev.item, Decoded) else "junk"] += 1
         counts["findings"] += len(ev.findings)
-        if keep is None or keep(record(ev)):
+        if keep is None or keep(filter_record(ev)):
             counts["shown"] += 1
             if writer is not None:
                 try:
@@ -200,9 +201,10 @@ def _do_decode(args) -> int:
             except OSError as e:
                 raise _cannot_write(args.write, e) from None
         out.flush()
-    summary = (f"{capture.name}: {counts['frames']} frames, {counts['junk']} junk runs, {counts['findings']} findings"
+    summary = (f"{capture.name}: {plural(counts['frames'], 'frame')}, {plural(counts['junk'], 'junk run')}, "
+               f"{plural(counts['findings'], 'finding')}"
                + (f", {counts['shown']} shown" if keep is not None else "")
-               + (f", {live.bytes} bytes" if live is not None else ""))
+               + (f", {plural(live.bytes, 'byte')}" if live is not None else ""))
     if args.quiet:
         print(summary, file=sys.stderr if args.write == "-" else sys.stdout)
     elif live is not None:

@@ -13,7 +13,7 @@ from typing import TextIO
 from analyzer.filters import _MISSING, RECORD_TESTS, _getter
 from analyzer.model import Event
 
-from .records import record
+from .records import filter_record
 
 # tshark's -E separator= spellings for tab and space.
 _SEPARATORS = {"/t": "\t", "/s": " "}
@@ -31,7 +31,7 @@ class FieldsSink:
             out.write(self.separator.join(names) + "\n")
 
     def write(self, ev: Event) -> None:
-        r = record(ev)
+        r = filter_record(ev)
         q = self.quote
         self.out.write(self.separator.join(f"{q}{_text(get(r))}{q}" for get in self.getters) + "\n")
 

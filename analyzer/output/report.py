@@ -16,6 +16,7 @@ from analyzer.options import Options
 from analyzer.rules import RULES, SEVERITIES, Rule
 
 from .stats import Extent
+from .summary import plural
 
 FIRST_FRAMES = 5  # frame numbers shown per rule in the text report
 _QUALITY = {EXACT: "exact (sample clock)", ESTIMATED: "estimated (from read times)", NONE: "none (no times)"}
@@ -103,7 +104,7 @@ def _first_frames(frames: list[int]) -> str:
 def write_text(report: CheckReport, out: TextIO) -> None:
     e = report.extent
     duration = "" if e.duration_ns is None else f", {e.duration_ns / 1e9:.6f} s"
-    lines = [f"{report.capture}: {e.frames} frames, {e.junk_bytes} junk bytes, "
+    lines = [f"{report.capture}: {plural(e.frames, 'frame')}, {plural(e.junk_bytes, 'junk byte')}, "
              f"timing {_QUALITY[report.timing]}{duration}"]
     if report.not_run:
         lines.append(f"not run, the capture has no times: {', '.join(report.not_run)}")
@@ -119,13 +120,9 @@ def write_text(report: CheckReport, out: TextIO) -> None:
     else:
         lines.append("no findings")
     c = report.counts
-    lines += ["", f"{_plural(c['error'], 'error')}, {_plural(c['warning'], 'warning')}, {c['info']} info; "
+    lines += ["", f"{plural(c['error'], 'error')}, {plural(c['warning'], 'warning')}, {c['info']} info; "
               f"fail-on {report.fail_on}: {'FAIL' if report.failed else 'PASS'}"]
     out.write("\n".join(lines) + "\n")
-
-
-def _plural(n: int, word: str) -> str:
-    return f"{n} {word}{'' if n == 1 else 's'}"
 
 
 # -- JSON -------------------------------------------------------------------
@@ -165,7 +162,8 @@ def _member(key: str, value: object) -> str:
 
 # -- JUnit XML --------------------------------------------------------------
 def write_junit(report: CheckReport, out: TextIO) -> None:
-    """One testcase per active rule; a failure per finding at or above fail-on, the others in system-out."""
+    """One testcase per active rule. A rule with findings at or above fail-on has one failure, of the most
+    severe of them, whose text lists them all, one a line; findings below fail-on go to its system-out."""
     by_rule: dict[str, list[Finding]] = {}
     for f in report.findings:
         by_rule.setdefault(f.rule, []).append(f)
@@ -177,14 +175,15 @@ def write_junit(report: CheckReport, out: TextIO) -> None:
         case = ET.SubElement(suite, "testcase", classname=f"servoshark.{r.id.split('.')[0]}", name=r.id)
         if r.id in not_run:
             ET.SubElement(case, "skipped", message="the capture has no times")
-        below = []
-        for f in by_rule.get(r.id, ()):
-            text = f"frames {', '.join(map(str, f.frames))}; section {f.section}: {r.description}"
-            if at_or_above(f.severity, report.fail_on):
-                ET.SubElement(case, "failure", type=f.severity, message=f.message).text = text
-                failures += 1
-            else:
-                below.append(f"{f.severity}: {f.message} ({text})")
+        found = by_rule.get(r.id, [])
+        due = [f for f in found if at_or_above(f.severity, report.fail_on)]
+        if due:
+            worst = max((f.severity for f in due), key=SEVERITIES.index)
+            more = f" (and {plural(len(due) - 1, 'more finding')})" if len(due) > 1 else ""
+            ET.SubElement(case, "failure", type=worst, message=due[0].message + more).text = (
+                f"section {r.section}: {r.description}\n" + "".join(_junit_line(f) + "\n" for f in due))
+            failures += 1
+        below = [_junit_line(f) for f in found if not at_or_above(f.severity, report.fail_on)]
         if below:
             ET.SubElement(case, "system-out").text = "\n".join(below) + "\n"
     write_junit_suite(suite, {"tests": len(report.active), "failures": failures, "errors": 0,
@@ -209,6 +208,10 @@ def write_junit_suite(suite: ET.Element, counts: dict[str, int], out: TextIO) ->
             element.set(key, str(value))
     ET.indent(suites)
     out.write(ET.tostring(suites, encoding="unicode", xml_declaration=True) + "\n")
+
+
+def _junit_line(f: Finding) -> str:
+    return f"{f.severity}: frame{'s' if len(f.frames) > 1 else ''} {', '.join(map(str, f.frames))}: {f.message}"
 
 
 SINKS = {"text": write_text, "json": write_json, "junit": write_junit}
