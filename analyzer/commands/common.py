@@ -20,16 +20,29 @@ from analyzer.sources.serial_port import LiveCapture
 from .argtypes import baud, interval_ns, ms_to_ns, number, seconds
 
 
-def add_capture_args(p: argparse.ArgumentParser) -> None:
+def add_capture_args(p: argparse.ArgumentParser, names: tuple[str, ...] = ("capture",), *,
+                     read_option: bool = False, follow_option: bool = False) -> None:
+    """The capture positional(s) (`names`: one per capture, e.g. golden and new), --baud and --duration.
+
+    With `read_option`, the capture may be given as tshark's `-r FILE` instead (args.read_file);
+    with `follow_option`, --follow reads a file that is still being written.
+    """
     fmts = ", ".join(name for name, _ in formats())
-    p.add_argument("capture", metavar="CAPTURE",
-                   help=f"capture file ({fmts}; recognised by content, then suffix), - for standard input, "
-                   "or a live port: /dev/ttyUSB0, COM3, a pyserial URL (socket://host:port, rfc2217://...)")
+    for name in names:
+        p.add_argument(name, metavar=name.upper(), nargs="?" if read_option else None,
+                       help=f"capture file ({fmts}; recognised by content, then suffix), - for standard input, "
+                       "or a live port: /dev/ttyUSB0, COM3, a pyserial URL (socket://host:port, rfc2217://...)")
+    if read_option:
+        p.add_argument("-r", "--read-file", metavar="FILE", help="the capture, as tshark takes it")
     p.add_argument("--baud", type=baud, default=DEFAULT_BAUD,
                    help=f"line rate: a live port is opened at it ('auto' finds it from the traffic); "
                    f"timestamped reads are placed in time and bus load measured with it (default {DEFAULT_BAUD})")
     p.add_argument("--duration", type=seconds, metavar="S",
-                   help="a live port: stop after S seconds (default: until Ctrl-C)")
+                   help="a live port or --follow: stop after S seconds (default: until Ctrl-C)")
+    if follow_option:
+        p.add_argument("--follow", action="store_true",
+                       help="read a capture file that is still being written, like tail -f: at its end, "
+                       "wait for more until Ctrl-C or --duration")
 
 
 def add_analysis_args(p: argparse.ArgumentParser) -> None:
@@ -70,7 +83,7 @@ def open_events(args, warnings: list[str]) -> tuple[Capture, Iterator[Event]]:
         args.baud = auto_baud(args.capture)
     try:
         capture = open_capture(args.capture, warn=warnings.append, baud=args.baud,
-                               duration_s=getattr(args, "duration", None))
+                               duration_s=getattr(args, "duration", None), follow=getattr(args, "follow", False))
     except CaptureError as e:
         raise UsageError(str(e)) from None
 

@@ -43,11 +43,14 @@ class Tally:
 
 class CheckReport:
     def __init__(self, capture: str, timing: str, fail_on: str, levels: dict[str, str], char_ns: int, *,
-                 keep_findings: bool):
+                 keep_findings: bool, min_severity: str = SEVERITIES[0]):
         self.capture = capture
         self.timing = timing
         self.fail_on = fail_on
-        self.active: list[Rule] = active_rules(Options(levels=levels))
+        # Findings below min_severity do not count: neither their rules nor they are reported.
+        self.min_severity = min_severity
+        self.active: list[Rule] = [r for r in active_rules(Options(levels=levels))
+                                   if at_or_above(levels.get(r.id, r.severity), min_severity)]
         self.extent = Extent(char_ns)
         self.tallies: dict[str, Tally] = {}
         self.findings: list[Finding] | None = [] if keep_findings else None
@@ -55,6 +58,8 @@ class CheckReport:
     def add(self, ev: Event) -> None:
         self.extent.add(ev.item)
         for f in ev.findings:
+            if not at_or_above(f.severity, self.min_severity):
+                continue
             tally = self.tallies.get(f.rule)
             if tally is None:
                 tally = self.tallies[f.rule] = Tally(f.severity, f.message)
@@ -163,11 +168,8 @@ def write_junit(report: CheckReport, out: TextIO) -> None:
     for f in report.findings:
         by_rule.setdefault(f.rule, []).append(f)
     not_run = set(report.not_run)
-    suites = ET.Element("testsuites", name="servoshark check")
-    suite = ET.SubElement(suites, "testsuite", name="servoshark check")
-    props = ET.SubElement(suite, "properties")
-    for name, value in (("capture", report.capture), ("timing", report.timing), ("fail_on", report.fail_on)):
-        ET.SubElement(props, "property", name=name, value=value)
+    suite = junit_suite("servoshark check",
+                        (("capture", report.capture), ("timing", report.timing), ("fail_on", report.fail_on)))
     failures = 0
     for r in report.active:
         case = ET.SubElement(suite, "testcase", classname=f"servoshark.{r.id.split('.')[0]}", name=r.id)
@@ -184,7 +186,23 @@ def write_junit(report: CheckReport, out: TextIO) -> None:
         below = [_junit_line(f) for f in found if not at_or_above(f.severity, report.fail_on)]
         if below:
             ET.SubElement(case, "system-out").text = "\n".join(below) + "\n"
-    counts = {"tests": len(report.active), "failures": failures, "errors": 0, "skipped": len(not_run)}
+    write_junit_suite(suite, {"tests": len(report.active), "failures": failures, "errors": 0,
+                              "skipped": len(not_run)}, out)
+
+
+def junit_suite(name: str, properties) -> ET.Element:
+    """A testsuite named `name` with its (name, value) properties, for the testcases to go in."""
+    suite = ET.Element("testsuite", name=name)
+    props = ET.SubElement(suite, "properties")
+    for key, value in properties:
+        ET.SubElement(props, "property", name=key, value=value)
+    return suite
+
+
+def write_junit_suite(suite: ET.Element, counts: dict[str, int], out: TextIO) -> None:
+    """The suite inside a testsuites of its name, both with the counts, as an XML document."""
+    suites = ET.Element("testsuites", name=suite.get("name"))
+    suites.append(suite)
     for element in (suites, suite):
         for key, value in counts.items():
             element.set(key, str(value))
