@@ -1,9 +1,10 @@
-"""source -> splitter -> dissector: the decode half of DESIGN's pipeline.
+"""DESIGN's pipeline: source -> splitter -> dissector (`decode`) -> analysis (`Chain`).
 
-It also follows the line rate: when a servo acknowledges a new baud rate
-(data_id 36 written, result 1), the splitters' character time changes from
-the next chunk on and `on_baud` is told, so a live port, the analysis and
-`record` all follow through this one path.
+`Chain` is the one assembly of the whole pass that decode, check, stats, diff,
+view and the exports share. `decode` also follows the line rate: when a servo
+acknowledges a new baud rate (data_id 36 written, result 1), the splitters'
+character time changes from the next chunk on and `on_baud` is told, so a live
+port, the analysis and `record` all follow through this one path.
 """
 from __future__ import annotations
 
@@ -11,9 +12,11 @@ from collections.abc import Callable, Iterable, Iterator
 
 from dissectors import dissect
 
+from .analysis import Analyzer
 from .framing import Splitter, split
-from .model import COMMAND, RESPONSE, Chunk, Decoded, Frame, Junk, Tick
-from .options import char_ns
+from .model import COMMAND, RESPONSE, Chunk, Decoded, Event, Frame, Junk, Tick
+from .options import Options, char_ns
+from .sources import Capture, CaptureError
 
 DEFAULT_BAUD = 115200
 WRITE_DATA, BAUD_RATE = 0x04, 36  # section 23, appendix B
@@ -97,3 +100,51 @@ class LineLoad:
         span = span_ns / 1e9
         return (f"{self.bytes} bytes came in {span:.6f} s, more than {baud} baud can carry: "
                 f"--baud is probably not the bus's rate")
+
+
+class Chain:
+    """One pass of the whole pipeline over an open capture.
+
+    `records()` gives each record as it is decoded with the events analysis let
+    go for it (a command waits for its answers, so its event comes later), and
+    last None with the events still waiting at the end;
+    `events()` gives the events alone. Warnings go to `warn` as they arise; a
+    read error ends the pass with everything before it analysed, and is kept in
+    `error`.
+    """
+
+    def __init__(self, capture: Capture, options: Options, warn: Callable[[str], None]):
+        self.capture = capture
+        self.options = options
+        self.warn = warn
+        self.analyzer = Analyzer(options, capture.timing)
+        self.error: str | None = None
+        self._load = LineLoad()
+
+    def records(self) -> Iterator[tuple[Decoded | Junk | Tick | None, list[Event]]]:
+        baud = self.options.baud
+        analyzer = self.analyzer
+        for item in decode(self._load.count(self._chunks()), baud=baud, warn=self.warn, on_baud=self._on_baud):
+            yield item, analyzer.feed(item)
+        yield None, analyzer.flush()  # the end: what was still waiting
+        if self.options.baud == baud and (too_fast := self._load.warning(baud)):
+            self.warn(f"{self.capture.name}: {too_fast}")
+
+    def events(self) -> Iterator[Event]:
+        for _, evs in self.records():
+            yield from evs
+
+    def _chunks(self) -> Iterator[Chunk]:
+        """The chunks up to a read error: what came before it is still decoded and analysed."""
+        try:
+            yield from self.capture.chunks
+        except CaptureError as e:
+            self.error = str(e)
+
+    def _on_baud(self, rate: int, d: Decoded) -> None:
+        live = self.capture.live
+        if live is not None:
+            live.set_baud(rate)
+        self.analyzer.set_baud(rate)
+        now = "now listening at it" if live is not None else "times from here on are at that rate"
+        self.warn(f"servo {d.servo} acknowledged a baud rate of {rate} (frame {d.frame.n}): {now}")

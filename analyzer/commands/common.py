@@ -8,11 +8,10 @@ import time
 from collections.abc import Callable, Iterator
 from typing import TextIO
 
-from analyzer.analysis import Analyzer
 from analyzer.errors import UsageError
-from analyzer.model import Chunk, Decoded, Event
+from analyzer.model import Event
 from analyzer.options import Options
-from analyzer.pipeline import DEFAULT_BAUD, LineLoad, decode
+from analyzer.pipeline import DEFAULT_BAUD, Chain
 from analyzer.rules import RULES, SEVERITIES
 from analyzer.sources import Capture, CaptureError, autobaud, formats, open_capture, serial_port
 from analyzer.sources.serial_port import LiveCapture
@@ -88,27 +87,11 @@ def open_events(args, warnings: list[str]) -> tuple[Capture, Iterator[Event]]:
         raise UsageError(str(e)) from None
 
     def stream() -> Iterator[Event]:
-        failed: list[str] = []
-        analyzer = Analyzer(options(args), capture.timing)
-        load = LineLoad()
-
-        def on_baud(rate: int, d: Decoded) -> None:
-            if capture.live is not None:
-                capture.live.set_baud(rate)
-            analyzer.set_baud(rate)
-            args.baud = rate
-            now = "now listening at it" if capture.live is not None else "times from here on are at that rate"
-            warnings.append(f"servo {d.servo} acknowledged a baud rate of {rate} (frame {d.frame.n}): {now}")
-
-        baud = args.baud
-        for item in decode(load.count(_until_error(capture.chunks, failed)), baud=baud, warn=warnings.append,
-                           on_baud=on_baud):
-            yield from analyzer.feed(item)
-        yield from analyzer.flush()
-        if args.baud == baud and (too_fast := load.warning(baud)):
-            warnings.append(f"{capture.name}: {too_fast}")
-        if failed:
-            raise UsageError(failed[0])
+        chain = Chain(capture, options(args), warnings.append)
+        yield from chain.events()
+        args.baud = chain.options.baud  # as a baud change left it
+        if chain.error:
+            raise UsageError(chain.error)
 
     return capture, stream()
 
@@ -125,15 +108,6 @@ def auto_baud(path: str) -> int:
         raise UsageError(f"{path}: --baud auto: {why}")
     print(f"servoshark: {path}: {why}", file=sys.stderr)
     return rate
-
-
-def _until_error(chunks: Iterator[Chunk], failed: list[str]) -> Iterator[Chunk]:
-    """The chunks up to a read error, which is kept for later: what came before it is
-    still decoded and analysed to the end, so nothing before the error is lost."""
-    try:
-        yield from chunks
-    except CaptureError as e:
-        failed.append(str(e))
 
 
 def port_lost(live: LiveCapture | None, kept: str) -> bool:
