@@ -28,7 +28,7 @@ it is None, never 0.
 """
 from __future__ import annotations
 
-from dissectors import lookup
+from dissectors import Cmd, lookup
 
 from .model import Decoded, Event
 from .state import BROADCAST, BusState
@@ -169,7 +169,7 @@ class Pairer:
         for i, e in enumerate(self.open):
             # read/write data answers echo the data_id (ERRATA 13, 15): it must be the one asked for
             if e.cmd_id == f.cmd_id and e.servo == d.servo and (
-                    f.cmd_id not in (0x03, 0x04) or d.fields.get("data_id") == e.command.item.fields.get("data_id")):
+                    f.cmd_id not in (Cmd.READ_DATA, Cmd.WRITE_DATA) or d.fields.get("data_id") == e.command.item.fields.get("data_id")):
                 break
         else:
             return None, [], None, []

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Iterator
 
-from dissectors import dissect
+from dissectors import Cmd, DataId, dissect
 
 from .analysis import Analyzer
 from .framing import Splitter, split
@@ -19,7 +19,6 @@ from .options import Options, char_ns
 from .sources import Capture, CaptureError
 
 DEFAULT_BAUD = 115200
-WRITE_DATA, BAUD_RATE = 0x04, 36  # section 23, appendix B
 
 
 class BaudWatch:
@@ -31,7 +30,7 @@ class BaudWatch:
     def rate(self, d: Decoded) -> int | None:
         """The rate to follow when `d` is the acknowledgement, else None."""
         f = d.frame
-        if f.cmd_id != WRITE_DATA or not f.checksum_ok or d.fields.get("data_id") != BAUD_RATE:
+        if f.cmd_id != Cmd.WRITE_DATA or not f.checksum_ok or d.fields.get("data_id") != DataId.BAUD_RATE:
             return None
         if f.kind == COMMAND and d.units.get("baud"):
             self.asked[d.servo] = d.units["baud"]
@@ -49,7 +48,7 @@ def decode(chunks: Iterable[Chunk], *, baud: int = DEFAULT_BAUD, warn: Callable[
             yield item
             continue
         d = dissect(item)
-        if item.cmd_id == WRITE_DATA and (rate := watch.rate(d)) is not None:
+        if item.cmd_id == Cmd.WRITE_DATA and (rate := watch.rate(d)) is not None:
             for sp in splitters:
                 sp.char_ns = char_ns(rate)
             if on_baud is not None:

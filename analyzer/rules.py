@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from dissectors import REGISTRY, lookup
+from dissectors import REGISTRY, Cmd, DataId, lookup
 from dissectors.syncasync import SYNC_LENGTHS
 from dissectors.units import BAUD_CODES, DATA_IDS, STOP_MODES
 
@@ -81,9 +81,9 @@ def rule(id: str, severity: str, section: str, description: str, on: str | tuple
     return register
 
 
-SINGLE_TURN = (0x08, 0x0B, 0x0C)
-MULTI_TURN = (0x0D, 0x0E, 0x0F)
-WITH_ACCEL = (0x0B, 0x0C, 0x0E, 0x0F)
+SINGLE_TURN = (Cmd.SINGLE_TURN_BASIC, Cmd.SINGLE_TURN_TIME, Cmd.SINGLE_TURN_SPEED)
+MULTI_TURN = (Cmd.MULTI_TURN_BASIC, Cmd.MULTI_TURN_TIME, Cmd.MULTI_TURN_SPEED)
+WITH_ACCEL = (Cmd.SINGLE_TURN_TIME, Cmd.SINGLE_TURN_SPEED, Cmd.MULTI_TURN_TIME, Cmd.MULTI_TURN_SPEED)
 # Commands that may address 0xFF, "all online servos" (sections 6.2-8.2, 10.2-12.2).
 BROADCAST_OK = MOVES
 # Responses with a result byte (section 6.3), from the registry.
@@ -94,7 +94,7 @@ OPTIONAL_ACK = tuple(sorted(
 
 def _records(d: Decoded, cmds) -> list[tuple[str, dict]]:
     """(where, fields) of each move in a frame: itself, or each record of a sync command."""
-    if d.frame.cmd_id == 0x19:
+    if d.frame.cmd_id == Cmd.SYNC:
         if d.fields.get("cmd") not in cmds:
             return []
         return [(f"record {i + 1} (servo {r.get('servo_id')})", r)
@@ -103,7 +103,7 @@ def _records(d: Decoded, cmds) -> list[tuple[str, dict]]:
 
 
 def _inner(d: Decoded) -> int | None:
-    return d.fields.get("cmd") if d.frame.cmd_id == 0x19 else d.frame.cmd_id
+    return d.fields.get("cmd") if d.frame.cmd_id == Cmd.SYNC else d.frame.cmd_id
 
 
 def _at(where: str) -> str:
@@ -214,7 +214,7 @@ def _servo_id(x: Facts):
     d = x.d
     if d.servo == BROADCAST and d.frame.cmd_id not in BROADCAST_OK and d.name != "unknown":
         return f"{d.name} to 0xFF (broadcast): only position commands may address all servos"
-    if d.frame.cmd_id == 0x19:
+    if d.frame.cmd_id == Cmd.SYNC:
         bad = [i + 1 for i, r in enumerate(d.fields.get("records", ()))
                if isinstance(r, dict) and r.get("servo_id") == BROADCAST]
         if bad:
@@ -222,7 +222,7 @@ def _servo_id(x: Facts):
 
 
 @rule("param.position_range", "error", "6.2-13.2", "single-turn beyond +/-1800, multi-turn beyond +/-3,686,400",
-      on=COMMAND, cmds=(*SINGLE_TURN, *MULTI_TURN, 0x19))
+      on=COMMAND, cmds=(*SINGLE_TURN, *MULTI_TURN, Cmd.SYNC))
 def _position_range(x: Facts):
     out = []
     for cmds, limit in ((SINGLE_TURN, 1800), (MULTI_TURN, 3_686_400)):
@@ -234,7 +234,7 @@ def _position_range(x: Facts):
 
 
 @rule("param.accel_min", "warning", "7.2", "accel or decel below 20 ms (no effect, sections 7-12)",
-      on=COMMAND, cmds=(*WITH_ACCEL, 0x19))
+      on=COMMAND, cmds=(*WITH_ACCEL, Cmd.SYNC))
 def _accel_min(x: Facts):
     # 0 means "no ramp" and is what it says; 1-19 ms are silently ignored by the servo.
     out = []
@@ -247,29 +247,30 @@ def _accel_min(x: Facts):
 
 
 @rule("param.accel_exceeds_time", "warning", "7.2", "accel + decel longer than the motion time",
-      on=COMMAND, cmds=(0x0B, 0x0E, 0x19))
+      on=COMMAND, cmds=(Cmd.SINGLE_TURN_TIME, Cmd.MULTI_TURN_TIME, Cmd.SYNC))
 def _accel_exceeds_time(x: Facts):
     out = []
-    for where, r in _records(x.d, (0x0B, 0x0E)):
+    for where, r in _records(x.d, (Cmd.SINGLE_TURN_TIME, Cmd.MULTI_TURN_TIME)):
         if all(k in r for k in ("time", "accel", "decel")) and r["accel"] + r["decel"] > r["time"]:
             out.append(f"{_at(where)}accel {r['accel']} + decel {r['decel']} ms exceed the motion time {r['time']} ms")
     return out
 
 
-@rule("param.speed_zero", "warning", "8.2", "speed-based move with speed 0", on=COMMAND, cmds=(0x0C, 0x0F, 0x19))
+@rule("param.speed_zero", "warning", "8.2", "speed-based move with speed 0", on=COMMAND,
+      cmds=(Cmd.SINGLE_TURN_SPEED, Cmd.MULTI_TURN_SPEED, Cmd.SYNC))
 def _speed_zero(x: Facts):
-    return [f"{_at(where)}speed 0: the servo will not move" for where, r in _records(x.d, (0x0C, 0x0F))
-            if r.get("speed") == 0]
+    return [f"{_at(where)}speed 0: the servo will not move"
+            for where, r in _records(x.d, (Cmd.SINGLE_TURN_SPEED, Cmd.MULTI_TURN_SPEED)) if r.get("speed") == 0]
 
 
-@rule("param.stop_mode", "error", "14.2", "stop mode not 0x10/0x11/0x12", on=COMMAND, cmds=(0x18,))
+@rule("param.stop_mode", "error", "14.2", "stop mode not 0x10/0x11/0x12", on=COMMAND, cmds=(Cmd.STOP,))
 def _stop_mode(x: Facts):
     mode = x.d.fields.get("mode")
     if mode is not None and mode not in STOP_MODES:
         return f"stop mode 0x{mode:02x}; the document has 0x10 release, 0x11 hold, 0x12 damping"
 
 
-@rule("param.async_action", "error", "20.2", "activate action not 0/1", on=COMMAND, cmds=(0x13,))
+@rule("param.async_action", "error", "20.2", "activate action not 0/1", on=COMMAND, cmds=(Cmd.ASYNC_ACTIVATE,))
 def _async_action(x: Facts):
     action = x.d.fields.get("action")
     if action is not None and action not in (0, 1):
@@ -277,7 +278,7 @@ def _async_action(x: Facts):
 
 
 @rule("param.data_id", "error", "21.2", "unknown data_id, or a write to a read-only status parameter (1-5)",
-      on=COMMAND, cmds=(0x03, 0x04))
+      on=COMMAND, cmds=(Cmd.READ_DATA, Cmd.WRITE_DATA))
 def _data_id(x: Facts):
     data_id = x.d.fields.get("data_id")
     if data_id is None:
@@ -285,12 +286,12 @@ def _data_id(x: Facts):
     info = DATA_IDS.get(data_id)
     if info is None:
         return f"data_id {data_id} is not a parameter of appendix A or B"
-    if x.d.frame.cmd_id == 0x04 and not info.writable:
+    if x.d.frame.cmd_id == Cmd.WRITE_DATA and not info.writable:
         return f"write to data_id {data_id} ({info.name}), a read-only status parameter"
 
 
 @rule("param.config_value", "error", "23.2", "config value out of range (baud code, switches, id)",
-      on=COMMAND, cmds=(0x04,))
+      on=COMMAND, cmds=(Cmd.WRITE_DATA,))
 def _config_value(x: Facts):
     f, d = x.d.fields, x.d
     info = DATA_IDS.get(f.get("data_id"))
@@ -301,26 +302,26 @@ def _config_value(x: Facts):
         return f"{info.name} (data_id {f['data_id']}) is {info.size} byte{'s' if info.size > 1 else ''}, the write has {size}"
     v = f["value"]
     if info.low is not None and not info.low <= v <= info.high:
-        what = {36: f" (baud codes {min(BAUD_CODES)}-{max(BAUD_CODES)})"}.get(f["data_id"], "")
+        what = {DataId.BAUD_RATE: f" (baud codes {min(BAUD_CODES)}-{max(BAUD_CODES)})"}.get(f["data_id"], "")
         return f"{info.name} {v} is outside {info.low}..{info.high}{what}"
 
 
 # -- sequences ------------------------------------------------------------
 @rule("seq.needs_stop", "warning", "15-17", "set origin, reset loop or damping while the servo was not released",
-      on=COMMAND, cmds=(0x09, 0x11, 0x17))
+      on=COMMAND, cmds=(Cmd.DAMPING, Cmd.RESET_LOOP, Cmd.SET_ORIGIN))
 def _needs_stop(x: Facts):
     d = x.d
     s = x.state.servos.get(d.servo) if d.servo is not None else None
     if s is None or s.motion is None or s.motion == RELEASED:
         return None
-    if d.frame.cmd_id == 0x09 and s.motion == "damping":
+    if d.frame.cmd_id == Cmd.DAMPING and s.motion == "damping":
         return None  # damping is also effective from the damping state (16.2)
     return (f"{d.name} to servo {d.servo}, last left {s.motion}: effective only when released; "
             f"send stop (mode 0x10) first")
 
 
 @rule("seq.async_without_write", "warning", "19-20", "activate with no async write before it", on=COMMAND,
-      cmds=(0x13,))
+      cmds=(Cmd.ASYNC_ACTIVATE,))
 def _async_without_write(x: Facts):
     if not x.state.async_armed:
         return "async activate with no async write since the last activate: nothing is buffered"
@@ -336,7 +337,7 @@ def _async_double_buffer(x: Facts):
 
 
 @rule("seq.sync_inner_command", "error", "18.3", "sync with an inner command not in 18.3, or a length that disagrees",
-      on=COMMAND, cmds=(0x19,))
+      on=COMMAND, cmds=(Cmd.SYNC,))
 def _sync_inner(x: Facts):
     f, d = x.d.fields, x.d
     if not all(k in f for k in ("cmd", "length", "count")):
@@ -354,7 +355,7 @@ def _sync_inner(x: Facts):
 
 
 @rule("param.sync_duplicate_servo", "error", "18.1", "one sync command addresses the same servo twice",
-      on=COMMAND, cmds=(0x19,))
+      on=COMMAND, cmds=(Cmd.SYNC,))
 def _sync_duplicate(x: Facts):
     ids = [r.get("servo_id") for r in x.d.fields.get("records", ()) if isinstance(r, dict)]
     dup = sorted({i for i in ids if ids.count(i) > 1})
@@ -462,7 +463,7 @@ def _failure(x: Facts):
 
 @rule("servo.protection", "warning", "appendix A",
       "status bits for stall, over/under-voltage, overcurrent, overpower, overtemperature", on=RESPONSE,
-      cmds=(0x16, 0x03))
+      cmds=(Cmd.DATA_MONITOR, Cmd.READ_DATA))
 def _protection(x: Facts):
     flags = x.d.units.get("status_flags")
     if not flags:
@@ -476,11 +477,13 @@ def _protection(x: Facts):
 
 
 @rule("config.changed", "info", "appendix B", "servo id, baud rate or response switch changed on the bus",
-      on=COMMAND, cmds=(0x04,))
+      on=COMMAND, cmds=(Cmd.WRITE_DATA,))
 def _config_changed(x: Facts):
     f = x.d.fields
-    if f.get("data_id") in (33, 34, 36) and "value" in f and x.d.frame.checksum_ok:
+    if (f.get("data_id") in (DataId.RESPONSE_SWITCH, DataId.SERVO_ID, DataId.BAUD_RATE) and "value" in f
+            and x.d.frame.checksum_ok):
         v = f["value"]
-        what = {33: f"response switch {'on' if v == 1 else 'off'}", 34: f"servo id {x.d.servo} -> {v}",
-                36: f"baud rate -> {BAUD_CODES.get(v, f'code {v}')}"}[f["data_id"]]
+        what = {DataId.RESPONSE_SWITCH: f"response switch {'on' if v == 1 else 'off'}",
+                DataId.SERVO_ID: f"servo id {x.d.servo} -> {v}",
+                DataId.BAUD_RATE: f"baud rate -> {BAUD_CODES.get(v, f'code {v}')}"}[f["data_id"]]
         return f"servo {x.d.servo}: {what}"

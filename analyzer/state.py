@@ -8,13 +8,15 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from analyzer.model import COMMAND, Decoded
+from dissectors.ids import Cmd, DataId, StopMode
 from dissectors.units import BAUD_CODES, status_flags, temperature_c
 
 BROADCAST = 0xFF
 # Commands that move a servo (sections 6-8, 10-12): after one it holds its position.
-MOVES = frozenset((0x08, 0x0B, 0x0C, 0x0D, 0x0E, 0x0F))
+MOVES = frozenset((Cmd.SINGLE_TURN_BASIC, Cmd.SINGLE_TURN_TIME, Cmd.SINGLE_TURN_SPEED,
+                   Cmd.MULTI_TURN_BASIC, Cmd.MULTI_TURN_TIME, Cmd.MULTI_TURN_SPEED))
 RELEASED, HOLDING, DAMPING = "released", "holding", "damping"
-STOP_STATES = {0x10: RELEASED, 0x11: HOLDING, 0x12: DAMPING}  # section 14.2
+STOP_STATES = {StopMode.RELEASE: RELEASED, StopMode.HOLD: HOLDING, StopMode.DAMPING: DAMPING}  # section 14.2
 
 
 @dataclass
@@ -66,43 +68,43 @@ class BusState:
 
     def _command(self, d: Decoded) -> None:
         cmd, f = d.frame.cmd_id, d.fields
-        if cmd == 0x12:
+        if cmd == Cmd.ASYNC_WRITE:
             self.async_armed = True
             return
-        if cmd == 0x13:
+        if cmd == Cmd.ASYNC_ACTIVATE:
             self.async_armed = False
             for s in self.servos.values():
                 if s.buffered and f.get("action") == 0:
                     s.motion = HOLDING
                 s.buffered = False
             return
-        if cmd == 0x04 and d.servo == BROADCAST and f.get("data_id") == 34:
+        if cmd == Cmd.WRITE_DATA and d.servo == BROADCAST and f.get("data_id") == DataId.SERVO_ID:
             return  # every servo to one id: no state to follow (param.servo_id says so)
         for sid in self.targets(d):
             s = self.servo(sid)
-            if cmd in MOVES or (cmd == 0x19 and f.get("cmd") in MOVES):
+            if cmd in MOVES or (cmd == Cmd.SYNC and f.get("cmd") in MOVES):
                 if self.async_armed and cmd in MOVES and not s.buffered:  # what a buffer stores (19.3)
                     s.buffered = True  # stored until activate (section 19)
                 else:
                     s.motion = HOLDING
-            elif cmd == 0x18:
+            elif cmd == Cmd.STOP:
                 s.motion = STOP_STATES.get(f.get("mode"), s.motion)
-            elif cmd == 0x09:
+            elif cmd == Cmd.DAMPING:
                 s.motion = DAMPING
-            elif cmd == 0x04 and "value" in f:
+            elif cmd == Cmd.WRITE_DATA and "value" in f:
                 self._config(s, f["data_id"], f["value"])
 
     def _config(self, s: Servo, data_id: int, value: int) -> None:
         s.config[data_id] = value
-        if data_id == 33:
+        if data_id == DataId.RESPONSE_SWITCH:
             s.answers_optional = value == 1
-        elif data_id == 34 and value != s.servo_id and 0 <= value <= 254 and value not in self.servos:
+        elif data_id == DataId.SERVO_ID and value != s.servo_id and 0 <= value <= 254 and value not in self.servos:
             # The servo answers to its new id from now on. (Onto an id already on the bus
             # two servos now share one: what traffic shows next is of both, so keep the one.)
             del self.servos[s.servo_id]
             s.servo_id = value
             self.servos[value] = s
-        elif data_id == 36:
+        elif data_id == DataId.BAUD_RATE:
             self.baud = BAUD_CODES.get(value, self.baud)
 
     def _response(self, d: Decoded) -> None:
@@ -118,27 +120,27 @@ class BusState:
             s.position_deg = u.get("position_deg")
         if "turns" in f:
             s.turns = f["turns"]
-        if d.frame.cmd_id == 0x16:
+        if d.frame.cmd_id == Cmd.DATA_MONITOR:
             s.voltage_v, s.current_ma, s.power_mw = u.get("voltage_v"), f["current"], f["power"]
             s.temperature_c = u.get("temperature_c")
             s.status_flags = tuple(u.get("status_flags", ()))
-        elif d.frame.cmd_id == 0x03 and "value" in f:
+        elif d.frame.cmd_id == Cmd.READ_DATA and "value" in f:
             self._read(s, f["data_id"], f["value"])
 
     def _read(self, s: Servo, data_id: int, value: int) -> None:
-        if data_id == 1:
+        if data_id == DataId.VOLTAGE:
             s.voltage_v = value / 1000
-        elif data_id == 2:
+        elif data_id == DataId.CURRENT:
             s.current_ma = value
-        elif data_id == 3:
+        elif data_id == DataId.POWER:
             s.power_mw = value
-        elif data_id == 4:
+        elif data_id == DataId.TEMPERATURE:
             s.temperature_c = temperature_c(value)
-        elif data_id == 5:
+        elif data_id == DataId.STATUS:
             s.status_flags = tuple(status_flags(value))
-        elif data_id >= 33:
+        elif data_id >= DataId.RESPONSE_SWITCH:
             s.config[data_id] = value
-            if data_id == 33:
+            if data_id == DataId.RESPONSE_SWITCH:
                 s.answers_optional = value == 1
 
     def mark_missing(self, servo_id: int) -> None:

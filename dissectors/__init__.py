@@ -15,6 +15,7 @@ from analyzer.model import Decoded, Frame
 
 from . import basic, modes, position, syncasync, vendor
 from .common import EXTENDED, Spec, envelope
+from .ids import Cmd, DataId, StopMode
 from .units import UNIT_KEYS
 
 REGISTRY: dict[tuple[str, int], Spec] = {
@@ -173,5 +174,5 @@ def field_names() -> set[str]:
     return {name for spec in REGISTRY.values() for name, _ in layout_fields(spec.struct)} | UNIT_KEYS
 
 
-__all__ = ["BY_NAME", "REGISTRY", "UNKNOWN", "Spec", "build", "dissect", "field_names", "header_length",
-           "layout_fields", "lookup", "parse_content"]
+__all__ = ["BY_NAME", "REGISTRY", "UNKNOWN", "Cmd", "DataId", "Spec", "StopMode", "build", "dissect", "field_names",
+           "header_length", "layout_fields", "lookup", "parse_content"]

@@ -2,13 +2,15 @@
 from construct import BytesInteger, Struct, Switch, this
 
 from .common import pair, u8
+from .ids import Cmd
 from .units import DATA_IDS, SIGNED_DATA_IDS
 
 
 def _value():
     """The data value: length-2 bytes, signed for the int16_t data_ids (appendix B)."""
     size = this._.length - 2
-    signed = {k: BytesInteger(size, signed=True, swapped=True) for k in SIGNED_DATA_IDS}
+    # plain int keys: construct's compiler writes Switch cases out with repr()
+    signed = {int(k): BytesInteger(size, signed=True, swapped=True) for k in SIGNED_DATA_IDS}
     return "value" / Switch(this.data_id, signed, default=BytesInteger(size, swapped=True))
 
 
@@ -26,18 +28,18 @@ def _data_length(fields: dict) -> int:
 
 
 SPECS = [
-    *pair(0x01, "ping", "Ping", "5.2",
+    *pair(Cmd.PING, "ping", "Ping", "5.2",
           Struct("servo_id" / u8), Struct("servo_id" / u8),
           response_type="fixed", response_section="5.3"),
     # ERRATA 13: the response echoes data_id; the value is 1, 2 or 4 (serial number) bytes.
-    *pair(0x03, "read_data", "Read Data", "21.2",
+    *pair(Cmd.READ_DATA, "read_data", "Read Data", "21.2",
           Struct("servo_id" / u8, "data_id" / u8),
           Struct("servo_id" / u8, "data_id" / u8, _value()),
           response_type="fixed", response_section="21.3",
           response_lengths=frozenset((3, 4, 6)), response_content_length=_data_length,
           response_check=_value_width),
     # ERRATA 15: length is 2+n, and the response is id, data_id, result.
-    *pair(0x04, "write_data", "Customize Configuration Parameters", "23.2",
+    *pair(Cmd.WRITE_DATA, "write_data", "Customize Configuration Parameters", "23.2",
           Struct("servo_id" / u8, "data_id" / u8, _value()),
           Struct("servo_id" / u8, "data_id" / u8, "result" / u8),
           response_type="optional", response_section="23.3",

@@ -8,6 +8,8 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+from .ids import DataId, StopMode
+
 # Appendix A, data_id 5: bit i set means STATUS_BITS[i].
 STATUS_BITS = (
     "executing",
@@ -23,12 +25,12 @@ STATUS_BITS = (
 # Appendix B, data_id 36.
 BAUD_CODES = {1: 9600, 2: 19200, 3: 38400, 4: 57600, 5: 115200, 6: 250000, 7: 500000, 8: 1000000}
 
-STOP_MODES = {0x10: "release", 0x11: "hold", 0x12: "damping"}  # section 14.2
+STOP_MODES = {StopMode.RELEASE: "release", StopMode.HOLD: "hold", StopMode.DAMPING: "damping"}  # section 14.2
 ASYNC_ACTIONS = {0: "execute", 1: "cancel"}  # section 20.2
 RESULTS = {0: "failure", 1: "success"}  # section 6.3
 
 
-class DataId(NamedTuple):
+class DataIdInfo(NamedTuple):
     name: str
     size: int  # bytes on the wire
     signed: bool
@@ -40,36 +42,36 @@ class DataId(NamedTuple):
 
 
 # Appendix A (status, read-only) and B (configuration), plus ERRATA's vendor-only ids.
-DATA_IDS: dict[int, DataId] = {
-    1: DataId("voltage", 2, False, "mV", False),
-    2: DataId("current", 2, False, "mA", False),
-    3: DataId("power", 2, False, "mW", False),
-    4: DataId("temperature", 2, False, "adc_temp", False),
-    5: DataId("status", 1, False, "status", False),
-    6: DataId("model", 2, False, "", False, False),
-    7: DataId("firmware_version", 2, False, "", False, False),
-    8: DataId("serial_number", 4, False, "", False, False),
-    33: DataId("response_switch", 1, False, "switch", True, True, 0, 1),
-    34: DataId("servo_id", 1, False, "id", True, True, 0, 254),
-    35: DataId("control_mode", 1, False, "", True, False),
-    36: DataId("baud_rate", 1, False, "baud_code", True, True, 1, 8),
-    37: DataId("stall_protection_switch", 1, False, "switch", True, True, 0, 1),
-    38: DataId("stall_power_limit", 2, False, "mW", True),
-    39: DataId("voltage_lower_limit", 2, False, "mV", True),
-    40: DataId("voltage_upper_limit", 2, False, "mV", True),
-    41: DataId("temperature_threshold", 2, False, "adc_temp", True, True, 1, 4095),
-    42: DataId("power_protection", 2, False, "mW", True),
-    43: DataId("current_protection", 2, False, "mA", True),
-    44: DataId("accel_switch", 1, False, "switch", True, False, 0, 1),
-    45: DataId("brake_speed", 2, False, "", True, False),
-    46: DataId("power_on_hold_switch", 1, False, "switch", True, True, 0, 1),
-    47: DataId("wheel_brake", 1, False, "", True, False),
-    48: DataId("angle_limit_switch", 1, False, "switch", True, True, 0, 1),
-    49: DataId("soft_start_switch", 1, False, "switch", True, True, 0, 1),
-    50: DataId("soft_start_time", 2, False, "ms", True),
-    51: DataId("angle_upper_limit", 2, True, "0.1deg", True, True, -1800, 1800),
-    52: DataId("angle_lower_limit", 2, True, "0.1deg", True, True, -1800, 1800),
-    53: DataId("angle_mid_offset", 2, True, "0.1deg", True, False),
+DATA_IDS: dict[int, DataIdInfo] = {
+    DataId.VOLTAGE: DataIdInfo("voltage", 2, False, "mV", False),
+    DataId.CURRENT: DataIdInfo("current", 2, False, "mA", False),
+    DataId.POWER: DataIdInfo("power", 2, False, "mW", False),
+    DataId.TEMPERATURE: DataIdInfo("temperature", 2, False, "adc_temp", False),
+    DataId.STATUS: DataIdInfo("status", 1, False, "status", False),
+    DataId.MODEL: DataIdInfo("model", 2, False, "", False, False),
+    DataId.FIRMWARE_VERSION: DataIdInfo("firmware_version", 2, False, "", False, False),
+    DataId.SERIAL_NUMBER: DataIdInfo("serial_number", 4, False, "", False, False),
+    DataId.RESPONSE_SWITCH: DataIdInfo("response_switch", 1, False, "switch", True, True, 0, 1),
+    DataId.SERVO_ID: DataIdInfo("servo_id", 1, False, "id", True, True, 0, 254),
+    DataId.CONTROL_MODE: DataIdInfo("control_mode", 1, False, "", True, False),
+    DataId.BAUD_RATE: DataIdInfo("baud_rate", 1, False, "baud_code", True, True, 1, 8),
+    DataId.STALL_PROTECTION_SWITCH: DataIdInfo("stall_protection_switch", 1, False, "switch", True, True, 0, 1),
+    DataId.STALL_POWER_LIMIT: DataIdInfo("stall_power_limit", 2, False, "mW", True),
+    DataId.VOLTAGE_LOWER_LIMIT: DataIdInfo("voltage_lower_limit", 2, False, "mV", True),
+    DataId.VOLTAGE_UPPER_LIMIT: DataIdInfo("voltage_upper_limit", 2, False, "mV", True),
+    DataId.TEMPERATURE_THRESHOLD: DataIdInfo("temperature_threshold", 2, False, "adc_temp", True, True, 1, 4095),
+    DataId.POWER_PROTECTION: DataIdInfo("power_protection", 2, False, "mW", True),
+    DataId.CURRENT_PROTECTION: DataIdInfo("current_protection", 2, False, "mA", True),
+    DataId.ACCEL_SWITCH: DataIdInfo("accel_switch", 1, False, "switch", True, False, 0, 1),
+    DataId.BRAKE_SPEED: DataIdInfo("brake_speed", 2, False, "", True, False),
+    DataId.POWER_ON_HOLD_SWITCH: DataIdInfo("power_on_hold_switch", 1, False, "switch", True, True, 0, 1),
+    DataId.WHEEL_BRAKE: DataIdInfo("wheel_brake", 1, False, "", True, False),
+    DataId.ANGLE_LIMIT_SWITCH: DataIdInfo("angle_limit_switch", 1, False, "switch", True, True, 0, 1),
+    DataId.SOFT_START_SWITCH: DataIdInfo("soft_start_switch", 1, False, "switch", True, True, 0, 1),
+    DataId.SOFT_START_TIME: DataIdInfo("soft_start_time", 2, False, "ms", True),
+    DataId.ANGLE_UPPER_LIMIT: DataIdInfo("angle_upper_limit", 2, True, "0.1deg", True, True, -1800, 1800),
+    DataId.ANGLE_LOWER_LIMIT: DataIdInfo("angle_lower_limit", 2, True, "0.1deg", True, True, -1800, 1800),
+    DataId.ANGLE_MID_OFFSET: DataIdInfo("angle_mid_offset", 2, True, "0.1deg", True, False),
 }
 SIGNED_DATA_IDS = frozenset(k for k, d in DATA_IDS.items() if d.signed)
 

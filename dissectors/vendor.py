@@ -2,6 +2,7 @@
 from construct import Bytes, GreedyBytes, Struct
 
 from .common import ack_struct, pair, u8, u16
+from .ids import Cmd
 
 WHEEL_MODES = {0: "stop", 1: "run", 2: "turns", 3: "timed"}
 
@@ -21,21 +22,21 @@ def _wheel_units(fields: dict) -> dict:
 _OPAQUE = Struct("data" / GreedyBytes)  # no published layout
 
 SPECS = [
-    *pair(0x02, "reset_user_data", "Reset User Data", "vendor", Struct("servo_id" / u8), ack_struct(),
+    *pair(Cmd.RESET_USER_DATA, "reset_user_data", "Reset User Data", "vendor", Struct("servo_id" / u8), ack_struct(),
           response_type="optional", documented=False),
-    *pair(0x05, "read_user_data", "Read User Data Block", "vendor", Struct("servo_id" / u8),
+    *pair(Cmd.READ_USER_DATA, "read_user_data", "Read User Data Block", "vendor", Struct("servo_id" / u8),
           Struct("servo_id" / u8, "data" / Bytes(32)), response_type="fixed", documented=False,
           response_lengths=frozenset((33,))),
-    *pair(0x06, "write_user_data", "Write User Data Block", "vendor",
+    *pair(Cmd.WRITE_USER_DATA, "write_user_data", "Write User Data Block", "vendor",
           Struct("servo_id" / u8, "data" / Bytes(32)), ack_struct(),
           response_type="optional", documented=False, request_lengths=frozenset((33,))),
-    *pair(0x07, "wheel_mode", "Wheel Mode", "vendor",
+    *pair(Cmd.WHEEL_MODE, "wheel_mode", "Wheel Mode", "vendor",
           Struct("servo_id" / u8, "method" / u8, "speed" / u16, "value" / u16), ack_struct(),
           response_type="optional", documented=False, units=_wheel_units),
-    *pair(0x14, "start_monitor", "Start Monitor", "vendor", _OPAQUE, _OPAQUE,
+    *pair(Cmd.START_MONITOR, "start_monitor", "Start Monitor", "vendor", _OPAQUE, _OPAQUE,
           response_type="optional", documented=False),
-    *pair(0x15, "stop_monitor", "Stop Monitor", "vendor", _OPAQUE, _OPAQUE,
+    *pair(Cmd.STOP_MONITOR, "stop_monitor", "Stop Monitor", "vendor", _OPAQUE, _OPAQUE,
           response_type="optional", documented=False),
-    *pair(0xF3, "board_power", "Board Power", "vendor", Struct("power" / u8), _OPAQUE,
+    *pair(Cmd.BOARD_POWER, "board_power", "Board Power", "vendor", Struct("power" / u8), _OPAQUE,
           response_type="optional", documented=False),
 ]

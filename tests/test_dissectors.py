@@ -16,10 +16,10 @@ from hypothesis import strategies as st
 
 from analyzer.framing import split
 from analyzer.model import COMMAND, RESPONSE, Chunk, Frame
-from dissectors import REGISTRY, build, dissect, field_names, lookup, parse_content
+from dissectors import REGISTRY, Cmd, DataId, StopMode, build, dissect, field_names, lookup, parse_content
 from dissectors.common import checksum, envelope
 from dissectors.syncasync import SYNC_INNER, SYNC_LENGTHS
-from dissectors.units import (BAUD_CODES, DATA_IDS, STATUS_BITS, derive, status_flags,
+from dissectors.units import (BAUD_CODES, DATA_IDS, STATUS_BITS, STOP_MODES, derive, status_flags,
                               temperature_c)
 
 PROTOCOL = Path("/work/shared/protocol/bus-servo-protocol-v1.0.25.txt")
@@ -626,3 +626,27 @@ def test_every_unit_key_is_known_to_the_filter():
         kind = COMMAND if raw[0] == 0x12 else RESPONSE
         seen |= set(dissect(Frame(1, None, None, raw, kind, raw[2], raw[3], True)).units)
     assert seen and seen <= UNIT_KEYS
+
+
+# -- named ids ----------------------------------------------------------------
+
+def test_cmd_and_the_registry_agree():
+    """Every registered command is a member of Cmd under its name, and every member is registered."""
+    assert {m.name: m.value for m in Cmd} == {spec.name.upper(): spec.cmd_id for spec in REGISTRY.values()}
+    assert all(lookup(COMMAND, m) is not None for m in Cmd)
+
+
+def test_data_id_and_data_ids_agree():
+    assert {m.name: m.value for m in DataId} == {info.name.upper(): k for k, info in DATA_IDS.items()}
+
+
+def test_stop_mode_and_stop_modes_agree():
+    assert {m.name: m.value for m in StopMode} == {name.upper(): k for k, name in STOP_MODES.items()}
+
+
+def test_ids_read_from_the_wire_are_plain_ints():
+    """Frames built from members decode to plain ints, so no output can print a member's name."""
+    d = dissect(frame_of(build(COMMAND, Cmd.READ_DATA, servo_id=1, data_id=DataId.BAUD_RATE)))
+    assert type(d.frame.cmd_id) is int and type(d.fields["data_id"]) is int
+    d = dissect(frame_of(build(COMMAND, Cmd.SYNC, cmd=Cmd.DATA_MONITOR, length=1, count=1, records=[{"servo_id": 2}])))
+    assert type(d.fields["cmd"]) is int

@@ -5,31 +5,32 @@ this module adds the factory values and the checks a write must pass.
 """
 from __future__ import annotations
 
+from dissectors.ids import DataId
 from dissectors.units import DATA_IDS
 
 # Factory values. Where neither the document nor the vendor's SDKs give one
 # (stall power limit, vendor-only switches), a plausible value is used.
 DEFAULTS = {
-    33: 0,  # response switch: no optional responses (section 3.2)
-    35: 0,  # control mode (vendor-only)
-    36: 5,  # baud code 5 = 115200
-    37: 0,  # stall protection off: reduce output to the power protection value
-    38: 10000,  # stall power upper limit, mW
-    39: 4000,  # voltage protection lower limit, mV
-    40: 8400,  # voltage protection upper limit, mV
-    41: 651,  # temperature protection threshold, ADC (about 75 C)
-    42: 10000,  # power protection value, mW
-    43: 4000,  # current protection value, mA
-    44: 0,  # accel switch (vendor-only)
-    45: 0,  # brake speed (vendor-only)
-    46: 0,  # power-on holding torque: released
-    47: 0,  # wheel-mode brake (vendor-only)
-    48: 0,  # angle limit switch off
-    49: 0,  # soft start off
-    50: 3000,  # soft start time, ms
-    51: 1350,  # angle upper limit, 0.1 deg
-    52: -1350,  # angle lower limit, 0.1 deg
-    53: 0,  # angle mid offset (vendor-only)
+    DataId.RESPONSE_SWITCH: 0,  # response switch: no optional responses (section 3.2)
+    DataId.CONTROL_MODE: 0,  # control mode (vendor-only)
+    DataId.BAUD_RATE: 5,  # baud code 5 = 115200
+    DataId.STALL_PROTECTION_SWITCH: 0,  # stall protection off: reduce output to the power protection value
+    DataId.STALL_POWER_LIMIT: 10000,  # stall power upper limit, mW
+    DataId.VOLTAGE_LOWER_LIMIT: 4000,  # voltage protection lower limit, mV
+    DataId.VOLTAGE_UPPER_LIMIT: 8400,  # voltage protection upper limit, mV
+    DataId.TEMPERATURE_THRESHOLD: 651,  # temperature protection threshold, ADC (about 75 C)
+    DataId.POWER_PROTECTION: 10000,  # power protection value, mW
+    DataId.CURRENT_PROTECTION: 4000,  # current protection value, mA
+    DataId.ACCEL_SWITCH: 0,  # accel switch (vendor-only)
+    DataId.BRAKE_SPEED: 0,  # brake speed (vendor-only)
+    DataId.POWER_ON_HOLD_SWITCH: 0,  # power-on holding torque: released
+    DataId.WHEEL_BRAKE: 0,  # wheel-mode brake (vendor-only)
+    DataId.ANGLE_LIMIT_SWITCH: 0,  # angle limit switch off
+    DataId.SOFT_START_SWITCH: 0,  # soft start off
+    DataId.SOFT_START_TIME: 3000,  # soft start time, ms
+    DataId.ANGLE_UPPER_LIMIT: 1350,  # angle upper limit, 0.1 deg
+    DataId.ANGLE_LOWER_LIMIT: -1350,  # angle lower limit, 0.1 deg
+    DataId.ANGLE_MID_OFFSET: 0,  # angle mid offset (vendor-only)
 }
 MODEL = 0x0105  # data_id 6 (vendor-only)
 FIRMWARE = 0x0119  # data_id 7 (vendor-only)
@@ -51,10 +52,11 @@ class ConfigTable:
     """data_id -> value for the writable ids (33..53), plus the fixed identity ids 6-8."""
 
     def __init__(self, servo_id: int, **overrides: int):
-        self.values: dict[int, int] = {**DEFAULTS, 34: servo_id}
+        self.values: dict[int, int] = {**DEFAULTS, DataId.SERVO_ID: servo_id}
         for name, value in overrides.items():
             self.values[_by_name(name)] = value
-        self.identity = {6: MODEL, 7: FIRMWARE, 8: SERIAL_BASE + servo_id}
+        self.identity = {DataId.MODEL: MODEL, DataId.FIRMWARE_VERSION: FIRMWARE,
+                         DataId.SERIAL_NUMBER: SERIAL_BASE + servo_id}
 
     def __getitem__(self, data_id: int) -> int:
         return self.values[data_id]

@@ -29,12 +29,11 @@ from itertools import count
 from analyzer.framing import Splitter
 from analyzer.model import COMMAND, Frame, Junk
 from analyzer.pipeline import char_ns
-from dissectors import UNKNOWN, dissect
+from dissectors import UNKNOWN, Cmd, dissect
 
 from .faults import Faults
 from .servo import SimServo
 
-SYNC = 0x19
 TURNAROUND_NS = (300_000, 1_000_000)
 
 
@@ -140,7 +139,7 @@ class Line:
                 continue
             self.commands += 1
             t = item.t_end_ns
-            rank = _record_order(d.fields) if item.cmd_id == SYNC else {}
+            rank = _record_order(d.fields) if item.cmd_id == Cmd.SYNC else {}
             answers: list[tuple[int, list[bytes]]] = []
             for servo in self.servos:
                 sid = servo.servo_id

@@ -16,11 +16,10 @@ import random
 from collections.abc import Iterator, Sequence
 from typing import NamedTuple
 
-from dissectors import BY_NAME, build
+from dissectors import BY_NAME, DataId, StopMode, build
 from dissectors.syncasync import SYNC_LENGTHS
 
 BROADCAST = 0xFF
-RELEASE, HOLD, DAMP = 0x10, 0x11, 0x12
 
 
 class Send(NamedTuple):
@@ -61,7 +60,7 @@ def motion(servos: Sequence[int], seed: int = 0) -> Iterator[Send | Wait]:
         ack = 1 if answers else 0
         for s in servos:
             # Switched on, the write is answered; switched off, it is not.
-            yield Send(command("write_data", servo_id=s, data_id=33, value=ack), ack)
+            yield Send(command("write_data", servo_id=s, data_id=DataId.RESPONSE_SWITCH, value=ack), ack)
         # Single-turn: basic, time-based with ramps, speed-based.
         for s in servos:
             yield Send(command("single_turn_basic", servo_id=s, position=angle(), time=600, power=0), ack)
@@ -87,7 +86,7 @@ def motion(servos: Sequence[int], seed: int = 0) -> Iterator[Send | Wait]:
                                accel=100, decel=100, power=0), ack)
         yield Wait(600)
         for s in servos:
-            yield Send(command("stop", servo_id=s, mode=HOLD, power=0), ack)
+            yield Send(command("stop", servo_id=s, mode=StopMode.HOLD, power=0), ack)
         yield Wait(300)
         # Multi-turn out and back, then released, the turns reset and the origin set.
         for s in servos:
@@ -97,7 +96,7 @@ def motion(servos: Sequence[int], seed: int = 0) -> Iterator[Send | Wait]:
         for s in servos:
             yield Send(command("read_multi_turn", servo_id=s), 1)
         for s in servos:
-            yield Send(command("stop", servo_id=s, mode=RELEASE, power=0), ack)
+            yield Send(command("stop", servo_id=s, mode=StopMode.RELEASE, power=0), ack)
             yield Send(command("reset_loop", servo_id=s), ack)
             yield Send(command("read_multi_turn", servo_id=s), 1)
         yield Send(sync("multi_turn_speed", [
@@ -117,14 +116,14 @@ def motion(servos: Sequence[int], seed: int = 0) -> Iterator[Send | Wait]:
         yield Wait(800)
         # Released, damped, origin set, then back to holding.
         for s in servos:
-            yield Send(command("stop", servo_id=s, mode=RELEASE, power=0), ack)
+            yield Send(command("stop", servo_id=s, mode=StopMode.RELEASE, power=0), ack)
             yield Send(command("damping", servo_id=s, power=500), ack)
         yield Wait(500)
         for s in servos:
-            yield Send(command("stop", servo_id=s, mode=RELEASE, power=0), ack)
+            yield Send(command("stop", servo_id=s, mode=StopMode.RELEASE, power=0), ack)
             yield Send(command("set_origin", servo_id=s, reset=0), ack)
         for s in servos:
-            yield Send(command("stop", servo_id=s, mode=DAMP, power=800), ack)
+            yield Send(command("stop", servo_id=s, mode=StopMode.DAMPING, power=800), ack)
         yield Wait(300)
         # A broadcast move home: every servo moves, none answers.
         yield Send(command("single_turn_basic", servo_id=BROADCAST, position=0, time=800, power=0), 0)

@@ -48,21 +48,18 @@ from collections.abc import Callable
 from functools import partial
 
 from analyzer.state import BROADCAST, DAMPING, HOLDING, MOVES, RELEASED, STOP_STATES
-from dissectors import REGISTRY, build
+from dissectors import REGISTRY, Cmd, DataId, build
 from dissectors.syncasync import SYNC_INNER
 
 from . import profile
 from .config import ConfigTable
 from .telemetry import Readings, Telemetry
 
-SINGLE_TURN = frozenset((0x08, 0x0B, 0x0C))
+SINGLE_TURN = frozenset((Cmd.SINGLE_TURN_BASIC, Cmd.SINGLE_TURN_TIME, Cmd.SINGLE_TURN_SPEED))
 SINGLE_TURN_LIMIT = 1800  # 0.1 deg, sections 6-8
 MULTI_TURN_LIMIT = 3_686_400  # 0.1 deg, ERRATA 5
 TURN = 3600  # 0.1 deg
 EXECUTING, EXECUTION_ERROR = 1 << 0, 1 << 1  # appendix A, data_id 5
-DATA_MONITOR = 0x16
-ASYNC_WRITE, ASYNC_ACTIVATE, SYNC = 0x12, 0x13, 0x19
-WRITE_DATA = 0x04
 
 
 def single_turn(position: int) -> int:
@@ -81,7 +78,7 @@ class SimServo:
         self.telemetry = Telemetry(self._rng)
         self._position = float(position)  # 0.1 deg, multi-turn, when no move is under way
         self._profile: profile.Profile | None = None
-        self.state = HOLDING if self.config[46] else RELEASED
+        self.state = HOLDING if self.config[DataId.POWER_ON_HOLD_SWITCH] else RELEASED
         self._damping_mw = 0
         self._power_mw = 0  # execution power asked for by the last move or stop (0: the limit)
         self.armed = False  # an async write was seen, activate not yet
@@ -89,28 +86,28 @@ class SimServo:
         self.error = False  # status bit 1
         self._t_ns = t_ns
         self._handlers: dict[int, Callable[[dict, int], object]] = {
-            0x01: self._ping,
-            0x03: self._read_data,
-            0x04: self._write_data,
-            0x09: self._damping,
-            0x0A: self._read_position,
-            0x10: self._read_multi_turn,
-            0x11: self._reset_loop,
-            0x16: self._data_monitor,
-            0x17: self._set_origin,
-            0x18: self._stop,
+            Cmd.PING: self._ping,
+            Cmd.READ_DATA: self._read_data,
+            Cmd.WRITE_DATA: self._write_data,
+            Cmd.DAMPING: self._damping,
+            Cmd.READ_POSITION: self._read_position,
+            Cmd.READ_MULTI_TURN: self._read_multi_turn,
+            Cmd.RESET_LOOP: self._reset_loop,
+            Cmd.DATA_MONITOR: self._data_monitor,
+            Cmd.SET_ORIGIN: self._set_origin,
+            Cmd.STOP: self._stop,
             **{cmd: partial(self._move, cmd) for cmd in MOVES},
         }
 
     # -- what the servo is doing -----------------------------------------
     @property
     def servo_id(self) -> int:
-        return self.config[34]
+        return self.config[DataId.SERVO_ID]
 
     @property
     def answers(self) -> bool:
         """The response switch (data_id 33)."""
-        return self.config[33] == 1
+        return self.config[DataId.RESPONSE_SWITCH] == 1
 
     def position(self, t_ns: int) -> float:
         """Where the servo is at t_ns, 0.1 deg, multi-turn."""
@@ -152,13 +149,13 @@ class SimServo:
     def handle(self, cmd_id: int, fields: dict, t_ns: int) -> list[bytes]:
         """The response frames for a command whose last byte was on the wire at t_ns."""
         t = self._advance(t_ns)
-        if cmd_id == ASYNC_WRITE:
+        if cmd_id == Cmd.ASYNC_WRITE:
             self.armed = True
             return []
-        if cmd_id == ASYNC_ACTIVATE:
+        if cmd_id == Cmd.ASYNC_ACTIVATE:
             self._activate(fields, t)
             return []
-        if cmd_id == SYNC:
+        if cmd_id == Cmd.SYNC:
             return self._sync(fields, t)
         handler = self._handlers.get(cmd_id)
         target = fields.get("servo_id")
@@ -172,7 +169,7 @@ class SimServo:
         self.error = not ok
         if target == BROADCAST or not self.answers:
             return []
-        if cmd_id == WRITE_DATA:
+        if cmd_id == Cmd.WRITE_DATA:
             return [build("response", cmd_id, servo_id=sid, data_id=fields["data_id"], result=int(ok))]
         return [build("response", cmd_id, servo_id=sid, result=int(ok))]
 
@@ -194,9 +191,9 @@ class SimServo:
 
     def read(self, data_id: int, t_ns: int) -> int | None:
         """The value read data returns for data_id, None for one the servo does not know."""
-        if 1 <= data_id <= 5:
+        if DataId.VOLTAGE <= data_id <= DataId.STATUS:
             r = self.readings(t_ns)
-            return (r.voltage, r.current, r.power, r.temperature, self.status(t_ns, r))[data_id - 1]
+            return (r.voltage, r.current, r.power, r.temperature, self.status(t_ns, r))[data_id - DataId.VOLTAGE]
         return self.config.read(data_id)
 
     def _read_data(self, f: dict, t: int) -> dict | None:
@@ -220,12 +217,12 @@ class SimServo:
         single = cmd_id in SINGLE_TURN
         if abs(target) > (SINGLE_TURN_LIMIT if single else MULTI_TURN_LIMIT):
             return False
-        if single and self.config[48]:
-            target = max(self.config[52], min(self.config[51], target))
+        if single and self.config[DataId.ANGLE_LIMIT_SWITCH]:
+            target = max(self.config[DataId.ANGLE_LOWER_LIMIT], min(self.config[DataId.ANGLE_UPPER_LIMIT], target))
         p0 = self.position(t)
-        if cmd_id in (0x08, 0x0D):
+        if cmd_id in (Cmd.SINGLE_TURN_BASIC, Cmd.MULTI_TURN_BASIC):
             prof = profile.basic(p0, target, t, f["time"])
-        elif cmd_id in (0x0B, 0x0E):
+        elif cmd_id in (Cmd.SINGLE_TURN_TIME, Cmd.MULTI_TURN_TIME):
             prof = profile.timed(p0, target, t, f["time"], f["accel"], f["decel"])
         else:
             if f["speed"] == 0:
@@ -285,8 +282,8 @@ class SimServo:
         for record in f.get("records") or ():
             if not isinstance(record, dict) or record.get("servo_id") != self.servo_id:
                 continue
-            if inner == DATA_MONITOR:
-                out.append(build("response", DATA_MONITOR, self._data_monitor(record, t)))
+            if inner == Cmd.DATA_MONITOR:
+                out.append(build("response", Cmd.DATA_MONITOR, self._data_monitor(record, t)))
                 continue
             ok = self.start_move(inner, record, t)
             self.error = not ok
