@@ -6,7 +6,10 @@ and the splitter makes one or two per frame on the hot path.
 """
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
+
+if TYPE_CHECKING:
+    from dissectors import Spec
 
 COMMAND = "command"  # header 12 4C, master to servo
 RESPONSE = "response"  # header 05 1C, servo to master
@@ -105,6 +108,7 @@ class Decoded(NamedTuple):
     units: dict  # engineering units derived beside them
     documented: bool = True
     malformed: str | None = None  # why the content does not fit its layout
+    spec: Spec | None = None  # its dissector's Spec; None for an unknown command
 
 
 class Event:

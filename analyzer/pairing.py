@@ -138,7 +138,7 @@ class Pairer:
         f = d.frame
         if f.checksum_ok is not True or d.malformed or d.servo == BROADCAST:
             return []  # a servo ignores a damaged command; a broadcast is never answered
-        spec = lookup(f.kind, f.cmd_id)
+        spec = d.spec
         deadline = None if f.t_end_ns is None else f.t_end_ns + self.timeout_ns
         if spec is not None and spec.name == "sync":
             inner = lookup("command", d.fields["cmd"])

@@ -139,8 +139,7 @@ def _checksum(x: Facts):
 
 @rule("frame.length", "error", "3.1", "length byte not allowed for this cmd_id")
 def _length(x: Facts):
-    f = x.d.frame
-    spec = lookup(f.kind, f.cmd_id) if f.cmd_id is not None else None
+    f, spec = x.d.frame, x.d.spec
     if spec is not None and spec.lengths is not None and f.length is not None and not f.truncated \
             and f.length not in spec.lengths:
         allowed = ", ".join(map(str, sorted(spec.lengths)))

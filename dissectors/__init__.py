@@ -90,10 +90,10 @@ def parse_content(spec: Spec, content: bytes) -> tuple[dict, str | None]:
 def _dissect(kind: str, cmd_id: int, content: bytes):
     spec = REGISTRY.get((kind, cmd_id))
     if spec is None:
-        return UNKNOWN, None, {}, {}, False, "unknown command"
+        return UNKNOWN, None, {}, {}, False, "unknown command", None
     fields, malformed = parse_content(spec, content)
     servo = fields.get("servo_id")
-    return spec.name, servo, fields, spec.units(fields), spec.documented, malformed
+    return spec.name, servo, fields, spec.units(fields), spec.documented, malformed, spec
 
 
 # raw frame -> dissection. A polling master sends the same frames over and over;
@@ -107,7 +107,7 @@ def dissect(frame: Frame) -> Decoded:
         # Cut short, its header may be noise: it is named by its cmd_id, but no fields are read into it.
         spec = REGISTRY.get((frame.kind, frame.cmd_id))
         name, documented = (UNKNOWN, True) if spec is None else (spec.name, spec.documented)
-        return Decoded(frame, name, None, {}, {}, documented, "truncated")
+        return Decoded(frame, name, None, {}, {}, documented, "truncated", spec)
     hit = _cache.get(frame.raw)
     if hit is None:
         if len(_cache) >= _CACHE_SIZE:

@@ -650,3 +650,21 @@ def test_ids_read_from_the_wire_are_plain_ints():
     assert type(d.frame.cmd_id) is int and type(d.fields["data_id"]) is int
     d = dissect(frame_of(build(COMMAND, Cmd.SYNC, cmd=Cmd.DATA_MONITOR, length=1, count=1, records=[{"servo_id": 2}])))
     assert type(d.fields["cmd"]) is int
+
+
+# -- the Spec on a dissection ---------------------------------------------------
+
+@pytest.mark.parametrize("key", sorted(REGISTRY))
+def test_a_dissection_carries_its_spec(key):
+    kind, cmd_id = key
+    spec = REGISTRY[key]
+    raw = envelope(kind, cmd_id, bytes(min(spec.lengths or (0,))))
+    first, cached = dissect(frame_of(raw)), dissect(frame_of(raw))  # the second from the cache
+    assert first.spec is spec and cached.spec is spec
+    cut = Frame(1, None, None, raw[:4], kind, cmd_id, raw[3], None, 0, True)
+    assert dissect(cut).spec is spec  # cut short: named by its cmd_id, so its Spec too
+
+
+def test_an_unknown_command_has_no_spec():
+    assert dissect(hand_frame(COMMAND, 0x77, b"\x01")).spec is None
+    assert dissect(Frame(1, None, None, b"\x12\x4c", COMMAND, None, None, None, 0, True)).spec is None

@@ -136,7 +136,7 @@ def spans(d: Decoded) -> list[tuple[int, int, str]]:
 def _content_spans(d: Decoded, start: int, end: int) -> list[tuple[int, int, str]]:
     if start >= end:
         return []
-    spec = lookup(d.frame.kind, d.frame.cmd_id) if d.frame.cmd_id is not None else None
+    spec = d.spec
     if spec is None:
         return [(start, end, "content")]
     return _layout_spans(spec.struct, d.fields, start, end, "")
@@ -172,8 +172,7 @@ def _layout_spans(layout, fields: dict, start: int, end: int, prefix: str) -> li
 
 
 def tree(d: Decoded) -> list[str]:
-    f = d.frame
-    spec = lookup(f.kind, f.cmd_id) if f.cmd_id is not None else None
+    f, spec = d.frame, d.spec
     title = f'"{spec.title}", section {spec.section}' if spec else "not in the document"
     lines = [f"Frame {f.n}: {len(f.raw)} bytes, {f.kind} {d.name}"
              + (f" (0x{f.cmd_id:02x})" if f.cmd_id is not None else "")
