@@ -35,6 +35,8 @@ from .state import BROADCAST, BusState
 
 # Why an expectation closed unanswered.
 TIMEOUT, SUPERSEDED, AGED, END = "timeout", "superseded", "aged", "end"
+# Read data and write data: their answers echo the data_id (ERRATA 13, 15), which must be the one asked for.
+ECHO_DATA_ID = frozenset((Cmd.READ_DATA, Cmd.WRITE_DATA))
 
 
 class Expectation:
@@ -167,9 +169,8 @@ class Pairer:
         a servo answers in order, so its questions older than the one answered get no answer)."""
         f = d.frame
         for i, e in enumerate(self.open):
-            # read/write data answers echo the data_id (ERRATA 13, 15): it must be the one asked for
             if e.cmd_id == f.cmd_id and e.servo == d.servo and (
-                    f.cmd_id not in (Cmd.READ_DATA, Cmd.WRITE_DATA) or d.fields.get("data_id") == e.command.item.fields.get("data_id")):
+                    f.cmd_id not in ECHO_DATA_ID or d.fields.get("data_id") == e.command.item.fields.get("data_id")):
                 break
         else:
             return None, [], None, []

@@ -43,12 +43,13 @@ def decode(chunks: Iterable[Chunk], *, baud: int = DEFAULT_BAUD, warn: Callable[
            on_baud: Callable[[int, Decoded], None] | None = None) -> Iterator[Decoded | Junk | Tick]:
     splitters: list[Splitter] = []
     watch = BaudWatch()
+    write_data = Cmd.WRITE_DATA  # looked up once: an enum member's look-up costs about 70 ns on Python 3.11
     for item in split(chunks, char_ns=char_ns(baud), on_splitter=splitters.append, warn=warn):
         if not isinstance(item, Frame):
             yield item
             continue
         d = dissect(item)
-        if item.cmd_id == Cmd.WRITE_DATA and (rate := watch.rate(d)) is not None:
+        if item.cmd_id == write_data and (rate := watch.rate(d)) is not None:
             for sp in splitters:
                 sp.char_ns = char_ns(rate)
             if on_baud is not None:
