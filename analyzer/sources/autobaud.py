@@ -13,7 +13,7 @@ import serial
 
 from analyzer.framing import Splitter
 from analyzer.model import Frame
-from analyzer.pipeline import char_ns
+from analyzer.options import char_ns
 from dissectors.units import BAUD_CODES
 
 from .serial_port import PortError, _reason, open_port
