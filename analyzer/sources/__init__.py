@@ -1,15 +1,19 @@
 """Capture files: one reader module per format, and the registry that picks one.
 
-A format is chosen by its magic bytes first, then by the file's suffix. Every
-reader streams: it yields `Chunk`s as it reads and never holds a whole file.
+A format is chosen by content before suffix: a strong magic (pcapng, a Saleae
+export's header row), then content that reads as hex text, then the suffix (a
+text format's only for text content, so a binary capture named .txt is raw),
+then any frame header in the content, which makes it raw. Every reader streams:
+it yields `Chunk`s as it reads and never holds a whole file.
 """
 from __future__ import annotations
 
 import io
+import re
 import sys
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
-from decimal import Decimal, InvalidOperation
+from decimal import ROUND_HALF_EVEN, Context, Decimal, InvalidOperation, localcontext
 from pathlib import Path
 from types import ModuleType
 from typing import BinaryIO
@@ -21,15 +25,45 @@ class CaptureError(Exception):
     """A capture cannot be read; str(e) is one line for the user, e.g. "capture.bin: no such file"."""
 
 
+# Times are integer ns in the signed 64-bit range of pcapng, MCAP and most tools:
+# 292 years either side of 0 (1677 to 2262 for times since 1970).
+MIN_NS, MAX_NS = -(2**63), 2**63 - 1
+OUT_OF_RANGE = "more than 2^63 ns (292 years) from 0"
+# A plain decimal number, ASCII digits only: Decimal alone would also take "1_0", "nan" and other scripts' digits.
+_SECONDS = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?", re.ASCII)
+
+
 def seconds_to_ns(text: str) -> int:
-    """Decimal seconds to integer ns, exactly (a float loses ns on epoch times). ValueError if not a time."""
+    """Decimal seconds to integer ns, exactly (a float loses ns on epoch times), rounded half to even.
+
+    ValueError, whose text is the reason, when `text` is not a number or its time is out of range.
+    """
+    if not _SECONDS.fullmatch(text):
+        raise ValueError("not a number of seconds")
     try:
         seconds = Decimal(text)
-    except InvalidOperation:
-        raise ValueError(text) from None
-    if not seconds.is_finite():
-        raise ValueError(text)
-    return round(seconds * 1_000_000_000)
+    except InvalidOperation:  # an exponent too large even to hold
+        raise ValueError(OUT_OF_RANGE) from None
+    # Bound the magnitude before any arithmetic: 0.0001e999000 would make a million-digit integer.
+    if seconds.is_zero() or seconds.adjusted() < -10:
+        return 0  # below 0.1 ns
+    if seconds.adjusted() > 10:
+        raise ValueError(OUT_OF_RANGE)
+    # With enough precision for every digit given, scaling and rounding are exact.
+    with localcontext(Context(prec=len(seconds.as_tuple().digits) + 12)):
+        return checked_ns(int(seconds.scaleb(9).to_integral_value(ROUND_HALF_EVEN)))
+
+
+def checked_ns(t_ns: int) -> int:
+    """`t_ns` itself, or ValueError(OUT_OF_RANGE) when it does not fit the 64-bit range."""
+    if not MIN_NS <= t_ns <= MAX_NS:
+        raise ValueError(OUT_OF_RANGE)
+    return t_ns
+
+
+def quoted(text: str, limit: int = 40) -> str:
+    """repr() of a bad token for a message, shortened: a message stays one readable line."""
+    return repr(text) if len(text) <= limit else repr(text[:limit]) + "..."
 
 
 # The format modules use CaptureError and seconds_to_ns, so they come after them.
@@ -37,8 +71,9 @@ from analyzer.sources import hextext, pcapng, raw, saleae, serial_port  # noqa: 
 from analyzer.sources.serial_port import LiveCapture  # noqa: E402
 
 _LISTED = (raw, hextext, pcapng, saleae)
-# Strong magic first; raw's sniff (a header anywhere) is weak and yields to a suffix.
+# Strong magic first, then hex text; raw's sniff (a header anywhere) is weak and yields to a suffix.
 _SNIFFED = (pcapng, saleae, hextext)
+_TEXT = (hextext, saleae)
 HEAD_SIZE = 64 * 1024
 
 
@@ -52,6 +87,7 @@ class Capture:
     format: str  # a format's NAME
     timing: str  # model.EXACT | model.ESTIMATED | model.NONE
     chunks: Iterator[Chunk]  # lazily read; the file is closed when they run out
+    baud: int | None = None  # the line rate the capture itself shows (a Saleae export's byte durations)
     _stream: BinaryIO | None = field(default=None, repr=False, compare=False)
     live: LiveCapture | None = field(default=None, repr=False, compare=False)  # a serial port
 
@@ -101,6 +137,7 @@ def open_capture(path: str, *, warn: Callable[[str], None] = _ignore, baud: int 
         module = _pick(head, path, label)
         # A hex file has time only when its lines carry timestamps.
         timing = hextext.timing(head) if module is hextext else module.TIMING
+        rate = saleae.baud(head) if module is saleae else None
         chunks = module.read(stream, warn, name=label)
     except BaseException as e:
         if path != "-":
@@ -110,7 +147,7 @@ def open_capture(path: str, *, warn: Callable[[str], None] = _ignore, baud: int 
         raise
     # Closing the reader's stream closes the file under it; stdin stays open.
     owned = None if path == "-" else stream
-    return Capture(path, module.NAME, timing, _guarded(chunks, owned, label), owned)
+    return Capture(path, module.NAME, timing, _guarded(chunks, owned, label), rate, owned)
 
 
 def _pick(head: bytes, path: str, label: str) -> ModuleType:
@@ -122,7 +159,7 @@ def _pick(head: bytes, path: str, label: str) -> ModuleType:
     suffix = Path(path).suffix.lower() if path != "-" else ""
     for module in _LISTED:
         if suffix in module.SUFFIXES:
-            return module
+            return raw if module in _TEXT and not hextext.looks_text(head) else module
     if raw.sniff(head):
         return raw
     names = ", ".join(m.NAME for m in _LISTED)

@@ -11,7 +11,7 @@ from collections.abc import Callable, Iterator
 from typing import BinaryIO
 
 from analyzer.model import ESTIMATED, NONE, Chunk
-from analyzer.sources import CaptureError, seconds_to_ns
+from analyzer.sources import CaptureError, quoted, seconds_to_ns
 
 NAME = "hex"
 DESCRIPTION = "hex text, '0x12 0x4c ...' or '12 4c ...' a line, optional leading timestamp in seconds"
@@ -21,6 +21,10 @@ TIMING = ESTIMATED  # at best: timing(head) tells for one file
 MAX_LINE = 1024 * 1024
 MAX_BAD_LINES = 10  # warned one by one; the rest are counted
 _BOM = "\ufeff"
+_UTF16_BOMS = (b"\xff\xfe", b"\xfe\xff")
+# Control bytes that no text holds (tab, line feed, vertical tab, form feed, return are text).
+# A binary capture is full of them: its headers 12 4c and 05 1c start with two.
+_BINARY = re.compile(rb"[\x00-\x08\x0e-\x1f\x7f]")
 # One byte as 0xNN, or a run of bare hex pairs.
 _HEX = re.compile(r"0x([0-9a-f]{1,2})|((?:[0-9a-f]{2})+)", re.IGNORECASE)
 
@@ -51,7 +55,8 @@ def read(stream: BinaryIO, warn: Callable[[str], None], name: str = "-") -> Iter
         lineno += 1
         if len(line) > MAX_LINE:
             raise CaptureError(f"{name}:{lineno}: line longer than {MAX_LINE} bytes")
-        if not _is_text(line):
+        if b"\x00" in line or line.startswith(_UTF16_BOMS):
+            # UTF-16 puts a NUL beside every ASCII character; binary has them too.
             # Every line of it would be garbage: say so once.
             warn(f"{name}:{lineno}: not text (binary, or UTF-16); the rest of the file is skipped")
             break
@@ -71,9 +76,15 @@ def read(stream: BinaryIO, warn: Callable[[str], None], name: str = "-") -> Iter
         warn(f"{name}: ... and {bad - MAX_BAD_LINES} more bad lines")
 
 
-def _is_text(line: bytes) -> bool:
-    # UTF-16 puts a NUL beside every ASCII character; binary has them too.
-    return b"\x00" not in line and not line.startswith((b"\xff\xfe", b"\xfe\xff"))
+def looks_text(head: bytes) -> bool:
+    """Text, or text in UTF-16 (which the reader then names): not a binary capture."""
+    return _BINARY.search(head) is None or _utf16(head)
+
+
+def _utf16(head: bytes) -> bool:
+    # A BOM, or a NUL beside every character (ASCII in UTF-16 with no BOM).
+    odd, even = head[1::2], head[::2]
+    return head.startswith(_UTF16_BOMS) or bool(odd) and (not any(odd) and all(even) or not any(even) and all(odd))
 
 
 def _first_data_line(head: bytes) -> str | None:
@@ -96,12 +107,12 @@ def _parse(line: str) -> tuple[int | None, bytes]:
         stamp = tokens.pop(0)
         try:
             t_ns = seconds_to_ns(stamp.rstrip(":").removesuffix("s"))
-        except ValueError:
-            raise ValueError(f"not a timestamp: {stamp!r}") from None
+        except ValueError as e:
+            raise ValueError(f"bad timestamp {quoted(stamp)}: {e}") from None
     data = bytearray()
     for token in tokens:
         match = _HEX.fullmatch(token)
         if match is None:
-            raise ValueError(f"not a hex byte: {token!r}")
+            raise ValueError(f"not a hex byte: {quoted(token)}")
         data += bytes.fromhex(match[1].zfill(2) if match[1] else match[2])
     return t_ns, bytes(data)

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from typing import BinaryIO
 
 from analyzer.model import ESTIMATED, Chunk
-from analyzer.sources import CaptureError
+from analyzer.sources import OUT_OF_RANGE, CaptureError, checked_ns
 
 NAME = "pcapng"
 DESCRIPTION = "pcapng, link type USER0 (147) or Wireshark upper-PDU (252), one packet a serial read"
@@ -43,13 +43,34 @@ def sniff(head: bytes) -> bool:
 
 
 def read(stream: BinaryIO, warn: Callable[[str], None], name: str = "-") -> Iterator[Chunk]:
-    """Check the file's start now, then yield its packets lazily."""
+    """Check the file's start and its first section header now, then yield its packets lazily.
+
+    A file cut short inside that header is a capture cut short (no packets, a
+    warning); one whose header is whole but wrong is no pcapng file.
+    """
     magic = stream.read(4)
     if magic in _CLASSIC_MAGICS:
         raise CaptureError(f"{name}: classic pcap is not supported; convert with: editcap -F pcapng IN OUT")
     if magic != _SHB_MAGIC:
         raise CaptureError(f"{name}: not a pcapng file")
-    return _packets(stream, magic, warn, name)
+    head = magic + stream.read(8)  # the block length and the byte-order magic
+    if len(head) == 12:
+        order = _BYTE_ORDERS.get(head[8:])
+        if order is None:
+            raise CaptureError(f"{name}: not a pcapng file: its section header has no byte-order magic")
+        (length,) = struct.unpack(order + "I", head[4:8])
+        if not _fits(_SHB, length):
+            raise CaptureError(f"{name}: not a pcapng file: its section header says it is {length} bytes long")
+        head += stream.read(length - 12)
+        if len(head) == length:
+            (trailer,) = struct.unpack(order + "I", head[-4:])
+            if trailer != length:
+                raise CaptureError(f"{name}: not a pcapng file: its section header ends with the length "
+                                   f"{trailer}, not {length}")
+            (major,) = struct.unpack_from(order + "H", head, 12)
+            if major != 1:
+                raise CaptureError(f"{name}: pcapng version {major} is not supported (only 1)")
+    return _packets(stream, head, warn, name)
 
 
 class _Broken(Exception):
@@ -79,13 +100,13 @@ class _Interface:
     warned: bool = False
 
 
-def _packets(stream: BinaryIO, magic: bytes, warn: Callable[[str], None], name: str) -> Iterator[Chunk]:
+def _packets(stream: BinaryIO, head: bytes, warn: Callable[[str], None], name: str) -> Iterator[Chunk]:
     interfaces: list[_Interface] = []
     several: bool | None = None  # fixed at a section's first packet, so a channel never changes
     warned: set[object] = set()
     count = 0
     try:
-        for offset, order, btype, body in _blocks(stream, magic):
+        for offset, order, btype, body in _blocks(stream, head):
             chunk = None
             try:
                 if btype == _SHB:
@@ -120,12 +141,19 @@ def _packets(stream: BinaryIO, magic: bytes, warn: Callable[[str], None], name: 
              f"decoded the {count} packets before it")
 
 
-def _blocks(stream: BinaryIO, magic: bytes) -> Iterator[tuple[int, str, int, bytes]]:
-    """(offset, byte order, block type, body) of each whole block; _Broken at the first that is not."""
-    offset, order, pending = 0, "<", magic
+def _blocks(stream: BinaryIO, pending: bytes) -> Iterator[tuple[int, str, int, bytes]]:
+    """(offset, byte order, block type, body) of each whole block; _Broken at the first that is not.
+
+    `pending` is the start of the stream, already read.
+    """
+    def take(n: int) -> bytes:
+        nonlocal pending
+        data, pending = pending[:n], pending[n:]
+        return data + stream.read(n - len(data)) if len(data) < n else data
+
+    offset, order = 0, "<"
     while True:
-        head = pending + stream.read(8 - len(pending))
-        pending = b""
+        head = take(8)
         if not head:
             return
         if len(head) < 8:
@@ -133,19 +161,23 @@ def _blocks(stream: BinaryIO, magic: bytes) -> Iterator[tuple[int, str, int, byt
         prefix = b""
         if head[:4] == _SHB_MAGIC:
             # The byte-order magic after the length says how to read the length.
-            prefix = stream.read(4)
+            prefix = take(4)
             if prefix not in _BYTE_ORDERS:
                 raise _Broken(offset)
             order = _BYTE_ORDERS[prefix]
         btype, length = struct.unpack(order + "II", head)
-        smallest = 28 if btype == _SHB else 12
-        if length % 4 or not smallest <= length <= _MAX_BLOCK:
+        if not _fits(btype, length):
             raise _Broken(offset)
-        rest = stream.read(length - 8 - len(prefix))
+        rest = take(length - 8 - len(prefix))
         if len(rest) < length - 8 - len(prefix) or struct.unpack(order + "I", rest[-4:])[0] != length:
             raise _Broken(offset)
         yield offset, order, btype, prefix + rest[:-4]
         offset += length
+
+
+def _fits(btype: int, length: int) -> bool:
+    """A block length pcapng allows: whole 32-bit words, at least the block's own fields, within the limit."""
+    return length % 4 == 0 and (28 if btype == _SHB else 12) <= length <= _MAX_BLOCK
 
 
 def _options(order: str, body: bytes, start: int) -> Iterator[tuple[int, bytes]]:
@@ -204,8 +236,14 @@ def _packet(order: str, btype: int, body: bytes, interfaces: list[_Interface], o
         data = payload
     t_ns = None
     if high is not None:
+        # Integers throughout: any resolution from 1 s to 2^-127 s is exact to the ns.
         ticks = high << 32 | low
         t_ns = (ticks * _NS + interface.per_second // 2) // interface.per_second + interface.offset_s * _NS
+        try:
+            checked_ns(t_ns)
+        except ValueError:
+            raise _Skip(f"packet at byte {offset} has a time {OUT_OF_RANGE}; skipped, with any more such "
+                        f"packets of interface {iface_id}", once=("time", iface_id)) from None
     return Chunk(t_ns, data, iface_id)  # the interface id; _packets makes it the channel
 
 

@@ -2,22 +2,31 @@
 
     name,type,start_time,duration,data
     "Async Serial",data,0.000123,8.68e-05,0x12
+    "Async Serial","data",2024-07-06T21:54:02.105977600+00:00,0.0009895,0x53
 
-Columns are found by name. With one analyzer every byte is on channel 0; with
-several (a two-port tap), analyzers are channels 1, 2, ... in order of first
-appearance. A byte the analyzer flagged (a framing or parity error) is kept as
-it was read, and counted in one warning.
+Columns are found by name. start_time is in seconds (from the capture's start or
+its trigger, so it may be negative), or, with Logic 2's absolute-time export
+option, an ISO 8601 time with a UTC offset; one file holds one of the two. With
+one analyzer every byte is on channel 0; with several (a two-port tap),
+analyzers are channels 1, 2, ... in order of first appearance. A byte the
+analyzer flagged (a framing or parity error) is kept as it was read, and counted
+in one warning. The line rate is measured from the bytes' durations.
 """
 from __future__ import annotations
 
 import codecs
 import csv
 import io
+import math
+import re
 from collections.abc import Callable, Iterator
+from datetime import datetime, timedelta
+from statistics import median_low
 from typing import BinaryIO
 
 from analyzer.model import EXACT, Chunk
-from analyzer.sources import CaptureError, seconds_to_ns
+from analyzer.sources import CaptureError, checked_ns, quoted, seconds_to_ns
+from dissectors.units import BAUD_CODES
 
 NAME = "saleae"
 DESCRIPTION = "Saleae Logic 2 async serial CSV export (name,type,start_time,duration,data)"
@@ -26,6 +35,18 @@ TIMING = EXACT
 
 _REQUIRED = ("name", "type", "start_time", "data")
 _MAX_HEADER = 64 * 1024  # a longer first line is no header: do not read a binary file whole
+SECONDS, ISO = "in seconds", "an ISO 8601 time"
+# 2024-07-06T21:54:02.105977600+00:00: the fraction is read digit by digit, since datetime keeps only us.
+_ISO = re.compile(r"(\d{4})-(\d\d)-(\d\d)[T ](\d\d):(\d\d):(\d\d)(?:\.(\d+))?(?:(Z)|([+-])(\d\d):?(\d\d)?)",
+                  re.ASCII | re.IGNORECASE)
+_DATE = re.compile(r"\d+-", re.ASCII)  # how an ISO time starts; seconds never do
+_EPOCH = datetime(1970, 1, 1)
+# Logic 2 spans an async-serial byte from its start bit's edge to the middle of its stop bit:
+# 9.5 bit times at 8N1. A rate within 12 % of a standard one is taken to be it (8.5 to 10.6
+# bits: parity or a second stop bit); standard rates are at least 1.5 apart.
+_BITS_SPANNED_X2 = 19
+_STANDARD_RATES = sorted(BAUD_CODES.values())
+_CLOSE = 1.12
 
 
 def sniff(head: bytes) -> bool:
@@ -44,6 +65,34 @@ def read(stream: BinaryIO, warn: Callable[[str], None], name: str = "-") -> Iter
         several = _several_names(stream, columns["name"])
         stream.seek(start)
     return _chunks(stream, columns, several, warn, name)
+
+
+def baud(head: bytes) -> int | None:
+    """The line rate the byte durations of the rows in `head` show, or None when they show none."""
+    lines = head.split(b"\n")
+    columns = _columns(lines[0])
+    if columns is None or "duration" not in columns:
+        return None
+    width = max(columns.values()) + 1
+    durations = []
+    try:  # the last line may be cut short: one odd duration does not move the median
+        for row in csv.reader(line.decode("utf-8", "replace") for line in lines[1:]):
+            if len(row) >= width and row[columns["data"]] != "" and not _flagged(row, columns):
+                try:
+                    ns = seconds_to_ns(row[columns["duration"]].strip())
+                except ValueError:
+                    continue
+                if ns > 0:
+                    durations.append(ns)
+    except csv.Error:
+        pass  # the rows before it are enough; the reader reports it
+    if not durations:
+        return None
+    measured = _BITS_SPANNED_X2 * 10**9 / (2 * median_low(durations))
+    nearest = min(_STANDARD_RATES, key=lambda rate: abs(math.log(rate / measured)))
+    if abs(math.log(nearest / measured)) <= math.log(_CLOSE):
+        return nearest
+    return round(measured) or None
 
 
 def _columns(header: bytes) -> dict[str, int] | None:
@@ -84,6 +133,7 @@ def _chunks(stream: BinaryIO, columns: dict[str, int], several: bool | None,
     channels: dict[str, int] = {}
     lineno = 1
     flagged = 0
+    form = None  # SECONDS or ISO, from the first row
     try:
         while True:
             try:
@@ -112,17 +162,42 @@ def _chunks(stream: BinaryIO, columns: dict[str, int], several: bool | None,
             try:
                 byte = _byte(data)
             except ValueError:
-                raise CaptureError(f"{name}:{lineno}: data is not a byte: {data!r}") from None
-            stamp = row[columns["start_time"]]
+                raise CaptureError(f"{name}:{lineno}: data is not a byte: {quoted(data)}") from None
+            stamp = row[columns["start_time"]].strip()
+            kind = ISO if _DATE.match(stamp) else SECONDS
+            if form is None:
+                form = kind
+            elif kind != form:
+                raise CaptureError(f"{name}:{lineno}: start_time {quoted(stamp)} is {kind}, the rows before it "
+                                   f"{form}: one file holds one of the two")
             try:
-                t_ns = seconds_to_ns(stamp.strip())
-            except ValueError:
-                raise CaptureError(f"{name}:{lineno}: start_time is not in seconds: {stamp!r}") from None
+                t_ns = _iso_to_ns(stamp) if kind == ISO else seconds_to_ns(stamp)
+            except ValueError as e:
+                raise CaptureError(f"{name}:{lineno}: bad start_time {quoted(stamp)}: {e}") from None
             if _flagged(row, columns):
                 flagged += 1
             yield Chunk(t_ns, bytes([byte]), channels[analyzer])
     finally:
         text.detach()
+
+
+def _iso_to_ns(text: str) -> int:
+    """An ISO 8601 time with a UTC offset (or Z) to ns since 1970, exactly; ValueError says why not."""
+    match = _ISO.fullmatch(text)
+    if match is None:
+        raise ValueError("not an ISO 8601 time with a UTC offset")
+    year, month, day, hour, minute, second, fraction, zulu, sign, off_h, off_m = match.groups()
+    try:
+        moment = datetime(int(year), int(month), int(day), int(hour), int(minute), int(second))
+    except ValueError as e:
+        raise ValueError(str(e)) from None  # e.g. "month must be in 1..12"
+    offset = 0
+    if not zulu:
+        if int(off_h) > 23 or int(off_m or 0) > 59:
+            raise ValueError("a UTC offset is at most 23:59")
+        offset = (int(off_h) * 3600 + int(off_m or 0) * 60) * (-1 if sign == "-" else 1)
+    seconds = (moment - _EPOCH) // timedelta(seconds=1) - offset
+    return checked_ns(seconds * 10**9 + seconds_to_ns("0." + (fraction or "0")))
 
 
 def _flagged(row: list[str], columns: dict[str, int]) -> bool:
