@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import io
+import json
 import os
 import shutil
 import struct
@@ -11,6 +12,7 @@ import threading
 from types import SimpleNamespace
 
 import pytest
+from conftest import ROOT, one_error_line
 
 from analyzer.model import ESTIMATED, EXACT, NONE, Chunk
 from analyzer.sources import CaptureError, formats, open_capture
@@ -169,7 +171,7 @@ def test_hex_odd_bare_hex_and_bad_timestamp(tmp_path):
     _, chunks, warnings = read_all(path)
     assert chunks == [Chunk(None, b"\x12\x4c"), Chunk(500_000_000, b"\x01", start=True)]
     assert warnings == [f"{path}:1: not a hex byte: '124c0'; line skipped",
-                        f"{path}:3: not a timestamp: '1.2.3'; line skipped"]
+                        f"{path}:3: bad timestamp '1.2.3': not a number of seconds; line skipped"]
 
 
 def test_hex_bad_lines_warned_up_to_ten_then_counted(tmp_path):
@@ -189,12 +191,70 @@ def test_hex_by_suffix_warns_about_the_first_line(tmp_path):
     assert warnings == [f"{path}:1: not a hex byte: 'hello'; line skipped"]
 
 
+OUT_OF_RANGE = "more than 2^63 ns (292 years) from 0"
+
+
+@pytest.mark.parametrize(("stamp", "reason"), [
+    ("0.0001e999000", OUT_OF_RANGE),  # once a hang: a million-digit integer
+    ("1.0e999999", OUT_OF_RANGE),  # once decimal.Overflow
+    ("1e99999999999999999999:", OUT_OF_RANGE),
+    ("9223372036.854775808", OUT_OF_RANGE),
+    ("-9223372036.854775809", OUT_OF_RANGE),
+    ("nan:", "not a number of seconds"),
+    ("-Infinitys", "not a number of seconds"),
+    ("1_0.5", "not a number of seconds"),
+    ("\u0661.\u0665", "not a number of seconds"),  # digits, but not ASCII ones
+])
+def test_hex_timestamp_out_of_range_or_no_number_skips_its_line(tmp_path, stamp, reason):
+    path = tmp_path / "times.txt"
+    path.write_text(f"{stamp} 12 4c 01 01 00 60\n0.5 05 1c 01 01 00 21\n", encoding="utf-8")
+    _, chunks, warnings = run_with_timeout(lambda: read_all(path))
+    assert chunks == [Chunk(500_000_000, PONG, start=True)]
+    assert warnings == [f"{path}:1: bad timestamp {stamp!r}: {reason}; line skipped"]
+
+
+def test_hex_timestamps_at_the_edges_of_the_range(tmp_path):
+    path = tmp_path / "edges.txt"
+    path.write_text("-0.5 01\n9223372036.854775807 02\n-9223372036.854775808 03\n1e-999999: 04\n"
+                    "0.00000000049999999999999999999999999999 05\n2.50000000000000000000000000001e-9 06\n"
+                    "0.0000000025 07\n" + "0." + "0" * 99_999 + "1e100000 08\n")
+    _, chunks, warnings = run_with_timeout(lambda: read_all(path))
+    assert [c.t_ns for c in chunks] == [-500_000_000, 2**63 - 1, -(2**63), 0, 0, 3, 2, 1_000_000_000]
+    assert warnings == []
+
+
+def test_hex_long_bad_token_is_quoted_short(tmp_path):
+    path = tmp_path / "long.txt"
+    path.write_text("12 4c\n" + "zz" * 10_000 + "\n" + "9" * 5000 + ".0 12\n")
+    _, _, warnings = read_all(path)
+    assert warnings == [f"{path}:2: not a hex byte: {'zz' * 20!r}...; line skipped",
+                        f"{path}:3: bad timestamp {'9' * 40!r}...: {OUT_OF_RANGE}; line skipped"]
+
+
+def test_hex_huge_exponent_through_the_command_line(tmp_path, cli):
+    path = tmp_path / "times.txt"
+    path.write_text("0.0001e999000 12 4c 01 01 00 60\n1.0e999999 12 4c 01 01 00 60\n0.5 12 4c 01 01 00 60\n")
+    result = cli("decode", str(path), "--format", "jsonl")
+    assert result.returncode == 0, result.stderr.decode()
+    assert [json.loads(line)["t"] for line in result.stdout.splitlines() if b'"frame"' in line] == [0.5]
+    assert result.stderr.decode().splitlines() == [
+        f"servoshark: warning: {path}:1: bad timestamp '0.0001e999000': {OUT_OF_RANGE}; line skipped",
+        f"servoshark: warning: {path}:2: bad timestamp '1.0e999999': {OUT_OF_RANGE}; line skipped"]
+
+
+def test_saleae_huge_exponent_through_the_command_line(tmp_path, cli):
+    path = tmp_path / "times.csv"
+    path.write_text(SALEAE_HEADER + "uart,data,0.001,0,0x12\nuart,data,0.0001e999000,0,0x4c\n")
+    line = one_error_line(cli("decode", str(path)))
+    assert line == f"servoshark: error: {path}:3: bad start_time '0.0001e999000': {OUT_OF_RANGE}"
+
+
 @pytest.mark.parametrize("content", [
     "12 4c 01 01 00 60\n05 1c 01 01 00 21\n".encode("utf-16"),
     "0.1 12 4c 01 01 00 60\n".encode("utf-16-le"),
-    b"\x00\x01\x02\nabc\x00\n\x00" * 50,
-], ids=["utf-16", "utf-16-le", "binary"])
-def test_hex_suffix_on_a_file_that_is_not_text(tmp_path, content):
+    "0.1 12 4c 01 01 00 60\n".encode("utf-16-be"),
+], ids=["utf-16", "utf-16-le", "utf-16-be"])
+def test_hex_suffix_on_utf16_text_says_so(tmp_path, content):
     path = tmp_path / "frames.txt"
     path.write_bytes(content)
     capture, chunks, warnings = read_all(path)
@@ -275,15 +335,143 @@ def test_saleae_columns_by_name_and_analyzers_numbered(tmp_path):
 @pytest.mark.parametrize(("row", "error"), [
     ('"Async Serial",data,0.002,8.68e-05,0x123', "data is not a byte: '0x123'"),
     ('"Async Serial",data,0.002,8.68e-05,AB', "data is not a byte: 'AB'"),
-    ('"Async Serial",data,2023-01-01T00:00:00Z,8.68e-05,0x12', "start_time is not in seconds: "),
+    ('"Async Serial",data,2023-01-01T00:00:00Z,8.68e-05,0x12',
+     "start_time '2023-01-01T00:00:00Z' is an ISO 8601 time, the rows before it in seconds: "
+     "one file holds one of the two"),
+    ('"Async Serial",data,1e999999,8.68e-05,0x12', "bad start_time '1e999999': more than 2^63 ns (292 years) from 0"),
+    ('"Async Serial",data,0.0001e999000,8.68e-05,0x12',
+     "bad start_time '0.0001e999000': more than 2^63 ns (292 years) from 0"),
+    ('"Async Serial",data,9223372036.854775808,8.68e-05,0x12', "bad start_time '9223372036.854775808': more than"),
+    ('"Async Serial",data,NaN,8.68e-05,0x12', "bad start_time 'NaN': not a number of seconds"),
+    ('"Async Serial",data,-inf,8.68e-05,0x12', "bad start_time '-inf': not a number of seconds"),
+    ('"Async Serial",data,1_0.5,8.68e-05,0x12', "bad start_time '1_0.5': not a number of seconds"),
+    ('"Async Serial",data,0.002,8.68e-05,' + "1" * 100,
+     "data is not a byte: '" + "1" * 40 + "'..."),
     ('"Async Serial",data,0.002', "3 columns, the header has 5"),
 ])
 def test_saleae_bad_row_after_the_rows_before_it(tmp_path, row, error):
     path = tmp_path / "bad.csv"
     path.write_text(SALEAE_HEADER + '"Async Serial",data,0.001,8.68e-05,0x12\n' + row + "\n")
-    chunks, message = read_until_error(path)
+    chunks, message = run_with_timeout(lambda: read_until_error(path))
     assert chunks == [Chunk(1_000_000, b"\x12")]
     assert message.startswith(f"{path}:3: {error}")
+
+
+def test_saleae_negative_times_before_a_trigger(tmp_path):
+    path = tmp_path / "trigger.csv"
+    path.write_text(SALEAE_HEADER + "uart,data,-0.000002,0,0x12\nuart,data,-1e-9,0,0x4c\nuart,data,0,0,0x01\n")
+    assert read_all(path)[1] == [Chunk(-2000, b"\x12"), Chunk(-1, b"\x4c"), Chunk(0, b"\x01")]
+
+
+ISO_ROWS = [  # (start_time, ns since 1970)
+    ("2024-07-06T21:54:02.105977600+00:00", 1_720_302_842_105_977_600),
+    ("2024-07-06T23:54:02.105977601+02:00", 1_720_302_842_105_977_601),
+    ("2024-07-06T16:24:02.1059776-05:30", 1_720_302_842_105_977_600),
+    ("2024-07-06T21:54:02Z", 1_720_302_842_000_000_000),
+    ("2024-07-06t21:54:02.000000001z", 1_720_302_842_000_000_001),
+    ("2024-07-06 22:54:02.5+0100", 1_720_302_842_500_000_000),
+    ("2024-07-06T20:54:02.25-01", 1_720_302_842_250_000_000),
+    ("2024-07-06T21:54:02.1234567885Z", 1_720_302_842_123_456_788),  # half to even, as in seconds
+    ("2024-07-06T21:54:02.12345678851Z", 1_720_302_842_123_456_789),
+    ("1969-12-31T23:59:59.999999999Z", -1),
+    ("2262-04-11T23:47:16.854775807Z", 2**63 - 1),
+    ("1677-09-21T00:12:43.145224192Z", -(2**63)),
+]
+
+
+def test_saleae_iso_8601_times_exact_to_the_ns(tmp_path):
+    path = tmp_path / "absolute.csv"
+    path.write_text(SALEAE_HEADER + "".join(f'"Async Serial","data",{stamp},0.0009895,0x53\n'
+                                            for stamp, _ in ISO_ROWS))
+    capture, chunks, warnings = read_all(path)
+    assert (capture.format, capture.timing, warnings) == ("saleae", EXACT, [])
+    assert chunks == [Chunk(ns, b"S") for _, ns in ISO_ROWS]
+
+
+@pytest.mark.parametrize(("stamp", "error"), [
+    ("2024-07-06T21:54:02.105977600", "not an ISO 8601 time with a UTC offset"),
+    ("2024-13-06T21:54:02Z", "month must be in 1..12"),
+    ("2024-02-30T21:54:02Z", "day is out of range for month"),
+    ("2024-07-06T24:00:00Z", "hour must be in 0..23"),
+    ("2024-07-06T21:54:02+24:00", "a UTC offset is at most 23:59"),
+    ("2262-04-11T23:47:16.854775808Z", "more than 2^63 ns (292 years) from 0"),
+    ("1677-09-21T00:12:43.145224191Z", "more than 2^63 ns (292 years) from 0"),
+    ("9999-12-31T23:59:59Z", "more than 2^63 ns (292 years) from 0"),
+])
+def test_saleae_bad_iso_8601_time(tmp_path, stamp, error):
+    path = tmp_path / "absolute.csv"
+    path.write_text(SALEAE_HEADER + f"uart,data,{ISO_ROWS[0][0]},0,0x12\nuart,data,{stamp},0,0x4c\n")
+    chunks, message = read_until_error(path)
+    assert chunks == [Chunk(ISO_ROWS[0][1], b"\x12")]
+    assert message == f"{path}:3: bad start_time {stamp!r}: {error}"
+
+
+def test_saleae_iso_then_seconds_is_an_error(tmp_path):
+    path = tmp_path / "mixed.csv"
+    path.write_text(SALEAE_HEADER + f"uart,data,{ISO_ROWS[0][0]},0,0x12\nuart,data,0.5,0,0x4c\n")
+    chunks, message = read_until_error(path)
+    assert chunks == [Chunk(ISO_ROWS[0][1], b"\x12")]
+    assert message == (f"{path}:3: start_time '0.5' is in seconds, the rows before it an ISO 8601 time: "
+                       "one file holds one of the two")
+
+
+def test_saleae_iso_times_decode_through_the_command_line(tmp_path, cli):
+    path = tmp_path / "absolute.csv"
+    t = 1_720_302_842_105_977_600
+    rows = [f'"Async Serial","data",2024-07-06T21:54:02.{(t + i * 989_500) % 10**9:09d}+00:00,0.0009895,0x{b:02X}'
+            for i, b in enumerate(PING)]
+    path.write_text(SALEAE_HEADER + "\n".join(rows) + "\n")
+    result = cli("decode", str(path), "--format", "jsonl")
+    assert result.returncode == 0, result.stderr.decode()
+    frame = json.loads(result.stdout.splitlines()[0])
+    assert (frame["cmd"], frame["t"], frame["t_end"]) == ("ping", t / 1e9, (t + 5 * 989_500) / 1e9)
+
+
+def csv_at(tmp_path, baud, bits, name="rate.csv"):
+    """A Saleae export of ping and its answer whose byte durations span `bits` bit times at `baud`."""
+    duration = bits / baud
+    rows = [f"uart,data,{i * 11 / baud:.9f},{duration:.9f},0x{b:02x}" for i, b in enumerate(PING + PONG)]
+    path = tmp_path / name
+    path.write_text(SALEAE_HEADER + "\n".join(rows) + "\n")
+    return path
+
+
+def test_saleae_baud_from_the_bundled_capture():
+    # written with 9 bit times a byte at 1 Mbaud: within reach of the standard rate
+    assert open_capture(str(ROOT / "captures" / "logic2.csv")).baud == 1_000_000
+
+
+@pytest.mark.parametrize("bits", [9, 9.5, 10, 10.5])
+def test_saleae_baud_rounds_to_a_standard_rate(tmp_path, bits):
+    for baud in (9600, 57600, 115200, 250000):
+        assert open_capture(str(csv_at(tmp_path, baud, bits))).baud == baud, baud
+
+
+def test_saleae_baud_measured_when_no_standard_rate_is_close(tmp_path):
+    assert open_capture(str(csv_at(tmp_path, 74880, 9.5))).baud == 74880
+    assert open_capture(str(csv_at(tmp_path, 2_000_000, 9.5))).baud == 2_000_000
+
+
+def test_saleae_baud_from_the_median_of_good_bytes(tmp_path):
+    path = tmp_path / "glitchy.csv"
+    rows = [f"uart,data,{i / 1000},{9.5 / 115200:.9f},0x12" for i in range(5)]
+    rows += ["uart,data,1,0.5,0x00", "uart,error,2,0.000001,0x00", "uart,data,3,,0x00", "uart,data,4,0.1,"]
+    path.write_text(SALEAE_HEADER + "\n".join(rows) + "\n")
+    assert open_capture(str(path)).baud == 115200
+
+
+def test_saleae_baud_none_without_durations(tmp_path):
+    path = tmp_path / "no-duration.csv"
+    path.write_text("name,type,start_time,data\nuart,data,0.1,0x12\n")
+    assert open_capture(str(path)).baud is None
+    zero = tmp_path / "zero.csv"
+    zero.write_text(SALEAE_HEADER + "uart,data,0.1,0,0x12\n")
+    assert open_capture(str(zero)).baud is None
+
+
+def test_baud_is_none_for_every_other_format(tmp_path):
+    for name in ("polling.pcapng", "noisy.bin", "document-examples.txt"):
+        assert open_capture(str(ROOT / "captures" / name)).baud is None
 
 
 def test_saleae_suffix_without_header(tmp_path):
@@ -545,6 +733,79 @@ def test_pcapng_pcap_suffix_and_magic_without_suffix(tmp_path):
         assert capture.format == "pcapng" and chunks == [Chunk(1000, PING)]
 
 
+@pytest.mark.parametrize(("tsresol", "ticks", "ns"), [
+    (0x00, 9_223_372_036, 9_223_372_036_000_000_000),  # seconds
+    (0x80, 5, 5_000_000_000),  # 2^0: seconds too
+    (0x09, 2**63 - 1, 2**63 - 1),  # ns, the last that fits
+    (0x0A, 12_345_678_901, 1_234_567_890),  # 10^-10: finer than 1 ns, rounded
+    (0x13, 10**19 + 6 * 10**9, 1_000_000_001),  # 10^-19
+    (0x7F, 2**64 - 1, 0),  # 10^-127
+    (0x80 | 30, 2**30 + 1, 1_000_000_001),
+    (0x80 | 63, 2**64 - 1, 2_000_000_000),
+    (0x80 | 64, 2**64 - 1, 1_000_000_000),
+    (0x80 | 127, 2**64 - 1, 0),
+])
+def test_pcapng_tsresol_edges_exact(tmp_path, tsresol, ticks, ns):
+    path = tmp_path / "res.pcapng"
+    path.write_bytes(shb() + idb("<", 147, (9, bytes([tsresol]))) + epb("<", 0, ticks, PING))
+    _, chunks, warnings = read_all(path)
+    assert (chunks, warnings) == ([Chunk(ns, PING)], [])
+
+
+@pytest.mark.parametrize(("options", "ticks"), [
+    ([(9, b"\x00")], 9_223_372_037),  # seconds: past 2^63 ns
+    ([(9, b"\x09")], 2**64 - 1),  # ns
+    ([(9, b"\x80")], 2**64 - 1),
+    ([(14, struct.pack("<q", 2**62))], 1),  # if_tsoffset
+    ([(14, struct.pack("<q", -(2**62)))], 1),
+])
+def test_pcapng_time_out_of_range_skips_the_packet(tmp_path, options, ticks):
+    path = tmp_path / "far.pcapng"
+    head = shb() + idb("<", 147, *options) + idb("<", 147)
+    path.write_bytes(head + epb("<", 0, ticks, PING) + epb("<", 1, 7, PONG) + epb("<", 0, ticks, PING))
+    _, chunks, warnings = read_all(path)
+    assert chunks == [Chunk(7_000, PONG, 2)]
+    assert warnings == [f"{path}: packet at byte {len(head)} has a time {OUT_OF_RANGE}; skipped, "
+                        "with any more such packets of interface 0"]
+
+
+def test_pcapng_negative_offset_gives_times_before_1970(tmp_path):
+    path = tmp_path / "old.pcapng"
+    path.write_bytes(shb() + idb("<", 147, (14, struct.pack("<q", -10))) + epb("<", 0, 1, PING))
+    assert read_all(path)[1] == [Chunk(-10_000_000_000 + 1_000, PING)]
+
+
+def _shb_with(**change):
+    data = bytearray(shb())
+    if "magic" in change:
+        data[8:12] = change["magic"]
+    if "length" in change:
+        data[4:8] = struct.pack("<I", change["length"])
+    if "trailer" in change:
+        data[-4:] = struct.pack("<I", change["trailer"])
+    if "version" in change:
+        data[12:14] = struct.pack("<H", change["version"])
+    return bytes(data)
+
+
+@pytest.mark.parametrize(("header", "error"), [
+    (_shb_with(magic=b"\x00\x00\x00\x00"), "not a pcapng file: its section header has no byte-order magic"),
+    (_shb_with(length=24), "not a pcapng file: its section header says it is 24 bytes long"),
+    (_shb_with(length=30), "not a pcapng file: its section header says it is 30 bytes long"),
+    (_shb_with(length=2**31), f"not a pcapng file: its section header says it is {2**31} bytes long"),
+    (_shb_with(trailer=32), "not a pcapng file: its section header ends with the length 32, not 28"),
+    (_shb_with(version=2), "pcapng version 2 is not supported (only 1)"),
+], ids=["byte-order magic", "too short", "not whole words", "too long", "trailing length", "version"])
+def test_pcapng_magic_without_a_valid_section_header_is_an_error(tmp_path, cli, header, error):
+    path = tmp_path / "bad.pcapng"
+    path.write_bytes(header + idb() + epb("<", 0, 1, PING))
+    with pytest.raises(CaptureError) as info:
+        open_capture(str(path))
+    assert str(info.value) == f"{path}: {error}"
+    if "magic" in error:  # and on the command line: exit 2, not "0 packets"
+        assert one_error_line(cli("decode", str(path))) == f"servoshark: error: {path}: {error}"
+
+
 def test_pcapng_suffix_on_another_file(tmp_path):
     path = tmp_path / "fake.pcapng"
     path.write_bytes(b"\x00\x00\x00\x00" + PING)  # a header inside, but no SHB
@@ -568,6 +829,57 @@ def test_classic_pcap_is_refused(tmp_path, magic):
 def test_formats_list():
     assert [name for name, _ in formats()] == ["raw", "hex", "pcapng", "saleae"]
     assert all(description and "\n" not in description for _, description in formats())
+
+
+# What the content is, and what open_capture makes of it under each suffix.
+CONTENTS = {
+    "pcapng": shb() + idb() + epb("<", 0, 1, PING),
+    "saleae": (SALEAE_HEADER + "uart,data,0.5,0,0x12\n").encode(),
+    "hex": b"12 4c 01 01 00 60\n",
+    "binary": b"\xff\x00" + PING + PONG,
+    "binary, no header": b"\x00\x01\x02\x03\xff",
+    "text": b"hello world\n",
+}
+SUFFIXES = ["", ".dat", ".bin", ".raw", ".txt", ".hex", ".csv", ".pcapng", ".pcap"]
+_UNKNOWN = "error: not a capture of any known format"
+
+
+def _expected(content: str, suffix: str) -> str:
+    """A format name, or "error: ..." for what the error starts with."""
+    if content in ("pcapng", "saleae", "hex"):
+        return content  # content before suffix
+    if suffix in (".pcapng", ".pcap"):
+        return "error: not a pcapng file"
+    if content == "text":
+        return {".txt": "hex", ".hex": "hex", ".csv": "error: not a Saleae CSV export",
+                ".bin": "raw", ".raw": "raw"}.get(suffix, _UNKNOWN)
+    # binary: raw under any other suffix, a text format's too; with no suffix only when a header shows it
+    return "raw" if suffix not in ("", ".dat") or content == "binary" else _UNKNOWN
+
+
+@pytest.mark.parametrize("suffix", SUFFIXES)
+@pytest.mark.parametrize("content", list(CONTENTS))
+def test_content_before_suffix(tmp_path, content, suffix):
+    path = tmp_path / f"capture{suffix}"
+    path.write_bytes(CONTENTS[content])
+    expected = _expected(content, suffix)
+    if expected.startswith("error: "):
+        with pytest.raises(CaptureError) as info:
+            read_all(path)
+        assert str(info.value).startswith(f"{path}: {expected.removeprefix('error: ')}")
+        return
+    capture, chunks, _ = read_all(path)
+    assert capture.format == expected
+    if expected == "raw":
+        assert b"".join(c.data for c in chunks) == CONTENTS[content]
+
+
+def test_binary_capture_named_txt_decodes_as_raw_on_the_command_line(tmp_path, cli):
+    path = tmp_path / "capture.txt"
+    path.write_bytes(PING)
+    result = cli("decode", str(path), "--format", "jsonl")
+    assert result.returncode == 0 and result.stderr == b""
+    assert json.loads(result.stdout.splitlines()[0])["raw"] == PING.hex()
 
 
 def test_saleae_sniffed_before_hex_and_suffix(tmp_path):
