@@ -1,0 +1,1 @@
+"""Fuzz targets, their corpus and their runner (see README, "Fuzzing")."""
