@@ -966,6 +966,19 @@ def test_stdin_pipe_saleae_cannot_scan_ahead(monkeypatch):
                         "it is channel 2, the first stays channel 0"]
 
 
+def test_stdin_pipe_saleae_second_analyzer_named_short(monkeypatch):
+    read_end, write_end = os.pipe()
+    long = "x" * 2000
+    os.write(write_end, (SALEAE_HEADER + f"tx,data,0.1,0,0x12\n{long},data,0.2,0,0x05\n").encode())
+    os.close(write_end)
+    with open(read_end, "rb") as pipe:
+        monkeypatch.setattr(sys, "stdin", SimpleNamespace(buffer=pipe))
+        warnings: list[str] = []
+        list(open_capture("-", warn=warnings.append).chunks)
+    assert warnings == [f"<stdin>:3: a second analyzer {'x' * 40!r}... in a stream that cannot be scanned ahead: "
+                        "it is channel 2, the first stays channel 0"]
+
+
 def test_stdin_pipe_saleae_later_analyzers_numbered_as_in_a_file(monkeypatch):
     # the k-th analyzer is channel k, as when the file can be scanned; only the first, already out, stays 0
     read_end, write_end = os.pipe()

@@ -35,7 +35,7 @@ TIMING = EXACT
 
 _REQUIRED = ("name", "type", "start_time", "data")
 _MAX_HEADER = 64 * 1024  # a longer first line is no header: do not read a binary file whole
-SECONDS, ISO = "in seconds", "an ISO 8601 time"
+_IN_SECONDS, _IN_ISO = "in seconds", "an ISO 8601 time"  # the two forms of start_time
 # 2024-07-06T21:54:02.105977600+00:00: the fraction is read digit by digit, since datetime keeps only us.
 _ISO = re.compile(r"(\d{4})-(\d\d)-(\d\d)[T ](\d\d):(\d\d):(\d\d)(?:\.(\d+))?(?:(Z)|([+-])(\d\d):?(\d\d)?)",
                   re.ASCII | re.IGNORECASE)
@@ -133,7 +133,7 @@ def _chunks(stream: BinaryIO, columns: dict[str, int], several: bool | None,
     channels: dict[str, int] = {}
     lineno = 1
     flagged = 0
-    form = None  # SECONDS or ISO, from the first row
+    form = None  # _IN_SECONDS or _IN_ISO, from the first row
     try:
         while True:
             try:
@@ -153,7 +153,7 @@ def _chunks(stream: BinaryIO, columns: dict[str, int], several: bool | None,
             analyzer = row[columns["name"]]
             if analyzer not in channels:
                 if several is None and len(channels) == 1:
-                    warn(f"{name}:{lineno}: a second analyzer {analyzer!r} in a stream that cannot be "
+                    warn(f"{name}:{lineno}: a second analyzer {quoted(analyzer)} in a stream that cannot be "
                          f"scanned ahead: it is channel 2, the first stays channel 0")
                 channels[analyzer] = len(channels) + 1 if several or channels else 0
             data = row[columns["data"]]
@@ -164,14 +164,14 @@ def _chunks(stream: BinaryIO, columns: dict[str, int], several: bool | None,
             except ValueError:
                 raise CaptureError(f"{name}:{lineno}: data is not a byte: {quoted(data)}") from None
             stamp = row[columns["start_time"]].strip()
-            kind = ISO if _DATE.match(stamp) else SECONDS
+            kind = _IN_ISO if _DATE.match(stamp) else _IN_SECONDS
             if form is None:
                 form = kind
             elif kind != form:
                 raise CaptureError(f"{name}:{lineno}: start_time {quoted(stamp)} is {kind}, the rows before it "
                                    f"{form}: one file holds one of the two")
             try:
-                t_ns = _iso_to_ns(stamp) if kind == ISO else seconds_to_ns(stamp)
+                t_ns = _iso_to_ns(stamp) if kind == _IN_ISO else seconds_to_ns(stamp)
             except ValueError as e:
                 raise CaptureError(f"{name}:{lineno}: bad start_time {quoted(stamp)}: {e}") from None
             if _flagged(row, columns):
@@ -187,10 +187,8 @@ def _iso_to_ns(text: str) -> int:
     if match is None:
         raise ValueError("not an ISO 8601 time with a UTC offset")
     year, month, day, hour, minute, second, fraction, zulu, sign, off_h, off_m = match.groups()
-    try:
-        moment = datetime(int(year), int(month), int(day), int(hour), int(minute), int(second))
-    except ValueError as e:
-        raise ValueError(str(e)) from None  # e.g. "month must be in 1..12"
+    # ValueError names what is wrong, e.g. "month must be in 1..12"
+    moment = datetime(int(year), int(month), int(day), int(hour), int(minute), int(second))
     offset = 0
     if not zulu:
         if int(off_h) > 23 or int(off_m or 0) > 59:

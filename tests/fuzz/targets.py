@@ -7,9 +7,11 @@ long runs (`python -m tests.fuzz.run`) and the replay test (tests/test_fuzz.py).
 """
 from __future__ import annotations
 
+import atexit
 import io
 import json
 import random
+import shutil
 import sys
 import tempfile
 from collections.abc import Callable
@@ -130,7 +132,9 @@ def _one_line(message: str) -> None:
 
 @cache
 def _scratch() -> Path:
-    return Path(tempfile.mkdtemp(prefix="servoshark-fuzz-"))
+    path = Path(tempfile.mkdtemp(prefix="servoshark-fuzz-"))
+    atexit.register(shutil.rmtree, path, True)
+    return path
 
 
 class _Pipe:
