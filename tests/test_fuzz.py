@@ -32,7 +32,8 @@ def _inputs(name: str):
 
 @pytest.mark.parametrize("name", list(TARGETS))
 def test_short_hypothesis_run(name):
-    @settings(max_examples=40, deadline=None, database=None,
+    # derandomized: the same examples every run, so a run in CI is repeatable
+    @settings(max_examples=40, deadline=None, database=None, derandomize=True,
               suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
     @given(_inputs(name))
     def run(data: bytes) -> None:
