@@ -47,8 +47,15 @@ class Frame(NamedTuple):
     length: int | None  # content length from the length byte(s)
     checksum_ok: bool | None  # None when the frame is truncated
     channel: int = 0
-    truncated: bool = False
+    truncated: bool = False  # the capture ended, or the next frame started, inside it
     gap_ns: int = 0  # the longest pause between two of its bytes, beyond one character time
+    offset: int = 0  # of its first byte in its channel's byte stream
+    # Whether the times of its first and last bytes were measured: a read's bytes are placed a
+    # character apart from its stamp, which holds only up to the frame's own bytes (a read that
+    # also holds other frames has silence of unknown length in it).
+    start_measured: bool = True
+    end_measured: bool = True
+    at_end: bool = False  # truncated by the end of the capture, not by a frame
 
     @property
     def content(self) -> bytes:
@@ -58,6 +65,14 @@ class Frame(NamedTuple):
         return self.raw[len(self.raw) - 1 - self.length : -1]
 
 
+# Why bytes are junk: no frame there; a header whose frame did not check out; the tail of a
+# frame that began before the capture did (the bytes before a channel's first frame); the
+# first byte of a header, and then the capture ended.
+NOISE, FALSE_HEADER, CAPTURE_START, CAPTURE_END = "noise", "false_header", "capture_start", "capture_end"
+JUNK_REASONS = (NOISE, FALSE_HEADER, CAPTURE_START, CAPTURE_END)
+EDGE_JUNK = frozenset((CAPTURE_START, CAPTURE_END))  # the capture's edges, not the bus's fault
+
+
 class Junk(NamedTuple):
     """Bytes that belong to no frame; numbered in the same sequence as frames."""
 
@@ -65,8 +80,9 @@ class Junk(NamedTuple):
     t_ns: int | None
     t_end_ns: int | None
     raw: bytes
-    reason: str
+    reason: str  # one of JUNK_REASONS
     channel: int = 0
+    offset: int = 0  # of its first byte in its channel's byte stream
 
 
 class Finding(NamedTuple):

@@ -56,7 +56,7 @@ def test_noisy_fails_on_its_checksum_errors(cli):
     assert lines[0] == "captures/noisy.bin: 13 frames, 4 junk bytes, timing none (no times)"
     assert "error    frame.checksum              x1  section 3.1  frames 4  checksum mismatch" in lines
     assert "         checksum 0x6a, the bytes sum to 0xaa" in lines
-    assert lines[-1] == "5 errors, 7 warnings, 1 info; fail-on error: FAIL"
+    assert lines[-1] == "4 errors, 6 warnings, 3 info; fail-on error: FAIL"
 
 
 def test_blocks_are_most_severe_first_then_in_catalog_order(cli):
@@ -71,8 +71,10 @@ def test_blocks_are_most_severe_first_then_in_catalog_order(cli):
 
 @pytest.mark.parametrize("capture,level,code", [
     (NOISY, "error", 1), (NOISY, "warning", 1), (NOISY, "info", 1),
-    ("captures/document-examples.txt", "error", 0),  # warnings only
-    ("captures/document-examples.txt", "warning", 1),
+    # Each example command follows the last 5 ms later, before its answer was due: collisions.
+    ("captures/document-examples.txt", "error", 1),
+    ("captures/compliant.pcapng", "warning", 0),  # info only
+    ("captures/compliant.pcapng", "info", 1),
     ("captures/logic2.csv", "warning", 0),  # one info finding
     ("captures/logic2.csv", "info", 1),
     ("captures/polling.pcapng", "info", 0),  # a healthy bus
@@ -87,7 +89,7 @@ def test_switching_off_every_error_rule_passes(cli):
     result = cli("check", NOISY, *rules_off(*NOISY_ERRORS, "param.servo_id"))
     assert result.returncode == 0, result.stdout
     out = result.stdout.decode()
-    assert out.splitlines()[-1] == "0 errors, 7 warnings, 1 info; fail-on error: PASS"
+    assert out.splitlines()[-1] == "0 errors, 6 warnings, 3 info; fail-on error: PASS"
     assert "frame.checksum" not in out
 
 
@@ -98,13 +100,13 @@ def test_each_error_rule_alone_fails(cli, left_on):
 
 
 def test_raising_a_warning_to_an_error_fails(cli):
-    capture = "captures/document-examples.txt"
-    assert cli("check", capture).returncode == 0
-    result = cli("check", capture, "--rule", "resp.missing=error")
+    warnings_only = rules_off(*NOISY_ERRORS, "param.servo_id")
+    assert cli("check", NOISY, *warnings_only).returncode == 0
+    result = cli("check", NOISY, *warnings_only, "--rule", "resp.missing=error")
     assert result.returncode == 1
     lines = result.stdout.decode().splitlines()
     assert any(line.startswith("error    resp.missing") for line in lines)
-    assert lines[-1] == "10 errors, 3 warnings, 0 info; fail-on error: FAIL"
+    assert lines[-1] == "3 errors, 3 warnings, 3 info; fail-on error: FAIL"
 
 
 def test_lowering_an_error_passes(cli):
@@ -165,14 +167,14 @@ def test_json_reflects_rule_levels(cli):
     _, doc = check_json(cli, NOISY, "--rule", "bus.junk=error", *rules_off("resp.missing"), "--fail-on", "info")
     assert "resp.missing" not in doc["rules"] and len(doc["rules"]) == len(RULES) - 1
     assert {f["severity"] for f in doc["findings"] if f["rule"] == "bus.junk"} == {"error"}
-    assert doc["counts"] == {"error": 7, "warning": 2, "info": 1}
+    assert doc["counts"] == {"error": 5, "warning": 2, "info": 3}
     assert doc["fail_on"] == "info"
 
 
 # -- JUnit ----------------------------------------------------------------
 @pytest.mark.parametrize("off", [(), ("bus.junk", "resp.missing", "timing.command_interval")])
 @pytest.mark.parametrize("level", SEVERITIES)
-def test_junit_has_one_testcase_per_active_rule_and_a_failure_per_finding(cli, off, level):
+def test_junit_has_one_testcase_per_active_rule_and_one_failure_per_failed_rule(cli, off, level):
     result = cli("check", NOISY, "--format", "junit", "--fail-on", level, *rules_off(*off))
     assert result.returncode == 1
     root = ET.fromstring(result.stdout)
@@ -183,19 +185,29 @@ def test_junit_has_one_testcase_per_active_rule_and_a_failure_per_finding(cli, o
     active = [rid for rid in RULES if rid not in off]
     assert [c.get("name") for c in cases] == active
     assert all(c.get("classname") == "servoshark." + c.get("name").split(".")[0] for c in cases)
-    assert suite.get("tests") == str(len(RULES) - len(off))
+    assert suite.get("tests") == root.get("tests") == str(len(RULES) - len(off))
 
-    findings = [f for f in decoded_records(cli, NOISY, *rules_off(*off)) if f["type"] == "finding"]
-    due = [f for f in findings if at_or_above(f["severity"], level)]
-    failures = [(c.get("name"), x.get("type"), x.get("message"), x.text)
-                for c in cases for x in c.findall("failure")]
-    order = list(RULES)
-    # Testcases in catalog order, each rule's failures in capture order.
-    assert failures == [(f["rule"], f["severity"], f["message"], f"frames {', '.join(map(str, f['frames']))}; "
-                         f"section {f['section']}: {RULES[f['rule']].description}")
-                        for f in sorted(due, key=lambda f: order.index(f["rule"]))]
-    assert suite.get("failures") == str(len(due))
-    below = [f for f in findings if not at_or_above(f["severity"], level)]
+    # The same capture's JSON report: each rule with findings at or above fail-on is one failed testcase
+    # that lists them all, in capture order.
+    _, doc = check_json(cli, NOISY, "--fail-on", level, *rules_off(*off))
+    due: dict[str, list[dict]] = {}
+    for f in doc["findings"]:
+        if at_or_above(f["severity"], level):
+            due.setdefault(f["rule"], []).append(f)
+    assert due
+    for case in cases:
+        fails = case.findall("failure")
+        assert len(fails) == (1 if case.get("name") in due else 0)
+        if fails:
+            found = due[case.get("name")]
+            (x,) = fails
+            assert x.get("type") == max((f["severity"] for f in found), key=SEVERITIES.index)
+            assert x.get("message").startswith(found[0]["message"])
+            assert ("more finding" in x.get("message")) == (len(found) > 1)
+            listed = x.text.splitlines()[1:]
+            assert [line.split(": ", 2)[2] for line in listed] == [f["message"] for f in found]
+    assert suite.get("failures") == root.get("failures") == str(len(due))
+    below = [f for f in doc["findings"] if not at_or_above(f["severity"], level)]
     for f in below:
         case = next(c for c in cases if c.get("name") == f["rule"])
         assert f["message"] in case.findtext("system-out")
@@ -274,7 +286,7 @@ def test_no_progress_when_stderr_is_not_a_terminal(cli, long_capture):
 
 
 # -- a live port ----------------------------------------------------------
-@pytest.mark.parametrize("command,code", [("check", 2), ("stats", 1)])
+@pytest.mark.parametrize("command,code", [("check", 2), ("stats", 1), ("decode", 1)])
 def test_a_port_lost_midway_reports_what_it_received(command, code):
     """A socket:// port that sends one ping and hangs up, like an adapter pulled out."""
     server = socket.create_server(("127.0.0.1", 0))
@@ -294,6 +306,26 @@ def test_a_port_lost_midway_reports_what_it_received(command, code):
     finally:
         server.close()
     assert result.returncode == code, result.stderr
-    assert result.stdout.decode().startswith(f"socket://127.0.0.1:{port}: 1 frames")
     err = result.stderr.decode().splitlines()
+    if command == "decode":  # the frames on stdout, their count on stderr
+        assert "ping" in result.stdout.decode()
+        summary = err.pop(0)
+        assert summary.startswith(f"servoshark: socket://127.0.0.1:{port}: 1 frame, 0 junk runs, ")
+        assert summary.endswith(", 6 bytes")
+    else:
+        assert result.stdout.decode().startswith(f"socket://127.0.0.1:{port}: 1 frame, 0 junk bytes")
     assert len(err) == 1 and err[0].startswith("servoshark: error: ") and "socket disconnected" in err[0]
+
+
+def test_counts_of_one_are_said_in_the_singular(cli, tmp_path):
+    bad = bytearray(build("command", "ping", servo_id=1))
+    bad[-1] ^= 0xFF
+    path = tmp_path / "one.bin"
+    path.write_bytes(b"\x00" + bytes(bad))
+    # the byte before the frame is the capture's edge: made a warning, it is the one warning
+    report = cli("check", str(path), "--rule", "capture.edge=warning").stdout.decode()
+    assert f"{path}: 1 frame, 1 junk byte, timing none" in report
+    assert report.endswith("1 error, 1 warning, 0 info; fail-on error: FAIL\n")
+    stats = cli("stats", str(path)).stdout.decode()
+    assert stats.startswith(f"{path}: 1 frame, 1 junk byte, 7 bytes, timing none")
+    assert "1 frames" not in report + stats and "1 bytes" not in report + stats

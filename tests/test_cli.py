@@ -1,4 +1,6 @@
 """The command line as a user meets it: real child processes, real files."""
+import csv
+import io
 import json
 import os
 import shutil
@@ -22,7 +24,9 @@ PONG = build("response", "ping", servo_id=1)
     (["decode", "no/such/file.bin"], "no/such/file.bin"),
     (["decode", "captures"], "directory"),
     (["decode", "captures/noisy.bin", "--format", "xml"], "invalid choice"),
-    (["decode", "captures/noisy.bin", "--bogus"], "unrecognized arguments: --bogus"),
+    (["decode", "captures/noisy.bin", "--bogus"], "unrecognized arguments: --bogus (see 'servoshark decode --help')"),
+    (["stats", "--bogus", "captures/noisy.bin"], "unrecognized arguments: --bogus (see 'servoshark stats --help')"),
+    (["--bogus", "check", "captures/noisy.bin"], "unrecognized arguments: --bogus (see 'servoshark --help')"),
     (["decode"], "CAPTURE"),
     (["decode", "captures/noisy.bin", "--baud", "fast"], "--baud: not a whole number"),
     (["decode", "captures/noisy.bin", "--timeout", "-3"], "--timeout: must be more than 0"),
@@ -102,8 +106,27 @@ def test_json_and_csv_formats(cli):
     array = json.loads(cli("decode", "captures/logic2.csv", "--format", "json").stdout)
     assert array == jsonl
     rows = cli("decode", "captures/logic2.csv", "--format", "csv").stdout.decode().splitlines()
-    assert rows[0].startswith("n,type,t,t_end,dir,cmd_id,cmd,servo")
+    assert rows[0].startswith("n,type,t,t_end,channel,dir,cmd_id,cmd,servo")
     assert len(rows) == len([r for r in jsonl if r["type"] != "finding"]) + 1
+
+
+@pytest.mark.parametrize("capture", ["captures/misbehaving.pcapng", "captures/compliant.pcapng", "captures/noisy.bin"])
+def test_csv_reads_back_as_the_json_lines_say(cli, capture):
+    records = [json.loads(x) for x in cli("decode", capture, "--format", "jsonl").stdout.splitlines()]
+    records = [r for r in records if r["type"] != "finding"]
+    text = cli("decode", capture, "--format", "csv").stdout.decode()
+    rows = list(csv.DictReader(io.StringIO(text)))
+    assert list(rows[0]) == ["n", "type", "t", "t_end", "channel", "dir", "cmd_id", "cmd", "servo", "length",
+                             "checksum_ok", "raw", "request_in", "response_in", "latency_s", "findings", "info"]
+    assert len(rows) == len(records)
+    answered = 0
+    for row, rec in zip(rows, records):
+        assert int(row["n"]) == rec["n"] and int(row["channel"]) == rec["channel"] and row["raw"] == rec["raw"]
+        assert row["checksum_ok"] == {True: "true", False: "false", None: ""}[rec.get("checksum_ok")]
+        assert row["response_in"] == " ".join(map(str, rec.get("response_in") or []))
+        assert row["findings"] == " ".join(rec["findings"])
+        answered += bool(rec.get("response_in"))
+    assert answered and any(r["checksum_ok"] == "true" for r in rows)
 
 
 def test_jsonl_contract_keys(cli):
@@ -128,16 +151,56 @@ def test_help_explains(cli):
         assert word in out
 
 
-def test_output_into_a_closed_pipe_is_quiet(tmp_path):
+@pytest.mark.parametrize("fmt", ["text", "jsonl", "csv"])
+def test_output_into_a_closed_pipe_is_quiet(tmp_path, fmt):
     big = tmp_path / "big.bin"
     big.write_bytes((PING + PONG) * 20000)
-    proc = subprocess.Popen([sys.executable, "-m", "analyzer", "decode", str(big)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, cwd=ROOT)
+    proc = subprocess.Popen([sys.executable, "-m", "analyzer", "decode", str(big), "--format", fmt],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT)
     proc.stdout.readline()
     proc.stdout.close()
     err = proc.stderr.read()
-    proc.wait(timeout=60)
-    assert b"Traceback" not in err
+    assert proc.wait(timeout=60) == 0 and err == b""
+
+
+@pytest.mark.parametrize("args", [
+    *(["decode", "captures/polling.pcapng", "--format", fmt] for fmt in ("text", "jsonl", "json", "csv")),
+    ["decode", "captures/noisy.bin", "-V", "-x"],
+    ["check", "captures/polling.pcapng"],
+    ["check", "captures/noisy.bin", "--format", "junit"],
+    ["stats", "captures/polling.pcapng"],
+])
+def test_a_full_disk_is_one_error_line(args):
+    with open("/dev/full", "w") as full:
+        result = subprocess.run([sys.executable, "-m", "analyzer", *args], stdout=full, stderr=subprocess.PIPE,
+                                cwd=ROOT, timeout=120)
+    assert one_error_line(result) == "servoshark: error: <stdout>: No space left on device"
+
+
+@pytest.mark.parametrize("env", [{"PYTHONIOENCODING": "ascii"}, {"LC_ALL": "C", "PYTHONUTF8": "0"}],
+                         ids=["PYTHONIOENCODING=ascii", "LC_ALL=C"])
+def test_an_output_encoding_without_the_degree_sign_gets_deg(env):
+    base = {k: v for k, v in os.environ.items() if not k.startswith(("LC_", "LANG", "PYTHONIO", "PYTHONUTF8"))}
+    run = lambda *args: subprocess.run([sys.executable, "-m", "analyzer", *args], capture_output=True,  # noqa: E731
+                                       cwd=ROOT, timeout=120, env={**base, **env})
+    result = run("decode", "captures/polling.pcapng")
+    assert result.returncode == 0 and result.stderr == b""
+    text = result.stdout.decode("ascii")
+    assert "temperature=30.2degC" in text and "position=-61.5deg " in text
+    utf8 = subprocess.run([sys.executable, "-m", "analyzer", "decode", "captures/polling.pcapng"],
+                          capture_output=True, cwd=ROOT, timeout=120).stdout.decode()
+    assert text == utf8.replace("°", "deg")
+    csv_out = run("decode", "captures/polling.pcapng", "--format", "csv")
+    assert csv_out.returncode == 0 and "30.2degC" in csv_out.stdout.decode("ascii")
+
+
+def test_debug_after_the_subcommand_means_the_same(cli):
+    plain = cli("decode", "captures/noisy.bin")
+    after = cli("decode", "captures/noisy.bin", "--debug")
+    assert after.returncode == plain.returncode == 0 and after.stdout == plain.stdout and after.stderr == b""
+    result = cli("decode", "no/such/file.bin", "--debug")
+    assert result.returncode != 0 and b"Traceback" in result.stderr and b"no/such/file.bin" in result.stderr
+    assert b"Traceback" in cli("check", "--debug", "no/such/file.bin").stderr
 
 
 @pytest.mark.skipif(shutil.which("servoshark") is None and not (Path(sys.executable).parent / "servoshark").exists(),
@@ -148,6 +211,32 @@ def test_console_script():
                             env={**os.environ})
     assert result.returncode == 0
     assert len(result.stdout.splitlines()) == 25
+
+
+def test_readmes_json_example_is_a_real_line_of_polling(cli):
+    readme = (ROOT / "README.md").read_text()
+    block = readme.split("```json\n", 1)[1].split("```", 1)[0]
+    example = json.loads(block)
+    lines = cli("decode", "captures/polling.pcapng", "--format", "jsonl").stdout.decode().splitlines()
+    real = next(json.loads(x) for x in lines if json.loads(x).get("n") == example["n"])
+    assert list(example) == list(real) and example == real
+
+
+def test_captures_readme_names_what_the_captures_hold(cli):
+    text = (ROOT / "captures" / "README.md").read_text()
+    captures = sorted(p.name for p in (ROOT / "captures").iterdir() if p.suffix in (".txt", ".pcapng", ".bin", ".csv"))
+    rows = [line.split("|")[1].strip(" `") for line in text.splitlines() if line.startswith("| `")]
+    assert sorted(rows) == captures
+    for p in (ROOT / "captures" / "expected").iterdir():  # each golden file, by its name or its pattern
+        name = p.name
+        for capture in captures:
+            name = name.replace(capture, "NAME")
+        assert f"`{p.name}`" in text or f"`{name}`" in text, p.name
+    polling = json.loads(cli("stats", "captures/polling.pcapng", "--format", "json").stdout)
+    assert [(c["cmd"], c["commands"], c["responses"]) for c in polling["commands"]] == [
+        ("read_position", 15, 15), ("data_monitor", 15, 15)]  # "30 commands, 30 responses"
+    assert "25 example packets" in text and len(
+        [x for x in (ROOT / "captures" / "document-examples.txt").read_text().splitlines() if x[:1].isdigit()]) == 25
 
 
 def test_readme_names_every_rule_and_command():

@@ -31,12 +31,20 @@ def corrupt_checksum(raw: bytes) -> bytes:
 # -- running the splitter ----------------------------------------------------------
 
 def feed(data: bytes, cuts=(), *, char_ns: int = 0, timed: bool = False, max_junk: int = MAX_JUNK,
-         ) -> list[Frame | Junk]:
+         reads: bool = False) -> list[Frame | Junk]:
     """One Splitter fed `data` cut at the offsets `cuts`, then flushed.
 
     With `timed`, the wire carries one byte every char_ns from T0 and each chunk
-    is stamped with the time of its last byte, as a serial read is.
+    is stamped with the time of its last byte, as a serial read is. The reads a
+    frame came in, and so which of its times were measured, depend on the cuts by nature:
+    those flags are set unless `reads`.
     """
+    out = _feed(data, cuts, char_ns, timed, max_junk)
+    return out if reads else [r._replace(start_measured=True, end_measured=True) if isinstance(r, Frame) else r
+                              for r in out]
+
+
+def _feed(data, cuts, char_ns, timed, max_junk):
     sp = Splitter(char_ns=char_ns, max_junk=max_junk)
     out: list[Frame | Junk] = []
     start = 0
@@ -101,12 +109,14 @@ def test_good_frames_back_to_back(run):
 
 
 def test_junk_before_a_frame(run):
-    assert run(b"\xaa\xbb\x00" + PING) == [J(b"\xaa\xbb\x00"), F(PING)]
+    # At the start of a capture they are the tail of a frame that began before it.
+    assert run(b"\xaa\xbb\x00" + PING) == [J(b"\xaa\xbb\x00", "capture_start"), F(PING)]
+    assert run(PING + b"\xaa\xbb\x00" + PING) == [F(PING), J(b"\xaa\xbb\x00"), F(PING)]
 
 
 def test_junk_with_first_header_bytes_before_a_frame(run):
     data = b"\x12\x00\x05\x12\x4d" + READ_POS
-    assert run(data) == [J(b"\x12\x00\x05\x12\x4d"), F(READ_POS)]
+    assert run(data) == [J(b"\x12\x00\x05\x12\x4d", "capture_start"), F(READ_POS)]
 
 
 def test_junk_between_and_after_frames(run):
@@ -151,7 +161,7 @@ def test_header_inside_a_payload(run):
     assert inner == 14 and checksum(dm[inner:inner + 4]) == dm[inner + 4]
     # junk first, so the hunt is searching when it meets the response
     data = b"\x01\x02\x12" + dm + PING
-    assert run(data) == [J(b"\x01\x02\x12"), F(dm), F(PING)]
+    assert run(data) == [J(b"\x01\x02\x12", "capture_start"), F(dm), F(PING)]
     d = dissect(feed(data)[1])
     assert d.fields["position"] == 0x4C12 and d.malformed is None
 
@@ -198,7 +208,7 @@ def test_lone_first_header_byte_followed_by_something_else(first):
 
 @pytest.mark.parametrize("first", [0x12, 0x05], ids=["command", "response"])
 def test_lone_first_header_byte_at_the_end_of_the_capture(run, first):
-    assert run(PING + bytes((first,))) == [F(PING), J(bytes((first,)))]
+    assert run(PING + bytes((first,))) == [F(PING), J(bytes((first,)), "capture_end")]
 
 
 def test_corrupted_checksum_followed_by_a_good_frame(run):
@@ -286,7 +296,8 @@ def test_cut_frame_dissects_as_truncated():
     cut = READ_POS[:6]
     (frame,) = feed(cut)
     d = dissect(frame)
-    assert d.name == "read_position" and d.malformed == "truncated" and d.fields == {"servo_id": 1}
+    assert d.name == "read_position" and d.malformed == "truncated" and d.fields == {}
+    assert frame.at_end
 
 
 def sync_frame(count: int, cmd: int = 0x08) -> bytes:
@@ -299,7 +310,7 @@ def sync_frame(count: int, cmd: int = 0x08) -> bytes:
 def test_extended_length_sync_frame(run):
     sync = sync_frame(37)
     assert sync[3] == 0xFF and struct.unpack_from("<H", sync, 4)[0] == 3 + 7 * 37
-    assert run(b"\x00" + sync + PING) == [J(b"\x00"), F(sync, length=262), F(PING)]
+    assert run(b"\x00" + sync + PING) == [J(b"\x00", "capture_start"), F(sync, length=262), F(PING)]
     d = dissect(feed(sync)[0])
     assert d.name == "sync" and d.fields["count"] == 37 and d.malformed is None
 
@@ -345,7 +356,7 @@ def test_junk_runs_come_out_before_the_capture_ends():
 def test_a_good_frame_comes_out_as_soon_as_it_is_complete():
     sp = Splitter()
     assert sp.feed(b"\x01\x02" + PING[:3]) == []
-    assert [shape(r) for r in sp.feed(PING[3:])] == [J(b"\x01\x02"), F(PING)]
+    assert [shape(r) for r in sp.feed(PING[3:])] == [J(b"\x01\x02", "capture_start"), F(PING)]
     assert sp.flush() == []
 
 
@@ -545,7 +556,7 @@ def test_channels_are_split_independently_with_shared_numbering():
     ]
     out = list(split(chunks, char_ns=10))
     assert [(r.n, r.channel, shape(r)) for r in out] == [
-        (1, 1, F(PING)), (2, 2, F(READ_POS)), (3, 1, J(b"\x12")), (4, 2, J(b"\x99"))]
+        (1, 1, F(PING)), (2, 2, F(READ_POS)), (3, 1, J(b"\x12", "capture_end")), (4, 2, J(b"\x99"))]
     assert (out[0].t_ns, out[0].t_end_ns) == (1_000 - 20, 3_000)
     assert (out[1].t_ns, out[1].t_end_ns) == (2_000 - 40, 4_000 - 10)
 
@@ -621,3 +632,33 @@ def test_a_clock_stepping_back_keeps_times_in_order():
     sp = Splitter(char_ns=100)
     out = sp.feed(PING, 50_000) + sp.feed(PING, 40_000) + sp.flush()
     assert out[0].t_end_ns <= out[1].t_ns
+
+
+def test_records_know_their_offset_and_which_times_were_measured():
+    ping, pong = build("command", "ping", servo_id=1), build("response", "ping", servo_id=1)
+    data = b"\x00\x00" + ping + pong + ping
+    # reads stamped at their last byte: [junk + first half of ping] [rest of ping + pong] [ping]
+    cuts = (4, len(b"\x00\x00" + ping + pong))
+    out = feed(data, cuts, char_ns=CHAR_NS, timed=True, reads=True)
+    assert [r.offset for r in out] == [0, 2, 2 + len(ping), 2 + len(ping) + len(pong)]
+    # the ping's last byte shares a read with the pong after it: placed from the pong's stamp
+    assert [(r.start_measured, r.end_measured) for r in out[1:]] == [(True, False), (True, True), (True, True)]
+    # stamped at their first byte (hex text lines): the other way round
+    sp = Splitter(char_ns=CHAR_NS)
+    out = [*sp.feed(b"\x00\x00" + ping[:2], T0, start=True), *sp.feed(ping[2:] + pong, T0 + MS_, start=True),
+           *sp.feed(ping, T0 + 2 * MS_, start=True), *sp.flush()]
+    assert [(r.start_measured, r.end_measured) for r in out[1:]] == [(False, True), (False, False), (True, True)]
+
+
+MS_ = 1_000_000
+
+
+def test_a_pause_is_measured_only_where_both_reads_hold_the_frame_alone():
+    ping, pong = build("command", "ping", servo_id=1), build("response", "ping", servo_id=1)
+    # ping split over two reads 2 ms apart; its second read also holds the pong, 3 ms later
+    sp = Splitter(char_ns=CHAR_NS)
+    out = [*sp.feed(ping[:3], T0), *sp.feed(ping[3:] + pong, T0 + 5 * MS_), *sp.flush()]
+    assert out[0].gap_ns == 0  # the pause cannot be told from the pong's stamp
+    sp = Splitter(char_ns=CHAR_NS)
+    out = [*sp.feed(ping[:3], T0), *sp.feed(ping[3:], T0 + 2 * MS_), *sp.feed(pong, T0 + 3 * MS_), *sp.flush()]
+    assert out[0].gap_ns == 2 * MS_ - 3 * CHAR_NS

@@ -8,11 +8,10 @@ import time
 from collections.abc import Callable, Iterator
 from typing import TextIO
 
-from analyzer.analysis import analyze
 from analyzer.errors import UsageError
-from analyzer.model import COMMAND, Chunk, Decoded, Event
+from analyzer.model import Event
 from analyzer.options import Options
-from analyzer.pipeline import DEFAULT_BAUD, decode
+from analyzer.pipeline import DEFAULT_BAUD, Chain
 from analyzer.rules import RULES, SEVERITIES
 from analyzer.sources import Capture, CaptureError, autobaud, formats, open_capture, serial_port
 from analyzer.sources.serial_port import LiveCapture
@@ -20,16 +19,29 @@ from analyzer.sources.serial_port import LiveCapture
 from .argtypes import baud, interval_ns, ms_to_ns, number, seconds
 
 
-def add_capture_args(p: argparse.ArgumentParser) -> None:
+def add_capture_args(p: argparse.ArgumentParser, names: tuple[str, ...] = ("capture",), *,
+                     read_option: bool = False, follow_option: bool = False) -> None:
+    """The capture positional(s) (`names`: one per capture, e.g. golden and new), --baud and --duration.
+
+    With `read_option`, the capture may be given as tshark's `-r FILE` instead (args.read_file);
+    with `follow_option`, --follow reads a file that is still being written.
+    """
     fmts = ", ".join(name for name, _ in formats())
-    p.add_argument("capture", metavar="CAPTURE",
-                   help=f"capture file ({fmts}; recognised by content, then suffix), - for standard input, "
-                   "or a live port: /dev/ttyUSB0, COM3, a pyserial URL (socket://host:port, rfc2217://...)")
+    for name in names:
+        p.add_argument(name, metavar=name.upper(), nargs="?" if read_option else None,
+                       help=f"capture file ({fmts}; recognised by content, then suffix), - for standard input, "
+                       "or a live port: /dev/ttyUSB0, COM3, a pyserial URL (socket://host:port, rfc2217://...)")
+    if read_option:
+        p.add_argument("-r", "--read-file", metavar="FILE", help="the capture, as tshark takes it")
     p.add_argument("--baud", type=baud, default=DEFAULT_BAUD,
                    help=f"line rate: a live port is opened at it ('auto' finds it from the traffic); "
                    f"timestamped reads are placed in time and bus load measured with it (default {DEFAULT_BAUD})")
     p.add_argument("--duration", type=seconds, metavar="S",
-                   help="a live port: stop after S seconds (default: until Ctrl-C)")
+                   help="a live port or --follow: stop after S seconds (default: until Ctrl-C)")
+    if follow_option:
+        p.add_argument("--follow", action="store_true",
+                       help="read a capture file that is still being written, like tail -f: at its end, "
+                       "wait for more until Ctrl-C or --duration")
 
 
 def add_analysis_args(p: argparse.ArgumentParser) -> None:
@@ -70,16 +82,16 @@ def open_events(args, warnings: list[str]) -> tuple[Capture, Iterator[Event]]:
         args.baud = auto_baud(args.capture)
     try:
         capture = open_capture(args.capture, warn=warnings.append, baud=args.baud,
-                               duration_s=getattr(args, "duration", None))
+                               duration_s=getattr(args, "duration", None), follow=getattr(args, "follow", False))
     except CaptureError as e:
         raise UsageError(str(e)) from None
 
     def stream() -> Iterator[Event]:
-        failed: list[str] = []
-        evs = analyze(decode(_until_error(capture.chunks, failed), baud=args.baud), options(args), capture.timing)
-        yield from (evs if capture.live is None else _follow_baud(evs, capture, warnings))
-        if failed:
-            raise UsageError(failed[0])
+        chain = Chain(capture, options(args), warnings.append)
+        yield from chain.events()
+        args.baud = chain.options.baud  # as a baud change left it
+        if chain.error:
+            raise UsageError(chain.error)
 
     return capture, stream()
 
@@ -98,31 +110,6 @@ def auto_baud(path: str) -> int:
     return rate
 
 
-def _until_error(chunks: Iterator[Chunk], failed: list[str]) -> Iterator[Chunk]:
-    """The chunks up to a read error, which is kept for later: what came before it is
-    still decoded and analysed to the end, so nothing before the error is lost."""
-    try:
-        yield from chunks
-    except CaptureError as e:
-        failed.append(str(e))
-
-
-def _follow_baud(evs: Iterator[Event], capture: Capture, warnings: list[str]) -> Iterator[Event]:
-    """On a live port, switch to the rate a servo acknowledged (data_id 36 written, result 1)."""
-    asked: dict[int, int] = {}  # command frame number -> baud it asks for
-    for ev in evs:
-        yield ev
-        d = ev.item
-        if not isinstance(d, Decoded) or d.frame.cmd_id != 0x04:
-            continue
-        if d.frame.kind == COMMAND and d.fields.get("data_id") == 36 and d.units.get("baud"):
-            asked[d.frame.n] = d.units["baud"]
-        elif ev.request_in in asked and d.fields.get("result") == 1:
-            baud = asked.pop(ev.request_in)
-            capture.live.set_baud(baud)
-            warnings.append(f"servo {d.servo} acknowledged a baud rate of {baud}: now listening at {baud}")
-
-
 def port_lost(live: LiveCapture | None, kept: str) -> bool:
     """Say so when a live port went away part way (`kept`: where what came before it is)."""
     if live is None or not live.lost:
@@ -134,12 +121,6 @@ def port_lost(live: LiveCapture | None, kept: str) -> bool:
 def print_warnings(warnings: list[str]) -> None:
     while warnings:
         print(f"servoshark: warning: {warnings.pop(0)}", file=sys.stderr)
-
-
-
-
-
-
 
 
 def _rule_level(text: str) -> tuple[str, str]:

@@ -16,6 +16,7 @@ from analyzer.options import Options
 from analyzer.rules import RULES, SEVERITIES, Rule
 
 from .stats import Extent
+from .summary import plural
 
 FIRST_FRAMES = 5  # frame numbers shown per rule in the text report
 _QUALITY = {EXACT: "exact (sample clock)", ESTIMATED: "estimated (from read times)", NONE: "none (no times)"}
@@ -42,11 +43,14 @@ class Tally:
 
 class CheckReport:
     def __init__(self, capture: str, timing: str, fail_on: str, levels: dict[str, str], char_ns: int, *,
-                 keep_findings: bool):
+                 keep_findings: bool, min_severity: str = SEVERITIES[0]):
         self.capture = capture
         self.timing = timing
         self.fail_on = fail_on
-        self.active: list[Rule] = active_rules(Options(levels=levels))
+        # Findings below min_severity do not count: neither their rules nor they are reported.
+        self.min_severity = min_severity
+        self.active: list[Rule] = [r for r in active_rules(Options(levels=levels))
+                                   if at_or_above(levels.get(r.id, r.severity), min_severity)]
         self.extent = Extent(char_ns)
         self.tallies: dict[str, Tally] = {}
         self.findings: list[Finding] | None = [] if keep_findings else None
@@ -54,6 +58,8 @@ class CheckReport:
     def add(self, ev: Event) -> None:
         self.extent.add(ev.item)
         for f in ev.findings:
+            if not at_or_above(f.severity, self.min_severity):
+                continue
             tally = self.tallies.get(f.rule)
             if tally is None:
                 tally = self.tallies[f.rule] = Tally(f.severity, f.message)
@@ -98,7 +104,7 @@ def _first_frames(frames: list[int]) -> str:
 def write_text(report: CheckReport, out: TextIO) -> None:
     e = report.extent
     duration = "" if e.duration_ns is None else f", {e.duration_ns / 1e9:.6f} s"
-    lines = [f"{report.capture}: {e.frames} frames, {e.junk_bytes} junk bytes, "
+    lines = [f"{report.capture}: {plural(e.frames, 'frame')}, {plural(e.junk_bytes, 'junk byte')}, "
              f"timing {_QUALITY[report.timing]}{duration}"]
     if report.not_run:
         lines.append(f"not run, the capture has no times: {', '.join(report.not_run)}")
@@ -114,13 +120,9 @@ def write_text(report: CheckReport, out: TextIO) -> None:
     else:
         lines.append("no findings")
     c = report.counts
-    lines += ["", f"{_plural(c['error'], 'error')}, {_plural(c['warning'], 'warning')}, {c['info']} info; "
+    lines += ["", f"{plural(c['error'], 'error')}, {plural(c['warning'], 'warning')}, {c['info']} info; "
               f"fail-on {report.fail_on}: {'FAIL' if report.failed else 'PASS'}"]
     out.write("\n".join(lines) + "\n")
-
-
-def _plural(n: int, word: str) -> str:
-    return f"{n} {word}{'' if n == 1 else 's'}"
 
 
 # -- JSON -------------------------------------------------------------------
@@ -160,37 +162,56 @@ def _member(key: str, value: object) -> str:
 
 # -- JUnit XML --------------------------------------------------------------
 def write_junit(report: CheckReport, out: TextIO) -> None:
-    """One testcase per active rule; a failure per finding at or above fail-on, the others in system-out."""
+    """One testcase per active rule. A rule with findings at or above fail-on has one failure, of the most
+    severe of them, whose text lists them all, one a line; findings below fail-on go to its system-out."""
     by_rule: dict[str, list[Finding]] = {}
     for f in report.findings:
         by_rule.setdefault(f.rule, []).append(f)
     not_run = set(report.not_run)
-    suites = ET.Element("testsuites", name="servoshark check")
-    suite = ET.SubElement(suites, "testsuite", name="servoshark check")
-    props = ET.SubElement(suite, "properties")
-    for name, value in (("capture", report.capture), ("timing", report.timing), ("fail_on", report.fail_on)):
-        ET.SubElement(props, "property", name=name, value=value)
+    suite = junit_suite("servoshark check",
+                        (("capture", report.capture), ("timing", report.timing), ("fail_on", report.fail_on)))
     failures = 0
     for r in report.active:
         case = ET.SubElement(suite, "testcase", classname=f"servoshark.{r.id.split('.')[0]}", name=r.id)
         if r.id in not_run:
             ET.SubElement(case, "skipped", message="the capture has no times")
-        below = []
-        for f in by_rule.get(r.id, ()):
-            text = f"frames {', '.join(map(str, f.frames))}; section {f.section}: {r.description}"
-            if at_or_above(f.severity, report.fail_on):
-                ET.SubElement(case, "failure", type=f.severity, message=f.message).text = text
-                failures += 1
-            else:
-                below.append(f"{f.severity}: {f.message} ({text})")
+        found = by_rule.get(r.id, [])
+        due = [f for f in found if at_or_above(f.severity, report.fail_on)]
+        if due:
+            worst = max((f.severity for f in due), key=SEVERITIES.index)
+            more = f" (and {plural(len(due) - 1, 'more finding')})" if len(due) > 1 else ""
+            ET.SubElement(case, "failure", type=worst, message=due[0].message + more).text = (
+                f"section {r.section}: {r.description}\n" + "".join(_junit_line(f) + "\n" for f in due))
+            failures += 1
+        below = [_junit_line(f) for f in found if not at_or_above(f.severity, report.fail_on)]
         if below:
             ET.SubElement(case, "system-out").text = "\n".join(below) + "\n"
-    counts = {"tests": len(report.active), "failures": failures, "errors": 0, "skipped": len(not_run)}
+    write_junit_suite(suite, {"tests": len(report.active), "failures": failures, "errors": 0,
+                              "skipped": len(not_run)}, out)
+
+
+def junit_suite(name: str, properties) -> ET.Element:
+    """A testsuite named `name` with its (name, value) properties, for the testcases to go in."""
+    suite = ET.Element("testsuite", name=name)
+    props = ET.SubElement(suite, "properties")
+    for key, value in properties:
+        ET.SubElement(props, "property", name=key, value=value)
+    return suite
+
+
+def write_junit_suite(suite: ET.Element, counts: dict[str, int], out: TextIO) -> None:
+    """The suite inside a testsuites of its name, both with the counts, as an XML document."""
+    suites = ET.Element("testsuites", name=suite.get("name"))
+    suites.append(suite)
     for element in (suites, suite):
         for key, value in counts.items():
             element.set(key, str(value))
     ET.indent(suites)
     out.write(ET.tostring(suites, encoding="unicode", xml_declaration=True) + "\n")
+
+
+def _junit_line(f: Finding) -> str:
+    return f"{f.severity}: frame{'s' if len(f.frames) > 1 else ''} {', '.join(map(str, f.frames))}: {f.message}"
 
 
 SINKS = {"text": write_text, "json": write_json, "junit": write_junit}

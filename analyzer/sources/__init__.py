@@ -69,6 +69,7 @@ def quoted(text: str, limit: int = 40) -> str:
 # The format modules use CaptureError and seconds_to_ns, so they come after them.
 from analyzer.sources import hextext, pcapng, raw, saleae, serial_port  # noqa: E402
 from analyzer.sources.serial_port import LiveCapture  # noqa: E402
+from analyzer.sources.follow import FollowedFile as follow_file  # noqa: E402
 
 _LISTED = (raw, hextext, pcapng, saleae)
 # Strong magic first, then hex text; raw's sniff (a header anywhere) is weak and yields to a suffix.
@@ -111,10 +112,11 @@ def formats() -> list[tuple[str, str]]:
 
 
 def open_capture(path: str, *, warn: Callable[[str], None] = _ignore, baud: int = 115200,
-                 duration_s: float | None = None) -> Capture:
+                 duration_s: float | None = None, follow: bool = False) -> Capture:
     """Open a capture file, stdin for "-", or a live serial port, and pick its format. Raises CaptureError.
 
-    `baud` and `duration_s` apply to a port: its line rate, and when to stop reading.
+    `baud` and `duration_s` apply to a port: its line rate, and when to stop reading. With `follow`,
+    a file is read as it is written (sources.follow), until Ctrl-C or `duration_s`.
     """
     if path != "-" and serial_port.is_port(path):
         try:
@@ -129,7 +131,7 @@ def open_capture(path: str, *, warn: Callable[[str], None] = _ignore, baud: int 
         file: BinaryIO = sys.stdin.buffer
     else:
         try:
-            file = open(path, "rb")
+            file = follow_file(path, duration_s) if follow else open(path, "rb")
         except OSError as e:
             raise CaptureError(f"{label}: {_os_reason(e)}") from None
     try:
