@@ -149,3 +149,19 @@ def test_stats_of_events_counts_unmeasured_only_with_times():
     for ev in analyze(decode([Chunk(None, PING + PONG)])):
         s.add(ev)
     assert s.latency_unmeasured == 0 and s.interval_unmeasured == 0
+
+
+def test_a_saleae_export_gives_its_own_rate_unless_baud_is_given(cli):
+    own = json.loads(cli("stats", "captures/logic2.csv", "--format", "json").stdout)
+    assert own["baud"] == 1_000_000 and own["bus_load"]["baud"] == 1_000_000
+    given = json.loads(cli("stats", "captures/logic2.csv", "--format", "json", "--baud", "115200").stdout)
+    assert given["baud"] == 115200
+    # Latency is the silence before the answer: one character less at the capture's own rate.
+    lat = [json.loads(x)["latency_s"] for x in cli("decode", "captures/logic2.csv", "--format", "jsonl").stdout.split(
+        b"\n") if x and json.loads(x).get("dir") == "response"]
+    lat_115 = [json.loads(x)["latency_s"] for x in cli("decode", "captures/logic2.csv", "--format", "jsonl", "--baud",
+                                                       "115200").stdout.split(b"\n")
+               if x and json.loads(x).get("dir") == "response"]
+    assert all(a - b > 0 for a, b in zip(lat, lat_115) if a is not None and b is not None)
+    # Any other capture keeps the default.
+    assert json.loads(cli("stats", "captures/polling.pcapng", "--format", "json").stdout)["baud"] == 115200

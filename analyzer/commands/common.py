@@ -33,9 +33,10 @@ def add_capture_args(p: argparse.ArgumentParser, names: tuple[str, ...] = ("capt
                        "or a live port: /dev/ttyUSB0, COM3, a pyserial URL (socket://host:port, rfc2217://...)")
     if read_option:
         p.add_argument("-r", "--read-file", metavar="FILE", help="the capture, as tshark takes it")
-    p.add_argument("--baud", type=baud, default=DEFAULT_BAUD,
+    p.add_argument("--baud", type=baud, default=None,
                    help=f"line rate: a live port is opened at it ('auto' finds it from the traffic); "
-                   f"timestamped reads are placed in time and bus load measured with it (default {DEFAULT_BAUD})")
+                   f"timestamped reads are placed in time and bus load measured with it (default: a Saleae "
+                   f"export's own rate from its byte durations, else {DEFAULT_BAUD})")
     p.add_argument("--duration", type=seconds, metavar="S",
                    help="a live port or --follow: stop after S seconds (default: until Ctrl-C)")
     if follow_option:
@@ -80,11 +81,13 @@ def open_events(args, warnings: list[str]) -> tuple[Capture, Iterator[Event]]:
     """The capture, and its analysed events. A live port ends as `capture.live.lost` says."""
     if args.baud == "auto":
         args.baud = auto_baud(args.capture)
+    given = args.baud
     try:
-        capture = open_capture(args.capture, warn=warnings.append, baud=args.baud,
+        capture = open_capture(args.capture, warn=warnings.append, baud=given or DEFAULT_BAUD,
                                duration_s=getattr(args, "duration", None), follow=getattr(args, "follow", False))
     except CaptureError as e:
         raise UsageError(str(e)) from None
+    args.baud = given or capture.baud or DEFAULT_BAUD
 
     def stream() -> Iterator[Event]:
         chain = Chain(capture, options(args), warnings.append)
