@@ -53,7 +53,7 @@ class Analyzer:
         self._closed(pairer.record())
         x = self._facts
         x.event, x.paired, x.meanwhile, x.prev_command, x.interval_ns = ev, None, None, None, None
-        x.collided = x.early = ()
+        x.collided = x.ahead = ()
         rec = item if isinstance(item, Junk) else item.frame
         self._seen(rec.t_ns, rec.t_end_ns)
         if rec.t_ns is not None and pairer.open:
@@ -76,7 +76,7 @@ class Analyzer:
             closed, x.collided = pairer.command(ev, item)
             self._closed(closed)
         elif f.checksum_ok:
-            x.paired, x.early, x.meanwhile, closed = pairer.response(ev, item)
+            x.paired, x.ahead, x.meanwhile, closed = pairer.response(ev, item)
             self._closed(closed)
         clean = f.checksum_ok is True and not (f.gap_ns or item.malformed) and item.documented
         self._run(self._for(f.kind, f.cmd_id, not clean), x, ev)

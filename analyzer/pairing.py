@@ -4,8 +4,8 @@ A command opens expectations: one for its servo, or one per record of a sync
 command (the servos answer in record order, section 18.4); a broadcast (0xFF),
 a damaged command and the commands without a response open none. A response
 takes the oldest open expectation with its cmd_id and servo id; in a sync
-group, one that comes before an earlier record's servo has answered is out of
-order, and the earlier ones stay open.
+group, one that comes after a later record's servo has answered is out of
+order (a servo that never answers is missing, not out of order).
 
 An expectation closes when it is answered; when its timeout passes (captures
 with times); when its servo answers a later question (a servo answers in
@@ -41,7 +41,7 @@ ECHO_DATA_ID = frozenset((Cmd.READ_DATA, Cmd.WRITE_DATA))
 
 class Expectation:
     __slots__ = ("command", "cmd_id", "servo", "fixed", "deadline_ns", "seq", "group", "index", "record",
-                 "switch_on", "owed_by", "after", "closed_by")
+                 "switch_on", "owed_by", "after", "closed_by", "answered")
 
     def __init__(self, command: Event, cmd_id: int, servo: int, fixed: bool, deadline_ns: int | None,
                  seq: int, group: list[Expectation] | None, index: int, record: int = 0,
@@ -59,6 +59,7 @@ class Expectation:
         self.owed_by: list[Event] = []  # later commands to its servo sent while it was due
         self.after: Event | None = None  # the command whose answer was due when this one was sent
         self.closed_by: str | None = None  # TIMEOUT, SUPERSEDED, AGED or END when closed unanswered
+        self.answered = False
 
     @property
     def name(self) -> str:
@@ -164,9 +165,10 @@ class Pairer:
 
     def response(self, ev: Event, d: Decoded
                  ) -> tuple[Expectation | None, list[Expectation], Event | None, list[Expectation]]:
-        """(the expectation `d` answers or None, the earlier ones of its sync group still unanswered,
-        a command sent meanwhile that no collision was reported for yet, the expectations it closed:
-        a servo answers in order, so its questions older than the one answered get no answer)."""
+        """(the expectation `d` answers or None, the later records of its sync group already answered
+        (so this answer is out of record order), a command sent meanwhile that no collision was
+        reported for yet, the expectations it closed: a servo answers in order, so its questions
+        older than the one answered get no answer)."""
         f = d.frame
         for i, e in enumerate(self.open):
             if e.cmd_id == f.cmd_id and e.servo == d.servo and (
@@ -175,9 +177,10 @@ class Pairer:
         else:
             return None, [], None, []
         del self.open[i]
+        e.answered = True
         cmd = e.command
         cmd.waiting -= 1
-        early = [x for x in e.group[: e.index] if x in self.open] if e.group else []
+        ahead = [x for x in e.group[e.index + 1:] if x.answered] if e.group else []
         cmd.response_in.append(f.n)
         ev.request_in = cmd.n
         c = cmd.item.frame
@@ -196,7 +199,7 @@ class Pairer:
             x.closed_by = SUPERSEDED
         if older:
             self._close(older)
-        return e, early, meanwhile, older
+        return e, ahead, meanwhile, older
 
     def expire(self, t_ns: int) -> list[Expectation]:
         """Close the expectations whose timeout has passed by `t_ns`."""

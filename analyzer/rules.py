@@ -43,7 +43,7 @@ class Facts:
     interval_ns: int | None = None
     paired: Expectation | None = None
     meanwhile: Event | None = None  # a command sent after the one this response answers
-    early: list[Expectation] | tuple = ()  # earlier records of this answer's sync group, still unanswered
+    ahead: list[Expectation] | tuple = ()  # later records of this answer's sync group, answered before it
     collided: list[Expectation] | tuple = ()  # on a command: answers its servos still owed when it was sent
     unanswered: list[Expectation] = field(default_factory=list)
     commands_seen: int = 0  # commands so far, this one included
@@ -448,10 +448,10 @@ def _ago(x: Facts, e: Expectation) -> str:
 
 @rule("resp.out_of_order", "warning", "18.4", "sync replies not in record order", on=RESPONSE)
 def _out_of_order(x: Facts):
-    if x.early:
-        ahead = ", ".join(str(e.servo) for e in x.early)
-        return (f"servo {x.d.servo} answered sync frame {x.paired.command.n} before servo{'s' if len(x.early) > 1 else ''} "
-                f"{ahead}, listed before it (the servos answer in record order)")
+    if x.ahead:
+        ahead = ", ".join(str(e.servo) for e in x.ahead)
+        return (f"servo {x.d.servo} answered sync frame {x.paired.command.n} after servo{'s' if len(x.ahead) > 1 else ''} "
+                f"{ahead}, listed after it (the servos answer in record order)")
 
 
 @rule("resp.failure", "warning", "6.3", "result byte 0x00", on=RESPONSE, cmds=OPTIONAL_ACK)

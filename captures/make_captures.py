@@ -287,7 +287,7 @@ def misbehaving_steps() -> list[dict]:
         _cmd("ping", "resp.collision", servo_id=1, gap=5),
         _rsp("read_position", servo_id=1, position=40), _rsp("ping", servo_id=1),
         _cmd("sync", cmd=0x16, length=1, count=2, records=[dict(servo_id=1), dict(servo_id=3)]),
-        {**_monitor(3, rng), "rules": ("resp.out_of_order",)}, _monitor(1, rng),  # 18.4: in record order
+        _monitor(3, rng), {**_monitor(1, rng), "rules": ("resp.out_of_order",)},  # 18.4: in record order
         _cmd("data_monitor", servo_id=2), {**_monitor(2, rng, status=0b0000_0100), "rules": ("servo.protection",)},
         _cmd(build("command", "data_monitor", servo_id=3)[:4], "capture.edge"),  # the capture ends inside it
     ]

@@ -279,8 +279,8 @@ def test_sync_data_monitor_answered_in_order():
 def test_sync_data_monitor_one_missing():
     evs = events([monitor_sync(1, 2, 3), monitor_rsp(1), monitor_rsp(3), Gap(101), *ping(4)])
     assert pairs(evs)[:3] == [(1, None, [2, 3]), (2, 1, None), (3, 1, None)]
-    assert [(f.rule, f.frames) for e in evs for f in e.findings] == [
-        ("resp.missing", (1,)), ("resp.out_of_order", (3,))]
+    # servo 2 never answered: missing, and nothing was out of order
+    assert [(f.rule, f.frames) for e in evs for f in e.findings] == [("resp.missing", (1,))]
     assert "servo 2" in evs[0].findings[0].message
 
 
@@ -289,12 +289,12 @@ def test_sync_data_monitor_out_of_order():
     evs = events([monitor_sync(1, 2, 3), monitor_rsp(2), monitor_rsp(1), monitor_rsp(3), *ping(4)])
     assert pairs(evs)[:4] == [(1, None, [2, 3, 4]), (2, 1, None), (3, 1, None), (4, 1, None)]
     found = [(f.rule, f.severity, f.frames) for e in evs for f in e.findings]
-    assert found == [("resp.out_of_order", "warning", (2,))]
-    assert "servo 2 answered sync frame 1 before servo 1" in evs[1].findings[0].message
+    assert found == [("resp.out_of_order", "warning", (3,))]  # on the answer that came late
+    assert "servo 1 answered sync frame 1 after servo 2, listed after it" in evs[2].findings[0].message
     untimed = events([monitor_sync(1, 2, 3), monitor_rsp(3), monitor_rsp(2), monitor_rsp(1), *ping(4)], timed=False)
     assert pairs(untimed)[:4] == [(1, None, [2, 3, 4]), (2, 1, None), (3, 1, None), (4, 1, None)]
     assert [(f.rule, f.frames) for e in untimed for f in e.findings] == [
-        ("resp.out_of_order", (2,)), ("resp.out_of_order", (3,))]
+        ("resp.out_of_order", (3,)), ("resp.out_of_order", (4,))]
 
 
 def test_sync_data_monitor_all_missing_by_timeout():
@@ -482,3 +482,8 @@ def test_a_servo_answers_in_order_so_an_older_question_is_closed_by_a_later_answ
     # With the SDKs' 100 ms the data monitor was sent while the first answer was still due.
     assert fired(stream) == {"resp.missing": [1], "resp.collision": [4]}
     assert "frame 4 was sent to it before the answer was due" in evs[0].findings[0].message
+
+
+def test_a_sync_servo_that_never_answers_is_missing_not_out_of_order():
+    stream = [monitor_sync(0, 5, 1), monitor_rsp(0), monitor_rsp(1), Gap(101), *ping(2)]
+    assert fired(stream) == {"resp.missing": [1]}

@@ -232,7 +232,7 @@ CASES = {
         [cmd("ping", servo_id=1), rsp("ping", servo_id=1), Gap(6), cmd("ping", servo_id=2),
          rsp("ping", servo_id=2)]),
     "resp.out_of_order": (
-        [sync(0x16, 1, [dict(servo_id=1), dict(servo_id=2)]), monitor_rsp(2), monitor_rsp(1), *ping(3)], [2],
+        [sync(0x16, 1, [dict(servo_id=1), dict(servo_id=2)]), monitor_rsp(2), monitor_rsp(1), *ping(3)], [3],
         [sync(0x16, 1, [dict(servo_id=1), dict(servo_id=2)]), monitor_rsp(1), monitor_rsp(2), *ping(3)]),
     "resp.failure": (
         [move(), ack("single_turn_basic", result=0), *ping()], [2],

@@ -93,6 +93,17 @@ def test_line_answers_a_sync_data_monitor_in_record_order():
     assert all(a.frame.checksum_ok for a in answers)
 
 
+def test_line_answers_in_command_order_however_close_the_commands():
+    # A move and a query to one servo written back to back: the query is shorter, and a
+    # random turnaround must never let its answer overtake the move's.
+    for seed in range(40):
+        line = Line([SimServo(1, response_switch=1)], rng=random.Random(seed))
+        move = cmd("single_turn_basic", servo_id=1, position=100, time=0, power=0)
+        line.from_master(move + cmd("read_position", servo_id=1), 0)
+        to_master, _ = run_line(line, 10 * MS)
+        assert [a.name for a in frames(joined(to_master))] == ["single_turn_basic", "read_position"], seed
+
+
 def test_line_ignores_bad_frames_and_broadcasts_but_forwards_them():
     line = Line([SimServo(0, response_switch=1)], rng=random.Random(3))
     bad = bytearray(cmd("ping", servo_id=0))

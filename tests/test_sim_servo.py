@@ -333,3 +333,20 @@ def test_the_clock_never_goes_back():
     assert position(s, 200) == 100
     assert position(s, 50) == 100  # an earlier time is taken as the latest one
     assert math.isclose(s.position(50 * MS), 100)
+
+
+# -- the vendor-only commands ----------------------------------------------------------
+def test_vendor_commands_are_answered_as_the_registry_says():
+    s = answering(1)
+    one(s, 0, "single_turn_basic", servo_id=1, position=300, time=0, power=0)
+    assert one(s, 10, "wheel_mode", servo_id=1, method=0x81, speed=90, value=0) == {"servo_id": 1, "result": 1}
+    assert not s.moving(11 * MS)  # out of position control; the wheel's turning is not modelled
+    block = bytes(range(32))
+    assert one(s, 12, "write_user_data", servo_id=1, data=block) == {"servo_id": 1, "result": 1}
+    assert one(s, 13, "read_user_data", servo_id=1) == {"servo_id": 1, "data": block.hex()}
+    assert one(s, 14, "reset_user_data", servo_id=1) == {"servo_id": 1, "result": 1}
+    assert one(s, 15, "read_user_data", servo_id=1) == {"servo_id": 1, "data": bytes(32).hex()}
+    # the optional acks only with the response switch on; the read always
+    quiet = SimServo(1)
+    assert send(quiet, 0, "wheel_mode", servo_id=1, method=1, speed=90, value=0) == []
+    assert len(send(quiet, 1, "read_user_data", servo_id=1)) == 1

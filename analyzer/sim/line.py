@@ -86,6 +86,7 @@ class Line:
         self._free_ns = 0  # when the wire is free again
         self._idle_at: int | None = None  # when the servos give up on a partial frame
         self._trains: list[tuple[int, int, list[bytes]]] = []  # (not before, seq, response frames)
+        self._last_train_ns = 0  # a servo answers in command order: no train before the one before it
         self._seq = count()
         self.commands = 0  # good commands the servos were given
         self.responses = 0  # response frames put on the wire
@@ -150,7 +151,8 @@ class Line:
             frames = [f for _, fs in answers for f in fs]
             if frames:
                 delay = self.faults.delay_ns if self.faults else 0
-                heapq.heappush(self._trains, (t + self._turnaround_ns() + delay, next(self._seq), frames))
+                self._last_train_ns = max(t + self._turnaround_ns() + delay, self._last_train_ns)
+                heapq.heappush(self._trains, (self._last_train_ns, next(self._seq), frames))
 
     def _send(self, not_before: int, _seq: int, frames: list[bytes]) -> None:
         """Put a train of responses on the wire, one servo after the other."""

@@ -32,9 +32,13 @@ What it models:
   writable ones within their ranges (config.py); data_ids it does not know are
   not answered;
 - status: bit 0 while moving, bit 1 after a refused command, and the
-  protection bits the sensors raise (telemetry.py).
+  protection bits the sensors raise (telemetry.py);
+- the vendor-only commands with a servo id (ERRATA "Beyond the document")
+  answered as the registry says: the 32-byte user data block is kept, read
+  and reset; wheel mode is acknowledged and leaves position control (the
+  wheel's turning itself is not modelled).
 
-What it does not: the vendor-only commands (ignored), stall detection and
+What it does not: wheel rotation, stall detection and
 stall protection, soft start, torque and load (a move always takes its
 commanded time, whatever the power), a real change of line rate after a
 write of data_id 36 (the value is kept and read back; the bus keeps its rate),
@@ -55,6 +59,7 @@ from . import profile
 from .config import ConfigTable
 from .telemetry import Readings, Telemetry
 
+USER_DATA_SIZE = 32  # the vendor's user data block
 SINGLE_TURN = frozenset((Cmd.SINGLE_TURN_BASIC, Cmd.SINGLE_TURN_TIME, Cmd.SINGLE_TURN_SPEED))
 SINGLE_TURN_LIMIT = 1800  # 0.1 deg, sections 6-8
 MULTI_TURN_LIMIT = 3_686_400  # 0.1 deg, ERRATA 5
@@ -96,8 +101,13 @@ class SimServo:
             Cmd.DATA_MONITOR: self._data_monitor,
             Cmd.SET_ORIGIN: self._set_origin,
             Cmd.STOP: self._stop,
+            Cmd.WHEEL_MODE: self._wheel_mode,
+            Cmd.RESET_USER_DATA: self._reset_user_data,
+            Cmd.READ_USER_DATA: self._read_user_data,
+            Cmd.WRITE_USER_DATA: self._write_user_data,
             **{cmd: partial(self._move, cmd) for cmd in MOVES},
         }
+        self._user_data = bytes(USER_DATA_SIZE)
 
     # -- what the servo is doing -----------------------------------------
     @property
@@ -257,6 +267,22 @@ class SimServo:
         if self.state != RELEASED:
             return False
         self._position = 0.0
+        return True
+
+    def _wheel_mode(self, f: dict, t: int) -> bool:
+        self._freeze(t)  # out of position control; the wheel's turning is not modelled
+        self.state = HOLDING
+        return True
+
+    def _reset_user_data(self, f: dict, t: int) -> bool:
+        self._user_data = bytes(USER_DATA_SIZE)
+        return True
+
+    def _read_user_data(self, f: dict, t: int) -> dict:
+        return {"servo_id": self.servo_id, "data": self._user_data.hex()}
+
+    def _write_user_data(self, f: dict, t: int) -> bool:
+        self._user_data = bytes.fromhex(f["data"]) if isinstance(f["data"], str) else bytes(f["data"])
         return True
 
     def _reset_loop(self, f: dict, t: int) -> bool:
