@@ -45,6 +45,7 @@ class RingFiles:
         self.writer: PcapngWriter | None = None
         self.current = path  # the file being written, for an error message
         self.to_stdout = str(path) == "-"  # a pipe to a live reader: each read goes out as it comes
+        self.last_ns: int | None = None  # the latest time seen, reads and idle ticks alike
         self._open()
 
     def _name(self) -> Path:
@@ -63,10 +64,23 @@ class RingFiles:
             while len(self.files) > self.keep:
                 self.files.pop(0).unlink(missing_ok=True)
 
+    def seen(self, t_ns: int | None) -> None:
+        """Time passed on the port (a read, or an idle tick): a file ends no earlier."""
+        if t_ns is not None and (self.last_ns is None or t_ns > self.last_ns):
+            self.last_ns = t_ns
+
+    def _end(self, writer: PcapngWriter) -> None:
+        """Say when the file's capture ended (an Interface Statistics Block): a question asked
+        near its last packet was due before that end, or not."""
+        if self.last_ns is not None:
+            writer.end(self.last_ns)
+
     def write(self, chunk: Chunk) -> None:
         try:
             if self.max_bytes is not None and self.stream.tell() >= self.max_bytes:
                 self.writer, writer = None, self.writer
+                self.seen(chunk.t_ns)
+                self._end(writer)
                 writer.close()
                 self._open()
             self.writer.write(chunk)
@@ -87,6 +101,7 @@ class RingFiles:
         if writer is None:
             return
         try:
+            self._end(writer)
             writer.flush() if self.to_stdout else writer.close()  # standard output stays open for the CLI
         except OSError as e:
             raise self._error(e) from None
@@ -134,6 +149,7 @@ def record(chunks: Iterable[Chunk], files: RingFiles, baud: int, status: Status,
     def written() -> Iterator[Chunk]:
         nonlocal nbytes, packets, last_flush
         for chunk in chunks:
+            files.seen(chunk.t_ns)
             if chunk.data:
                 files.write(chunk)
                 nbytes += len(chunk.data)

@@ -31,7 +31,8 @@ def traffic(n: int, seed: int = 7) -> bytes:
 
 
 def recorded(path) -> list[Chunk]:
-    return list(open_capture(str(path)).chunks)
+    """The reads in a recording (its end-of-capture marker left out: an empty chunk with a time)."""
+    return [c for c in open_capture(str(path)).chunks if c.data]
 
 
 def test_record_keeps_exactly_the_bytes_in_order(tmp_path):
@@ -167,6 +168,24 @@ def test_duration_stops_by_itself(tmp_path):
         assert proc.returncode == 0, err
         assert time.monotonic() - t0 < 10
     assert recorded(out) == []
+
+
+def test_a_recording_says_when_it_ended(tmp_path, cli):
+    # A ping to a servo that is not there, then 1.5 s of nothing: at the file's last packet the
+    # answer is not yet due, but the capture went on long after that.
+    out = tmp_path / "bus.pcapng"
+    with pty() as p:
+        proc = start("record", p.path, "-o", str(out), "--duration", "2")
+        wait_for_open(proc, p.path)
+        p.send_paced(traffic(3) + build("command", "ping", servo_id=9))
+        _, err = proc.communicate(timeout=15)
+    assert proc.returncode == 0, err
+    chunks = list(open_capture(str(out)).chunks)
+    assert chunks[-1].data == b"" and chunks[-1].t_ns - chunks[-2].t_ns > 1_000_000_000
+    report = json.loads(cli("check", str(out), "--format", "json").stdout)
+    assert [(f["rule"], f["frames"]) for f in report["findings"] if f["rule"] == "resp.missing"] == [
+        ("resp.missing", [7])]
+    assert not any(f["rule"] == "capture.edge" and f["frames"] == [7] for f in report["findings"])
 
 
 def test_two_ports_are_two_interfaces(tmp_path, cli):

@@ -28,7 +28,8 @@ LINKTYPE_USER0 = 147
 LINKTYPE_WIRESHARK_UPPER_PDU = 252
 _LINKTYPES = (LINKTYPE_USER0, LINKTYPE_WIRESHARK_UPPER_PDU)
 
-_SHB, _IDB, _SPB, _EPB = 0x0A0D0D0A, 1, 3, 6
+_SHB, _IDB, _SPB, _ISB, _EPB = 0x0A0D0D0A, 1, 3, 5, 6
+_ISB_ENDTIME = 3  # when the capture of the interface ended
 _SHB_MAGIC = b"\x0a\x0d\x0d\x0a"
 _BYTE_ORDERS = {b"\x4d\x3c\x2b\x1a": "<", b"\x1a\x2b\x3c\x4d": ">"}
 _CLASSIC_MAGICS = {bytes.fromhex(m) for m in ("a1b2c3d4", "d4c3b2a1", "a1b23c4d", "4d3cb2a1")}
@@ -125,6 +126,8 @@ def _packets(stream: BinaryIO, head: bytes, warn: Callable[[str], None], name: s
                              f"that stays channel 0, interface i is channel i + 1")
                 elif btype in (_EPB, _SPB):
                     chunk = _packet(order, btype, body, interfaces, offset, warn, name)
+                elif btype == _ISB:
+                    chunk = _end(order, body, interfaces)
             except struct.error:
                 warn(f"{name}: block at byte {offset} is too short for its fields; skipped")
             except _Skip as e:
@@ -136,7 +139,7 @@ def _packets(stream: BinaryIO, head: bytes, warn: Callable[[str], None], name: s
                     several = len(interfaces) > 1
                 if several or chunk.channel:
                     chunk = chunk._replace(channel=chunk.channel + 1)
-                count += 1
+                count += btype != _ISB  # an end marker is time passing, not a packet
                 yield chunk
     except _Broken as e:
         warn(f"{name}: cut off in the middle of a block at byte {e.offset}; "
@@ -249,6 +252,25 @@ def _packet(order: str, btype: int, body: bytes, interfaces: list[_Interface], o
     return Chunk(t_ns, data, iface_id)  # the interface id; _packets makes it the channel
 
 
+def _end(order: str, body: bytes, interfaces: list[_Interface]) -> Chunk | None:
+    """An Interface Statistics Block's isb_endtime, as an empty chunk: the capture went on until then,
+    so what was still expected at the last packet may have been due before the end."""
+    iface_id = struct.unpack_from(order + "I", body)[0]
+    if iface_id >= len(interfaces) or interfaces[iface_id].linktype is None:
+        return None
+    interface = interfaces[iface_id]
+    for code, value in _options(order, body, 12):
+        if code == _ISB_ENDTIME and len(value) == 8:
+            high, low = struct.unpack(order + "II", value)
+            t_ns = ((high << 32 | low) * _NS + interface.per_second // 2) // interface.per_second \
+                + interface.offset_s * _NS
+            try:
+                return Chunk(checked_ns(t_ns), b"", iface_id)
+            except ValueError:
+                return None
+    return None
+
+
 def _upper_pdu_payload(data: bytes) -> bytes | None:
     """The PDU after Wireshark's exported-PDU tags (big-endian tag, length, value; tag 0 ends)."""
     pos = 0
@@ -297,6 +319,13 @@ class PcapngWriter:
             options += _option(_OPT_END, b"")
         header = struct.pack("<IIIII", iface_id, ticks >> 32, ticks & 0xFFFFFFFF, size, size)
         self._stream.write(_block(_EPB, header + _padded(data) + options))
+
+    def end(self, t_ns: int) -> None:
+        """An Interface Statistics Block per interface with isb_endtime: when the capture ended."""
+        ticks = struct.pack("<II", t_ns >> 32, t_ns & 0xFFFFFFFF)
+        for iface_id in range(self._interfaces):
+            body = struct.pack("<I", iface_id) + ticks + _option(_ISB_ENDTIME, ticks) + _option(_OPT_END, b"")
+            self._stream.write(_block(_ISB, body))
 
     def simple_packet(self, data: bytes) -> None:
         """One Simple Packet Block: interface 0, and no time (nor options)."""
