@@ -33,9 +33,11 @@ Semantics:
   `units.x` name a container explicitly.
 - `frame`, `junk`, `command`, `response` and `finding` are record tests: the
   record's type, its direction, and a non-empty `findings` list.
-- Any other bare name is true when the value is present and truthy. `!x` is
-  true when `x` is present and falsy (null counts as present), so
-  `!checksum_ok` selects bad checksums and never matches junk.
+- Any other bare name is a presence test, as in Wireshark: `servo` is true when
+  the record has a servo (0 included), `turns` when it has that field, a list
+  name when the list is not empty; `!x` when it has not. A bare boolean is true
+  when present and true, and `!x` when present and false, so `!checksum_ok`
+  selects bad checksums and never matches junk.
 - Every name has a kind, known before the filter runs: a number, a string, a
   boolean, a name from a closed set, or a list of one of these. Record keys
   are as RECORD_KEYS says (README "JSON lines"); fields as the dissectors'
@@ -472,6 +474,15 @@ def _kind(name: str) -> Kind | None:
     return bare.get(name)
 
 
+def _present(get: Callable[[Record], Any]) -> _Node:
+    """A bare name that is not a boolean: the field is there (a list: not empty), as in Wireshark."""
+    def there(r: Record) -> bool:
+        v = get(r)
+        return v is not _MISSING and v is not None and v != []
+
+    return _Node(there, lambda r: not there(r))
+
+
 def _truthy(get: Callable[[Record], Any]) -> _Node:
     def falsy(r: Record) -> bool:
         v = get(r)
@@ -632,7 +643,7 @@ class _Parser:
             return _Node(_contains(get, lit))
         if self._at("in"):
             return _Node(self._set(get, self._advance(), name, kind))
-        return _truthy(get)
+        return _truthy(get) if kind is None or (kind.types == _BOOL and not kind.many) else _present(get)
 
     def _check_name(self, name: str, column: int) -> None:
         if self.known is None:

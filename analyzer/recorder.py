@@ -15,7 +15,7 @@ from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import TextIO
 
-from .model import Chunk, Decoded, Junk
+from .model import EDGE_JUNK, Chunk, Decoded, Junk
 from .pipeline import decode
 from .sources.pcapng import PcapngWriter
 
@@ -164,11 +164,12 @@ def record(chunks: Iterable[Chunk], files: RingFiles, baud: int, status: Status,
     failed = None
     try:
         for item in decode(written(), baud=baud, on_baud=None if follow is None else lambda rate, d: follow(rate)):
+            # The capture's own edges (a frame cut by its start or end) are no error of the bus.
             if isinstance(item, Decoded):
                 frames += 1
-                errors += item.frame.checksum_ok is not True
+                errors += item.frame.checksum_ok is False or (item.frame.truncated and not item.frame.at_end)
             elif isinstance(item, Junk):
-                errors += 1
+                errors += item.reason not in EDGE_JUNK
     except WriteError as e:
         failed = str(e)
     finally:

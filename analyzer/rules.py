@@ -14,7 +14,7 @@ from dissectors import REGISTRY, Cmd, DataId, lookup
 from dissectors.syncasync import SYNC_LENGTHS
 from dissectors.units import BAUD_CODES, DATA_IDS, STOP_MODES
 
-from .model import CAPTURE_END, CAPTURE_START, EDGE_JUNK, Decoded, Event, Junk
+from .model import CAPTURE_END, CAPTURE_START, EDGE_JUNK, ESTIMATED, Decoded, Event, Junk
 from .options import Options
 from .pairing import END, Expectation, owed
 from .state import BROADCAST, MOVES, RELEASED, BusState
@@ -405,14 +405,15 @@ def _latency(x: Facts):
 
 
 # -- responses ------------------------------------------------------------
-@rule("resp.missing", "warning", "2", "fixed response not received (servo offline)", on=UNANSWERED)
+@rule("resp.missing", "warning", "2", "an answer that was due did not come (fixed, or optional with the switch on)",
+      on=UNANSWERED)
 def _missing(x: Facts):
     out = []
     for e in x.unanswered:
         if owed(x.state, e) and not ended_early(x, e):
             kind = "fixed" if e.fixed else "optional (the servo has its response switch on)"
             if e.owed_by:
-                why = f"; frame {e.owed_by[0].n} was sent to it before the answer was due"
+                why = f"; frame {e.owed_by[0].n} was sent to it before its answer came"
             elif e.after is not None:
                 why = f"; it was sent before frame {e.after.n} was answered"
             else:
@@ -433,7 +434,7 @@ def _collision(x: Facts):
     # sent), or to another servo before an answer that then came (found when the answer comes).
     if x.collided:
         return [((x.n, e.command.n), f"sent to servo {e.servo} while its {e.name} answer to frame {e.command.n} "
-                 f"was still due ({_ago(x, e)} after it; timeout {x.options.timeout_ns / 1e6:g} ms)")
+                 f"was still due ({_ago(x, e)}; timeout {x.options.timeout_ns / 1e6:g} ms)")
                 for e in x.collided]
     if x.paired is not None and x.meanwhile is not None:
         return ((x.meanwhile.n, x.n, x.paired.command.n),
@@ -442,8 +443,10 @@ def _collision(x: Facts):
 
 
 def _ago(x: Facts, e: Expectation) -> str:
-    t0, t1 = e.command.item.frame.t_end_ns, x.d.frame.t_ns
-    return f"{max(0, t1 - t0) / 1e6:.3f} ms"  # only found with times
+    a, b = e.command.item.frame, x.d.frame
+    if x.quality == ESTIMATED and not (a.end_measured and b.start_measured):
+        return "in one serial read with it, so no time measured"
+    return f"{max(0, b.t_ns - a.t_end_ns) / 1e6:.3f} ms after it"  # only found with times
 
 
 @rule("resp.out_of_order", "warning", "18.4", "sync replies not in record order", on=RESPONSE)

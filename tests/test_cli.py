@@ -2,6 +2,7 @@
 import csv
 import io
 import json
+import re
 import os
 import shutil
 import subprocess
@@ -269,3 +270,17 @@ def test_filtered_text_keeps_the_capture_clock(cli):
     shown = cli("decode", "captures/polling.pcapng", "-Y", "servo == 2 && response").stdout.decode().splitlines()
     by_n = {line.split()[0]: line for line in full}
     assert shown and all(line == by_n[line.split()[0]] for line in shown)
+
+
+def test_readmes_command_examples_are_real_output(cli):
+    # Every `$ servoshark ... captures/...` block of the README: its lines (but "...") are lines of the
+    # real output.
+    readme = (ROOT / "README.md").read_text()
+    blocks = [b for b in re.findall(r"```\n\$ (servoshark [^\n]+)\n(.*?)```", readme, re.S) if "captures/" in b[0]]
+    assert len(blocks) >= 3
+    for command, shown in blocks:
+        args = command.split()[1:]
+        real = cli(*args).stdout.decode().splitlines()
+        for line in shown.splitlines():
+            if line.strip() and line.strip() != "...":
+                assert line in real, (command, line)

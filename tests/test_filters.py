@@ -301,15 +301,18 @@ def test_record_tests(text: str, expected: set[str]) -> None:
         ("not checksum_ok", {"response"}),
         ("!!checksum_ok", {"command", "linked"}),
         ("!(checksum_ok)", {"response"}),
+        # Booleans: true, and !x present and false. Any other name: present (a list: not empty), as
+        # in Wireshark; servo 0 is a servo.
         ("malformed", {"response"}),
-        ("!malformed", {"command"}),
+        ("!malformed", {"command", "junk", "linked"}),
         ("truncated", set()),
         ("!truncated", {"command", "response"}),
         ("findings", {"response"}),
-        ("!findings", {"linked"}),
-        ("!reason", set()),
+        ("!findings", {"command", "junk", "linked"}),
+        ("!reason", {"command", "response", "linked"}),
         ("voltage_v", {"response"}),
-        ("!servo", {"command"}),
+        ("servo", {"command", "response", "linked"}),
+        ("!servo", {"junk"}),
     ],
 )
 def test_bare_names(text: str, expected: set[str]) -> None:
@@ -725,7 +728,7 @@ CLEAN = {"type": "frame", "findings": [], "finding.severity": []}
         ("finding.severity in {info warning}", {"severe", "mild"}),
         ("finding.severity contains info", {"mild"}),
         ("finding.severity", {"severe", "mild"}),
-        ("!finding.severity", {"clean"}),
+        ("!finding.severity", {"clean", "plain"}),  # no severities: none there
         ("!(finding.severity >= warning)", {"mild", "clean", "plain"}),
         ("finding.severity >= warning && findings contains resp.failure", {"severe"}),
     ],

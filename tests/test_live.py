@@ -336,7 +336,22 @@ def test_record_summary_counts_the_frame_cut_at_the_end(tmp_path):
         time.sleep(0.3)
         _, err = stop(proc)
     assert proc.returncode == 0, err
-    assert b"10 bytes in" in err and b", 2 frames, 1 errors" in err
+    # the cut frame is counted, but as the capture's edge, not an error of the bus
+    assert b"10 bytes in" in err and b", 2 frames, 0 errors" in err
+
+
+def test_record_counts_a_bad_checksum_and_noise_as_errors(tmp_path):
+    out = tmp_path / "bus.pcapng"
+    bad = bytearray(PING_FRAME)
+    bad[-1] ^= 0xFF
+    with pty() as p:
+        proc = start("record", p.path, "-o", str(out))
+        wait_for_open(proc, p.path)
+        p.send_paced(PING_FRAME + bytes(bad) + PING_FRAME + b"\x00\x00" + PING_FRAME)
+        time.sleep(0.3)
+        _, err = stop(proc)
+    assert proc.returncode == 0, err
+    assert b", 4 frames, 2 errors" in err and b"1 errors" not in err
 
 
 def test_a_full_disk_ends_the_recording_in_one_line(tmp_path):

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from analyzer.errors import UsageError
+from analyzer.output.summary import plural
 from analyzer.pipeline import DEFAULT_BAUD
 from analyzer.recorder import RingFiles, Status, record
 from analyzer.sources.serial_port import LiveCapture, PortError, is_port
@@ -84,8 +85,11 @@ def _do_record(args) -> int:
     if failed:
         print(f"servoshark: error: {failed}", file=sys.stderr)
         return 1
-    names = str(files.files[-1]) if len(files.files) == 1 else f"{len(files.files)} files, the last {files.files[-1]}"
+    kept = len(files.files)
+    names = str(files.files[-1]) if files.opened == 1 else (
+        f"{files.opened} files, the last {kept} kept, the newest {files.files[-1]}" if kept < files.opened
+        else f"{kept} files, the last {files.files[-1]}")
     names = "standard output" if files.to_stdout else names
-    print(f"servoshark: wrote {names}: {nbytes:,} bytes in {packets:,} packets, {frames:,} frames, "
-          f"{errors:,} errors", file=sys.stderr)
+    print(f"servoshark: wrote {names}: {plural(nbytes, 'byte')} in {plural(packets, 'packet')}, "
+          f"{plural(frames, 'frame')}, {plural(errors, 'error')}", file=sys.stderr)
     return 1 if port_lost(live, "everything received before it is in the file") else 0

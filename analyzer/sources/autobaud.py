@@ -64,7 +64,7 @@ def detect(url: str, warn: Callable[[str], None], listen_s: float = LISTEN_S) ->
             s.flush()
             results.append((s.good * 10 - s.junk, s.good, s.junk, baud))
     except (serial.SerialException, OSError) as e:
-        raise PortError(f"{url}: {_reason(e)} (adapter unplugged?)") from None
+        raise PortError(f"{url}: {_reason(e)} (adapter unplugged, or another program reading the port?)") from None
     finally:
         port.close()
     results.sort(key=lambda r: (-r[0], RATES.index(r[3])))
