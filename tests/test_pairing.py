@@ -481,7 +481,7 @@ def test_a_servo_answers_in_order_so_an_older_question_is_closed_by_a_later_answ
     assert fired(stream, timeout_ns=10 * MS) == {"resp.missing": [1]}
     # With the SDKs' 100 ms the data monitor was sent while the first answer was still due.
     assert fired(stream) == {"resp.missing": [1], "resp.collision": [4]}
-    assert "frame 4 was sent to it before the answer was due" in evs[0].findings[0].message
+    assert "frame 4 was sent to it before its answer came" in evs[0].findings[0].message
 
 
 def test_a_sync_servo_that_never_answers_is_missing_not_out_of_order():
