@@ -437,7 +437,7 @@ def _kind_of(types: set[type], elements: set[type]) -> Kind | None:
 def _tables() -> tuple[dict[str, Kind | None], dict[str, Kind | None], dict[str, Kind | None]]:
     """The kinds of bare names, of `fields.x` and of `units.x`.
 
-    Fields are as the dissectors' layouts say; units as `Spec.units` (`derive`) makes
+    Fields are as the field table says of the layouts' names; units as `Spec.units` (`derive`) makes
     them from sample fields: each layout's fields, with every data_id, and the
     vendor's "no data" position.
     """
@@ -446,7 +446,7 @@ def _tables() -> tuple[dict[str, Kind | None], dict[str, Kind | None], dict[str,
     variants = [{}, *({"data_id": d} for d in DATA_IDS), {"position": NO_DATA_POSITION, "turns": 0}]
     for spec in REGISTRY.values():
         sample = {}
-        for name, value_types in layout_fields(spec.struct):
+        for name, value_types in layout_fields(spec):
             types["fields"][name] |= value_types
             sample.update((name, _SAMPLE[t]) for t in value_types)
         for variant in variants:

@@ -9,7 +9,6 @@ from dataclasses import dataclass, field
 
 from analyzer.model import COMMAND, Decoded
 from dissectors.ids import Cmd, DataId, StopMode
-from dissectors.units import BAUD_CODES, status_flags, temperature_c
 
 BROADCAST = 0xFF
 # Commands that move a servo (sections 6-8, 10-12): after one it holds its position.
@@ -97,9 +96,9 @@ class BusState:
             elif cmd == _DAMPING:
                 s.motion = DAMPING
             elif cmd == _WRITE_DATA and "value" in f:
-                self._config(s, f["data_id"], f["value"])
+                self._config(s, f["data_id"], f["value"], d.units)
 
-    def _config(self, s: Servo, data_id: int, value: int) -> None:
+    def _config(self, s: Servo, data_id: int, value: int, units: dict) -> None:
         s.config[data_id] = value
         if data_id == DataId.RESPONSE_SWITCH:
             s.answers_optional = value == 1
@@ -109,8 +108,8 @@ class BusState:
             del self.servos[s.servo_id]
             s.servo_id = value
             self.servos[value] = s
-        elif data_id == DataId.BAUD_RATE:
-            self.baud = BAUD_CODES.get(value, self.baud)
+        elif data_id == DataId.BAUD_RATE and units.get("baud") is not None:
+            self.baud = units["baud"]
 
     def _response(self, d: Decoded) -> None:
         if d.servo is None or d.malformed:
@@ -130,19 +129,20 @@ class BusState:
             s.temperature_c = u.get("temperature_c")
             s.status_flags = tuple(u.get("status_flags", ()))
         elif d.frame.cmd_id == _READ_DATA and "value" in f:
-            self._read(s, f["data_id"], f["value"])
+            self._read(s, f["data_id"], f["value"], u)
 
-    def _read(self, s: Servo, data_id: int, value: int) -> None:
+    def _read(self, s: Servo, data_id: int, value: int, units: dict) -> None:
+        # The value's units are derive's (`value_v`, `value_c`, `status_flags`), as for the data monitor.
         if data_id == DataId.VOLTAGE:
-            s.voltage_v = value / 1000
+            s.voltage_v = units.get("value_v")
         elif data_id == DataId.CURRENT:
             s.current_ma = value
         elif data_id == DataId.POWER:
             s.power_mw = value
         elif data_id == DataId.TEMPERATURE:
-            s.temperature_c = temperature_c(value)
+            s.temperature_c = units.get("value_c")
         elif data_id == DataId.STATUS:
-            s.status_flags = tuple(status_flags(value))
+            s.status_flags = tuple(units.get("status_flags", ()))
         elif data_id >= DataId.RESPONSE_SWITCH:
             s.config[data_id] = value
             if data_id == DataId.RESPONSE_SWITCH:

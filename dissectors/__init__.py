@@ -8,13 +8,13 @@ from __future__ import annotations
 import struct
 from collections.abc import Iterator
 
-from construct import (Array, BitsInteger, Bytes, BytesInteger, ConstructError, Container, FormatField, GreedyBytes,
-                       GreedyRange, ListContainer, Renamed, Struct, Subconstruct, Switch)
+from construct import ConstructError, Container, FormatField, ListContainer, Renamed
 
 from analyzer.model import Decoded, Frame
 
 from . import basic, modes, position, syncasync, vendor
 from .common import EXTENDED, Spec, envelope
+from .fields import Slot
 from .ids import Cmd, DataId, StopMode
 from .units import UNIT_KEYS
 
@@ -137,41 +137,26 @@ def build(kind: str, cmd: int | str, fields: dict | None = None, /, **kw) -> byt
     return envelope(kind, cmd_id, content)
 
 
-def _value_types(con) -> frozenset[type]:
-    """The types `dissect` gives a value parsed by `con`: int, float, str (bytes, as hex), list or dict."""
-    if isinstance(con, FormatField):
-        return frozenset({float if con.fmtstr[-1] in "efd" else bool if con.fmtstr[-1] == "?" else int})
-    if isinstance(con, (BytesInteger, BitsInteger)):
-        return frozenset({int})
-    if isinstance(con, (Bytes, type(GreedyBytes))):
-        return frozenset({str})
-    if isinstance(con, (Array, GreedyRange)):
-        return frozenset({list})
-    if isinstance(con, Struct):
-        return frozenset({dict})
-    if isinstance(con, Switch):
-        return frozenset().union(*map(_value_types, (*con.cases.values(), con.default)))
-    if isinstance(con, Subconstruct):  # Renamed, FixedSized, ...: the value of what they wrap
-        return _value_types(con.subcon)
-    return frozenset()
+# The Python type `dissect` gives a field of each Wireshark type (bytes as hex, records as a list).
+_PY_TYPES = {"bytes": str, "none": list}
 
 
-def layout_fields(con) -> Iterator[tuple[str, frozenset[type]]]:
-    """(name, value types) of every named field in the layout `con`, nested layouts included."""
-    for sc in getattr(con, "subcons", ()):
-        if getattr(sc, "name", None):
-            yield sc.name, _value_types(sc)
-        yield from layout_fields(sc)
-    for attr in ("subcon", "thensubcon", "elsesubcon"):
-        if (inner := getattr(con, attr, None)) is not None:
-            yield from layout_fields(inner)
-    for case in getattr(con, "cases", {}).values():
-        yield from layout_fields(case)
+def _names(slots: tuple[Slot, ...]) -> Iterator[str]:
+    for slot in slots:
+        yield slot.name
+        for inner in (slot.records or {}).values():
+            yield from _names(inner)
+
+
+def layout_fields(spec: Spec) -> Iterator[tuple[str, frozenset[type]]]:
+    """(name, value types) of every field of a layout, nested sync records included, from the field table."""
+    for name in _names(spec.slots):
+        yield name, frozenset({_PY_TYPES.get(spec.field(name).type, int)})
 
 
 def field_names() -> set[str]:
     """Every field and unit name a dissector can produce (for the display filter)."""
-    return {name for spec in REGISTRY.values() for name, _ in layout_fields(spec.struct)} | UNIT_KEYS
+    return {name for spec in REGISTRY.values() for name, _ in layout_fields(spec)} | UNIT_KEYS
 
 
 __all__ = ["BY_NAME", "REGISTRY", "UNKNOWN", "Cmd", "DataId", "Spec", "StopMode", "build", "dissect", "field_names",

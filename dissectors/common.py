@@ -8,11 +8,13 @@ from __future__ import annotations
 
 import struct
 from dataclasses import dataclass, field
+from collections.abc import Mapping
 from typing import Callable
 
 from construct import Construct, FormatField, Int8ul, Int16sl, Int16ul, Int32sl, Int32ul, Renamed, Struct
 
-from .units import derive
+from .fields import FIELDS, Field, Slot, slots
+from .units import derive, deriver
 
 COMMAND_HEADER = b"\x12\x4c"
 RESPONSE_HEADER = b"\x05\x1c"
@@ -73,18 +75,28 @@ class Spec:
     content_length: Callable[[dict], int] | None = field(default=None, compare=False)
     # a layout-specific consistency check of parsed fields and content length -> reason or None
     check: Callable[[dict, int], str | None] | None = field(default=None, compare=False)
-    # engineering units for parsed fields
+    # what its fields mean where this layout gives a name its own meaning (fields.py), over FIELDS
+    fields: Mapping[str, Field] | None = field(default=None, compare=False)
+    # engineering units for parsed fields, from the field table
     units: Callable[[dict], dict] = field(default=derive, compare=False)
     flat: tuple[struct.Struct, tuple[str, ...]] | None = field(default=None, compare=False)
     compiled: Construct | None = field(default=None, compare=False)
+    slots: tuple[Slot, ...] = field(default=(), compare=False)  # the layout's fields on the wire
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "flat", _flat(self.struct) if isinstance(self.struct, Struct) else None)
         object.__setattr__(self, "compiled", self.struct.compile())
+        object.__setattr__(self, "slots", slots(self.struct))
+        if self.fields is not None:
+            object.__setattr__(self, "units", deriver(self.fields))
         if not self.max_length:
             longest = max(self.lengths) if self.lengths else (0xFFFF if self.extended else 0xFE)
             object.__setattr__(self, "max_length", longest)
 
+    def field(self, name: str) -> Field:
+        """The metadata of one of its fields."""
+        own = self.fields
+        return own[name] if own is not None and name in own else FIELDS[name]
 
 
 def ack_struct() -> Struct:

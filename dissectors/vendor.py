@@ -2,22 +2,8 @@
 from construct import Bytes, GreedyBytes, Struct
 
 from .common import ack_struct, pair, u8, u16
+from .fields import BOARD_POWER_FIELDS, WHEEL_MODE_FIELDS
 from .ids import Cmd
-
-WHEEL_MODES = {0: "stop", 1: "run", 2: "turns", 3: "timed"}
-
-
-def _wheel_units(fields: dict) -> dict:
-    # Wheel speed is whole deg/s, unlike the 0.1 deg/s of the documented moves.
-    method = fields.get("method")
-    out: dict = {}
-    if method is not None:
-        out["clockwise"] = bool(method & 0x80)
-        out["method_name"] = WHEEL_MODES.get(method & 0x7F, f"unknown_{method & 0x7F}")
-    if (speed := fields.get("speed")) is not None:
-        out["speed_deg_s"] = float(speed)
-    return out
-
 
 _OPAQUE = Struct("data" / GreedyBytes)  # no published layout
 
@@ -32,11 +18,11 @@ SPECS = [
           response_type="optional", documented=False, request_lengths=frozenset((33,))),
     *pair(Cmd.WHEEL_MODE, "wheel_mode", "Wheel Mode", "vendor",
           Struct("servo_id" / u8, "method" / u8, "speed" / u16, "value" / u16), ack_struct(),
-          response_type="optional", documented=False, units=_wheel_units),
+          response_type="optional", documented=False, fields=WHEEL_MODE_FIELDS),
     *pair(Cmd.START_MONITOR, "start_monitor", "Start Monitor", "vendor", _OPAQUE, _OPAQUE,
           response_type="optional", documented=False),
     *pair(Cmd.STOP_MONITOR, "stop_monitor", "Stop Monitor", "vendor", _OPAQUE, _OPAQUE,
           response_type="optional", documented=False),
     *pair(Cmd.BOARD_POWER, "board_power", "Board Power", "vendor", Struct("power" / u8), _OPAQUE,
-          response_type="optional", documented=False),
+          response_type="optional", documented=False, fields=BOARD_POWER_FIELDS),
 ]

@@ -2,24 +2,9 @@
 field tree (-V) and the hex with field boundaries (-x). Shared by text and TUI."""
 from __future__ import annotations
 
-from construct import ConstructError
-
 from analyzer.model import Decoded, Junk
-from dissectors import header_length, lookup
-from dissectors.syncasync import SYNC_INNER
-from dissectors.units import DATA_IDS
-
-# Raw fields shown with their document unit when no conversion applies.
-_UNITS = {"time": "ms", "accel": "ms", "decel": "ms", "power": "mW", "current": "mA"}
-# field -> (unit key, suffix, format) for values shown converted.
-_CONVERTED = {
-    "position": ("position_deg", "°", "{:.1f}"),
-    "speed": ("speed_deg_s", "°/s", "{:g}"),
-    "voltage": ("voltage_v", "V", "{:.3f}"),
-    "temperature": ("temperature_c", "°C", "{:.1f}"),
-}
-_NAMED = {"mode": "mode_name", "action": "action_name", "result": "result_name", "method": "method_name"}
-_DATA_UNIT = {"mV": "mV", "mA": "mA", "mW": "mW", "ms": "ms"}
+from dissectors import header_length
+from dissectors.fields import ENVELOPE, FIELDS, Field, spans as layout_spans, value_field
 
 
 def plural(n: int, word: str) -> str:
@@ -27,37 +12,35 @@ def plural(n: int, word: str) -> str:
     return f"{n} {word}{'' if n == 1 else 's'}"
 
 
-def _value(name: str, value, units: dict, documented: bool = True) -> str:
-    if name in _CONVERTED:
-        key, suffix, fmt = _CONVERTED[name]
-        conv = units.get(key)
-        return f"{fmt.format(conv)}{suffix}" if conv is not None else str(value)
-    if name in _NAMED:
-        return str(units.get(_NAMED[name], value))
-    if name == "status":
+def _value(f: Field, value, units: dict) -> str:
+    """A raw value as its field's metadata shows it: converted, named, or with its unit."""
+    q = f.quantity
+    if q is not None:
+        conv = units.get(f.name + q.suffix)
+        return f"{q.fmt % conv}{q.symbol}" if conv is not None else f"{value}{f.unit}"
+    if f.name_key is not None:
+        return str(units.get(f.name_key, value))
+    if f.bits:
         flags = units.get("status_flags")
         return ",".join(flags) if flags else "ok"
     if isinstance(value, str):  # bytes, as hex: the first few
         return value if len(value) <= 16 else f"{value[:16]}... ({len(value) // 2} bytes)"
-    # The vendor commands' units are not published (board_power's power is one byte, not mW).
-    return f"{value}{_UNITS.get(name, '') if documented else ''}"
+    return f"{value}{f.unit}"
 
 
 def _data_value(fields: dict, units: dict) -> str:
-    info = DATA_IDS.get(fields["data_id"])
+    f = value_field(fields["data_id"])
     value = fields["value"]
-    for key, suffix, fmt in (("value_v", "V", "{:.3f}"), ("value_c", "°C", "{:.1f}"),
-                             ("value_deg", "°", "{:.1f}")):
-        if units.get(key) is not None:
-            return fmt.format(units[key]) + suffix
-    if "baud" in units:
-        return f"{units['baud']} baud" if units["baud"] else f"code {value}"
-    if "status_flags" in units:
-        return ",".join(units["status_flags"]) or "ok"
-    return f"{value}{_DATA_UNIT.get(info.unit, '') if info else ''}"
+    if f.name_key == "baud":
+        if "baud" in units:
+            return f"{units['baud']} baud" if units["baud"] else f"code {value}"
+        return str(value)
+    if f.bits and "status_flags" not in units:
+        return str(value)
+    return _value(f, value, units)
 
 
-def _fields(fields: dict, units: dict, documented: bool = True) -> str:
+def _fields(fields: dict, units: dict, table=FIELDS) -> str:
     if units.get("no_data"):
         # ERRATA: the vendor SDK's "no data" marker, not a position.
         fields = {k: v for k, v in fields.items() if k not in ("position", "turns")}
@@ -66,7 +49,7 @@ def _fields(fields: dict, units: dict, documented: bool = True) -> str:
         if name in ("servo_id", "data_id", "records", "cmd", "length", "count") or (
                 name == "value" and "data_id" in fields):
             continue
-        parts.append(f"{name}={_value(name, value, units, documented)}")
+        parts.append(f"{name}={_value(table.get(name) or FIELDS[name], value, units)}")
         if name == "method" and "clockwise" in units:
             parts.append("clockwise" if units["clockwise"] else "counterclockwise")
     if "data_id" in fields:
@@ -83,7 +66,7 @@ def summary(item: Decoded | Junk) -> str:
         return f"{plural(len(item.raw), 'byte')} {item.reason}: {shown}{more}"
     fields, units = item.fields, item.units
     if item.name != "sync" or "cmd" not in fields:
-        return _fields(fields, units, item.documented)
+        return _fields(fields, units, _table(item))
     # A sync names its inner command, even when its records did not parse.
     inner = _command_name(fields["cmd"])
     count = f" x{fields['count']}" if "count" in fields else ""
@@ -95,8 +78,12 @@ def summary(item: Decoded | Junk) -> str:
 
 
 def _command_name(cmd_id: int) -> str:
-    spec = lookup("command", cmd_id)
-    return spec.name if spec else f"0x{cmd_id:02x}"
+    return ENVELOPE["cmd_id"].named(cmd_id)
+
+
+def _table(d: Decoded) -> dict:
+    """The layout's own meanings of its fields' names, over FIELDS."""
+    return d.spec.fields or FIELDS if d.spec is not None else FIELDS
 
 
 def marks(d: Decoded) -> list[str]:
@@ -136,39 +123,9 @@ def spans(d: Decoded) -> list[tuple[int, int, str]]:
 def _content_spans(d: Decoded, start: int, end: int) -> list[tuple[int, int, str]]:
     if start >= end:
         return []
-    spec = d.spec
-    if spec is None:
+    if d.spec is None:
         return [(start, end, "content")]
-    return _layout_spans(spec.struct, d.fields, start, end, "")
-
-
-def _layout_spans(layout, fields: dict, start: int, end: int, prefix: str) -> list[tuple[int, int, str]]:
-    """The spans of `fields` as `layout` lays them out from `start`; what is left is named after the
-    field it should hold, or `extra` past the layout's end."""
-    out, pos, rest = [], start, "extra"
-    for sc in getattr(layout, "subcons", ()):
-        if sc.name == "records" and isinstance(fields.get("records"), list):
-            # Each sync record is `length` bytes, laid out as its inner command (18.3).
-            inner = SYNC_INNER.get(fields["cmd"])
-            for i, rec in enumerate(fields["records"]):
-                rec_end = min(pos + fields["length"], end)
-                label = f"{prefix}record {i + 1}"
-                out += (_layout_spans(inner, rec, pos, rec_end, label + " ") if inner and isinstance(rec, dict)
-                        else [(pos, rec_end, label)])
-                pos = rec_end
-            continue
-        try:
-            size = sc.sizeof()
-        except ConstructError:
-            size = end - pos  # sized by the content (a data value, opaque bytes): the rest
-        if sc.name not in fields or pos + size > end:
-            rest = sc.name
-            break
-        out.append((pos, pos + size, prefix + sc.name))
-        pos += size
-    if pos < end:
-        out.append((pos, end, prefix + rest))
-    return out
+    return layout_spans(d.spec.slots, d.fields, start, end)
 
 
 def tree(d: Decoded) -> list[str]:
@@ -182,7 +139,7 @@ def tree(d: Decoded) -> list[str]:
         lines.append(f"    Command ID: 0x{f.cmd_id:02x} {d.name} ({title})")
     if f.length is not None:
         lines.append(f"    Length: {f.length}")
-    lines += _tree_fields(d.fields, d.units, "    ", d.documented)
+    lines += _tree_fields(d.fields, d.units, "    ", _table(d))
     if not f.truncated:
         state = "correct" if f.checksum_ok else f"incorrect, should be 0x{sum(f.raw[:-1]) & 0xFF:02x}"
         lines.append(f"    Checksum: 0x{f.raw[-1]:02x} [{state}]")
@@ -191,7 +148,7 @@ def tree(d: Decoded) -> list[str]:
     return lines
 
 
-def _tree_fields(fields: dict, units: dict, indent: str, documented: bool = True) -> list[str]:
+def _tree_fields(fields: dict, units: dict, indent: str, table=FIELDS) -> list[str]:
     lines = []
     for name, value in fields.items():
         if name == "records" and isinstance(value, list):
@@ -200,7 +157,7 @@ def _tree_fields(fields: dict, units: dict, indent: str, documented: bool = True
                 lines += _tree_fields(rec, u, indent + "    ") if isinstance(rec, dict) else [
                     f"{indent}    {rec}"]
             continue
-        shown = str(value) if isinstance(value, str) else _value(name, value, units, documented)
+        shown = str(value) if isinstance(value, str) else _value(table.get(name) or FIELDS[name], value, units)
         if name == "method" and "clockwise" in units:
             shown += ", clockwise" if units["clockwise"] else ", counterclockwise"
         elif name == "cmd" and "records" in fields:
