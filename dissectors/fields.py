@@ -259,7 +259,7 @@ def slots(layout) -> tuple[Slot, ...]:
             except ConstructError:
                 out.append(Slot(sc.name, None))
         else:  # a value sized by the content, GreedyBytes
-            out.append(Slot(sc.name, None, isinstance(inner, Switch)))
+            out.append(Slot(sc.name, None))
     return tuple(out)
 
 
