@@ -14,7 +14,7 @@ from analyzer.model import Decoded, Frame
 
 from . import basic, modes, position, syncasync, vendor
 from .common import EXTENDED, Spec, envelope
-from .fields import Slot
+from .fields import names
 from .ids import Cmd, DataId, StopMode
 from .units import UNIT_KEYS
 
@@ -141,16 +141,9 @@ def build(kind: str, cmd: int | str, fields: dict | None = None, /, **kw) -> byt
 _PY_TYPES = {"bytes": str, "none": list}
 
 
-def _names(slots: tuple[Slot, ...]) -> Iterator[str]:
-    for slot in slots:
-        yield slot.name
-        for inner in (slot.records or {}).values():
-            yield from _names(inner)
-
-
 def layout_fields(spec: Spec) -> Iterator[tuple[str, frozenset[type]]]:
     """(name, value types) of every field of a layout, nested sync records included, from the field table."""
-    for name in _names(spec.slots):
+    for name in names(spec.slots):
         yield name, frozenset({_PY_TYPES.get(spec.field(name).type, int)})
 
 

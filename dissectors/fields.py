@@ -9,7 +9,7 @@ and the Wireshark Lua dissector is generated from it. Pure data: no IO.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -261,6 +261,14 @@ def slots(layout) -> tuple[Slot, ...]:
         else:  # a value sized by the content, GreedyBytes
             out.append(Slot(sc.name, None))
     return tuple(out)
+
+
+def names(layout: tuple[Slot, ...]) -> Iterator[str]:
+    """The name of every field of a layout, nested sync records' included."""
+    for slot in layout:
+        yield slot.name
+        for inner in (slot.records or {}).values():
+            yield from names(inner)
 
 
 def spans(layout: tuple[Slot, ...], fields: dict, start: int, end: int,

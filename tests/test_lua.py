@@ -17,6 +17,7 @@ import pytest
 from analyzer.model import Chunk
 from analyzer.output.lua import filter_name, generate
 from analyzer.sources.pcapng import LINKTYPE_WIRESHARK_UPPER_PDU, PcapngWriter
+from dissectors import field_names
 
 from conftest import ROOT
 
@@ -142,6 +143,15 @@ def _assert_fields(w: dict, fields: dict, units: dict) -> None:
                 assert float(g) == pytest.approx(v, abs=0.011), key
             else:
                 assert g == v, key
+
+
+def test_every_filter_name_is_a_wireshark_field(plugin):
+    text = plugin.read_text()
+    for name in field_names() - {"records"}:
+        assert f'"{filter_name(name)}"' in text, name
+    for name in ("servoshark.cmd_id", "servoshark.servo_id", "servoshark.position", "servoshark.checksum",
+                 "servoshark.checksum_ok", "servoshark.fields.cmd", "servoshark.status.stall"):
+        assert f'"{name}"' in text
 
 
 @pytest.mark.parametrize("capture", GOLDEN_PCAPNGS, ids=lambda p: p.name)

@@ -1,10 +1,15 @@
 """The Wireshark Lua dissector, generated from the dissector registry and the field table.
 
-Built at run time (`servoshark wireshark install` or `print`), never stored: the tables
-at its top are written from `dissectors.REGISTRY`, `dissectors.fields` and the frame
-rules of `analyzer.rules`, so it cannot drift from servoshark's own decode. The code
-below them is fixed: the resynchronising splitter of `analyzer/framing.py`, ported
-(the same decisions, so the same frames and junk), and the dissection of a frame.
+Built at run time (`servoshark wireshark install` or `print`), never stored in the
+package: the tables at its top are written from `dissectors.REGISTRY`, `dissectors.fields`
+and the frame rules of `analyzer.rules` of the servoshark that runs, so the file a user
+installs cannot drift from that servoshark's decode, and there is no build step to forget.
+The code below the tables is fixed: the resynchronising splitter of `analyzer/framing.py`,
+ported (the same decisions, so the same frames and junk), and the dissection of a frame.
+
+Registered for LINKTYPE_USER0 (wtap encapsulation 45). On the upper-PDU link type (252)
+Wireshark's exported_pdu dissector hands a packet whose "proto name" tag (12) is
+`servoshark` to the dissector of that name, which a Lua Proto registers as its own.
 
 Each pcapng packet is one serial read, so a frame may span packets: on the first pass
 (`pinfo.visited` false) every read is fed, in order, to the splitter of its interface,
@@ -19,8 +24,9 @@ from analyzer import __version__
 from analyzer.framing import MAX_FRAME, MAX_JUNK, UNKNOWN_MAX_LENGTH
 from analyzer.rules import RULES
 from dissectors import REGISTRY
-from dissectors.fields import (BITS_KEY, DATA_IDS, ENVELOPE, FIELDS, NO_DATA_POSITION, STATUS_BITS,
-                               Field, Slot, value_field)
+from dissectors.fields import (BITS_KEY, DATA_IDS, DATA_VALUES, ENVELOPE, FIELDS, NO_DATA_POSITION, STATUS_BITS,
+                               WHEEL_MODE_FIELDS, Field, Slot, names, value_field)
+from dissectors.units import UNIT_TYPES
 
 PROTOCOL = "servoshark"
 WTAP_ENCAP_USER0 = 45  # Wireshark's encapsulation number for LINKTYPE_USER0 (147)
@@ -28,7 +34,7 @@ WTAP_ENCAP_USER0 = 45  # Wireshark's encapsulation number for LINKTYPE_USER0 (14
 EXPERT_RULES = ("frame.checksum", "frame.length", "frame.truncated", "frame.unknown_command",
                 "frame.undocumented_command", "bus.junk")
 _GROUPS = {"frame.checksum": "CHECKSUM", "frame.length": "MALFORMED", "frame.truncated": "MALFORMED",
-           "frame.unknown_command": "UNDECODED", "frame.undocumented_command": "PROTOCOL", "bus.junk": "MALFORMED"}
+           "frame.unknown_command": "UNDECODED", "frame.undocumented_command": "PROTOCOL", "bus.junk": "PROTOCOL"}
 _SEVERITIES = {"info": "NOTE", "warning": "WARN", "error": "ERROR"}
 # The Lua check of each layout's own consistency check (dissectors: Spec.check).
 _CHECKS = {"_value_width": "data_width", "_sync_check": "sync_length"}
@@ -111,11 +117,8 @@ def _protofields() -> list[str]:
     def add(key: str, ctor: str) -> None:
         lines.append(f"F[{_lua(key)}] = {ctor}")
 
-    cmd_names = _lua({int(k): v for k, v in ENVELOPE["cmd_id"].values.items()})
-    add("header", f'ProtoField.bytes("{PROTOCOL}.header", "Header", base.SPACE)')
-    add("cmd_id", f'ProtoField.uint8("{PROTOCOL}.cmd_id", "Command ID", base.HEX, {cmd_names})')
-    add("length", f'ProtoField.uint16("{PROTOCOL}.length", "Length", base.DEC)')
-    add("checksum", f'ProtoField.uint8("{PROTOCOL}.checksum", "Checksum", base.HEX)')
+    for name, f in ENVELOPE.items():
+        add(name, _protofield(f"{PROTOCOL}.{name}", f))
     for key, title, ctor in (("cmd", "Command", "string"), ("dir", "Direction", "string"),
                              ("servo", "Servo", "uint8"), ("checksum_ok", "Checksum OK", "bool"),
                              ("truncated", "Truncated", "bool"), ("malformed", "Malformed", "string"),
@@ -125,38 +128,42 @@ def _protofields() -> list[str]:
         add(key, f'ProtoField.{ctor}("{PROTOCOL}.{key}", {_lua(title)})')
     seen: dict[str, Field] = {}
     for spec in REGISTRY.values():
-        for name in _names(spec.slots):
-            seen.setdefault(name, spec.field(name))
+        for name in names(spec.slots):
+            seen.setdefault(name, FIELDS.get(name) or spec.field(name))  # shared names: the shared field
     for name, f in seen.items():
-        if f.type == "none":
-            continue
-        desc = f.description or None
-        if f.type == "bytes":
-            ctor = f'ProtoField.bytes("{filter_name(name)}", {_lua(f.title)}, base.SPACE, {_lua(desc)})'
-        else:
-            values = _lua({int(k): v for k, v in f.values.items()}) if f.values and name != "data_id" else "nil"
-            if name == "data_id":
-                values = _lua({int(k): d.name for k, d in DATA_IDS.items()})
-            base = "base.HEX" if name in ("mode", "cmd") else "base.DEC"
-            ctor = f'ProtoField.{f.type}("{filter_name(name)}", {_lua(f.title)}, {base}, {values}, nil, {_lua(desc)})'
-        add(filter_name(name)[len(PROTOCOL) + 1:], ctor)
+        if f.type != "none":
+            add(filter_name(name)[len(PROTOCOL) + 1:], _protofield(filter_name(name), f))
     for bit, flag in enumerate(STATUS_BITS):
         add(f"status.{flag}", f'ProtoField.bool("{PROTOCOL}.status.{flag}", {_lua(flag)}, 8, nil, {1 << bit})')
     # Units, as `derive` names them: numbers are doubles, names strings, status flags one string each.
-    from dissectors.units import UNIT_TYPES
     kinds = {float: "double", str: "string", bool: "bool", int: "uint32", list: "string"}
+    titles = _unit_titles()
     for key, typ in UNIT_TYPES.items():
-        if key == "records":
-            continue
-        add(key, f'ProtoField.{kinds[typ]}("{PROTOCOL}.{key}", {_lua(key)})')
+        if key != "records":
+            add(key, f'ProtoField.{kinds[typ]}("{PROTOCOL}.{key}", {_lua(titles.get(key, key))})')
     return lines
 
 
-def _names(slots):
-    for s in slots:
-        yield s.name
-        for inner in (s.records or {}).values():
-            yield from _names(inner)
+def _protofield(abbr: str, f: Field) -> str:
+    desc = _lua(f.description or None)
+    if f.type == "bytes":
+        return f'ProtoField.bytes("{abbr}", {_lua(f.title)}, base.SPACE, {desc})'
+    values = _lua({int(k): v for k, v in f.values.items()}) if f.values else "nil"
+    base = "base.HEX" if f.name in ("mode", "cmd", "cmd_id", "checksum") else "base.DEC"
+    return f'ProtoField.{f.type}("{abbr}", {_lua(f.title)}, {base}, {values}, nil, {desc})'
+
+
+def _unit_titles() -> dict[str, str]:
+    """Display names of the units keys, from the fields that give them."""
+    out = {"no_data": "No data (the vendor's marker)", BITS_KEY: "Status flag"}
+    for f in (*FIELDS.values(), *WHEEL_MODE_FIELDS.values(), *DATA_VALUES.values()):
+        if f.quantity is not None:
+            out.setdefault(f.unit_key, f"{f.title} ({f.quantity.symbol})")
+        if f.flag is not None:
+            out.setdefault(f.flag[0], f.flag[0].capitalize())
+        if f.name_key is not None:
+            out.setdefault(f.name_key, f"{f.title} name" if f.unknown is not None else f.name_key.capitalize())
+    return out
 
 
 def _tables() -> str:
