@@ -19,9 +19,9 @@ from analyzer.output.lua import filter_name, generate
 from analyzer.sources.pcapng import LINKTYPE_WIRESHARK_UPPER_PDU, PcapngWriter
 from dissectors import field_names
 
-from conftest import ROOT
+from conftest import ROOT, one_error_line
 
-pytestmark = pytest.mark.skipif(shutil.which("tshark") is None, reason="tshark is not installed")
+needs_tshark = pytest.mark.skipif(shutil.which("tshark") is None, reason="tshark is not installed")
 
 CAPTURES = ROOT / "captures"
 GOLDEN_PCAPNGS = sorted(CAPTURES.glob("*.pcapng"))
@@ -154,6 +154,7 @@ def test_every_filter_name_is_a_wireshark_field(plugin):
         assert f'"{name}"' in text
 
 
+@needs_tshark
 @pytest.mark.parametrize("capture", GOLDEN_PCAPNGS, ids=lambda p: p.name)
 def test_golden_pcapngs_agree_frame_by_frame(plugin, capture):
     packets, _, _ = _wireshark_records(plugin, capture)
@@ -162,6 +163,7 @@ def test_golden_pcapngs_agree_frame_by_frame(plugin, capture):
     assert _assert_agree(plugin, capture) > 50
 
 
+@needs_tshark
 @pytest.mark.parametrize("source", ["noisy.bin", "document-examples.txt", "logic2.csv", "misbehaving.pcapng"])
 def test_one_block_per_record_agrees(plugin, source, tmp_path, cli):
     out = tmp_path / "frames.pcapng"
@@ -197,6 +199,7 @@ def _cut(data: bytes, seed: int, linktype: int | None = None) -> bytes:
     return out.getvalue()
 
 
+@needs_tshark
 @pytest.mark.parametrize("seed", [1, 2, 3])
 @pytest.mark.parametrize("source", ["noisy.bin", "misbehaving.pcapng", "compliant.pcapng"])
 def test_frames_cut_across_blocks_are_reassembled(plugin, source, seed, tmp_path):
@@ -207,12 +210,14 @@ def test_frames_cut_across_blocks_are_reassembled(plugin, source, seed, tmp_path
     assert n == len(records) and n > 10
 
 
+@needs_tshark
 def test_upper_pdu_packets_reach_the_dissector_by_its_name(plugin, tmp_path):
     path = tmp_path / "upper.pcapng"
     path.write_bytes(_cut(_stream("noisy.bin"), 4, LINKTYPE_WIRESHARK_UPPER_PDU))
     assert _assert_agree(plugin, path) > 10
 
 
+@needs_tshark
 def test_a_bad_checksum_is_expert_info_and_marked_in_info(plugin, tmp_path, cli):
     out = tmp_path / "frames.pcapng"
     cli("decode", str(CAPTURES / "noisy.bin"), "-Y", "checksum_ok == false", "-w", str(out))
@@ -221,6 +226,7 @@ def test_a_bad_checksum_is_expert_info_and_marked_in_info(plugin, tmp_path, cli)
     assert rows and all("the bytes sum to" in r[0] and "read_position [bad checksum]" in r[1] for r in rows)
 
 
+@needs_tshark
 def test_install_writes_into_the_personal_plugin_folder_that_tshark_loads(cli, tmp_path):
     result = subprocess.run([sys.executable, "-m", "analyzer", "wireshark", "install"], capture_output=True, cwd=ROOT,
                             env={"HOME": str(tmp_path), "PATH": "/usr/bin:/bin"}, timeout=120)
@@ -235,3 +241,19 @@ def test_install_writes_into_the_personal_plugin_folder_that_tshark_loads(cli, t
     other = tmp_path / "elsewhere"
     assert cli("wireshark", "install", "--dir", str(other)).returncode == 0
     assert (other / "servoshark.lua").read_text() == path.read_text() == cli("wireshark", "print").stdout.decode()
+
+
+def test_install_into_a_place_that_cannot_be_written_is_one_error_line(cli, tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    line = one_error_line(cli("wireshark", "install", "--dir", str(blocker / "plugins")))
+    assert str(blocker / "plugins") in line
+
+
+def test_a_layout_check_without_a_lua_twin_is_refused(monkeypatch):
+    """A consistency check the Lua side does not have stops the generator, rather than drift."""
+    import analyzer.output.lua as lua
+
+    monkeypatch.setattr(lua, "_CHECKS", {"_value_width": "data_width"})
+    with pytest.raises(KeyError, match="_sync_check"):
+        lua.generate()

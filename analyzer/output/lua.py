@@ -417,7 +417,7 @@ end
 local capture
 
 local function reset()
-    capture = {splitters = {}, order = {}, fed = 0, flushed = false,
+    capture = {splitters = {}, order = {}, fed = 0, final = nil,
                shared = {next_n = 1, records = {}, continued = {}}}
 end
 reset()
@@ -504,9 +504,8 @@ local function add_field(node, s, t, off, size, v)
 end
 
 -- Fields of `slots` from t[start, stop): a table of values, and the malformed reason or nil.
-local function parse(node, spec, slots, t, start, stop, values, prefix)
+local function parse(node, spec, slots, t, start, stop, values)
     local pos = start
-    local n = stop - start
     for _, s in ipairs(slots) do
         if s.records ~= nil then
             local d, count = values["length"], values["count"]
@@ -518,7 +517,7 @@ local function parse(node, spec, slots, t, start, stop, values, prefix)
                 local rnode = node:add(proto, t(pos, rec_end - pos), "Record " .. i)
                 local rvalues = {}
                 if inner_slots ~= nil then
-                    parse(rnode, spec, inner_slots, t, pos, rec_end, rvalues, "")
+                    parse(rnode, spec, inner_slots, t, pos, rec_end, rvalues)
                     if rvalues.servo_id ~= nil then rnode:append_text(": servo " .. rvalues.servo_id) end
                 end
                 values.records[i] = rvalues
@@ -582,7 +581,7 @@ local function check_length(spec, values, n, reason)
     return nil
 end
 
-local function show_frame(rec, t, pinfo, tree)
+local function show_frame(rec, t, tree)
     local raw = rec.raw
     local len = #raw
     local kind = rec.kind
@@ -674,27 +673,39 @@ function proto.dissector(tvb, pinfo, tree)
     local pkt = pinfo.number
     if not pinfo.visited and pkt > capture.fed then
         capture.fed = pkt
-        capture.flushed = false
+        capture.final = nil
         local iface = f_interface()
         local channel = iface and iface.value or 0
         feed(splitter(channel), tvb:raw(), pkt, 0)
-    elseif pinfo.visited and not capture.flushed then
-        -- The whole capture has been read: decide what only its end decides.
-        capture.flushed = true
-        for _, channel in ipairs(capture.order) do flush(capture.splitters[channel]) end
+    elseif pinfo.visited and capture.final == nil then
+        -- Every packet so far has been read: decide what only the end decides, on copies of the
+        -- splitters, so that a capture still growing (a live one) goes on from where it was.
+        local final = {next_n = capture.shared.next_n, records = {}, continued = {}}
+        for _, channel in ipairs(capture.order) do
+            local st = capture.splitters[channel]
+            flush({buf = st.buf, base = st.base, pos = st.pos, junk = st.junk, chunks = {table.unpack(st.chunks)},
+                   shared = final})
+        end
+        capture.final = final
     end
     pinfo.cols.protocol = "servoshark"
     local infos = {}
-    for _, rec in ipairs(capture.shared.records[pkt] or {}) do
+    local records = {table.unpack(capture.shared.records[pkt] or {})}
+    local continued = {table.unpack(capture.shared.continued[pkt] or {})}
+    if capture.final ~= nil then
+        for _, rec in ipairs(capture.final.records[pkt] or {}) do records[#records + 1] = rec end
+        for _, c in ipairs(capture.final.continued[pkt] or {}) do continued[#continued + 1] = c end
+    end
+    for _, rec in ipairs(records) do
         local t
         if #rec.segs == 1 and rec.segs[1].pkt == pkt then
             t = tvb:range(rec.segs[1].off, rec.segs[1].len):tvb()
         else
             t = ByteArray.new(tohex(rec.raw)):tvb("Reassembled frame")
         end
-        infos[#infos + 1] = rec.junk and show_junk(rec, t, tree) or show_frame(rec, t, pinfo, tree)
+        infos[#infos + 1] = rec.junk and show_junk(rec, t, tree) or show_frame(rec, t, tree)
     end
-    for _, c in ipairs(capture.shared.continued[pkt] or {}) do
+    for _, c in ipairs(continued) do
         local item = tree:add(proto, tvb:range(c.off, c.len), "servoshark: " .. c.len .. " bytes of a record in packet " .. c.into)
         item:add(F.reassembled_in, tvb:range(c.off, c.len), c.into):set_generated()
         infos[#infos + 1] = "[continued in " .. c.into .. "]"
