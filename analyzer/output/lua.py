@@ -24,8 +24,8 @@ from analyzer import __version__
 from analyzer.framing import MAX_FRAME, MAX_JUNK, UNKNOWN_MAX_LENGTH
 from analyzer.rules import RULES
 from dissectors import REGISTRY
-from dissectors.fields import (BITS_KEY, DATA_IDS, DATA_VALUES, ENVELOPE, FIELDS, NO_DATA_POSITION, STATUS_BITS,
-                               WHEEL_MODE_FIELDS, Field, Slot, names, value_field)
+from dissectors.fields import (ADC_RANGE, BITS_KEY, DATA_IDS, DATA_VALUES, ENVELOPE, FIELDS, NO_DATA_POSITION, NTC_B,
+                               NTC_T0_K, STATUS_BITS, WHEEL_MODE_FIELDS, Field, Slot, names, value_field)
 from dissectors.units import UNIT_TYPES
 
 PROTOCOL = "servoshark"
@@ -182,6 +182,7 @@ def _tables() -> str:
         f"local WTAP_ENCAP_USER0 = {WTAP_ENCAP_USER0}",
         f"local MAX_JUNK, MAX_FRAME, UNKNOWN_MAX_LENGTH = {MAX_JUNK}, {MAX_FRAME}, {UNKNOWN_MAX_LENGTH}",
         f"local NO_DATA_POSITION = {NO_DATA_POSITION}",
+        f"local NTC_B, NTC_T0_K, ADC_RANGE = {NTC_B}, {NTC_T0_K}, {ADC_RANGE}",
         f"local BITS_KEY = {_lua(BITS_KEY)}",
         f"local STATUS_BITS = {_lua(list(STATUS_BITS))}",
         f"local SPECS = {_lua(_specs())}",
@@ -442,9 +443,9 @@ local function bitlen(v)
     return n
 end
 
-local function temperature_c(adc)
-    if adc <= 0 or adc >= 4096 then return nil end
-    local t = 1 / (math.log(adc / (4096 - adc)) / 3435 + 1 / 298.15) - 273.15
+local function temperature_c(adc)  -- dissectors/fields.py temperature_c
+    if adc <= 0 or adc >= ADC_RANGE then return nil end
+    local t = 1 / (math.log(adc / (ADC_RANGE - adc)) / NTC_B + 1 / NTC_T0_K) - 273.15
     return math.floor(t * 100 + 0.5) / 100
 end
 
