@@ -35,8 +35,11 @@ from .output.report import junit_suite, write_junit_suite
 from .pipeline import decode
 from .rules import RULES
 
-# Findings that only times make: not compared when timing is not.
+# Findings that only times make: not compared when timing is not, and compared only when the time
+# each is about (the command interval, an answer's latency, a pause inside a frame) moved beyond the tolerance.
 TIME_RULES = frozenset(r.id for r in RULES.values() if r.needs_time)
+_MEASURE = {"timing.command_interval": "interval", "timing.command_interval_slow": "interval",
+            "timing.response_latency": "latency", "timing.intra_frame_gap": "gap"}
 # Frame facts beside the fields that are part of a key, at their usual values (not shown then).
 _NORMAL = {"checksum_ok": True, "truncated": False, "malformed": None}
 WINDOW = 2000  # transactions of each capture aligned at once (difflib is quadratic in the worst case)
@@ -55,6 +58,7 @@ class Side:
         self._label_ids: dict[tuple, int] = {}
         self.n = array("q")
         self.interval = array("q")
+        self.gap = array("q")  # the longest pause inside any of its frames
         self.first_answer = array("q", [0])  # answers of transaction i: first_answer[i]:first_answer[i + 1]
         self.answer_n = array("q")
         self.latency = array("q")
@@ -67,7 +71,7 @@ class Side:
         return len(self.key)
 
     def add(self, key: tuple, raws: list[bytes], n: int, interval: int | None, answers: list[tuple[int, int | None]],
-            findings: tuple[tuple[str, str], ...]) -> None:
+            findings: tuple[tuple[str, str], ...], gap: int = 0) -> None:
         self.key.append(hash(key))
         head = key[0][:4]
         label = self._label_ids.get(head)
@@ -77,6 +81,7 @@ class Side:
         self.label.append(label)
         self.n.append(n)
         self.interval.append(_NONE if interval is None else interval)
+        self.gap.append(gap)
         for an, latency in answers:
             self.answer_n.append(an)
             self.latency.append(_NONE if latency is None else latency)
@@ -168,6 +173,7 @@ class _Open:
     answer_keys: list[tuple] = field(default_factory=list)
     raws: list[bytes] = field(default_factory=list)
     findings: list = field(default_factory=list)
+    gap: int = 0
 
 
 class Builder:
@@ -189,9 +195,10 @@ class Builder:
                 t.answer_keys.append(frame_key(item, self.ignore))
                 t.raws.append(item.frame.raw)
                 t.findings += ev.findings
+                t.gap = max(t.gap, item.frame.gap_ns)
             else:
                 t = _Open(frame_key(item, self.ignore), ev.n, ev.interval_ns, set(ev.response_in or ()),
-                          findings=list(ev.findings))
+                          findings=list(ev.findings), gap=item.frame.gap_ns)
                 t.raws.append(item.frame.raw)
                 self.pending.append(t)
                 if t.waiting:
@@ -216,7 +223,7 @@ class Builder:
             t = pending.popleft()
             self.by_n.pop(t.n, None)
             findings = tuple(sorted((f.rule, f.message) for f in t.findings))
-            self.side.add((t.head, tuple(t.answer_keys)), t.raws, t.n, t.interval, t.answers, findings)
+            self.side.add((t.head, tuple(t.answer_keys)), t.raws, t.n, t.interval, t.answers, findings, t.gap)
 
 
 def transactions(events: Iterable[Event], side: Side) -> Side:
@@ -359,26 +366,44 @@ class _Walk:
     def matched(self, i: int, j: int) -> None:
         a, b = self.a, self.b
         changes = [] if a.key[i] == b.key[j] else _field_changes(a.get(i), b.get(j))
-        changes += self._findings(a.findings[i], b.findings[j])
+        moved = {"gap": self._moved(a.gap[i], b.gap[j])}
+        times: list[Change] = []
         if a.is_command(i):
-            if self.timing and self.prev == self.last_pair:
-                self._time("interval_ms", a.interval_ns(i), b.interval_ns(j), changes)
+            # An interval after commands that were not matched is not the same interval: it moved.
+            comparable = self.prev == self.last_pair
+            moved["interval"] = not comparable or self._moved(a.interval_ns(i), b.interval_ns(j))
+            if self.timing and comparable:
+                self._time("interval_ms", a.interval_ns(i), b.interval_ns(j), times)
             self.prev = self.last_pair = (i, j)
+        la, lb = a.latencies(i), b.latencies(j)
+        moved["latency"] = len(la) != len(lb) or any(self._moved(ta, tb) for ta, tb in zip(la, lb))
         if self.timing:
-            la, lb = a.latencies(i), b.latencies(j)
             for x, (ta, tb) in enumerate(zip(la, lb)):
-                self._time(f"{_answer(x, min(len(la), len(lb)))}latency_ms", ta, tb, changes)
+                self._time(f"{_answer(x, min(len(la), len(lb)))}latency_ms", ta, tb, times)
+        changes += self._findings(a.findings[i], b.findings[j], moved) + times
         if changes:
             self.out.append(Difference("changed", a.frames(i), b.frames(j), describe(a.what(i)), changes))
+
+    def _moved(self, ta: int | None, tb: int | None) -> bool:
+        """Whether a time differs beyond the tolerance; one missing where the other is there has moved."""
+        if ta is None or tb is None:
+            return (ta is None) != (tb is None)
+        return abs(ta - tb) > self.tolerance
 
     def _time(self, name: str, ta: int | None, tb: int | None, changes: list[Change]) -> None:
         if ta is not None and tb is not None and abs(ta - tb) > self.tolerance:
             changes.append(Change(name, round(ta / 1e6, 3), round(tb / 1e6, 3)))
 
-    def _findings(self, fa: tuple, fb: tuple) -> list[Change]:
+    def _findings(self, fa: tuple, fb: tuple, moved: dict[str, bool]) -> list[Change]:
+        """Findings that appeared or cleared; a timing one only when the time it is about moved."""
         if fa == fb:
             return []
-        kept = (lambda rule: True) if self.timing else (lambda rule: rule not in TIME_RULES)
+
+        def kept(rule: str) -> bool:
+            if rule not in TIME_RULES:
+                return True
+            return self.timing and moved.get(_MEASURE.get(rule), True)
+
         ca = Counter(r for r, _ in fa if kept(r))
         cb = Counter(r for r, _ in fb if kept(r))
         out = [Change("finding", r, None, dict(fa)[r]) for r in sorted(ca - cb)]

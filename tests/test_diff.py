@@ -327,3 +327,20 @@ def test_swapped_the_other_way_round(cli, tmp_path):
     assert [(c["name"], c["golden"], c["new"]) for c in changed["changes"]] == [
         ("answers", 0, 1), ("finding", "capture.edge", None)]
     assert "servo 2's read_position answer" in changed["changes"][1]["message"]
+
+
+def test_a_timing_finding_differs_only_when_its_time_moved(cli, tmp_path):
+    # read_position to servo 1 and its answer 0.6 ms late: 7.6 ms after the command before, past
+    # --interval-max 7.5, so a command_interval_slow finding appears though the interval moved less than 1 ms.
+    chunks = golden_chunks()
+    for k in (8, 9):
+        chunks[k] = chunks[k]._replace(t_ns=chunks[k].t_ns + 600_000)
+    new = write_pcapng(tmp_path / "late.pcapng", chunks)
+    slow = cli("decode", new, "-Y", "finding", "--interval-max", "7.5").stdout.decode()
+    assert "timing.command_interval_slow" in slow  # the finding is there in the new capture alone
+    result = cli("diff", GOLDEN, new, "--interval-max", "7.5")
+    assert result.returncode == 0, result.stdout.decode()
+    result = cli("diff", GOLDEN, new, "--interval-max", "7.5", "--time-tolerance", "0.5ms", "--format", "json")
+    got = [[(c["name"], c["golden"], c["new"]) for c in d["changes"]] for d in json.loads(result.stdout)["differences"]]
+    assert got == [[("finding", None, "timing.command_interval_slow"), ("interval_ms", 7.0, 7.6)],
+                   [("interval_ms", 7.0, 6.4)]]
