@@ -237,3 +237,19 @@ def test_filter_from_a_file(cli, tmp_path):
     assert "cannot read the filter" in one_error_line(cli("decode", POLLING, "-Y", f"@{tmp_path / 'none'}"))
     f.write_text("servo ==")
     assert "bad filter" in one_error_line(cli("decode", POLLING, "-Y", f"@{f}"))
+
+
+def test_w_never_destroys_a_file(cli, tmp_path):
+    own = tmp_path / "self.pcapng"
+    shutil.copy(ROOT / POLLING, own)
+    before = own.read_bytes()
+    assert "is the capture being read" in one_error_line(cli("decode", str(own), "-w", str(own)))
+    other_name = tmp_path / "link.pcapng"
+    os.link(own, other_name)  # the same file by another name
+    assert "is the capture being read" in one_error_line(cli("decode", str(own), "-w", str(other_name)))
+    assert own.read_bytes() == before
+    # A capture that cannot be opened leaves the -w file as it was.
+    kept = tmp_path / "w.pcapng"
+    kept.write_bytes(before)
+    assert "no such file" in one_error_line(cli("decode", str(tmp_path / "nope.bin"), "-w", str(kept)))
+    assert kept.read_bytes() == before

@@ -136,6 +136,13 @@ def _cannot_write(path: str, e: OSError) -> UsageError:
     return UsageError(f"{path}: cannot write: {e.strerror or e}")
 
 
+def _same_file(a: str, b: str) -> bool:
+    try:
+        return os.path.samefile(a, b)
+    except (OSError, ValueError):  # one of them is not there (yet), or not a path
+        return False
+
+
 def _regular(f) -> bool:
     try:
         return stat.S_ISREG(os.fstat(f.fileno()).st_mode)
@@ -156,9 +163,15 @@ def _do_decode(args) -> int:
         raise UsageError("-w - writes the pcapng to standard output: the records cannot be printed there too")
     keep = display_filter(args.filter)
     columns = _columns(args)
-    writer = _writer(args.write) if args.write is not None else None
+    if args.write not in (None, "-") and _same_file(args.write, args.capture):
+        raise UsageError(f"-w {args.write} is the capture being read: write to another file")
     warnings: list[str] = []
     capture, stream = open_events(args, warnings)
+    try:  # only once the capture opened: a capture that cannot be read leaves the -w file as it was
+        writer = _writer(args.write) if args.write is not None else None
+    except UsageError:
+        capture.close()
+        raise
     out = sys.stdout
     printing = not args.quiet and (args.write is None or args.print_too)
     sink = _sink(args, out, columns) if printing else None
