@@ -161,3 +161,35 @@ def test_record_to_stdout_needs_a_pipe_and_no_rotation():
         proc = start("record", p.path, "-o", "-", "--max-size", "1")
         _, err = proc.communicate(timeout=WAIT_S)
     assert proc.returncode == 2 and b"cannot rotate" in err
+
+
+def test_c_stops_at_the_nth_record_of_a_followed_file(tmp_path):
+    chunks = list(polling(cycles=1))  # command, answer, command, answer, command, answer
+    path = tmp_path / "growing.pcapng"
+    f = growing_file(path, chunks[:5])  # the 5th, a command, has no answer yet
+    proc = start("decode", "--follow", str(path), "-c", "5", "--format", "jsonl")
+    try:
+        out, err = proc.communicate(timeout=WAIT_S)
+    finally:
+        f.close()
+        stop(proc)
+    assert proc.returncode == 0, err
+    records = [json.loads(x) for x in out.splitlines() if json.loads(x)["type"] != "finding"]
+    assert [r["n"] for r in records] == [1, 2, 3, 4, 5]
+
+
+
+def test_c_stops_at_the_nth_record_of_a_pipe():
+    chunks = list(polling(cycles=1))
+    head = io.BytesIO()
+    PcapngWriter(head)
+    proc = subprocess.Popen([sys.executable, "-m", "analyzer", "decode", "-", "-c", "3", "-T", "fields", "-e", "n"],
+                            cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        proc.stdin.write(head.getvalue() + b"".join(blocks(chunks[:3])))  # the 3rd, a command, has no answer yet
+        proc.stdin.flush()  # and the pipe stays open
+        proc.wait(timeout=WAIT_S)
+    finally:
+        out, err = stop(proc)  # closes the pipe
+    assert proc.returncode == 0, err
+    assert out.split() == [b"1", b"2", b"3"]

@@ -9,7 +9,7 @@ from collections.abc import Callable, Iterator
 from typing import TextIO
 
 from analyzer.errors import UsageError
-from analyzer.model import Event
+from analyzer.model import Event, Tick
 from analyzer.options import Options
 from analyzer.pipeline import DEFAULT_BAUD, Chain
 from analyzer.rules import RULES, SEVERITIES
@@ -77,8 +77,12 @@ def options(args) -> Options:
                    read_jitter_ns=args.read_jitter, levels=dict(args.rule), baud=args.baud)
 
 
-def open_events(args, warnings: list[str]) -> tuple[Capture, Iterator[Event]]:
-    """The capture, and its analysed events. A live port ends as `capture.live.lost` says."""
+def open_events(args, warnings: list[str], limit: int | None = None) -> tuple[Capture, Iterator[Event]]:
+    """The capture, and its analysed events. A live port ends as `capture.live.lost` says.
+
+    With `limit`, the capture is taken to end after that many records: what they still
+    wait for (a command's answer) is not waited for, as on a live port it may never come.
+    """
     if args.baud == "auto":
         args.baud = auto_baud(args.capture)
     given = args.baud
@@ -91,7 +95,13 @@ def open_events(args, warnings: list[str]) -> tuple[Capture, Iterator[Event]]:
 
     def stream() -> Iterator[Event]:
         chain = Chain(capture, options(args), warnings.append)
-        yield from chain.events()
+        records = 0
+        for item, evs in chain.records():
+            yield from evs
+            records += item is not None and not isinstance(item, Tick)
+            if records == limit:
+                yield from chain.analyzer.flush()
+                return
         args.baud = chain.options.baud  # as a baud change left it
         if chain.error:
             raise UsageError(chain.error)

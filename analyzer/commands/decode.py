@@ -57,7 +57,8 @@ def add_subparser(subparsers) -> None:
     p.add_argument("-t", dest="time_format", choices=tuple(TIME_FORMATS),
                    help="text: one time column, " + ", ".join(f"{k} {v}" for k, v in TIME_FORMATS.items())
                    + " (default: relative and delta)")
-    p.add_argument("-c", dest="count", type=positive_int, metavar="N", help="stop after N records")
+    p.add_argument("-c", dest="count", type=positive_int, metavar="N",
+                   help="stop after N records (--follow or a pipe: right at the Nth, its answer not waited for)")
     p.add_argument("-w", dest="write", metavar="FILE",
                    help="write the records the filter keeps to a pcapng file (- for standard output), "
                    "one packet each, findings as packet comments; nothing is printed unless -P")
@@ -166,7 +167,10 @@ def _do_decode(args) -> int:
     if args.write not in (None, "-") and _same_file(args.write, args.capture):
         raise UsageError(f"-w {args.write} is the capture being read: write to another file")
     warnings: list[str] = []
-    capture, stream = open_events(args, warnings)
+    # -c on a file being written or a pipe: the Nth record ends it, with no wait for what may answer it, which
+    # may never come. A live port waits no longer than --timeout: its idle reads tell the time.
+    endless = args.follow or (args.capture == "-" and not _regular(sys.stdin))
+    capture, stream = open_events(args, warnings, limit=args.count if endless else None)
     try:  # only once the capture opened: a capture that cannot be read leaves the -w file as it was
         writer = _writer(args.write) if args.write is not None else None
     except UsageError:
@@ -176,7 +180,7 @@ def _do_decode(args) -> int:
     printing = not args.quiet and (args.write is None or args.print_too)
     sink = _sink(args, out, columns) if printing else None
     live = capture.live
-    streaming = live is not None or args.follow or (args.capture == "-" and not _regular(sys.stdin))
+    streaming = live is not None or endless
     counts = Counter()
     passed = getattr(sink, "passed", None)  # the text listing keeps tshark's clock across hidden records
 
