@@ -91,8 +91,11 @@ class RingFiles:
         except OSError as e:
             raise self._error(e) from None
 
-    def _error(self, e: OSError) -> WriteError:
-        return WriteError(f"{self.current}: cannot write: {e.strerror or e}")
+    def _error(self, e: OSError) -> Exception:
+        if self.to_stdout and isinstance(e, BrokenPipeError):
+            return e  # the reader went away (`| decode - -c 5`): the CLI ends quietly, as for `| head`
+        name = "standard output" if self.to_stdout else self.current
+        return WriteError(f"{name}: cannot write: {e.strerror or e}")
 
 
 class Status:
@@ -156,9 +159,9 @@ def record(chunks: Iterable[Chunk], files: RingFiles, baud: int, status: Status,
     except WriteError as e:
         failed = str(e)
     finally:
+        status.clear()
         try:
             files.close()
         except WriteError as e:
             failed = failed or str(e)
-        status.clear()
     return nbytes, packets, frames, errors, failed

@@ -193,3 +193,35 @@ def test_c_stops_at_the_nth_record_of_a_pipe():
         out, err = stop(proc)  # closes the pipe
     assert proc.returncode == 0, err
     assert out.split() == [b"1", b"2", b"3"]
+
+
+def test_a_reader_that_closes_the_pipe_ends_record_quietly():
+    with pty() as p:
+        rec = start("record", p.path, "-o", "-")
+        dec = subprocess.Popen([sys.executable, "-m", "analyzer", "decode", "-", "-c", "2", "-T", "fields", "-e", "n"],
+                               cwd=ROOT, stdin=rec.stdout, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        rec.stdout.close()
+        try:
+            wait_for_open(rec, p.path)
+            p.send_paced(traffic(1))
+            dec_out, dec_err = dec.communicate(timeout=WAIT_S)
+            end = time.monotonic() + WAIT_S
+            while rec.poll() is None and time.monotonic() < end:
+                p.send_paced(traffic(1))  # record finds the pipe closed at its next write
+        finally:
+            _, rec_err = stop(rec)
+    assert dec.returncode == 0 and dec_out.split() == [b"1", b"2"], dec_err
+    assert rec.returncode == 0 and rec_err == b"", rec_err
+
+
+def test_record_names_standard_output_in_a_write_error():
+    with pty() as p, open("/dev/full", "wb") as full:
+        rec = subprocess.Popen([sys.executable, "-m", "analyzer", "record", p.path, "-o", "-"], cwd=ROOT,
+                               stdout=full, stderr=subprocess.PIPE)
+        try:
+            p.send_paced(traffic(1))
+            err = rec.communicate(timeout=WAIT_S)[1].decode()
+        finally:
+            stop(rec)
+    assert rec.returncode in (1, 2) and "Traceback" not in err, err
+    assert err.startswith("servoshark: error: standard output: cannot write: No space left on device"), err

@@ -69,7 +69,8 @@ def _do_record(args) -> int:
         files = RingFiles(out, args.ports, None if args.max_size is None else round(args.max_size * 1_000_000), args.ring)
     except OSError as e:
         live.close()
-        raise UsageError(f"{out}: cannot write: {e.strerror or e}") from None
+        name = "standard output" if args.output == "-" else out
+        raise UsageError(f"{name}: cannot write: {e.strerror or e}") from None
     chunks = live.chunks(args.duration)
 
     def follow(new: int) -> None:
