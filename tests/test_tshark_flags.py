@@ -253,3 +253,18 @@ def test_w_never_destroys_a_file(cli, tmp_path):
     kept.write_bytes(before)
     assert "no such file" in one_error_line(cli("decode", str(tmp_path / "nope.bin"), "-w", str(kept)))
     assert kept.read_bytes() == before
+
+
+def test_w_a_time_pcapng_cannot_hold(cli, tmp_path):
+    # A hex text line stamped before 1970: an EPB has no room for it, so it is written without a time.
+    (tmp_path / "n.txt").write_text("-0.5 12 4c 01 01 00 60\n1.0 12 4c 01 01 00 60\n")
+    result = cli("decode", str(tmp_path / "n.txt"), "-w", "-")
+    assert result.returncode == 0, result.stderr
+    assert result.stderr.decode().count("a time pcapng cannot hold") == 1
+    path = tmp_path / "n.pcapng"
+    path.write_bytes(result.stdout)
+    assert [c.t_ns for c in open_capture(str(path)).chunks] == [None, 1_000_000_000 + 5 * 86_806]
+
+
+def test_a_filter_file_is_bounded(cli):
+    assert "-Y /dev/zero: more than 1 MB" in one_error_line(cli("decode", POLLING, "-Y", "@/dev/zero"))

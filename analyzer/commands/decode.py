@@ -23,6 +23,7 @@ from dissectors import field_names
 from .argtypes import positive_int
 from .common import add_analysis_args, add_capture_args, consume, open_events, port_lost
 
+FILTER_FILE_MAX = 1_000_000  # characters of a -Y @FILE: a filter is a line or a few, /dev/zero is endless
 SINKS = {"text": TextSink, "jsonl": JsonlSink, "json": JsonSink, "csv": CsvSink, "fields": FieldsSink}
 
 
@@ -81,7 +82,10 @@ def display_filter(text: str | None):
         path = text[1:]
         try:
             with open(path, encoding="utf-8") as f:
-                text = " ".join(ln.split("#", 1)[0].strip() for ln in f).strip()
+                text = f.read(FILTER_FILE_MAX + 1)
+            if len(text) > FILTER_FILE_MAX:
+                raise UsageError(f"-Y {path}: more than {FILTER_FILE_MAX // 1_000_000} MB: not a filter")
+            text = " ".join(ln.split("#", 1)[0].strip() for ln in text.splitlines()).strip()
         except OSError as e:
             raise UsageError(f"-Y {path}: cannot read the filter: {e.strerror or e}") from None
         except UnicodeDecodeError:
@@ -126,9 +130,9 @@ def _sink(args, out, columns: dict):
     return sink(out, verbose=args.verbose, hex=args.hex, time_format=args.time_format)
 
 
-def _writer(path: str) -> FrameWriter:
+def _writer(path: str, warn) -> FrameWriter:
     try:
-        return FrameWriter(sys.stdout.buffer if path == "-" else open(path, "wb"))
+        return FrameWriter(sys.stdout.buffer if path == "-" else open(path, "wb"), warn=warn)
     except OSError as e:
         raise _cannot_write(path, e) from None
 
@@ -172,7 +176,7 @@ def _do_decode(args) -> int:
     endless = args.follow or (args.capture == "-" and not _regular(sys.stdin))
     capture, stream = open_events(args, warnings, limit=args.count if endless else None)
     try:  # only once the capture opened: a capture that cannot be read leaves the -w file as it was
-        writer = _writer(args.write) if args.write is not None else None
+        writer = _writer(args.write, warnings.append) if args.write is not None else None
     except UsageError:
         capture.close()
         raise

@@ -5,10 +5,13 @@ with its record's last byte, as a serial read is. A command is outbound and a
 response inbound (epb_flags); a record's findings are its packet comments, which
 Wireshark shows as frame.comment. Every record is on one interface. A record
 without a time (from a raw capture) is a Simple Packet Block, which has no time,
-so that none is made up; it has no options either.
+so that none is made up; it has no options either. So is a record whose time an
+Enhanced Packet Block cannot hold (before 1970, after 2554: a hex text's negative
+or huge stamps), with a warning the first time.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import BinaryIO
 
 from analyzer.model import COMMAND, Decoded, Event
@@ -16,8 +19,10 @@ from analyzer.sources.pcapng import EPB_INBOUND, EPB_OUTBOUND, PcapngWriter
 
 
 class FrameWriter:
-    def __init__(self, stream: BinaryIO, interface: str = "servoshark") -> None:
+    def __init__(self, stream: BinaryIO, interface: str = "servoshark",
+                 warn: Callable[[str], None] | None = None) -> None:
         self._writer = PcapngWriter(stream, (interface,))
+        self._warn = warn
 
     def write(self, ev: Event) -> None:
         item = ev.item
@@ -30,7 +35,10 @@ class FrameWriter:
             self._writer.simple_packet(raw)
             return
         comments = [f"{x.severity} {x.rule}: {x.message}" for x in ev.findings]
-        self._writer.packet(0, t_end, raw, flags=flags, comments=comments)
+        if not self._writer.packet(0, t_end, raw, flags=flags, comments=comments) and self._warn is not None:
+            self._warn(f"record {ev.n} is at {t_end / 1e9:.9f} s, a time pcapng cannot hold: written without "
+                       "a time (a simple packet), as are any more such records")
+            self._warn = None
 
     def flush(self) -> None:
         self._writer.flush()

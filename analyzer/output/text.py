@@ -76,7 +76,10 @@ class TextSink:
         rel, delta = self._clock(t)
         if fmt in "ae":
             us = (t + 500) // 1000
-            seconds = time.strftime("%H:%M:%S", time.localtime(us // 10**6)) if fmt == "a" else us // 10**6
+            try:
+                seconds = time.strftime("%H:%M:%S", time.localtime(us // 10**6)) if fmt == "a" else us // 10**6
+            except (OverflowError, OSError, ValueError):  # a time the C library cannot place
+                return f"{'-':>{_WIDTH[fmt]}}"
             return f"{seconds}.{us % 10**6:06d}"
         return f"{(rel if fmt == 'r' else delta) / 1e9:{_WIDTH[fmt]}.6f}"
 

@@ -286,9 +286,19 @@ class PcapngWriter:
         self.packet(iface_id, chunk.t_ns, chunk.data)
 
     def packet(self, iface_id: int, t_ns: int | None, data: bytes, *, flags: int | None = None,
-               comments: Sequence[str] = ()) -> None:
-        """One EPB, with an epb_flags option (direction: EPB_INBOUND, EPB_OUTBOUND) and opt_comments."""
+               comments: Sequence[str] = ()) -> bool:
+        """One EPB, with an epb_flags option (direction: EPB_INBOUND, EPB_OUTBOUND) and opt_comments.
+
+        A time that an EPB's 64 bits of ns cannot hold (before 1970, after 2554) is not made
+        up: the packet is a Simple Packet Block, with no time, flags or comments (interface 0
+        is the only one an SPB can be on). Returns whether the time was kept.
+        """
         ticks = t_ns or 0
+        if not 0 <= ticks < 1 << 64:
+            if iface_id != 0:
+                raise ValueError(f"a time of {ticks} ns cannot be written on interface {iface_id}")
+            self.simple_packet(data)
+            return False
         size = len(data)
         options = b"".join(_option(_OPT_COMMENT, c.encode()) for c in comments)
         if flags is not None:
@@ -297,6 +307,7 @@ class PcapngWriter:
             options += _option(_OPT_END, b"")
         header = struct.pack("<IIIII", iface_id, ticks >> 32, ticks & 0xFFFFFFFF, size, size)
         self._stream.write(_block(_EPB, header + _padded(data) + options))
+        return True
 
     def simple_packet(self, data: bytes) -> None:
         """One Simple Packet Block: interface 0, and no time (nor options)."""
