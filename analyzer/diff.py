@@ -42,6 +42,7 @@ _MEASURE = {"timing.command_interval": "interval", "timing.command_interval_slow
             "timing.response_latency": "latency", "timing.intra_frame_gap": "gap"}
 # Frame facts beside the fields that are part of a key, at their usual values (not shown then).
 _NORMAL = {"checksum_ok": True, "truncated": False, "malformed": None}
+_DATA_COMMANDS = frozenset(("read_data", "write_data"))  # whose values are those of a data_id
 WINDOW = 2000  # transactions of each capture aligned at once (difflib is quadratic in the worst case)
 _NONE = -(2**63)  # "no value" in an array of times
 
@@ -54,7 +55,7 @@ class Side:
         self.ignore = ignore or Ignore()
         self.key = array("q")  # hash of the key
         self.label = array("q")  # index into labels
-        self.labels: list[tuple] = []  # (dir, cmd_id, cmd, servo) of a first frame
+        self.labels: list[tuple] = []  # (dir, cmd_id, cmd, servo, data_name) of a first frame
         self._label_ids: dict[tuple, int] = {}
         self.n = array("q")
         self.interval = array("q")
@@ -73,7 +74,7 @@ class Side:
     def add(self, key: tuple, raws: list[bytes], n: int, interval: int | None, answers: list[tuple[int, int | None]],
             findings: tuple[tuple[str, str], ...], gap: int = 0) -> None:
         self.key.append(hash(key))
-        head = key[0][:4]
+        head = key[0][:4] + (_data_name(key[0]),)
         label = self._label_ids.get(head)
         if label is None:
             label = self._label_ids[head] = len(self.labels)
@@ -92,7 +93,7 @@ class Side:
         self.findings.append(self._findings.setdefault(findings, findings))
 
     def what(self, i: int) -> tuple:
-        """(dir, cmd_id, cmd, servo) of its first frame: what it is, whatever its values."""
+        """(dir, cmd_id, cmd, servo, data_name) of its first frame: what it is, whatever its values."""
         return self.labels[self.label[i]]
 
     def get(self, i: int) -> tuple:
@@ -134,7 +135,19 @@ def frame_key(d: Decoded, ignore: Ignore) -> tuple:
     if d.name == "unknown":
         items["content"] = f.content.hex()  # no fields to tell two unknown commands apart
     items.update(checksum_ok=f.checksum_ok, truncated=f.truncated, malformed=d.malformed)
-    return f.kind, f.cmd_id, d.name, d.servo, tuple((k, v) for k, v in items.items() if not ignore(k))
+    # read_data, write_data: a value is the data_id's (`--ignore temperature` drops data_id 4's, in any unit).
+    data = items.get("data_name")
+    value_ignored = isinstance(data, str) and ignore(data)
+    return f.kind, f.cmd_id, d.name, d.servo, tuple(
+        (k, v) for k, v in items.items()
+        if not ignore(k) and not (value_ignored and (k == "value" or k.startswith("value_"))))
+
+
+def _data_name(frame: tuple) -> str | None:
+    """The data_id's name in a read_data or write_data frame's key, else None."""
+    if frame[2] not in _DATA_COMMANDS:
+        return None
+    return next((v for k, v in frame[4] if k == "data_name"), None)
 
 
 def _junk_key(reason: str, raw: bytes, ignore: Ignore) -> tuple:
@@ -444,11 +457,13 @@ def _in_units(names: list[str]) -> list[str]:
 
 
 def describe(what: tuple) -> str:
-    """(dir, cmd_id, cmd, servo) in words: `read_position servo 1`."""
-    kind, _cmd_id, name, servo = what
+    """(dir, cmd_id, cmd, servo, data_name) in words: `read_position servo 1`, `read_data temperature servo 1`."""
+    kind, _cmd_id, name, servo, data = what
     if kind == "junk":
         return f"junk ({name})"
     text = name if kind == COMMAND else f"{name} response"
+    if data is not None:
+        text += f" {data}"
     if servo is not None:
         text += f" servo {'all' if servo == 0xFF else servo}"
     return text

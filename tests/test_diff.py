@@ -344,3 +344,23 @@ def test_a_timing_finding_differs_only_when_its_time_moved(cli, tmp_path):
     got = [[(c["name"], c["golden"], c["new"]) for c in d["changes"]] for d in json.loads(result.stdout)["differences"]]
     assert got == [[("finding", None, "timing.command_interval_slow"), ("interval_ms", 7.0, 7.6)],
                    [("interval_ms", 7.0, 6.4)]]
+
+
+def read_temperature(tmp_path, name: str, value: int) -> str:
+    t = 1_000_000_000
+    return write_pcapng(tmp_path / name, [
+        Chunk(t, build("command", "read_data", servo_id=1, data_id=4)),
+        Chunk(t + 1_000_000, build("response", "read_data", servo_id=1, data_id=4, value=value)),
+        Chunk(t + 10_000_000, build("command", "read_data", servo_id=1, data_id=1)),
+        Chunk(t + 11_000_000, build("response", "read_data", servo_id=1, data_id=1, value=value * 2))])
+
+
+def test_ignore_a_data_id_by_its_name(cli, tmp_path):
+    golden, new = read_temperature(tmp_path, "a.pcapng", 3056), read_temperature(tmp_path, "b.pcapng", 3048)
+    result = cli("diff", golden, new)
+    lines = result.stdout.decode().splitlines()
+    heads = [ln.split("  ")[-1] for ln in lines if ln.startswith("changed")]
+    assert heads == ["read_data temperature servo 1", "read_data voltage servo 1"], lines
+    # --ignore temperature: read_data of data_id 4 (temperature) is compared without its value; voltage still is.
+    result = cli("diff", golden, new, "--ignore", "temperature", "--format", "json")
+    assert [d["transaction"] for d in json.loads(result.stdout)["differences"]] == ["read_data voltage servo 1"]

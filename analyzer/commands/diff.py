@@ -35,7 +35,8 @@ def add_subparser(subparsers) -> None:
     )
     add_capture_args(p, ("golden", "new"))
     p.add_argument("--ignore", action="append", default=[], metavar="FIELD", type=_field,
-                   help="a field or unit not to compare, e.g. temperature (its units go with it; repeatable)")
+                   help="a field or unit not to compare, e.g. temperature (its units go with it, and the value of a "
+                   "read_data or write_data of the data_id of that name; repeatable)")
     p.add_argument("--time-tolerance", type=_duration_ns, default=MS, metavar="TIME",
                    help="intervals and latencies may move this much: 1ms (the default), 500us, 0.002s; "
                    "a bare number is ms")
