@@ -30,8 +30,9 @@ from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from difflib import SequenceMatcher
 
-from .model import COMMAND, Chunk, Decoded, Event
+from .model import COMMAND, Chunk, Decoded, Event, Junk
 from .output.report import junit_suite, write_junit_suite
+from .output.summary import _CONVERTED, _data_value, _value, marks, summary
 from .pipeline import decode
 from .rules import RULES
 
@@ -40,8 +41,6 @@ from .rules import RULES
 TIME_RULES = frozenset(r.id for r in RULES.values() if r.needs_time)
 _MEASURE = {"timing.command_interval": "interval", "timing.command_interval_slow": "interval",
             "timing.response_latency": "latency", "timing.intra_frame_gap": "gap"}
-# Frame facts beside the fields that are part of a key, at their usual values (not shown then).
-_NORMAL = {"checksum_ok": True, "truncated": False, "malformed": None}
 _DATA_COMMANDS = frozenset(("read_data", "write_data"))  # whose values are those of a data_id
 WINDOW = 2000  # transactions of each capture aligned at once (difflib is quadratic in the worst case)
 _NONE = -(2**63)  # "no value" in an array of times
@@ -96,15 +95,24 @@ class Side:
         """(dir, cmd_id, cmd, servo, data_name) of its first frame: what it is, whatever its values."""
         return self.labels[self.label[i]]
 
-    def get(self, i: int) -> tuple:
-        """The transaction's key, from its bytes dissected again."""
+    def _raws(self, i: int) -> list[bytes]:
         first = i + self.first_answer[i]  # frames before it: one head per transaction and the answers
         ends = self.frame_end[first : first + 2 + self.first_answer[i + 1] - self.first_answer[i]]
-        frames = [bytes(self.raw[a:b]) for a, b in zip(ends, ends[1:])]
+        return [bytes(self.raw[a:b]) for a, b in zip(ends, ends[1:])]
+
+    def get(self, i: int) -> tuple:
+        """The transaction's key, from its bytes dissected again."""
         if self.what(i)[0] == "junk":
-            return _junk_key(self.what(i)[2], frames[0], self.ignore), ()
-        head, *answers = (frame_key(_dissected(raw), self.ignore) for raw in frames)
+            return _junk_key(self.what(i)[2], self._raws(i)[0], self.ignore), ()
+        head, *answers = (frame_key(d, self.ignore) for d in self.dissected(i))
         return head, tuple(answers)
+
+    def dissected(self, i: int) -> list[Decoded | Junk]:
+        """Its frames (or its junk run) from their bytes again, numbered as in the capture; no times."""
+        raws = self._raws(i)
+        if self.what(i)[0] == "junk":
+            return [Junk(self.n[i], None, None, raws[0], self.what(i)[2])]
+        return [_dissected(raw) for raw in raws]
 
     def frames(self, i: int) -> list[int]:
         return [self.n[i], *self.answer_n[self.first_answer[i]:self.first_answer[i + 1]]]
@@ -285,6 +293,7 @@ class Change:
     golden: object
     new: object
     note: str = ""  # a finding's message
+    text: str = ""  # the change as decode words it: `answer.position -60.2° -> 15.0°`
 
 
 @dataclass
@@ -294,7 +303,8 @@ class Difference:
     new: list[int]
     what: str  # e.g. "read_position servo 1"
     changes: list[Change] = field(default_factory=list)
-    detail: str = ""  # for missing and added: the transaction's values
+    detail: str = ""  # for missing and added: the transaction's values, as decode shows them
+    findings: tuple[tuple[str, str], ...] = ()  # for missing and added: its findings, (rule, message)
 
 
 class Result:
@@ -371,10 +381,10 @@ class _Walk:
     def _alone(self, side: Side, i: int, kind: str) -> None:
         if side.is_command(i):
             self.prev = (i, self.prev[1]) if side is self.a else (self.prev[0], i)
-        key = side.get(i)
         frames = side.frames(i)
+        kept = tuple(f for f in side.findings[i] if self.timing or f[0] not in TIME_RULES)
         self.out.append(Difference(kind, frames if kind == "missing" else [], frames if kind == "added" else [],
-                                   describe(side.what(i)), detail=_detail(key)))
+                                   describe(side.what(i)), detail=_detail(side.dissected(i)), findings=kept))
 
     def matched(self, i: int, j: int) -> None:
         a, b = self.a, self.b
@@ -405,7 +415,8 @@ class _Walk:
 
     def _time(self, name: str, ta: int | None, tb: int | None, changes: list[Change]) -> None:
         if ta is not None and tb is not None and abs(ta - tb) > self.tolerance:
-            changes.append(Change(name, round(ta / 1e6, 3), round(tb / 1e6, 3)))
+            changes.append(Change(name, round(ta / 1e6, 3), round(tb / 1e6, 3),
+                                  text=f"{name.removesuffix('_ms')} {ta / 1e6:.3f} ms -> {tb / 1e6:.3f} ms"))
 
     def _findings(self, fa: tuple, fb: tuple, moved: dict[str, bool]) -> list[Change]:
         """Findings that appeared or cleared; a timing one only when the time it is about moved."""
@@ -447,7 +458,11 @@ def _frame_changes(prefix: str, fa: tuple, fb: tuple) -> list[Change]:
     va, vb = dict(fa[4]), dict(fb[4])
     differ = [k for k in dict.fromkeys([*va, *vb]) if va.get(k) != vb.get(k)]
     for k in _in_units(differ):
-        out.append(Change(prefix + k, va.get(k), vb.get(k)))
+        name, ta = value_text(k, va.get(k), va)
+        tb = value_text(k, vb.get(k), vb)[1]
+        if ta == tb:  # apart by less than decode shows (30.56 and 30.54 as 30.6°C): the values themselves
+            ta, tb = f"{va.get(k)}", f"{vb.get(k)}"
+        out.append(Change(prefix + k, va.get(k), vb.get(k), text=f"{prefix}{name} {ta} -> {tb}"))
     return out
 
 
@@ -469,28 +484,45 @@ def describe(what: tuple) -> str:
     return text
 
 
-def _detail(key: tuple) -> str:
-    head, answers = key
-    parts = [_values(head)]
-    if head[0] == COMMAND:
-        parts += [f"answer {_values(a)}".rstrip() for a in answers] or ["no answer"]
+def _detail(frames: list[Decoded | Junk]) -> str:
+    """A transaction in decode's words: its summary line's text, then each answer's."""
+    head, *answers = frames
+    parts = [_said(head)]
+    if isinstance(head, Decoded) and head.frame.kind == COMMAND:
+        parts += [f"answer {_said(a)}".rstrip() for a in answers] or ["no answer"]
     return "; ".join(p for p in parts if p)
 
 
-def _values(frame: tuple) -> str:
-    values = dict(frame[4])
-    shown = _in_units([k for k, v in values.items() if k != "servo_id" and (k not in _NORMAL or v != _NORMAL[k])])
-    return " ".join(f"{k}={fmt(values[k])}" for k in shown)
+def _said(item: Decoded | Junk) -> str:
+    """decode's words for a record: its summary and its marks ([bad checksum], [truncated])."""
+    return " ".join([summary(item), *(f"[{m}]" for m in (marks(item) if isinstance(item, Decoded) else ()))]).strip()
 
 
-def fmt(value: object) -> str:
+# Unit keys shown as the field they convert (position_deg as position 12.3°).
+_FIELD_OF_UNIT = {key: name for name, (key, _suffix, _fmt) in _CONVERTED.items()}
+_DATA_VALUE_UNITS = ("value_v", "value_c", "value_deg")
+
+
+def value_text(name: str, value: object, values: dict) -> tuple[str, str]:
+    """(name, value) as decode shows them: `position_deg` -60.2 as (`position`, `-60.2°`), `current` 60 as
+    `60mA`; `values` are the frame's fields and units side by side."""
+    prefix, _, base = name.rpartition(".")
+    prefix = prefix + "." if prefix else ""
     if value is None:
-        return "none"
+        return name, "none"
+    if base in _FIELD_OF_UNIT:
+        field_name = _FIELD_OF_UNIT[base]
+        return prefix + field_name, _value(field_name, value, {base: value})
+    if base in _DATA_VALUE_UNITS or (base == "value" and "data_id" in values):
+        return prefix + "value", _data_value({"data_id": values.get("data_id"), "value": values.get("value")},
+                                             {base: value} if base != "value" else {})
     if isinstance(value, bool):
-        return "true" if value else "false"
+        return name, "true" if value else "false"
     if isinstance(value, tuple):
-        return "[" + ",".join(map(str, value)) + "]"
-    return str(value)
+        return name, "[" + ",".join(map(str, value)) + "]"
+    if isinstance(value, float):
+        return name, f"{value:g}"
+    return name, _value(base, value, values)
 
 
 # -- output -----------------------------------------------------------------
@@ -511,7 +543,14 @@ def change_text(c: Change) -> str:
     if c.name == "finding":
         verb, rule = ("appeared", c.new) if c.golden is None else ("cleared", c.golden)
         return f"finding {verb}: {rule} ({c.note})"
-    return f"{c.name} {fmt(c.golden)} -> {fmt(c.new)}"
+    return c.text or f"{c.name} {c.golden} -> {c.new}"
+
+
+def _lines(d: Difference) -> list[str]:
+    """What a difference says beyond its head: its changes, or the findings of a transaction alone."""
+    if d.kind == "changed":
+        return [change_text(c) for c in d.changes]
+    return [f"finding: {rule} ({message})" for rule, message in d.findings]
 
 
 def _frames(frames: list[int]) -> str:
@@ -537,10 +576,9 @@ def write_text(report: Report, out) -> None:
     wa, wb = _width(report.golden_side), _width(report.new_side)
     for d in r:
         head = f"{d.kind:<8} golden {_frames(d.golden):<{wa}}  new {_frames(d.new):<{wb}}  {d.what}"
-        if d.kind == "changed":
-            out.write("\n".join([head, *(f"         {change_text(c)}" for c in d.changes)]) + "\n")
-        else:
-            out.write((f"{head}: {d.detail}" if d.detail else head) + "\n")
+        if d.kind != "changed" and d.detail:
+            head += f": {d.detail}"
+        out.write("\n".join([head, *(f"         {line}" for line in _lines(d))]) + "\n")
     if r.equal:
         out.write(f"equal: {r.golden_transactions} transactions match\n")
     else:
@@ -556,6 +594,7 @@ def _json_difference(d: Difference) -> dict:
                           for c in d.changes]
     else:
         out["detail"] = d.detail
+        out["findings"] = [{"rule": rule, "message": message} for rule, message in d.findings]
     return out
 
 
@@ -591,7 +630,7 @@ def write_junit(report: Report, out) -> None:
         case = ET.SubElement(suite, "testcase", classname="servoshark.diff", name=what)
         for d in diffs:
             where = f"golden {_frames(d.golden)}, new {_frames(d.new)}"
-            text = "\n".join(change_text(c) for c in d.changes) if d.kind == "changed" else d.detail
+            text = "\n".join(_lines(d) if d.kind == "changed" else [d.detail, *_lines(d)])
             ET.SubElement(case, "failure", type=d.kind, message=f"{d.kind} {where}: {what}").text = text
     write_junit_suite(suite, {"tests": len(whats), "failures": sum(r.counts.values()), "errors": 0, "skipped": 0},
                       out)

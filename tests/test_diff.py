@@ -155,6 +155,13 @@ EXPECTED = {
                     ("changed", [11, 12], [11, 12], "read_position servo 2", [("interval_ms", 7.0, 10.0)])],
 }
 VARIANTS = list(EXPECTED)
+TEXT = {  # the change lines of the text
+    changed_field: ["answer.position -60.2° -> 15.0°"],
+    dropped_answer: ["answers 1 -> 0"],
+    extra_command: [],
+    slow_answer: ["answer.latency 0.400 ms -> 2.400 ms"],
+    early_command: ["interval 7.000 ms -> 4.000 ms", "interval 7.000 ms -> 10.000 ms"],
+}
 
 
 def differing(tmp_path, variant) -> str:
@@ -192,8 +199,8 @@ def test_text_reads_like_a_review(cli, tmp_path, variant):
         for name, a, b in changes:
             if name == "finding":
                 assert any(ln.startswith(f"         finding appeared: {b} (") for ln in lines), lines
-            else:
-                assert f"         {name} {a} -> {b}" in lines
+    # Values and times as decode words them, never a float's str().
+    assert [ln.strip() for ln in lines if "->" in ln] == TEXT[variant]
     n = len(EXPECTED[variant])
     assert lines[-1].startswith(f"{n} difference{'s' if n > 1 else ''}: ")
 
@@ -364,3 +371,20 @@ def test_ignore_a_data_id_by_its_name(cli, tmp_path):
     # --ignore temperature: read_data of data_id 4 (temperature) is compared without its value; voltage still is.
     result = cli("diff", golden, new, "--ignore", "temperature", "--format", "json")
     assert [d["transaction"] for d in json.loads(result.stdout)["differences"]] == ["read_data voltage servo 1"]
+
+
+def test_added_and_missing_in_decodes_words(cli):
+    new = "captures/misbehaving.pcapng"
+    result = cli("diff", GOLDEN, new)
+    lines = result.stdout.decode().splitlines()
+    # A missing transaction: decode's line for its command, then for its answer.
+    decoded = {int(ln.split()[0]): ln for ln in cli("decode", GOLDEN).stdout.decode().splitlines()}
+    answer = decoded[2].split("data_monitor", 1)[1].split(" [answers")[0].strip()
+    assert f"missing  golden 1,2    new -      data_monitor servo 0: answer {answer}" in lines, lines
+    assert "current=32mA" in answer and "voltage=7.768V" in answer
+    # An added one with its findings under it.
+    at = lines.index("added    golden -      new 7      read_position servo 1: [bad checksum]; no answer")
+    assert lines[at + 1].startswith("         finding: frame.checksum (checksum 0x")
+    doc = json.loads(cli("diff", GOLDEN, new, "--format", "json").stdout)
+    [bad] = [d for d in doc["differences"] if d["new"] == [7]]
+    assert [f["rule"] for f in bad["findings"]] == ["frame.checksum"]
