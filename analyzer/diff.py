@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 from difflib import SequenceMatcher
 
 from .model import COMMAND, Chunk, Decoded, Event, Junk
-from .output.report import junit_suite, write_junit_suite
+from .output.report import junit_failure, junit_suite, write_junit_suite
 from .output.summary import _CONVERTED, _data_value, _value, marks, summary
 from .pipeline import decode
 from .rules import RULES
@@ -617,7 +617,8 @@ def write_json(report: Report, out) -> None:
 
 
 def write_junit(report: Report, out) -> None:
-    """One testcase per kind of transaction (command and servo) in either capture; a failure per difference."""
+    """One testcase per kind of transaction (command and servo) in either capture; one failure in each that
+    differs, listing its differences, as check has one per rule."""
     r = report.result
     whats: dict[str, list[Difference]] = {}
     for side in (report.golden_side, report.new_side):
@@ -626,14 +627,20 @@ def write_junit(report: Report, out) -> None:
     for d in r:  # held: the testcases are grouped by transaction
         whats.setdefault(d.what, []).append(d)
     suite = junit_suite("servoshark diff", (("golden", report.golden), ("new", report.new), ("timing", r.timing)))
+    failed = 0
     for what, diffs in whats.items():
         case = ET.SubElement(suite, "testcase", classname="servoshark.diff", name=what)
-        for d in diffs:
-            where = f"golden {_frames(d.golden)}, new {_frames(d.new)}"
-            text = "\n".join(_lines(d) if d.kind == "changed" else [d.detail, *_lines(d)])
-            ET.SubElement(case, "failure", type=d.kind, message=f"{d.kind} {where}: {what}").text = text
-    write_junit_suite(suite, {"tests": len(whats), "failures": sum(r.counts.values()), "errors": 0, "skipped": 0},
-                      out)
+        if not diffs:
+            continue
+        heads = [f"{d.kind} golden {_frames(d.golden)}, new {_frames(d.new)}" for d in diffs]
+        text = "".join(f"{head}: {what}\n" + "".join(f"    {line}\n" for line in
+                                                    (_lines(d) if d.kind == "changed" else [d.detail, *_lines(d)]))
+                       for head, d in zip(heads, diffs))
+        kinds = {d.kind for d in diffs}
+        junit_failure(case, kinds.pop() if len(kinds) == 1 else "differ", f"{heads[0]}: {what}", len(diffs),
+                      "difference", text)
+        failed += 1
+    write_junit_suite(suite, {"tests": len(whats), "failures": failed, "errors": 0, "skipped": 0}, out)
 
 
 WRITERS = {"text": write_text, "json": write_json, "junit": write_junit}

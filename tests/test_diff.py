@@ -211,7 +211,7 @@ def test_junit_fails_the_transactions_that_differ(cli, tmp_path, variant):
     assert result.returncode == 1, result.stderr
     suite = ET.fromstring(result.stdout).find("testsuite")
     failures = [(case.get("name"), f.get("type")) for case in suite.iter("testcase") for f in case.findall("failure")]
-    assert sorted(failures) == sorted((what, kind) for kind, _, _, what, _ in EXPECTED[variant])
+    assert sorted(failures) == sorted({(what, kind) for kind, _, _, what, _ in EXPECTED[variant]})
     assert suite.get("failures") == str(len(failures))
     assert int(suite.get("tests")) == len(list(suite.iter("testcase"))) >= 6  # data_monitor, read_position x 3 servos
 
@@ -388,3 +388,17 @@ def test_added_and_missing_in_decodes_words(cli):
     doc = json.loads(cli("diff", GOLDEN, new, "--format", "json").stdout)
     [bad] = [d for d in doc["differences"] if d["new"] == [7]]
     assert [f["rule"] for f in bad["findings"]] == ["frame.checksum"]
+
+
+def test_junit_has_one_failure_per_testcase_as_check_has(cli):
+    result = cli("diff", GOLDEN, "captures/misbehaving.pcapng", "--format", "junit")
+    suite = ET.fromstring(result.stdout).find("testsuite")
+    cases = list(suite.iter("testcase"))
+    failed = [c for c in cases if c.findall("failure")]
+    assert all(len(c.findall("failure")) == 1 for c in cases if c.findall("failure"))
+    assert suite.get("failures") == str(len(failed)) and suite.get("tests") == str(len(cases))
+    # Five polls of data_monitor to servo 0 are missing: one failure that lists the five.
+    [case] = [c for c in cases if c.get("name") == "data_monitor servo 0"]
+    failure = case.find("failure")
+    assert failure.get("message") == "missing golden 1,2, new -: data_monitor servo 0 (and 4 more differences)"
+    assert failure.text.count("missing golden ") == 5

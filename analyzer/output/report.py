@@ -179,9 +179,8 @@ def write_junit(report: CheckReport, out: TextIO) -> None:
         due = [f for f in found if at_or_above(f.severity, report.fail_on)]
         if due:
             worst = max((f.severity for f in due), key=SEVERITIES.index)
-            more = f" (and {plural(len(due) - 1, 'more finding')})" if len(due) > 1 else ""
-            ET.SubElement(case, "failure", type=worst, message=due[0].message + more).text = (
-                f"section {r.section}: {r.description}\n" + "".join(_junit_line(f) + "\n" for f in due))
+            junit_failure(case, worst, due[0].message, len(due), "finding",
+                          f"section {r.section}: {r.description}\n" + "".join(_junit_line(f) + "\n" for f in due))
             failures += 1
         below = [_junit_line(f) for f in found if not at_or_above(f.severity, report.fail_on)]
         if below:
@@ -197,6 +196,13 @@ def junit_suite(name: str, properties) -> ET.Element:
     for key, value in properties:
         ET.SubElement(props, "property", name=key, value=value)
     return suite
+
+
+def junit_failure(case: ET.Element, kind: str, first: str, count: int, noun: str, text: str) -> None:
+    """A testcase's one failure, whatever the number of things that failed it: the message is the first's
+    and says how many more, the text lists them all (so `failures` counts the testcases that failed)."""
+    more = f" (and {plural(count - 1, 'more ' + noun)})" if count > 1 else ""
+    ET.SubElement(case, "failure", type=kind, message=first + more).text = text
 
 
 def write_junit_suite(suite: ET.Element, counts: dict[str, int], out: TextIO) -> None:
