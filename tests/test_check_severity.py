@@ -53,9 +53,25 @@ def test_text_counts(cli):
     c = report(cli, NOISY)[1]["counts"]
     assert c["info"] > 0
     out = cli("check", NOISY, "--min-severity", "warning").stdout.decode().splitlines()
-    assert out[-1] == f"{c['error']} errors, {c['warning']} warnings, 0 info; fail-on error: FAIL"
+    assert out[-1] == (f"{c['error']} errors, {c['warning']} warnings, 0 info; fail-on error: FAIL; "
+                       f"{c['info']} findings below warning left out (--min-severity)")
     assert not any(ln.startswith("info ") for ln in out)
 
 
 def test_bad_level(cli):
     assert "invalid choice" in one_error_line(cli("check", NOISY, "--min-severity", "loud"))
+
+
+def test_what_min_severity_leaves_out_is_said(cli):
+    _, everything = report(cli, NOISY)
+    below = sum(1 for f in everything["findings"] if f["severity"] != "error")
+    assert below > 0
+    _, doc = report(cli, NOISY, "--min-severity", "error")
+    assert (doc["min_severity"], doc["left_out"]) == ("error", below)
+    assert report(cli, NOISY)[1]["left_out"] == 0
+    text = cli("check", NOISY, "--min-severity", "error").stdout.decode().splitlines()[-1]
+    assert text.endswith(f"; {below} findings below error left out (--min-severity)"), text
+    assert "left out" not in cli("check", NOISY).stdout.decode()
+    props = {p.get("name"): p.get("value") for p in
+             ET.fromstring(cli("check", NOISY, "--format", "junit", "--min-severity", "error").stdout).iter("property")}
+    assert (props["min_severity"], props["left_out"]) == ("error", str(below))

@@ -54,11 +54,13 @@ class CheckReport:
         self.extent = Extent(char_ns)
         self.tallies: dict[str, Tally] = {}
         self.findings: list[Finding] | None = [] if keep_findings else None
+        self.left_out = 0  # findings below min_severity: not reported, but said to be there
 
     def add(self, ev: Event) -> None:
         self.extent.add(ev.item)
         for f in ev.findings:
             if not at_or_above(f.severity, self.min_severity):
+                self.left_out += 1
                 continue
             tally = self.tallies.get(f.rule)
             if tally is None:
@@ -73,6 +75,13 @@ class CheckReport:
         for t in self.tallies.values():
             counts[t.severity] += t.count
         return counts
+
+    @property
+    def left_out_text(self) -> str | None:
+        """`3 findings below error left out (--min-severity)`, when --min-severity hides any level."""
+        if self.min_severity == SEVERITIES[0]:
+            return None
+        return f"{plural(self.left_out, 'finding')} below {self.min_severity} left out (--min-severity)"
 
     @property
     def failed(self) -> bool:
@@ -121,7 +130,8 @@ def write_text(report: CheckReport, out: TextIO) -> None:
         lines.append("no findings")
     c = report.counts
     lines += ["", f"{plural(c['error'], 'error')}, {plural(c['warning'], 'warning')}, {c['info']} info; "
-              f"fail-on {report.fail_on}: {'FAIL' if report.failed else 'PASS'}"]
+              f"fail-on {report.fail_on}: {'FAIL' if report.failed else 'PASS'}"
+              + (f"; {report.left_out_text}" if report.left_out_text else "")]
     out.write("\n".join(lines) + "\n")
 
 
@@ -142,6 +152,8 @@ def write_json(report: CheckReport, out: TextIO) -> None:
         "not_run": report.not_run,
         "result": "fail" if report.failed else "pass",
         "fail_on": report.fail_on,
+        "min_severity": report.min_severity,
+        "left_out": report.left_out,  # findings below min_severity, not listed nor counted above
     }
     out.write("{\n")
     for key, value in head.items():
@@ -168,8 +180,10 @@ def write_junit(report: CheckReport, out: TextIO) -> None:
     for f in report.findings:
         by_rule.setdefault(f.rule, []).append(f)
     not_run = set(report.not_run)
-    suite = junit_suite("servoshark check",
-                        (("capture", report.capture), ("timing", report.timing), ("fail_on", report.fail_on)))
+    properties = [("capture", report.capture), ("timing", report.timing), ("fail_on", report.fail_on)]
+    if report.left_out_text:
+        properties += [("min_severity", report.min_severity), ("left_out", str(report.left_out))]
+    suite = junit_suite("servoshark check", properties)
     failures = 0
     for r in report.active:
         case = ET.SubElement(suite, "testcase", classname=f"servoshark.{r.id.split('.')[0]}", name=r.id)
