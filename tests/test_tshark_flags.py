@@ -268,3 +268,12 @@ def test_w_a_time_pcapng_cannot_hold(cli, tmp_path):
 
 def test_a_filter_file_is_bounded(cli):
     assert "-Y /dev/zero: more than 1 MB" in one_error_line(cli("decode", POLLING, "-Y", "@/dev/zero"))
+
+
+def test_fields_quote_escapes_quotes_as_csv_does(cli):
+    import csv
+    columns = ("decode", "captures/document-examples.txt", "-T", "fields", "-e", "n", "-e", "records")
+    plain = lines(cli(*columns))
+    quoted = lines(cli(*columns, "-E", "quote=d"))
+    assert any('"' in ln.split("\t")[1] for ln in plain)  # a value with quotes in it: sync records as JSON
+    assert list(csv.reader(quoted, delimiter="\t")) == [ln.split("\t") for ln in plain]

@@ -33,7 +33,9 @@ class FieldsSink:
     def write(self, ev: Event) -> None:
         r = filter_record(ev)
         q = self.quote
-        self.out.write(self.separator.join(f"{q}{_text(get(r))}{q}" for get in self.getters) + "\n")
+        # A quote inside a quoted value is doubled, as the csv module (and a spreadsheet) reads it.
+        self.out.write(self.separator.join(f"{q}{_text(get(r)).replace(q, q + q) if q else _text(get(r))}{q}"
+                                           for get in self.getters) + "\n")
 
     def close(self) -> None:
         pass
