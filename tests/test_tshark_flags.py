@@ -277,3 +277,13 @@ def test_fields_quote_escapes_quotes_as_csv_does(cli):
     quoted = lines(cli(*columns, "-E", "quote=d"))
     assert any('"' in ln.split("\t")[1] for ln in plain)  # a value with quotes in it: sync records as JSON
     assert list(csv.reader(quoted, delimiter="\t")) == [ln.split("\t") for ln in plain]
+
+
+def test_fields_times_have_nine_decimals_as_tshark(cli):
+    out = lines(cli("decode", POLLING, "-T", "fields", "-e", "t", "-e", "t_end"))
+    jsonl = records(cli, POLLING)
+    for line, rec in zip(out, jsonl, strict=True):
+        t, t_end = line.split("\t")
+        assert re.fullmatch(r"\d+\.\d{9}", t) and re.fullmatch(r"\d+\.\d{9}", t_end), line
+        assert abs(float(t) - rec["t"]) < 1e-6 and abs(float(t_end) - rec["t_end"]) < 1e-6
+    assert lines(cli("decode", NOISY, "-T", "fields", "-e", "t", "-c", "1")) == [""]  # no time: empty

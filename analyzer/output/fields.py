@@ -2,7 +2,7 @@
 
 A column is any display-filter name, looked up as the filter looks it up
 (a top-level key, else a field, else a unit); a record test (`junk`,
-`finding`, ...) and a boolean are 1 or 0. A missing value is an empty column; a list's items
+`finding`, ...) and a boolean are 1 or 0; `t` and `t_end` are seconds with 9 decimals. A missing value is an empty column; a list's items
 are joined with commas.
 """
 from __future__ import annotations
@@ -11,7 +11,7 @@ import json
 from typing import TextIO
 
 from analyzer.filters import _MISSING, RECORD_TESTS, _getter
-from analyzer.model import Event
+from analyzer.model import Decoded, Event
 
 from .records import filter_record
 
@@ -24,7 +24,8 @@ class FieldsSink:
     def __init__(self, out: TextIO, names: list[str], *, separator: str = "\t", header: bool = False,
                  quote: str = "n"):
         self.out = out
-        self.getters = [(lambda r, t=RECORD_TESTS[n]: int(t(r))) if n in RECORD_TESTS else _getter(n) for n in names]
+        self.getters = [_TIMES[n] if n in _TIMES else (lambda r, ev, t=RECORD_TESTS[n]: int(t(r)))
+                        if n in RECORD_TESTS else (lambda r, ev, get=_getter(n): get(r)) for n in names]
         self.separator = _SEPARATORS.get(separator, separator)
         self.quote = _QUOTES[quote]
         if header:
@@ -34,11 +35,28 @@ class FieldsSink:
         r = filter_record(ev)
         q = self.quote
         # A quote inside a quoted value is doubled, as the csv module (and a spreadsheet) reads it.
-        self.out.write(self.separator.join(f"{q}{_text(get(r)).replace(q, q + q) if q else _text(get(r))}{q}"
-                                           for get in self.getters) + "\n")
+        texts = (_text(get(r, ev)) for get in self.getters)
+        self.out.write(self.separator.join(f"{q}{t.replace(q, q + q) if q else t}{q}" for t in texts) + "\n")
 
     def close(self) -> None:
         pass
+
+
+def _epoch(t_ns: int | None) -> str | None:
+    """Seconds with 9 fixed decimals, exact from the ns, as tshark prints frame.time_epoch."""
+    if t_ns is None:
+        return None
+    sign, t_ns = ("-", -t_ns) if t_ns < 0 else ("", t_ns)
+    return f"{sign}{t_ns // 10**9}.{t_ns % 10**9:09d}"
+
+
+def _item_time(ev: Event, end: bool):
+    item = ev.item
+    rec = item.frame if isinstance(item, Decoded) else item
+    return _epoch(rec.t_end_ns if end else rec.t_ns)
+
+
+_TIMES = {"t": lambda r, ev: _item_time(ev, False), "t_end": lambda r, ev: _item_time(ev, True)}
 
 
 def _text(value) -> str:
