@@ -287,3 +287,10 @@ def test_fields_times_have_nine_decimals_as_tshark(cli):
         assert re.fullmatch(r"\d+\.\d{9}", t) and re.fullmatch(r"\d+\.\d{9}", t_end), line
         assert abs(float(t) - rec["t"]) < 1e-6 and abs(float(t_end) - rec["t_end"]) < 1e-6
     assert lines(cli("decode", NOISY, "-T", "fields", "-e", "t", "-c", "1")) == [""]  # no time: empty
+
+
+def test_t_a_and_e_on_relative_times(cli):
+    # A Saleae export's times are since the capture started: no clock time, no epoch.
+    for fmt in ("a", "e"):
+        assert all(time_column(ln) == "-" for ln in lines(cli("decode", "captures/logic2.csv", "-t", fmt)))
+    assert time_column(lines(cli("decode", "captures/logic2.csv", "-t", "r"))[1]) != "-"

@@ -10,6 +10,8 @@ from dissectors import basic, modes, position, syncasync, vendor
 from .summary import hexdump, marks, summary, tree
 
 _DIR = {"command": "cmd", "response": "rsp"}
+# Times before 1990 are taken as relative to the capture's start, not as dates: -t a and -t e show none.
+CLOCK_TIME_FROM_NS = 631_152_000 * 10**9
 TIME_FORMATS = {"r": "relative", "a": "absolute", "d": "delta", "e": "epoch"}
 _WIDTH = {"r": 10, "a": 15, "d": 10, "e": 17}  # a -t column, less the space an empty delta adds
 # Findings whose mark the dissection already prints ([bad checksum], [truncated], ...).
@@ -75,6 +77,8 @@ class TextSink:
             return f"{'-':>{_WIDTH[fmt]}}"
         rel, delta = self._clock(t)
         if fmt in "ae":
+            if t < CLOCK_TIME_FROM_NS:  # a time since the capture started (Saleae, hex text): no date or clock
+                return f"{'-':>{_WIDTH[fmt]}}"
             us = (t + 500) // 1000
             try:
                 seconds = time.strftime("%H:%M:%S", time.localtime(us // 10**6)) if fmt == "a" else us // 10**6
