@@ -1,4 +1,5 @@
 """tshark's flags on `decode`: -r, -c, -t, -T fields -e -E, -q, -w, --color, and -Y @FILE."""
+import io
 import json
 import os
 import pty
@@ -10,6 +11,8 @@ import sys
 import pytest
 
 from analyzer.sources import open_capture
+from analyzer.sources.hextext import MAX_BAD_LINES
+from analyzer.sources.pcapng import PcapngWriter
 
 from conftest import ROOT, one_error_line
 
@@ -294,3 +297,17 @@ def test_t_a_and_e_on_relative_times(cli):
     for fmt in ("a", "e"):
         assert all(time_column(ln) == "-" for ln in lines(cli("decode", "captures/logic2.csv", "-t", fmt)))
     assert time_column(lines(cli("decode", "captures/logic2.csv", "-t", "r"))[1]) != "-"
+
+
+def test_warnings_count_in_words(cli, tmp_path):
+    chunks = list(open_capture(str(ROOT / POLLING)).chunks)
+    head = io.BytesIO()
+    w = PcapngWriter(head, ["ttyUSB0"])
+    w.write(chunks[0])
+    w.write(chunks[1])
+    (tmp_path / "cut.pcapng").write_bytes(head.getvalue()[:-10])  # the second packet cut short
+    err = cli("decode", str(tmp_path / "cut.pcapng")).stderr.decode()
+    assert "decoded the 1 packet before it" in err, err
+    (tmp_path / "bad.txt").write_text("0.0 12 4c 01 01 00 60\n" + "zz\n" * (MAX_BAD_LINES + 1))
+    err = cli("decode", str(tmp_path / "bad.txt")).stderr.decode()
+    assert "... and 1 more bad line\n" in err, err

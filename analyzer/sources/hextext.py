@@ -11,6 +11,7 @@ from collections.abc import Callable, Iterator
 from typing import BinaryIO
 
 from analyzer.model import ESTIMATED, NONE, Chunk
+from analyzer.output.summary import plural
 from analyzer.sources import CaptureError, quoted, seconds_to_ns
 
 NAME = "hex"
@@ -73,7 +74,7 @@ def read(stream: BinaryIO, warn: Callable[[str], None], name: str = "-") -> Iter
         if data:
             yield Chunk(t_ns, data, 0, t_ns is not None)
     if bad > MAX_BAD_LINES:
-        warn(f"{name}: ... and {bad - MAX_BAD_LINES} more bad lines")
+        warn(f"{name}: ... and {plural(bad - MAX_BAD_LINES, 'more bad line')}")
 
 
 def looks_text(head: bytes) -> bool:

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from typing import BinaryIO
 
 from analyzer.model import ESTIMATED, Chunk
+from analyzer.output.summary import plural
 from analyzer.sources import OUT_OF_RANGE, CaptureError, checked_ns
 
 NAME = "pcapng"
@@ -140,7 +141,7 @@ def _packets(stream: BinaryIO, head: bytes, warn: Callable[[str], None], name: s
                 yield chunk
     except _Broken as e:
         warn(f"{name}: cut off in the middle of a block at byte {e.offset}; "
-             f"decoded the {count} packets before it")
+             f"decoded the {plural(count, 'packet')} before it")
 
 
 def _blocks(stream: BinaryIO, pending: bytes) -> Iterator[tuple[int, str, int, bytes]]:
