@@ -558,7 +558,7 @@ def test_pcapng_cut_at_any_byte(tmp_path):
         inside = [start for start, end, _ in blocks if start < cut < end]
         if inside:
             assert warnings == [f"{path}: cut off in the middle of a block at byte {inside[0]}; "
-                                f"decoded the {whole} packets before it"], cut
+                                f"decoded the {whole} packet{'' if whole == 1 else 's'} before it"], cut
         else:
             assert warnings == [], cut
 
@@ -578,7 +578,7 @@ def test_pcapng_broken_block_framing(tmp_path, damage):
     _, chunks, warnings = read_all(path)
     assert chunks == [Chunk(1000, PING)]
     assert warnings == [f"{path}: cut off in the middle of a block at byte {len(good)}; "
-                        "decoded the 1 packets before it"]
+                        "decoded the 1 packet before it"]
 
 
 def test_pcapng_truncated_last_block_is_cut_off(tmp_path):
@@ -588,7 +588,7 @@ def test_pcapng_truncated_last_block_is_cut_off(tmp_path):
     _, chunks, warnings = read_all(path)
     assert chunks == [Chunk(1000, PING)]
     assert warnings == [f"{path}: cut off in the middle of a block at byte {len(good)}; "
-                        "decoded the 1 packets before it"]
+                        "decoded the 1 packet before it"]
 
 
 def _captured_too_long():
