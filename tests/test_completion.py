@@ -66,9 +66,29 @@ def test_zsh_script_is_well_formed(cli):
     zsh = cli("completion", "zsh").stdout.decode()
     assert zsh.startswith("#compdef servoshark\n") and zsh.rstrip().endswith('_servoshark "$@"')
     for line in zsh.splitlines():
-        assert line.count("'") % 2 == 0, line  # every spec quoted whole
+        assert line.replace("'\\''", "").count("'") % 2 == 0, line  # every spec quoted whole
     assert "'--format[output format]:format:(text jsonl json csv fields)'" in zsh
 
 
 def test_unknown_shell(cli):
     assert "invalid choice" in one_error_line(cli("completion", "fish"))
+
+
+def test_bash_values_that_are_not_files_complete_no_file(bash_script, tmp_path):
+    for words in (("decode", "--baud"), ("decode", "-c"), ("decode", "-e"), ("decode", "-E"), ("check", "--rule"),
+                  ("diff", "--ignore"), ("diff", "--time-tolerance"), ("record", "--baud")):
+        assert complete(bash_script, *words, "") == [], words
+    # Files where a file goes (the capture, -w), from the directory bash runs in: the repository's.
+    assert "README.md" in complete(bash_script, "decode", "-w", "READ")
+    assert "README.md" in complete(bash_script, "decode", "READ")
+
+
+def test_bash_completes_an_option_written_with_equals(bash_script):
+    assert complete(bash_script, "decode", "--color", "=") == ["auto", "always", "never"]
+    assert complete(bash_script, "decode", "--color", "=", "a") == ["auto", "always"]
+
+
+def test_zsh_descriptions_keep_colons_and_apostrophes(cli):
+    zsh = cli("completion", "zsh").stdout.decode()
+    assert "    'decode:decode a capture: one line a frame'" in zsh
+    assert "'check:check a capture against the protocol'\\''s rules: exit 1 on findings'" in zsh

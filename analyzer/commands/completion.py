@@ -50,6 +50,13 @@ def _takes_value(action: argparse.Action) -> bool:
     return action.nargs != 0
 
 
+def _is_path(action: argparse.Action) -> bool:
+    """Whether an option's value is a file name (-r FILE, -o FILE.pcapng, --link-master PATH); other values
+    (a rate, a count, a field, a rule) are not completed from the files around."""
+    meta = str(action.metavar or "")
+    return "FILE" in meta or "PATH" in meta
+
+
 # -- bash -------------------------------------------------------------------
 def bash(parser: argparse.ArgumentParser) -> str:
     commands = _subcommands(parser)
@@ -61,8 +68,10 @@ def bash(parser: argparse.ArgumentParser) -> str:
         for a in _options(sub):
             if not _takes_value(a):
                 continue
-            words = " ".join(map(str, a.choices)) if a.choices else None
-            action = f'COMPREPLY=($(compgen -W "{words}" -- "$cur"))' if words else 'COMPREPLY=($(compgen -f -- "$cur"))'
+            if a.choices:
+                action = f'COMPREPLY=($(compgen -W "{" ".join(map(str, a.choices))}" -- "$cur"))'
+            else:
+                action = 'COMPREPLY=($(compgen -f -- "$cur"))' if _is_path(a) else "COMPREPLY=()"
             values.append(f"                {'|'.join(a.option_strings)}) {action}; return ;;")
         positional = [a for a in sub._actions if not a.option_strings and a.choices]
         words = " ".join(map(str, positional[0].choices)) if positional else ""
@@ -82,6 +91,12 @@ _servoshark() {{
             *) cmd="${{COMP_WORDS[i]}}"; break ;;
         esac
     done
+    # --color=<TAB>: bash splits at the =, so the option is one or two words back.
+    if [[ "$cur" == "=" ]]; then
+        cur=""
+    elif [[ "$prev" == "=" && COMP_CWORD -ge 2 ]]; then
+        prev="${{COMP_WORDS[COMP_CWORD-2]}}"
+    fi
     if [[ -z "$cmd" ]]; then
         COMPREPLY=($(compgen -W "{root}" -- "$cur"))
         return
@@ -104,16 +119,19 @@ complete -o filenames -F _servoshark servoshark
 
 # -- zsh --------------------------------------------------------------------
 def _zsh_text(text: str) -> str:
-    """A help text as zsh's _arguments and _describe can hold it: the first sentence, no brackets or quotes."""
-    first = re.split(r"[;(]|, e\.g\.|: ", text or "", maxsplit=1)[0]
-    return re.sub(r"[\[\]:'\"`$\\]", "", first).strip()
+    """A help text as zsh's _arguments and _describe hold it, inside a '...' word: its first clause, with
+    brackets escaped for zsh (a colon after the first is the text's) and an apostrophe closed, escaped
+    and reopened for the shell."""
+    first = re.split(r";| \(|, e\.g\.", text or "", maxsplit=1)[0].strip()
+    first = re.sub(r"([\\\[\]])", r"\\\1", first)
+    return first.replace("'", "'\\''")
 
 
 def _zsh_spec(a: argparse.Action) -> list[str]:
     value = ""
     if _takes_value(a):
-        meta = _zsh_text(str(a.metavar or a.dest)).replace(" ", "_")
-        files = "_files" if "FILE" in meta or "PATH" in meta else " "
+        meta = re.sub(r"[^\w.=-]", "_", str(a.metavar or a.dest))
+        files = "_files" if _is_path(a) else " "
         value = f":{meta}:({' '.join(map(str, a.choices))})" if a.choices else f":{meta}:{files}"
     return [f"'{s}[{_zsh_text(a.help or '')}]{value}'" for s in a.option_strings]
 
