@@ -150,7 +150,7 @@ def test_json_findings_are_decodes_findings(cli, capture):
     assert doc["findings"] == expected
     assert all(set(f["frames"]) <= numbers and f["frames"] for f in doc["findings"])
     assert set(doc) == {"capture", "timing", "frames", "junk_bytes", "duration_s", "findings", "counts", "rules",
-                        "not_run", "result", "fail_on"}
+                        "not_run", "result", "fail_on", "min_severity", "left_out"}
     assert doc["capture"] == capture
     assert doc["frames"] == sum(r["type"] == "frame" for r in records)
     assert doc["junk_bytes"] == sum(r["length"] for r in records if r["type"] == "junk")
