@@ -30,15 +30,18 @@ from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from difflib import SequenceMatcher
 
-from .model import COMMAND, Chunk, Decoded, Event
-from .output.report import junit_suite, write_junit_suite
+from .model import COMMAND, Chunk, Decoded, Event, Junk
+from .output.report import junit_failure, junit_suite, write_junit_suite
+from .output.summary import _CONVERTED, _data_value, _value, marks, summary
 from .pipeline import decode
 from .rules import RULES
 
-# Findings that only times make: not compared when timing is not.
+# Findings that only times make: not compared when timing is not, and compared only when the time
+# each is about (the command interval, an answer's latency, a pause inside a frame) moved beyond the tolerance.
 TIME_RULES = frozenset(r.id for r in RULES.values() if r.needs_time)
-# Frame facts beside the fields that are part of a key, at their usual values (not shown then).
-_NORMAL = {"checksum_ok": True, "truncated": False, "malformed": None}
+_MEASURE = {"timing.command_interval": "interval", "timing.command_interval_slow": "interval",
+            "timing.response_latency": "latency", "timing.intra_frame_gap": "gap"}
+_DATA_COMMANDS = frozenset(("read_data", "write_data"))  # whose values are those of a data_id
 WINDOW = 2000  # transactions of each capture aligned at once (difflib is quadratic in the worst case)
 _NONE = -(2**63)  # "no value" in an array of times
 
@@ -51,10 +54,11 @@ class Side:
         self.ignore = ignore or Ignore()
         self.key = array("q")  # hash of the key
         self.label = array("q")  # index into labels
-        self.labels: list[tuple] = []  # (dir, cmd_id, cmd, servo) of a first frame
+        self.labels: list[tuple] = []  # (dir, cmd_id, cmd, servo, data_name) of a first frame
         self._label_ids: dict[tuple, int] = {}
         self.n = array("q")
         self.interval = array("q")
+        self.gap = array("q")  # the longest pause inside any of its frames
         self.first_answer = array("q", [0])  # answers of transaction i: first_answer[i]:first_answer[i + 1]
         self.answer_n = array("q")
         self.latency = array("q")
@@ -67,9 +71,9 @@ class Side:
         return len(self.key)
 
     def add(self, key: tuple, raws: list[bytes], n: int, interval: int | None, answers: list[tuple[int, int | None]],
-            findings: tuple[tuple[str, str], ...]) -> None:
+            findings: tuple[tuple[str, str], ...], gap: int = 0) -> None:
         self.key.append(hash(key))
-        head = key[0][:4]
+        head = key[0][:4] + (_data_name(key[0]),)
         label = self._label_ids.get(head)
         if label is None:
             label = self._label_ids[head] = len(self.labels)
@@ -77,6 +81,7 @@ class Side:
         self.label.append(label)
         self.n.append(n)
         self.interval.append(_NONE if interval is None else interval)
+        self.gap.append(gap)
         for an, latency in answers:
             self.answer_n.append(an)
             self.latency.append(_NONE if latency is None else latency)
@@ -87,18 +92,27 @@ class Side:
         self.findings.append(self._findings.setdefault(findings, findings))
 
     def what(self, i: int) -> tuple:
-        """(dir, cmd_id, cmd, servo) of its first frame: what it is, whatever its values."""
+        """(dir, cmd_id, cmd, servo, data_name) of its first frame: what it is, whatever its values."""
         return self.labels[self.label[i]]
+
+    def _raws(self, i: int) -> list[bytes]:
+        first = i + self.first_answer[i]  # frames before it: one head per transaction and the answers
+        ends = self.frame_end[first : first + 2 + self.first_answer[i + 1] - self.first_answer[i]]
+        return [bytes(self.raw[a:b]) for a, b in zip(ends, ends[1:])]
 
     def get(self, i: int) -> tuple:
         """The transaction's key, from its bytes dissected again."""
-        first = i + self.first_answer[i]  # frames before it: one head per transaction and the answers
-        ends = self.frame_end[first : first + 2 + self.first_answer[i + 1] - self.first_answer[i]]
-        frames = [bytes(self.raw[a:b]) for a, b in zip(ends, ends[1:])]
         if self.what(i)[0] == "junk":
-            return _junk_key(self.what(i)[2], frames[0], self.ignore), ()
-        head, *answers = (frame_key(_dissected(raw), self.ignore) for raw in frames)
+            return _junk_key(self.what(i)[2], self._raws(i)[0], self.ignore), ()
+        head, *answers = (frame_key(d, self.ignore) for d in self.dissected(i))
         return head, tuple(answers)
+
+    def dissected(self, i: int) -> list[Decoded | Junk]:
+        """Its frames (or its junk run) from their bytes again, numbered as in the capture; no times."""
+        raws = self._raws(i)
+        if self.what(i)[0] == "junk":
+            return [Junk(self.n[i], None, None, raws[0], self.what(i)[2])]
+        return [_dissected(raw) for raw in raws]
 
     def frames(self, i: int) -> list[int]:
         return [self.n[i], *self.answer_n[self.first_answer[i]:self.first_answer[i + 1]]]
@@ -129,7 +143,19 @@ def frame_key(d: Decoded, ignore: Ignore) -> tuple:
     if d.name == "unknown":
         items["content"] = f.content.hex()  # no fields to tell two unknown commands apart
     items.update(checksum_ok=f.checksum_ok, truncated=f.truncated, malformed=d.malformed)
-    return f.kind, f.cmd_id, d.name, d.servo, tuple((k, v) for k, v in items.items() if not ignore(k))
+    # read_data, write_data: a value is the data_id's (`--ignore temperature` drops data_id 4's, in any unit).
+    data = items.get("data_name")
+    value_ignored = isinstance(data, str) and ignore(data)
+    return f.kind, f.cmd_id, d.name, d.servo, tuple(
+        (k, v) for k, v in items.items()
+        if not ignore(k) and not (value_ignored and (k == "value" or k.startswith("value_"))))
+
+
+def _data_name(frame: tuple) -> str | None:
+    """The data_id's name in a read_data or write_data frame's key, else None."""
+    if frame[2] not in _DATA_COMMANDS:
+        return None
+    return next((v for k, v in frame[4] if k == "data_name"), None)
 
 
 def _junk_key(reason: str, raw: bytes, ignore: Ignore) -> tuple:
@@ -168,6 +194,7 @@ class _Open:
     answer_keys: list[tuple] = field(default_factory=list)
     raws: list[bytes] = field(default_factory=list)
     findings: list = field(default_factory=list)
+    gap: int = 0
 
 
 class Builder:
@@ -189,9 +216,10 @@ class Builder:
                 t.answer_keys.append(frame_key(item, self.ignore))
                 t.raws.append(item.frame.raw)
                 t.findings += ev.findings
+                t.gap = max(t.gap, item.frame.gap_ns)
             else:
                 t = _Open(frame_key(item, self.ignore), ev.n, ev.interval_ns, set(ev.response_in or ()),
-                          findings=list(ev.findings))
+                          findings=list(ev.findings), gap=item.frame.gap_ns)
                 t.raws.append(item.frame.raw)
                 self.pending.append(t)
                 if t.waiting:
@@ -216,7 +244,7 @@ class Builder:
             t = pending.popleft()
             self.by_n.pop(t.n, None)
             findings = tuple(sorted((f.rule, f.message) for f in t.findings))
-            self.side.add((t.head, tuple(t.answer_keys)), t.raws, t.n, t.interval, t.answers, findings)
+            self.side.add((t.head, tuple(t.answer_keys)), t.raws, t.n, t.interval, t.answers, findings, t.gap)
 
 
 def transactions(events: Iterable[Event], side: Side) -> Side:
@@ -265,6 +293,7 @@ class Change:
     golden: object
     new: object
     note: str = ""  # a finding's message
+    text: str = ""  # the change as decode words it: `answer.position -60.2° -> 15.0°`
 
 
 @dataclass
@@ -274,7 +303,8 @@ class Difference:
     new: list[int]
     what: str  # e.g. "read_position servo 1"
     changes: list[Change] = field(default_factory=list)
-    detail: str = ""  # for missing and added: the transaction's values
+    detail: str = ""  # for missing and added: the transaction's values, as decode shows them
+    findings: tuple[tuple[str, str], ...] = ()  # for missing and added: its findings, (rule, message)
 
 
 class Result:
@@ -351,34 +381,53 @@ class _Walk:
     def _alone(self, side: Side, i: int, kind: str) -> None:
         if side.is_command(i):
             self.prev = (i, self.prev[1]) if side is self.a else (self.prev[0], i)
-        key = side.get(i)
         frames = side.frames(i)
+        kept = tuple(f for f in side.findings[i] if self.timing or f[0] not in TIME_RULES)
         self.out.append(Difference(kind, frames if kind == "missing" else [], frames if kind == "added" else [],
-                                   describe(side.what(i)), detail=_detail(key)))
+                                   describe(side.what(i)), detail=_detail(side.dissected(i)), findings=kept))
 
     def matched(self, i: int, j: int) -> None:
         a, b = self.a, self.b
         changes = [] if a.key[i] == b.key[j] else _field_changes(a.get(i), b.get(j))
-        changes += self._findings(a.findings[i], b.findings[j])
+        moved = {"gap": self._moved(a.gap[i], b.gap[j])}
+        times: list[Change] = []
         if a.is_command(i):
-            if self.timing and self.prev == self.last_pair:
-                self._time("interval_ms", a.interval_ns(i), b.interval_ns(j), changes)
+            # An interval after commands that were not matched is not the same interval: it moved.
+            comparable = self.prev == self.last_pair
+            moved["interval"] = not comparable or self._moved(a.interval_ns(i), b.interval_ns(j))
+            if self.timing and comparable:
+                self._time("interval_ms", a.interval_ns(i), b.interval_ns(j), times)
             self.prev = self.last_pair = (i, j)
+        la, lb = a.latencies(i), b.latencies(j)
+        moved["latency"] = len(la) != len(lb) or any(self._moved(ta, tb) for ta, tb in zip(la, lb))
         if self.timing:
-            la, lb = a.latencies(i), b.latencies(j)
             for x, (ta, tb) in enumerate(zip(la, lb)):
-                self._time(f"{_answer(x, min(len(la), len(lb)))}latency_ms", ta, tb, changes)
+                self._time(f"{_answer(x, min(len(la), len(lb)))}latency_ms", ta, tb, times)
+        changes += self._findings(a.findings[i], b.findings[j], moved) + times
         if changes:
             self.out.append(Difference("changed", a.frames(i), b.frames(j), describe(a.what(i)), changes))
 
+    def _moved(self, ta: int | None, tb: int | None) -> bool:
+        """Whether a time differs beyond the tolerance; one missing where the other is there has moved."""
+        if ta is None or tb is None:
+            return (ta is None) != (tb is None)
+        return abs(ta - tb) > self.tolerance
+
     def _time(self, name: str, ta: int | None, tb: int | None, changes: list[Change]) -> None:
         if ta is not None and tb is not None and abs(ta - tb) > self.tolerance:
-            changes.append(Change(name, round(ta / 1e6, 3), round(tb / 1e6, 3)))
+            changes.append(Change(name, round(ta / 1e6, 3), round(tb / 1e6, 3),
+                                  text=f"{name.removesuffix('_ms')} {ta / 1e6:.3f} ms -> {tb / 1e6:.3f} ms"))
 
-    def _findings(self, fa: tuple, fb: tuple) -> list[Change]:
+    def _findings(self, fa: tuple, fb: tuple, moved: dict[str, bool]) -> list[Change]:
+        """Findings that appeared or cleared; a timing one only when the time it is about moved."""
         if fa == fb:
             return []
-        kept = (lambda rule: True) if self.timing else (lambda rule: rule not in TIME_RULES)
+
+        def kept(rule: str) -> bool:
+            if rule not in TIME_RULES:
+                return True
+            return self.timing and moved.get(_MEASURE.get(rule), True)
+
         ca = Counter(r for r, _ in fa if kept(r))
         cb = Counter(r for r, _ in fb if kept(r))
         out = [Change("finding", r, None, dict(fa)[r]) for r in sorted(ca - cb)]
@@ -409,7 +458,11 @@ def _frame_changes(prefix: str, fa: tuple, fb: tuple) -> list[Change]:
     va, vb = dict(fa[4]), dict(fb[4])
     differ = [k for k in dict.fromkeys([*va, *vb]) if va.get(k) != vb.get(k)]
     for k in _in_units(differ):
-        out.append(Change(prefix + k, va.get(k), vb.get(k)))
+        name, ta = value_text(k, va.get(k), va)
+        tb = value_text(k, vb.get(k), vb)[1]
+        if ta == tb:  # apart by less than decode shows (30.56 and 30.54 as 30.6°C): the values themselves
+            ta, tb = f"{va.get(k)}", f"{vb.get(k)}"
+        out.append(Change(prefix + k, va.get(k), vb.get(k), text=f"{prefix}{name} {ta} -> {tb}"))
     return out
 
 
@@ -419,38 +472,57 @@ def _in_units(names: list[str]) -> list[str]:
 
 
 def describe(what: tuple) -> str:
-    """(dir, cmd_id, cmd, servo) in words: `read_position servo 1`."""
-    kind, _cmd_id, name, servo = what
+    """(dir, cmd_id, cmd, servo, data_name) in words: `read_position servo 1`, `read_data temperature servo 1`."""
+    kind, _cmd_id, name, servo, data = what
     if kind == "junk":
         return f"junk ({name})"
     text = name if kind == COMMAND else f"{name} response"
+    if data is not None:
+        text += f" {data}"
     if servo is not None:
         text += f" servo {'all' if servo == 0xFF else servo}"
     return text
 
 
-def _detail(key: tuple) -> str:
-    head, answers = key
-    parts = [_values(head)]
-    if head[0] == COMMAND:
-        parts += [f"answer {_values(a)}".rstrip() for a in answers] or ["no answer"]
+def _detail(frames: list[Decoded | Junk]) -> str:
+    """A transaction in decode's words: its summary line's text, then each answer's."""
+    head, *answers = frames
+    parts = [_said(head)]
+    if isinstance(head, Decoded) and head.frame.kind == COMMAND:
+        parts += [f"answer {_said(a)}".rstrip() for a in answers] or ["no answer"]
     return "; ".join(p for p in parts if p)
 
 
-def _values(frame: tuple) -> str:
-    values = dict(frame[4])
-    shown = _in_units([k for k, v in values.items() if k != "servo_id" and (k not in _NORMAL or v != _NORMAL[k])])
-    return " ".join(f"{k}={fmt(values[k])}" for k in shown)
+def _said(item: Decoded | Junk) -> str:
+    """decode's words for a record: its summary and its marks ([bad checksum], [truncated])."""
+    return " ".join([summary(item), *(f"[{m}]" for m in (marks(item) if isinstance(item, Decoded) else ()))]).strip()
 
 
-def fmt(value: object) -> str:
+# Unit keys shown as the field they convert (position_deg as position 12.3°).
+_FIELD_OF_UNIT = {key: name for name, (key, _suffix, _fmt) in _CONVERTED.items()}
+_DATA_VALUE_UNITS = ("value_v", "value_c", "value_deg")
+
+
+def value_text(name: str, value: object, values: dict) -> tuple[str, str]:
+    """(name, value) as decode shows them: `position_deg` -60.2 as (`position`, `-60.2°`), `current` 60 as
+    `60mA`; `values` are the frame's fields and units side by side."""
+    prefix, _, base = name.rpartition(".")
+    prefix = prefix + "." if prefix else ""
     if value is None:
-        return "none"
+        return name, "none"
+    if base in _FIELD_OF_UNIT:
+        field_name = _FIELD_OF_UNIT[base]
+        return prefix + field_name, _value(field_name, value, {base: value})
+    if base in _DATA_VALUE_UNITS or (base == "value" and "data_id" in values):
+        return prefix + "value", _data_value({"data_id": values.get("data_id"), "value": values.get("value")},
+                                             {base: value} if base != "value" else {})
     if isinstance(value, bool):
-        return "true" if value else "false"
+        return name, "true" if value else "false"
     if isinstance(value, tuple):
-        return "[" + ",".join(map(str, value)) + "]"
-    return str(value)
+        return name, "[" + ",".join(map(str, value)) + "]"
+    if isinstance(value, float):
+        return name, f"{value:g}"
+    return name, _value(base, value, values)
 
 
 # -- output -----------------------------------------------------------------
@@ -471,7 +543,14 @@ def change_text(c: Change) -> str:
     if c.name == "finding":
         verb, rule = ("appeared", c.new) if c.golden is None else ("cleared", c.golden)
         return f"finding {verb}: {rule} ({c.note})"
-    return f"{c.name} {fmt(c.golden)} -> {fmt(c.new)}"
+    return c.text or f"{c.name} {c.golden} -> {c.new}"
+
+
+def _lines(d: Difference) -> list[str]:
+    """What a difference says beyond its head: its changes, or the findings of a transaction alone."""
+    if d.kind == "changed":
+        return [change_text(c) for c in d.changes]
+    return [f"finding: {rule} ({message})" for rule, message in d.findings]
 
 
 def _frames(frames: list[int]) -> str:
@@ -497,10 +576,9 @@ def write_text(report: Report, out) -> None:
     wa, wb = _width(report.golden_side), _width(report.new_side)
     for d in r:
         head = f"{d.kind:<8} golden {_frames(d.golden):<{wa}}  new {_frames(d.new):<{wb}}  {d.what}"
-        if d.kind == "changed":
-            out.write("\n".join([head, *(f"         {change_text(c)}" for c in d.changes)]) + "\n")
-        else:
-            out.write((f"{head}: {d.detail}" if d.detail else head) + "\n")
+        if d.kind != "changed" and d.detail:
+            head += f": {d.detail}"
+        out.write("\n".join([head, *(f"         {line}" for line in _lines(d))]) + "\n")
     if r.equal:
         out.write(f"equal: {r.golden_transactions} transactions match\n")
     else:
@@ -516,6 +594,7 @@ def _json_difference(d: Difference) -> dict:
                           for c in d.changes]
     else:
         out["detail"] = d.detail
+        out["findings"] = [{"rule": rule, "message": message} for rule, message in d.findings]
     return out
 
 
@@ -538,7 +617,8 @@ def write_json(report: Report, out) -> None:
 
 
 def write_junit(report: Report, out) -> None:
-    """One testcase per kind of transaction (command and servo) in either capture; a failure per difference."""
+    """One testcase per kind of transaction (command and servo) in either capture; one failure in each that
+    differs, listing its differences, as check has one per rule."""
     r = report.result
     whats: dict[str, list[Difference]] = {}
     for side in (report.golden_side, report.new_side):
@@ -547,14 +627,20 @@ def write_junit(report: Report, out) -> None:
     for d in r:  # held: the testcases are grouped by transaction
         whats.setdefault(d.what, []).append(d)
     suite = junit_suite("servoshark diff", (("golden", report.golden), ("new", report.new), ("timing", r.timing)))
+    failed = 0
     for what, diffs in whats.items():
         case = ET.SubElement(suite, "testcase", classname="servoshark.diff", name=what)
-        for d in diffs:
-            where = f"golden {_frames(d.golden)}, new {_frames(d.new)}"
-            text = "\n".join(change_text(c) for c in d.changes) if d.kind == "changed" else d.detail
-            ET.SubElement(case, "failure", type=d.kind, message=f"{d.kind} {where}: {what}").text = text
-    write_junit_suite(suite, {"tests": len(whats), "failures": sum(r.counts.values()), "errors": 0, "skipped": 0},
-                      out)
+        if not diffs:
+            continue
+        heads = [f"{d.kind} golden {_frames(d.golden)}, new {_frames(d.new)}" for d in diffs]
+        text = "".join(f"{head}: {what}\n" + "".join(f"    {line}\n" for line in
+                                                    (_lines(d) if d.kind == "changed" else [d.detail, *_lines(d)]))
+                       for head, d in zip(heads, diffs))
+        kinds = {d.kind for d in diffs}
+        junit_failure(case, kinds.pop() if len(kinds) == 1 else "differ", f"{heads[0]}: {what}", len(diffs),
+                      "difference", text)
+        failed += 1
+    write_junit_suite(suite, {"tests": len(whats), "failures": failed, "errors": 0, "skipped": 0}, out)
 
 
 WRITERS = {"text": write_text, "json": write_json, "junit": write_junit}

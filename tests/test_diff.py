@@ -155,6 +155,13 @@ EXPECTED = {
                     ("changed", [11, 12], [11, 12], "read_position servo 2", [("interval_ms", 7.0, 10.0)])],
 }
 VARIANTS = list(EXPECTED)
+TEXT = {  # the change lines of the text
+    changed_field: ["answer.position -60.2° -> 15.0°"],
+    dropped_answer: ["answers 1 -> 0"],
+    extra_command: [],
+    slow_answer: ["answer.latency 0.400 ms -> 2.400 ms"],
+    early_command: ["interval 7.000 ms -> 4.000 ms", "interval 7.000 ms -> 10.000 ms"],
+}
 
 
 def differing(tmp_path, variant) -> str:
@@ -192,8 +199,8 @@ def test_text_reads_like_a_review(cli, tmp_path, variant):
         for name, a, b in changes:
             if name == "finding":
                 assert any(ln.startswith(f"         finding appeared: {b} (") for ln in lines), lines
-            else:
-                assert f"         {name} {a} -> {b}" in lines
+    # Values and times as decode words them, never a float's str().
+    assert [ln.strip() for ln in lines if "->" in ln] == TEXT[variant]
     n = len(EXPECTED[variant])
     assert lines[-1].startswith(f"{n} difference{'s' if n > 1 else ''}: ")
 
@@ -204,7 +211,7 @@ def test_junit_fails_the_transactions_that_differ(cli, tmp_path, variant):
     assert result.returncode == 1, result.stderr
     suite = ET.fromstring(result.stdout).find("testsuite")
     failures = [(case.get("name"), f.get("type")) for case in suite.iter("testcase") for f in case.findall("failure")]
-    assert sorted(failures) == sorted((what, kind) for kind, _, _, what, _ in EXPECTED[variant])
+    assert sorted(failures) == sorted({(what, kind) for kind, _, _, what, _ in EXPECTED[variant]})
     assert suite.get("failures") == str(len(failures))
     assert int(suite.get("tests")) == len(list(suite.iter("testcase"))) >= 6  # data_monitor, read_position x 3 servos
 
@@ -327,3 +334,71 @@ def test_swapped_the_other_way_round(cli, tmp_path):
     assert [(c["name"], c["golden"], c["new"]) for c in changed["changes"]] == [
         ("answers", 0, 1), ("finding", "capture.edge", None)]
     assert "servo 2's read_position answer" in changed["changes"][1]["message"]
+
+
+def test_a_timing_finding_differs_only_when_its_time_moved(cli, tmp_path):
+    # read_position to servo 1 and its answer 0.6 ms late: 7.6 ms after the command before, past
+    # --interval-max 7.5, so a command_interval_slow finding appears though the interval moved less than 1 ms.
+    chunks = golden_chunks()
+    for k in (8, 9):
+        chunks[k] = chunks[k]._replace(t_ns=chunks[k].t_ns + 600_000)
+    new = write_pcapng(tmp_path / "late.pcapng", chunks)
+    slow = cli("decode", new, "-Y", "finding", "--interval-max", "7.5").stdout.decode()
+    assert "timing.command_interval_slow" in slow  # the finding is there in the new capture alone
+    result = cli("diff", GOLDEN, new, "--interval-max", "7.5")
+    assert result.returncode == 0, result.stdout.decode()
+    result = cli("diff", GOLDEN, new, "--interval-max", "7.5", "--time-tolerance", "0.5ms", "--format", "json")
+    got = [[(c["name"], c["golden"], c["new"]) for c in d["changes"]] for d in json.loads(result.stdout)["differences"]]
+    assert got == [[("finding", None, "timing.command_interval_slow"), ("interval_ms", 7.0, 7.6)],
+                   [("interval_ms", 7.0, 6.4)]]
+
+
+def read_temperature(tmp_path, name: str, value: int) -> str:
+    t = 1_000_000_000
+    return write_pcapng(tmp_path / name, [
+        Chunk(t, build("command", "read_data", servo_id=1, data_id=4)),
+        Chunk(t + 1_000_000, build("response", "read_data", servo_id=1, data_id=4, value=value)),
+        Chunk(t + 10_000_000, build("command", "read_data", servo_id=1, data_id=1)),
+        Chunk(t + 11_000_000, build("response", "read_data", servo_id=1, data_id=1, value=value * 2))])
+
+
+def test_ignore_a_data_id_by_its_name(cli, tmp_path):
+    golden, new = read_temperature(tmp_path, "a.pcapng", 3056), read_temperature(tmp_path, "b.pcapng", 3048)
+    result = cli("diff", golden, new)
+    lines = result.stdout.decode().splitlines()
+    heads = [ln.split("  ")[-1] for ln in lines if ln.startswith("changed")]
+    assert heads == ["read_data temperature servo 1", "read_data voltage servo 1"], lines
+    # --ignore temperature: read_data of data_id 4 (temperature) is compared without its value; voltage still is.
+    result = cli("diff", golden, new, "--ignore", "temperature", "--format", "json")
+    assert [d["transaction"] for d in json.loads(result.stdout)["differences"]] == ["read_data voltage servo 1"]
+
+
+def test_added_and_missing_in_decodes_words(cli):
+    new = "captures/misbehaving.pcapng"
+    result = cli("diff", GOLDEN, new)
+    lines = result.stdout.decode().splitlines()
+    # A missing transaction: decode's line for its command, then for its answer.
+    decoded = {int(ln.split()[0]): ln for ln in cli("decode", GOLDEN).stdout.decode().splitlines()}
+    answer = decoded[2].split("data_monitor", 1)[1].split(" [answers")[0].strip()
+    assert f"missing  golden 1,2    new -      data_monitor servo 0: answer {answer}" in lines, lines
+    assert "current=32mA" in answer and "voltage=7.768V" in answer
+    # An added one with its findings under it.
+    at = lines.index("added    golden -      new 7      read_position servo 1: [bad checksum]; no answer")
+    assert lines[at + 1].startswith("         finding: frame.checksum (checksum 0x")
+    doc = json.loads(cli("diff", GOLDEN, new, "--format", "json").stdout)
+    [bad] = [d for d in doc["differences"] if d["new"] == [7]]
+    assert [f["rule"] for f in bad["findings"]] == ["frame.checksum"]
+
+
+def test_junit_has_one_failure_per_testcase_as_check_has(cli):
+    result = cli("diff", GOLDEN, "captures/misbehaving.pcapng", "--format", "junit")
+    suite = ET.fromstring(result.stdout).find("testsuite")
+    cases = list(suite.iter("testcase"))
+    failed = [c for c in cases if c.findall("failure")]
+    assert all(len(c.findall("failure")) == 1 for c in cases if c.findall("failure"))
+    assert suite.get("failures") == str(len(failed)) and suite.get("tests") == str(len(cases))
+    # Five polls of data_monitor to servo 0 are missing: one failure that lists the five.
+    [case] = [c for c in cases if c.get("name") == "data_monitor servo 0"]
+    failure = case.find("failure")
+    assert failure.get("message") == "missing golden 1,2, new -: data_monitor servo 0 (and 4 more differences)"
+    assert failure.text.count("missing golden ") == 5

@@ -1,4 +1,5 @@
 """tshark's flags on `decode`: -r, -c, -t, -T fields -e -E, -q, -w, --color, and -Y @FILE."""
+import io
 import json
 import os
 import pty
@@ -10,6 +11,8 @@ import sys
 import pytest
 
 from analyzer.sources import open_capture
+from analyzer.sources.hextext import MAX_BAD_LINES
+from analyzer.sources.pcapng import PcapngWriter
 
 from conftest import ROOT, one_error_line
 
@@ -237,3 +240,74 @@ def test_filter_from_a_file(cli, tmp_path):
     assert "cannot read the filter" in one_error_line(cli("decode", POLLING, "-Y", f"@{tmp_path / 'none'}"))
     f.write_text("servo ==")
     assert "bad filter" in one_error_line(cli("decode", POLLING, "-Y", f"@{f}"))
+
+
+def test_w_never_destroys_a_file(cli, tmp_path):
+    own = tmp_path / "self.pcapng"
+    shutil.copy(ROOT / POLLING, own)
+    before = own.read_bytes()
+    assert "is the capture being read" in one_error_line(cli("decode", str(own), "-w", str(own)))
+    other_name = tmp_path / "link.pcapng"
+    os.link(own, other_name)  # the same file by another name
+    assert "is the capture being read" in one_error_line(cli("decode", str(own), "-w", str(other_name)))
+    assert own.read_bytes() == before
+    # A capture that cannot be opened leaves the -w file as it was.
+    kept = tmp_path / "w.pcapng"
+    kept.write_bytes(before)
+    assert "no such file" in one_error_line(cli("decode", str(tmp_path / "nope.bin"), "-w", str(kept)))
+    assert kept.read_bytes() == before
+
+
+def test_w_a_time_pcapng_cannot_hold(cli, tmp_path):
+    # A hex text line stamped before 1970: an EPB has no room for it, so it is written without a time.
+    (tmp_path / "n.txt").write_text("-0.5 12 4c 01 01 00 60\n1.0 12 4c 01 01 00 60\n")
+    result = cli("decode", str(tmp_path / "n.txt"), "-w", "-")
+    assert result.returncode == 0, result.stderr
+    assert result.stderr.decode().count("a time pcapng cannot hold") == 1
+    path = tmp_path / "n.pcapng"
+    path.write_bytes(result.stdout)
+    assert [c.t_ns for c in open_capture(str(path)).chunks] == [None, 1_000_000_000 + 5 * 86_806]
+
+
+def test_a_filter_file_is_bounded(cli):
+    assert "-Y /dev/zero: more than 1 MB" in one_error_line(cli("decode", POLLING, "-Y", "@/dev/zero"))
+
+
+def test_fields_quote_escapes_quotes_as_csv_does(cli):
+    import csv
+    columns = ("decode", "captures/document-examples.txt", "-T", "fields", "-e", "n", "-e", "records")
+    plain = lines(cli(*columns))
+    quoted = lines(cli(*columns, "-E", "quote=d"))
+    assert any('"' in ln.split("\t")[1] for ln in plain)  # a value with quotes in it: sync records as JSON
+    assert list(csv.reader(quoted, delimiter="\t")) == [ln.split("\t") for ln in plain]
+
+
+def test_fields_times_have_nine_decimals_as_tshark(cli):
+    out = lines(cli("decode", POLLING, "-T", "fields", "-e", "t", "-e", "t_end"))
+    jsonl = records(cli, POLLING)
+    for line, rec in zip(out, jsonl, strict=True):
+        t, t_end = line.split("\t")
+        assert re.fullmatch(r"\d+\.\d{9}", t) and re.fullmatch(r"\d+\.\d{9}", t_end), line
+        assert abs(float(t) - rec["t"]) < 1e-6 and abs(float(t_end) - rec["t_end"]) < 1e-6
+    assert lines(cli("decode", NOISY, "-T", "fields", "-e", "t", "-c", "1")) == [""]  # no time: empty
+
+
+def test_t_a_and_e_on_relative_times(cli):
+    # A Saleae export's times are since the capture started: no clock time, no epoch.
+    for fmt in ("a", "e"):
+        assert all(time_column(ln) == "-" for ln in lines(cli("decode", "captures/logic2.csv", "-t", fmt)))
+    assert time_column(lines(cli("decode", "captures/logic2.csv", "-t", "r"))[1]) != "-"
+
+
+def test_warnings_count_in_words(cli, tmp_path):
+    chunks = list(open_capture(str(ROOT / POLLING)).chunks)
+    head = io.BytesIO()
+    w = PcapngWriter(head, ["ttyUSB0"])
+    w.write(chunks[0])
+    w.write(chunks[1])
+    (tmp_path / "cut.pcapng").write_bytes(head.getvalue()[:-10])  # the second packet cut short
+    err = cli("decode", str(tmp_path / "cut.pcapng")).stderr.decode()
+    assert "decoded the 1 packet before it" in err, err
+    (tmp_path / "bad.txt").write_text("0.0 12 4c 01 01 00 60\n" + "zz\n" * (MAX_BAD_LINES + 1))
+    err = cli("decode", str(tmp_path / "bad.txt")).stderr.decode()
+    assert "... and 1 more bad line\n" in err, err

@@ -23,6 +23,7 @@ from dissectors import field_names
 from .argtypes import positive_int
 from .common import add_analysis_args, add_capture_args, consume, open_events, port_lost
 
+FILTER_FILE_MAX = 1_000_000  # characters of a -Y @FILE: a filter is a line or a few, /dev/zero is endless
 SINKS = {"text": TextSink, "jsonl": JsonlSink, "json": JsonSink, "csv": CsvSink, "fields": FieldsSink}
 
 
@@ -57,7 +58,8 @@ def add_subparser(subparsers) -> None:
     p.add_argument("-t", dest="time_format", choices=tuple(TIME_FORMATS),
                    help="text: one time column, " + ", ".join(f"{k} {v}" for k, v in TIME_FORMATS.items())
                    + " (default: relative and delta)")
-    p.add_argument("-c", dest="count", type=positive_int, metavar="N", help="stop after N records")
+    p.add_argument("-c", dest="count", type=positive_int, metavar="N",
+                   help="stop after N records (--follow or a pipe: right at the Nth, its answer not waited for)")
     p.add_argument("-w", dest="write", metavar="FILE",
                    help="write the records the filter keeps to a pcapng file (- for standard output), "
                    "one packet each, findings as packet comments; nothing is printed unless -P")
@@ -80,7 +82,10 @@ def display_filter(text: str | None):
         path = text[1:]
         try:
             with open(path, encoding="utf-8") as f:
-                text = " ".join(ln.split("#", 1)[0].strip() for ln in f).strip()
+                text = f.read(FILTER_FILE_MAX + 1)
+            if len(text) > FILTER_FILE_MAX:
+                raise UsageError(f"-Y {path}: more than {FILTER_FILE_MAX // 1_000_000} MB: not a filter")
+            text = " ".join(ln.split("#", 1)[0].strip() for ln in text.splitlines()).strip()
         except OSError as e:
             raise UsageError(f"-Y {path}: cannot read the filter: {e.strerror or e}") from None
         except UnicodeDecodeError:
@@ -125,15 +130,22 @@ def _sink(args, out, columns: dict):
     return sink(out, verbose=args.verbose, hex=args.hex, time_format=args.time_format)
 
 
-def _writer(path: str) -> FrameWriter:
+def _writer(path: str, warn) -> FrameWriter:
     try:
-        return FrameWriter(sys.stdout.buffer if path == "-" else open(path, "wb"))
+        return FrameWriter(sys.stdout.buffer if path == "-" else open(path, "wb"), warn=warn)
     except OSError as e:
         raise _cannot_write(path, e) from None
 
 
 def _cannot_write(path: str, e: OSError) -> UsageError:
     return UsageError(f"{path}: cannot write: {e.strerror or e}")
+
+
+def _same_file(a: str, b: str) -> bool:
+    try:
+        return os.path.samefile(a, b)
+    except (OSError, ValueError):  # one of them is not there (yet), or not a path
+        return False
 
 
 def _regular(f) -> bool:
@@ -156,14 +168,23 @@ def _do_decode(args) -> int:
         raise UsageError("-w - writes the pcapng to standard output: the records cannot be printed there too")
     keep = display_filter(args.filter)
     columns = _columns(args)
-    writer = _writer(args.write) if args.write is not None else None
+    if args.write not in (None, "-") and _same_file(args.write, args.capture):
+        raise UsageError(f"-w {args.write} is the capture being read: write to another file")
     warnings: list[str] = []
-    capture, stream = open_events(args, warnings)
+    # -c on a file being written or a pipe: the Nth record ends it, with no wait for what may answer it, which
+    # may never come. A live port waits no longer than --timeout: its idle reads tell the time.
+    endless = args.follow or (args.capture == "-" and not _regular(sys.stdin))
+    capture, stream = open_events(args, warnings, limit=args.count if endless else None)
+    try:  # only once the capture opened: a capture that cannot be read leaves the -w file as it was
+        writer = _writer(args.write, warnings.append) if args.write is not None else None
+    except UsageError:
+        capture.close()
+        raise
     out = sys.stdout
     printing = not args.quiet and (args.write is None or args.print_too)
     sink = _sink(args, out, columns) if printing else None
     live = capture.live
-    streaming = live is not None or args.follow or (args.capture == "-" and not _regular(sys.stdin))
+    streaming = live is not None or endless
     counts = Counter()
     passed = getattr(sink, "passed", None)  # the text listing keeps tshark's clock across hidden records
 
