@@ -17,7 +17,7 @@ import sys
 from . import __version__
 from .errors import UsageError
 
-SUBCOMMANDS = ("decode", "check", "stats", "diff", "record", "sim", "demo", "ports", "completion")
+SUBCOMMANDS = ("decode", "check", "stats", "diff", "export", "record", "sim", "demo", "ports", "completion")
 EXIT_USAGE = 2
 DEBUG_HELP = "show the traceback of an error"
 

@@ -76,8 +76,8 @@ def options(args) -> Options:
                    read_jitter_ns=args.read_jitter, levels=dict(args.rule), baud=args.baud)
 
 
-def open_events(args, warnings: list[str]) -> tuple[Capture, Iterator[Event]]:
-    """The capture, and its analysed events. A live port ends as `capture.live.lost` says."""
+def open_chain(args, warnings: list[str]) -> Chain:
+    """The capture opened, and the pass of the pipeline over it."""
     if args.baud == "auto":
         args.baud = auto_baud(args.capture)
     try:
@@ -85,15 +85,21 @@ def open_events(args, warnings: list[str]) -> tuple[Capture, Iterator[Event]]:
                                duration_s=getattr(args, "duration", None), follow=getattr(args, "follow", False))
     except CaptureError as e:
         raise UsageError(str(e)) from None
+    return Chain(capture, options(args), warnings.append)
 
-    def stream() -> Iterator[Event]:
-        chain = Chain(capture, options(args), warnings.append)
-        yield from chain.events()
-        args.baud = chain.options.baud  # as a baud change left it
-        if chain.error:
-            raise UsageError(chain.error)
 
-    return capture, stream()
+def open_events(args, warnings: list[str]) -> tuple[Capture, Iterator[Event]]:
+    """The capture, and its analysed events. A live port ends as `capture.live.lost` says."""
+    chain = open_chain(args, warnings)
+    return chain.capture, ended(chain, args, chain.events())
+
+
+def ended(chain: Chain, args, events: Iterator[Event]) -> Iterator[Event]:
+    """`events`, then what the pass left: the baud a change left, a read error."""
+    yield from events
+    args.baud = chain.options.baud  # as a baud change left it
+    if chain.error:
+        raise UsageError(chain.error)
 
 
 def auto_baud(path: str) -> int:

@@ -33,13 +33,13 @@ def seconds_to_ns(text: str) -> int:
 
 
 # The format modules use CaptureError and seconds_to_ns, so they come after them.
-from analyzer.sources import hextext, pcapng, raw, saleae, serial_port  # noqa: E402
+from analyzer.sources import hextext, mcap, pcapng, raw, saleae, serial_port  # noqa: E402
 from analyzer.sources.serial_port import LiveCapture  # noqa: E402
 from analyzer.sources.follow import FollowedFile as follow_file  # noqa: E402
 
-_LISTED = (raw, hextext, pcapng, saleae)
+_LISTED = (raw, hextext, pcapng, saleae, mcap)
 # Strong magic first; raw's sniff (a header anywhere) is weak and yields to a suffix.
-_SNIFFED = (pcapng, saleae, hextext)
+_SNIFFED = (mcap, pcapng, saleae, hextext)
 HEAD_SIZE = 64 * 1024
 
 
@@ -101,8 +101,8 @@ def open_capture(path: str, *, warn: Callable[[str], None] = _ignore, baud: int 
     try:
         head, stream = _take_head(file)
         module = _pick(head, path, label)
-        # A hex file has time only when its lines carry timestamps.
-        timing = hextext.timing(head) if module is hextext else module.TIMING
+        # A hex file has time only when its lines carry timestamps; an MCAP says in its metadata.
+        timing = module.timing(head) if hasattr(module, "timing") else module.TIMING
         chunks = module.read(stream, warn, name=label)
     except BaseException as e:
         if path != "-":

@@ -1,0 +1,148 @@
+"""`servoshark export CAPTURE --mcap OUT | --pcapng OUT | --foxglove-ws`: the capture, for Foxglove and Wireshark."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Callable
+
+from analyzer.errors import UsageError
+from analyzer.output.mcap import McapSink, metadata, run, schema_of
+from analyzer.output.pcapng import FrameWriter
+
+from .argtypes import positive_int
+from .common import add_analysis_args, add_capture_args, consume, ended, open_chain, port_lost
+from .decode import _cannot_write
+
+FLUSH_NS = 1_000_000_000  # live: the MCAP's open chunk goes to the disk at least this often
+WS_PORT = 8765  # Foxglove's default
+
+
+def add_subparser(subparsers) -> None:
+    p = subparsers.add_parser(
+        "export",
+        help="export a capture to MCAP (Foxglove) or pcapng (Wireshark), or serve a live port to Foxglove",
+        description="Decode and analyse a capture (or a live port) and write it for other tools:\n"
+        "--mcap: JSON channels for Foxglove (/bus/frames, /bus/raw, /servo/<id>/state, /bus/findings,\n"
+        "/bus/stats); servoshark reads it back. --pcapng: one packet per frame and junk run,\n"
+        "direction in epb_flags, findings as packet comments. --foxglove-ws: the MCAP's channels\n"
+        "served live on localhost over Foxglove's WebSocket protocol (pip install 'servoshark[foxglove]').",
+        epilog="examples:\n  servoshark export captures/polling.pcapng --mcap polling.mcap\n"
+        "  servoshark export bus.pcapng --pcapng frames.pcapng --mcap run.mcap\n"
+        "  servoshark export /dev/ttyUSB0 --mcap live.mcap --duration 60\n"
+        "  servoshark export /dev/ttyUSB0 --foxglove-ws --port 8765",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    add_capture_args(p)
+    p.add_argument("--mcap", metavar="OUT", help="write an MCAP file (- for standard output)")
+    p.add_argument("--pcapng", metavar="OUT", help="write a pcapng of the frames (- for standard output)")
+    p.add_argument("--foxglove-ws", action="store_true",
+                   help="serve a live port's channels to Foxglove over WebSocket on localhost")
+    p.add_argument("--port", type=positive_int, default=WS_PORT, metavar="N",
+                   help=f"--foxglove-ws: the TCP port (default {WS_PORT}, Foxglove's)")
+    add_analysis_args(p)
+    p.set_defaults(func=_do_export)
+
+
+def _do_export(args) -> int:
+    if not (args.mcap or args.pcapng or args.foxglove_ws):
+        raise UsageError("nothing to export to: give --mcap OUT, --pcapng OUT or --foxglove-ws")
+    if args.mcap == "-" and args.pcapng == "-":
+        raise UsageError("--mcap - and --pcapng -: only one can go to standard output")
+    if "-" in (args.mcap, args.pcapng) and sys.stdout.isatty():
+        raise UsageError("- would write binary to the terminal; pipe it or give a file")
+    if args.port != WS_PORT and not args.foxglove_ws:
+        raise UsageError("--port is the --foxglove-ws server's")
+    serve = _server(args.port) if args.foxglove_ws else None  # before anything is opened: the extra may be missing
+    warnings: list[str] = []
+    chain = open_chain(args, warnings)
+    capture = chain.capture
+    live = capture.live is not None
+    if serve is not None and not live:
+        capture.close()
+        raise UsageError("--foxglove-ws serves a live port; open a file in Foxglove as an MCAP (--mcap OUT)")
+    closers: list[Callable[[], None]] = []
+    sinks = []
+    try:
+        if args.mcap:
+            mcap = McapSink(_open(args.mcap), metadata(capture.name, capture.format, capture.timing, args.baud),
+                            flush_ns=FLUSH_NS if live else None, clock=time.monotonic_ns)
+            sinks.append(_guarded(args.mcap, mcap))
+            closers.append(_guarded(args.mcap, mcap.close))
+        pcapng = None
+        if args.pcapng:
+            pcapng = FrameWriter(_open(args.pcapng), interface=capture.name)
+            write_frame = _guarded(args.pcapng, pcapng.write)
+            closers.append(_guarded(args.pcapng, pcapng.close if args.pcapng != "-" else pcapng.flush))
+        if serve is not None:
+            server, sink = serve()
+            sinks.append(sink)
+            closers.append(server.stop)
+            print(f"servoshark: serving {capture.name} to Foxglove on ws://127.0.0.1:{server.port()}",
+                  file=sys.stderr)
+    except BaseException:
+        capture.close()
+        raise
+
+    def add(ev) -> None:
+        if pcapng is not None:
+            write_frame(ev)
+
+    events = ended(chain, args, run(chain, sinks))
+    try:
+        consume(events, add, "exported", warnings, progress=not live)
+    finally:
+        events.close()
+        capture.close()
+        for close in closers:
+            close()
+    return 1 if port_lost(capture.live, "everything received before it is written") else 0
+
+
+def _open(path: str):
+    if path == "-":
+        return sys.stdout.buffer
+    try:
+        return open(path, "wb")
+    except OSError as e:
+        raise _cannot_write(path, e) from None
+
+
+def _guarded(path: str, write: Callable) -> Callable:
+    """`write`, whose OSError (a full disk) is the one error line about `path`."""
+    def call(*args):
+        try:
+            return write(*args)
+        except OSError as e:
+            raise _cannot_write(path, e) from None
+    return call
+
+
+def _server(port: int):
+    """A function that starts foxglove-sdk's WebSocket server: (server, sink)."""
+    try:
+        import foxglove
+    except ImportError:
+        raise UsageError("--foxglove-ws needs the foxglove extra: pip install 'servoshark[foxglove]'") from None
+
+    def start():
+        try:
+            server = foxglove.start_server(name="servoshark", host="127.0.0.1", port=port)
+        except RuntimeError as e:  # the port is taken
+            raise UsageError(f"--foxglove-ws: cannot serve on port {port}: {e}") from None
+        channels: dict[str, foxglove.Channel] = {}
+
+        def sink(topic: str, log_time: int, message: dict) -> None:
+            channel = channels.get(topic)
+            if channel is None:
+                schema = schema_of(topic)
+                channel = channels[topic] = foxglove.Channel(
+                    topic, message_encoding="json",
+                    schema=foxglove.Schema(name=schema["title"], encoding="jsonschema",
+                                           data=json.dumps(schema).encode()))
+            channel.log(message, log_time=log_time)
+
+        return server, sink
+
+    return start
