@@ -82,6 +82,7 @@ def _chunks(records: Iterator, warn: Callable[[str], None], name: str) -> Iterat
                 yield chunk
     except EndOfFile:
         warn(f"{name}: cut off in the middle of a record; decoded the {count} reads before it")
+        return
     except (McapError, ValueError, ZstdError) as e:  # a bad CRC, a broken record
         raise CaptureError(f"{name}: {e}") from None
     if raw is None:
