@@ -66,8 +66,9 @@ def _do_export(args) -> int:
     sinks = []
     try:
         if args.mcap:
-            mcap = McapSink(_open(args.mcap), metadata(capture.name, capture.format, capture.timing, args.baud),
-                            flush_ns=FLUSH_NS if live else None, clock=time.monotonic_ns)
+            mcap = _guarded(args.mcap, McapSink)(
+                _open(args.mcap), metadata(capture.name, capture.format, capture.timing, args.baud),
+                FLUSH_NS if live else None, time.monotonic_ns)
             sinks.append(_guarded(args.mcap, mcap))
             closers.append(_guarded(args.mcap, mcap.close))
         pcapng = None
