@@ -15,7 +15,7 @@ from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import TextIO
 
-from .model import Chunk, Decoded, Junk
+from .model import Chunk, Decoded, Junk, Tick
 from .pipeline import decode
 from .sources.pcapng import PcapngWriter
 
@@ -120,13 +120,17 @@ class Status:
 
 
 def record(chunks: Iterable[Chunk], files: RingFiles, baud: int, status: Status,
-           follow: Callable[[int], None] | None = None) -> tuple[int, int, int, int, str | None]:
+           follow: Callable[[int], None] | None = None,
+           items: Callable[[Iterator[Chunk]], Iterable[Decoded | Junk | Tick]] | None = None,
+           ) -> tuple[int, int, int, int, str | None]:
     """Write every chunk; returns (bytes, packets, frames, errors, why writing failed or None).
 
     Each chunk is written before it is split, so counting frames never delays
     writing. On a write error the recording stops and the files are closed; the
     counts are of what was handed to them. When a servo acknowledges a new baud
     rate, `follow` is told it (through the pipeline's one baud-following path).
+    `items` makes the records of the written chunks instead of the splitter and
+    dissectors alone: `record --mcap` analyses and exports them on the way.
     """
     nbytes = packets = frames = errors = 0
     last_flush = time.monotonic_ns()
@@ -147,7 +151,11 @@ def record(chunks: Iterable[Chunk], files: RingFiles, baud: int, status: Status,
 
     failed = None
     try:
-        for item in decode(written(), baud=baud, on_baud=None if follow is None else lambda rate, d: follow(rate)):
+        if items is None:
+            records = decode(written(), baud=baud, on_baud=None if follow is None else lambda rate, d: follow(rate))
+        else:
+            records = items(written())
+        for item in records:
             if isinstance(item, Decoded):
                 frames += 1
                 errors += item.frame.checksum_ok is not True

@@ -277,3 +277,29 @@ def test_an_mcap_from_elsewhere_is_one_error_line(cli, tmp_path):
 
 def test_the_export_does_not_leave_the_work_tree_dirty():
     assert not (ROOT / "OUT").exists() and not os.path.exists(ROOT / "-")
+
+
+def test_record_writes_the_mcap_beside_the_pcapng_and_both_decode_alike(tmp_path, cli):
+    pcapng, mcap = tmp_path / "rec.pcapng", tmp_path / "rec.mcap"
+    with servoshark_sim(tmp_path, "--servos", "0,1", "--master", "polling", "--seed", "9") as sim:
+        rec = start("record", sim.sniffer, "-o", str(pcapng), "--mcap", str(mcap), "--duration", "1.5")
+        _, err = rec.communicate(timeout=30)
+    assert rec.returncode == 0, err
+    topics = {t for t, *_ in messages(mcap)}
+    assert {"/bus/raw", "/bus/frames", "/servo/0/state", "/servo/1/state"} <= topics
+    with open(mcap, "rb") as f:
+        assert next(make_reader(f).iter_metadata()).metadata["source"] == sim.sniffer
+    a, b = (cli("decode", str(p), "--format", "jsonl") for p in (pcapng, mcap))
+    assert a.returncode == b.returncode == 0 and a.stdout.count(b'"frame"') > 20
+    assert a.stdout == b.stdout
+
+
+@pytest.mark.parametrize("extra,says", [
+    (("--mcap", "/nonexistent/dir/x.mcap"), "/nonexistent/dir/x.mcap: cannot write"),
+    (("--mcap", "X.mcap", "--max-size", "1"), "cannot rotate"),
+])
+def test_record_mcap_bad_output_is_one_error_line(cli, tmp_path, extra, says):
+    with servoshark_sim(tmp_path, "--servos", "0") as sim:
+        args = [str(tmp_path / a) if a == "X.mcap" else a for a in extra]
+        line = one_error_line(cli("record", sim.sniffer, "-o", str(tmp_path / "r.pcapng"), *args))
+    assert says in line

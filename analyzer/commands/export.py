@@ -8,14 +8,13 @@ import time
 from collections.abc import Callable
 
 from analyzer.errors import UsageError
-from analyzer.output.mcap import McapSink, metadata, run, schema_of
+from analyzer.output.mcap import LIVE_FLUSH_NS, McapSink, metadata, run, schema_of
 from analyzer.output.pcapng import FrameWriter
 
 from .argtypes import positive_int
 from .common import add_analysis_args, add_capture_args, consume, ended, open_chain, port_lost
 from .decode import _cannot_write
 
-FLUSH_NS = 1_000_000_000  # live: the MCAP's open chunk goes to the disk at least this often
 WS_PORT = 8765  # Foxglove's default
 
 
@@ -68,7 +67,7 @@ def _do_export(args) -> int:
         if args.mcap:
             mcap = _guarded(args.mcap, McapSink)(
                 _open(args.mcap), metadata(capture.name, capture.format, capture.timing, args.baud),
-                FLUSH_NS if live else None, time.monotonic_ns)
+                LIVE_FLUSH_NS if live else None, time.monotonic_ns)
             sinks.append(_guarded(args.mcap, mcap))
             closers.append(_guarded(args.mcap, mcap.close))
         pcapng = None

@@ -4,11 +4,17 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import time
+from collections.abc import Iterator
 from pathlib import Path
 
 from analyzer.errors import UsageError
-from analyzer.pipeline import DEFAULT_BAUD
-from analyzer.recorder import RingFiles, Status, record
+from analyzer.model import Chunk, Decoded, Junk, Tick
+from analyzer.options import Options
+from analyzer.output.mcap import LIVE_FLUSH_NS, McapSink, metadata, run
+from analyzer.pipeline import DEFAULT_BAUD, Chain
+from analyzer.recorder import RingFiles, Status, WriteError, record
+from analyzer.sources import Capture, serial_port
 from analyzer.sources.serial_port import LiveCapture, PortError, is_port
 
 from .argtypes import baud, megabytes, positive_int, seconds
@@ -38,6 +44,9 @@ def add_subparser(subparsers) -> None:
     p.add_argument("--max-size", type=megabytes, metavar="MB",
                    help="start a new file when this one reaches MB megabytes")
     p.add_argument("--ring", type=positive_int, metavar="N", help="with --max-size: keep only the last N files")
+    p.add_argument("--mcap", metavar="OUT",
+                   help="also write the recording decoded and analysed to an MCAP file, for Foxglove "
+                   "(as servoshark export --mcap writes it)")
     p.set_defaults(func=_do_record)
 
 
@@ -53,6 +62,10 @@ def _do_record(args) -> int:
     out = Path(args.output)
     if out.is_dir():
         raise UsageError(f"{out}: is a directory")
+    if args.mcap is not None and args.max_size is not None:
+        raise UsageError("--mcap writes one file: it cannot rotate with --max-size")
+    if args.mcap is not None and Path(args.mcap).is_dir():
+        raise UsageError(f"{args.mcap}: is a directory")
     if args.output == "-":
         if args.max_size is not None:
             raise UsageError("-o - writes one stream to standard output: it cannot rotate (--max-size)")
@@ -65,11 +78,14 @@ def _do_record(args) -> int:
         live = LiveCapture(args.ports, rate, warn)
     except PortError as e:
         raise UsageError(str(e)) from None
+    opening = out
     try:
         files = RingFiles(out, args.ports, None if args.max_size is None else round(args.max_size * 1_000_000), args.ring)
+        opening = args.mcap
+        mcap = None if args.mcap is None else McapRecording(args.mcap, args.ports, live, rate, warn)
     except OSError as e:
         live.close()
-        raise UsageError(f"{out}: cannot write: {e.strerror or e}") from None
+        raise UsageError(f"{opening}: cannot write: {e.strerror or e}") from None
     chunks = live.chunks(args.duration)
 
     def follow(new: int) -> None:
@@ -77,10 +93,13 @@ def _do_record(args) -> int:
         warn(f"a servo acknowledged a baud rate of {new}: now recording at {new}")
 
     try:
-        nbytes, packets, frames, errors, failed = record(chunks, files, rate, Status(sys.stderr), follow)
+        nbytes, packets, frames, errors, failed = record(chunks, files, rate, Status(sys.stderr), follow,
+                                                         None if mcap is None else mcap.items)
     finally:
         chunks.close()  # after a write error the reading is unfinished: end it, close the ports
         live.close()
+        if mcap is not None:
+            failed = mcap.close() or failed
     if failed:
         print(f"servoshark: error: {failed}", file=sys.stderr)
         return 1
@@ -89,3 +108,33 @@ def _do_record(args) -> int:
     print(f"servoshark: wrote {names}: {nbytes:,} bytes in {packets:,} packets, {frames:,} frames, "
           f"{errors:,} errors", file=sys.stderr)
     return 1 if port_lost(live, "everything received before it is in the file") else 0
+
+
+class McapRecording:
+    """`record --mcap`: the recorded chunks through the whole pipeline into an MCAP, as `export` writes it."""
+
+    def __init__(self, path: str, ports: list[str], live: LiveCapture, baud: int, warn):
+        self.path = path
+        self.name = ", ".join(ports)
+        self.live, self.baud, self.warn = live, baud, warn
+        meta = metadata(self.name, serial_port.NAME, serial_port.TIMING, baud)
+        self.sink = McapSink(open(path, "wb"), meta, LIVE_FLUSH_NS, time.monotonic_ns)
+
+    def items(self, chunks: Iterator[Chunk]) -> Iterator[Decoded | Junk | Tick]:
+        capture = Capture(self.name, serial_port.NAME, serial_port.TIMING, chunks, live=self.live)
+        for ev in run(Chain(capture, Options(baud=self.baud), self.warn), [self.write]):
+            yield ev.item
+
+    def write(self, topic: str, log_time: int, message: dict) -> None:
+        try:
+            self.sink(topic, log_time, message)
+        except OSError as e:
+            raise WriteError(f"{self.path}: cannot write: {e.strerror or e}") from None
+
+    def close(self) -> str | None:
+        """Finish the file: its last chunk, summary and footer; why that failed, or None."""
+        try:
+            self.sink.close()
+        except OSError as e:
+            return f"{self.path}: cannot write: {e.strerror or e}"
+        return None

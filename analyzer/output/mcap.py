@@ -34,6 +34,7 @@ from dissectors.units import STATUS_BITS
 RAW, FRAMES, FINDINGS, STATS = "/bus/raw", "/bus/frames", "/bus/findings", "/bus/stats"
 METADATA = "servoshark"  # the name of the metadata record
 NS = 1_000_000_000
+LIVE_FLUSH_NS = NS  # live, the open chunk goes to the disk at least this often
 LOG_LEVELS = {"info": 2, "warning": 3, "error": 4}  # foxglove.LogLevel: 1 DEBUG .. 5 FATAL
 
 _NUMBER = {"type": ["number", "null"]}
