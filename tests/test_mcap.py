@@ -13,6 +13,7 @@ from mcap.stream_reader import StreamReader
 
 from conftest import ROOT, one_error_line
 from livebus import start, stop, wait_for_open
+from test_check_cli import _stderr_on_a_terminal, long_capture  # noqa: F401 (a fixture)
 from test_golden import NAMES
 from test_sim import servoshark_sim
 
@@ -303,3 +304,15 @@ def test_record_mcap_bad_output_is_one_error_line(cli, tmp_path, extra, says):
         args = [str(tmp_path / a) if a == "X.mcap" else a for a in extra]
         line = one_error_line(cli("record", sim.sniffer, "-o", str(tmp_path / "r.pcapng"), *args))
     assert says in line
+
+
+def test_a_long_export_shows_progress_on_a_terminal_only(long_capture, tmp_path, cli):
+    out = tmp_path / "long.mcap"
+    code, _, err = _stderr_on_a_terminal("export", str(long_capture), "--mcap", str(out))
+    assert code == 0, err
+    assert b"\rexported " in err and b"k frames" in err and err.endswith(b"\r\x1b[K")
+    result = cli("export", str(long_capture), "--mcap", str(out))
+    assert result.returncode == 0 and result.stderr == b""
+    with open(out, "rb") as f:
+        summary = make_reader(f, validate_crcs=True).get_summary()
+    assert summary.statistics.chunk_count > 1  # chunks went out as they filled
