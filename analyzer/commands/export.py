@@ -11,7 +11,6 @@ from analyzer.errors import UsageError
 from analyzer.output.mcap import LIVE_FLUSH_NS, McapSink, metadata, run, schema_of
 from analyzer.output.pcapng import FrameWriter
 
-from .argtypes import positive_int
 from .common import add_analysis_args, add_capture_args, consume, ended, open_chain, port_lost
 from .decode import _cannot_write
 
@@ -38,8 +37,8 @@ def add_subparser(subparsers) -> None:
     p.add_argument("--pcapng", metavar="OUT", help="write a pcapng of the frames (- for standard output)")
     p.add_argument("--foxglove-ws", action="store_true",
                    help="serve a live port's channels to Foxglove over WebSocket on localhost")
-    p.add_argument("--port", type=positive_int, default=WS_PORT, metavar="N",
-                   help=f"--foxglove-ws: the TCP port (default {WS_PORT}, Foxglove's)")
+    p.add_argument("--port", type=tcp_port, default=WS_PORT, metavar="N",
+                   help=f"--foxglove-ws: the TCP port on 127.0.0.1 (default {WS_PORT}, Foxglove's; 0 any free one)")
     add_analysis_args(p)
     p.set_defaults(func=_do_export)
 
@@ -79,7 +78,7 @@ def _do_export(args) -> int:
             server, sink = serve()
             sinks.append(sink)
             closers.append(server.stop)
-            print(f"servoshark: serving {capture.name} to Foxglove on ws://127.0.0.1:{server.port()}",
+            print(f"servoshark: serving {capture.name} to Foxglove on ws://127.0.0.1:{server.port}",
                   file=sys.stderr)
     except BaseException:
         capture.close()
@@ -98,6 +97,12 @@ def _do_export(args) -> int:
         for close in closers:
             close()
     return 1 if port_lost(capture.live, "everything received before it is written") else 0
+
+
+def tcp_port(text: str) -> int:
+    if not text.isdigit() or int(text) > 65535:
+        raise argparse.ArgumentTypeError(f"a TCP port is 0..65535: {text!r}")
+    return int(text)
 
 
 def _open(path: str):
