@@ -316,3 +316,48 @@ def test_a_long_export_shows_progress_on_a_terminal_only(long_capture, tmp_path,
     with open(out, "rb") as f:
         summary = make_reader(f, validate_crcs=True).get_summary()
     assert summary.statistics.chunk_count > 1  # chunks went out as they filled
+
+
+# -- the Foxglove layout ----------------------------------------------------------
+LAYOUT = ROOT / "captures" / "servoshark.foxglove.json"
+
+
+def _leaves(node):
+    if isinstance(node, str):
+        return [node]
+    assert node["direction"] in ("row", "column") and 0 < node["splitPercentage"] < 100
+    return _leaves(node["first"]) + _leaves(node["second"])
+
+
+def test_the_layout_shows_what_the_export_writes(exported):
+    layout = json.loads(LAYOUT.read_text(encoding="utf-8"))
+    panels = layout["configById"]
+    assert set(layout) == {"configById", "globalVariables", "userNodes", "playbackConfig", "layout"}
+    leaves = _leaves(layout["layout"])
+    assert sorted(leaves) == sorted(panels) and len(leaves) == len(set(leaves))
+    path, _ = exported["polling.pcapng"]
+    written = {}
+    for top, schema, _t, obj in messages(path):
+        written.setdefault(top, (schema, obj))
+    # A plot per quantity, one series per servo; each series a number the export writes.
+    plots = {pid: cfg for pid, cfg in panels.items() if pid.startswith("Plot!")}
+    quantities = set()
+    for cfg in plots.values():
+        for series in cfg["paths"]:
+            top, field = series["value"].split(".", 1)
+            assert series["timestampMethod"] == "receiveTime"  # the message's log_time
+            if top.startswith("/servo/"):
+                quantities.add(field)
+                assert field in STATE_KEYS
+            else:
+                assert isinstance(written[top][1][field], float)
+    assert {"position_deg", "voltage_v", "current_a", "power_w", "temperature_c", "status"} <= quantities
+    for servo in range(3):  # the polling capture's servos are plotted
+        assert all(isinstance(written[f"/servo/{servo}/state"][1][q], (int, float)) for q in quantities)
+        assert all(any(s["value"].startswith(f"/servo/{servo}/state.") for s in c["paths"]) for pid, c in plots.items()
+                   if pid != "Plot!bus")
+    logs = [c for pid, c in panels.items() if pid.startswith("RosOut!")]
+    assert [c["topicToRender"] for c in logs] == ["/bus/findings"]
+    assert [c["topicPath"] for pid, c in panels.items() if pid.startswith("RawMessages!")] == ["/bus/frames"]
+    findings = exported["misbehaving.pcapng"][0]
+    assert {s for t, s, *_ in messages(findings) if t == "/bus/findings"} == {"foxglove.Log"}
