@@ -566,7 +566,7 @@ def test_classic_pcap_is_refused(tmp_path, magic):
 # registry
 
 def test_formats_list():
-    assert [name for name, _ in formats()] == ["raw", "hex", "pcapng", "saleae"]
+    assert [name for name, _ in formats()] == ["raw", "hex", "pcapng", "saleae", "mcap"]
     assert all(description and "\n" not in description for _, description in formats())
 
 
@@ -595,7 +595,7 @@ def test_unknown_format(tmp_path):
     path.write_text("hello\n")
     with pytest.raises(CaptureError) as info:
         open_capture(str(path))
-    assert str(info.value) == f"{path}: not a capture of any known format (raw, hex, pcapng, saleae)"
+    assert str(info.value) == f"{path}: not a capture of any known format (raw, hex, pcapng, saleae, mcap)"
 
 
 def test_stdin_bytesio(monkeypatch):
