@@ -154,6 +154,7 @@ def test_bus_stats_add_up_to_the_capture(exported):
     junk = [r for r in records if r["type"] == "junk"]
     span = max(r["t_end"] for r in frames + junk) - frames[0]["t"]
     assert len(stats) == int(span) + 1  # one per second of capture time, the last one partial
+    assert abs(sum(s["window_s"] for s in stats) - span) < 1e-6  # up to the last byte
     assert sum(s["frames"] for s in stats) == len(frames)
     assert sum(s["errors"] for s in stats) == len(junk) + sum(f["checksum_ok"] is not True for f in frames)
     assert sum(s["bytes"] for s in stats) == sum(r["length"] if r["type"] == "junk" else len(r["raw"]) // 2

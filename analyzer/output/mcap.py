@@ -118,6 +118,7 @@ def metadata(source: str, fmt: str, timing: str, baud: int) -> dict[str, str]:
 
 
 Message = tuple[str, int, dict]  # topic, log_time, the JSON object
+_encode = json.JSONEncoder(separators=(",", ":")).encode  # one encoder: json.dumps builds one per call
 
 
 class Channels:
@@ -128,6 +129,7 @@ class Channels:
         self.timed = timed
         self.options = options  # its baud follows the bus's: bus load is measured at the rate of the moment
         self._last_ns = 0  # a record without time in a timed capture gets the time before it
+        self._end_ns = 0  # of the last byte so far: where the last second of /bus/stats ends
         self._reads = 0
         self._window: _Window | None = None
 
@@ -149,9 +151,15 @@ class Channels:
         out: list[Message] = []
         if item is None:
             if self._window is not None:
-                out.append(self._window.message(self._last_ns, final=True))
+                out.append(self._window.message(self._end_ns, final=True))
             return out
-        t_ns = item.t_ns if isinstance(item, Tick) else (item.t_ns if isinstance(item, Junk) else item.frame.t_ns)
+        if isinstance(item, Tick):
+            t_ns = t_end = item.t_ns
+        else:
+            rec = item if isinstance(item, Junk) else item.frame
+            t_ns, t_end = rec.t_ns, rec.t_end_ns
+        if t_end is not None and t_end > self._end_ns:
+            self._end_ns = t_end
         if self.timed and t_ns is not None:
             out.extend(self._seconds(t_ns))
         if isinstance(item, Tick):
@@ -280,7 +288,7 @@ class McapSink:
             channel = self._channels[topic] = self._channel(topic)
         self._sequence += 1
         self._writer.add_message(channel, log_time=log_time, publish_time=log_time, sequence=self._sequence,
-                                 data=json.dumps(message, separators=(",", ":")).encode())
+                                 data=_encode(message).encode())
         if self._next_flush is not None and (now := self._clock()) >= self._next_flush:
             self._writer.flush()  # the open chunk too: live, a kill loses at most a second
             self._next_flush = now + self._flush_ns
