@@ -5,6 +5,7 @@ import os
 import signal
 import time
 
+import jsonschema
 import pytest
 from mcap.exceptions import EndOfFile
 from mcap.reader import NonSeekingReader, make_reader
@@ -362,3 +363,18 @@ def test_the_layout_shows_what_the_export_writes(exported):
     assert [c["topicPath"] for pid, c in panels.items() if pid.startswith("RawMessages!")] == ["/bus/frames"]
     findings = exported["misbehaving.pcapng"][0]
     assert {s for t, s, *_ in messages(findings) if t == "/bus/findings"} == {"foxglove.Log"}
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_every_message_is_valid_against_its_channels_json_schema(exported, name):
+    path, _ = exported[name]
+    validators = {}
+    with open(path, "rb") as f:
+        for schema, channel, message in make_reader(f, validate_crcs=True).iter_messages():
+            v = validators.get(schema.id)
+            if v is None:
+                doc = json.loads(schema.data)
+                jsonschema.Draft202012Validator.check_schema(doc)
+                v = validators[schema.id] = jsonschema.Draft202012Validator(doc)
+            v.validate(json.loads(message.data))
+    assert validators
