@@ -265,6 +265,15 @@ def test_bad_input_is_one_error_line(cli, tmp_path, args):
     assert len(line) < 200
 
 
+def test_an_output_that_is_the_capture_is_refused_and_left_alone(cli, exported, tmp_path):
+    path, _ = exported["noisy.bin"]
+    copy = tmp_path / "copy.mcap"
+    copy.write_bytes(path.read_bytes())
+    for flag in ("--mcap", "--pcapng"):
+        assert "is the capture being read" in one_error_line(cli("export", str(copy), flag, str(copy)))
+    assert copy.read_bytes() == path.read_bytes()
+
+
 def test_an_mcap_from_elsewhere_is_one_error_line(cli, tmp_path):
     from mcap.writer import Writer
     path = tmp_path / "other.mcap"

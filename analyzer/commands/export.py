@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from collections.abc import Callable
@@ -52,6 +53,9 @@ def _do_export(args) -> int:
         raise UsageError("- would write binary to the terminal; pipe it or give a file")
     if args.port != WS_PORT and not args.foxglove_ws:
         raise UsageError("--port is the --foxglove-ws server's")
+    for out in (args.mcap, args.pcapng):
+        if out not in (None, "-") and _same_file(out, args.capture):
+            raise UsageError(f"{out} is the capture being read: write to another file")
     serve = _server(args.port) if args.foxglove_ws else None  # before anything is opened: the extra may be missing
     warnings: list[str] = []
     chain = open_chain(args, warnings)
@@ -103,6 +107,13 @@ def tcp_port(text: str) -> int:
     if not text.isdigit() or int(text) > 65535:
         raise argparse.ArgumentTypeError(f"a TCP port is 0..65535: {text!r}")
     return int(text)
+
+
+def _same_file(a: str, b: str) -> bool:
+    try:
+        return os.path.samefile(a, b)
+    except (OSError, ValueError):  # one of them is not there (yet), or not a path
+        return False
 
 
 def _open(path: str):
