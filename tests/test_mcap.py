@@ -309,10 +309,11 @@ def test_record_writes_the_mcap_beside_the_pcapng_and_both_decode_alike(tmp_path
 @pytest.mark.parametrize("extra,says", [
     (("--mcap", "/nonexistent/dir/x.mcap"), "/nonexistent/dir/x.mcap: cannot write"),
     (("--mcap", "X.mcap", "--max-size", "1"), "cannot rotate"),
+    (("--mcap", "r.pcapng"), "is the pcapng being written"),
 ])
 def test_record_mcap_bad_output_is_one_error_line(cli, tmp_path, extra, says):
     with servoshark_sim(tmp_path, "--servos", "0") as sim:
-        args = [str(tmp_path / a) if a == "X.mcap" else a for a in extra]
+        args = [str(tmp_path / a) if a in ("X.mcap", "r.pcapng") else a for a in extra]
         line = one_error_line(cli("record", sim.sniffer, "-o", str(tmp_path / "r.pcapng"), *args))
     assert says in line
 

@@ -66,6 +66,8 @@ def _do_record(args) -> int:
         raise UsageError("--mcap writes one file: it cannot rotate with --max-size")
     if args.mcap is not None and Path(args.mcap).is_dir():
         raise UsageError(f"{args.mcap}: is a directory")
+    if args.mcap is not None and Path(args.mcap).resolve() == out.resolve():
+        raise UsageError(f"--mcap {args.mcap} is the pcapng being written (-o): give another file")
     if args.output == "-":
         if args.max_size is not None:
             raise UsageError("-o - writes one stream to standard output: it cannot rotate (--max-size)")
