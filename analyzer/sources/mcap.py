@@ -37,15 +37,26 @@ def sniff(head: bytes) -> bool:
 
 
 def timing(head: bytes) -> str:
-    """The timing quality the metadata record gives (written before any message, so in the head)."""
+    """The timing quality of the capture the file was made from."""
+    t = _metadata(head).get("timing")
+    return t if t in (EXACT, ESTIMATED, NONE) else ESTIMATED
+
+
+def baud(head: bytes) -> int | None:
+    """The line rate the capture was analysed at, so that it decodes alike without --baud."""
+    rate = _metadata(head).get("baud", "")
+    return int(rate) if rate.isdigit() and int(rate) > 0 else None
+
+
+def _metadata(head: bytes) -> dict[str, str]:
+    """The servoshark metadata record: written before any message, so it is in the head."""
     try:
         for rec in StreamReader(io.BytesIO(head)).records:
             if isinstance(rec, Metadata) and rec.name == METADATA:
-                t = rec.metadata.get("timing")
-                return t if t in (EXACT, ESTIMATED, NONE) else ESTIMATED
+                return rec.metadata
     except (EndOfFile, McapError, ValueError):
         pass
-    return ESTIMATED
+    return {}
 
 
 def read(stream: BinaryIO, warn: Callable[[str], None], name: str = "-") -> Iterator[Chunk]:
