@@ -12,16 +12,20 @@ from __future__ import annotations
 import base64
 import io
 import json
+import struct
 from collections.abc import Callable, Iterator
 from typing import BinaryIO
 
 from mcap.exceptions import EndOfFile, McapError
 from mcap.records import Channel, Message, Metadata
-from mcap.stream_reader import StreamReader
+from mcap.records import Chunk as McapChunk
+from mcap.stream_reader import StreamReader, breakup_chunk
+import lz4.frame
+import zstandard
 from zstandard import ZstdError
 
 from analyzer.model import ESTIMATED, EXACT, NONE, Chunk
-from analyzer.sources import CaptureError
+from analyzer.sources import MAX_NS, MIN_NS, CaptureError
 
 NAME = "mcap"
 DESCRIPTION = "MCAP written by servoshark export or record --mcap (its /bus/raw channel)"
@@ -49,28 +53,68 @@ def baud(head: bytes) -> int | None:
 
 
 def _metadata(head: bytes) -> dict[str, str]:
-    """The servoshark metadata record: written before any message, so it is in the head."""
+    """The servoshark metadata record: written before any chunk, so it is in the head."""
     try:
-        for rec in StreamReader(io.BytesIO(head)).records:
+        for rec in StreamReader(io.BytesIO(head), emit_chunks=True, record_size_limit=RECORD_LIMIT).records:
             if isinstance(rec, Metadata) and rec.name == METADATA:
                 return rec.metadata
-    except (EndOfFile, McapError, ValueError):
+            if isinstance(rec, McapChunk):
+                break
+    except (EndOfFile, McapError, ValueError, OverflowError, struct.error):
         pass
     return {}
 
 
 def read(stream: BinaryIO, warn: Callable[[str], None], name: str = "-") -> Iterator[Chunk]:
-    return _chunks(StreamReader(_Whole(stream), validate_crcs=True).records, warn, name)
+    reader = StreamReader(_Whole(stream), emit_chunks=True, validate_crcs=True, record_size_limit=RECORD_LIMIT)
+    return _chunks(_records(reader.records), warn, name)
+
+
+# No record, nor a chunk's content, is this long in a file servoshark writes (its chunks are
+# 1 MiB): a longer length is corruption, and is not allocated.
+RECORD_LIMIT = 64 * 1024 * 1024
+_PIECE = 1024 * 1024
+
+
+def _records(records: Iterator) -> Iterator:
+    """The records, a chunk's unpacked in its place (with its CRC checked), once its size is believable."""
+    for rec in records:
+        if not isinstance(rec, McapChunk):
+            yield rec
+        elif rec.uncompressed_size > RECORD_LIMIT or _content_size(rec) not in (None, rec.uncompressed_size):
+            raise McapError(f"a chunk says it holds {rec.uncompressed_size} bytes, its data otherwise: corrupt")
+        else:
+            yield from breakup_chunk(rec, validate_crc=True)
+
+
+def _content_size(chunk: McapChunk) -> int | None:
+    """The size the compressed frame's own header gives, if any: the decompressor allocates it."""
+    if chunk.compression == "zstd":
+        size = zstandard.frame_content_size(chunk.data)
+        return None if size < 0 else size
+    if chunk.compression == "lz4":
+        return lz4.frame.get_frame_info(chunk.data).get("content_size") or None
+    return None
 
 
 class _Whole:
-    """A stream whose short read is the end of the file: a record cut there is cut, not corrupt."""
+    """A stream whose short read is the end of the file: a record cut there is cut, not corrupt.
+
+    Read in pieces, so a corrupt length is never allocated whole: the file ends first.
+    """
 
     def __init__(self, stream: BinaryIO):
         self._stream = stream
 
     def read(self, n: int) -> bytes:
-        data = self._stream.read(n)
+        if n <= _PIECE:
+            data = self._stream.read(n)
+        else:
+            parts, left = [], n
+            while left and (part := self._stream.read(min(left, _PIECE))):
+                parts.append(part)
+                left -= len(part)
+            data = b"".join(parts)
         if 0 < len(data) < n:
             raise EndOfFile()
         return data
@@ -84,17 +128,37 @@ def _chunks(records: Iterator, warn: Callable[[str], None], name: str) -> Iterat
             if isinstance(rec, Channel) and rec.topic == RAW:
                 raw = rec.id
             elif isinstance(rec, Message) and rec.channel_id == raw:
-                try:
-                    m = json.loads(rec.data)
-                    chunk = Chunk(m["t_ns"], base64.b64decode(m["data"], validate=True), m["channel"], m["start"])
-                except (ValueError, KeyError, TypeError) as e:
-                    raise CaptureError(f"{name}: message {rec.sequence} on {RAW} is not a chunk ({e})") from None
+                chunk = _chunk(rec.data)
+                if chunk is None:
+                    raise CaptureError(f"{name}: message {rec.sequence} on {RAW} is not a read "
+                                       "(t_ns, base64 data, channel, start)")
                 count += 1
                 yield chunk
     except EndOfFile:
         warn(f"{name}: cut off in the middle of a record; decoded the {count} reads before it")
         return
-    except (McapError, ValueError, ZstdError) as e:  # a bad CRC, a broken record
-        raise CaptureError(f"{name}: {e}") from None
+    # A bad CRC, a record or a chunk that does not parse or decompress (lz4's errors are RuntimeErrors).
+    except (McapError, ValueError, ZstdError, RuntimeError, OverflowError, struct.error) as e:
+        raise CaptureError(f"{name}: broken MCAP after {count} reads: {_one_line(e)}") from None
     if raw is None:
         raise CaptureError(f"{name}: no {RAW} channel: not an MCAP that servoshark wrote")
+
+
+def _chunk(data: bytes) -> Chunk | None:
+    """A /bus/raw message as the Chunk it was, or None when it is not one."""
+    try:
+        m = json.loads(data)
+        t_ns, channel, start = m["t_ns"], m["channel"], m["start"]
+        raw = base64.b64decode(m["data"], validate=True)
+    except (ValueError, KeyError, TypeError):
+        return None
+    if t_ns is not None and (type(t_ns) is not int or not MIN_NS <= t_ns <= MAX_NS):
+        return None
+    if type(channel) is not int or channel < 0 or type(start) is not bool:
+        return None
+    return Chunk(t_ns, raw, channel, start)
+
+
+def _one_line(e: Exception) -> str:
+    text = " ".join(str(e).split()) or type(e).__name__
+    return text if len(text) <= 200 else text[:200] + "..."

@@ -195,6 +195,7 @@ TARGETS: dict[str, Callable[[bytes], None]] = {
     "reader_hex": _reader(".txt"),
     "reader_pcapng": _reader(".pcapng"),
     "reader_saleae": _reader(".csv"),
+    "reader_mcap": _reader(".mcap"),
     "filters": filters,
 }
 
@@ -211,6 +212,9 @@ TOKENS: dict[str, list[bytes]] = {
     "reader_saleae": [b"name,type,start_time,duration,data\n", b",", b"\"", b"\n", b"0x", b"0b", b"'",
                       b"\\", b"error", b"framing", b"e999", b"-", b"T", b"Z", b"+00:00", b"2024-07-06T21:54:02.",
                       b"nan", b"1e-9"],
+    "reader_mcap": [b"\x89MCAP0\r\n", b"\x01", b"\x02", b"\x03", b"\x04", b"\x05", b"\x06", b"\x0c",
+                    b"\xff\xff\xff\xff\xff\xff\xff\xff", b"\x00\x00\x00\x00\x00\x00\x00\x00", b"/bus/raw",
+                    b"servoshark", b"zstd", b"lz4", b'{"t_ns":', b'"data":"', b"null", b"json", b"timing"],
     "filters": [b"&&", b"||", b"!", b"==", b"!=", b"<=", b">=", b"contains", b"in", b"{", b"}", b"..", b"(",
                 b")", b'"', b"\\", b"0x", b"e9", b"-", b".", b"fields.", b"units.", b"servo", b"cmd", b"raw",
                 b"findings", b"position_deg", b"status_flags", b"true", b"not", b"and", b"or", b"junk"],
