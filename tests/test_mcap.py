@@ -388,3 +388,14 @@ def test_every_message_is_valid_against_its_channels_json_schema(exported, name)
                 v = validators[schema.id] = jsonschema.Draft202012Validator(doc)
             v.validate(json.loads(message.data))
     assert validators
+
+
+def test_a_corrupt_chunk_is_one_error_line(cli, exported, tmp_path):
+    path, _ = exported["polling.pcapng"]
+    data = bytearray(path.read_bytes())
+    with open(path, "rb") as f:
+        chunk = make_reader(f).get_summary().chunk_indexes[0]
+    data[chunk.chunk_start_offset + chunk.chunk_length // 2] ^= 0xFF  # inside its compressed data
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    assert "broken MCAP" in one_error_line(cli("decode", str(bad)))
