@@ -32,7 +32,9 @@ from difflib import SequenceMatcher
 
 from .model import COMMAND, Chunk, Decoded, Event, Junk
 from .output.report import junit_failure, junit_suite, write_junit_suite
-from .output.summary import _CONVERTED, _data_value, _value, marks, summary
+from dissectors.fields import FIELDS, Field
+
+from .output.summary import _data_value, _value, marks, summary
 from .pipeline import decode
 from .rules import RULES
 
@@ -499,7 +501,7 @@ def _said(item: Decoded | Junk) -> str:
 
 
 # Unit keys shown as the field they convert (position_deg as position 12.3°).
-_FIELD_OF_UNIT = {key: name for name, (key, _suffix, _fmt) in _CONVERTED.items()}
+_FIELD_OF_UNIT = {f.name + f.quantity.suffix: f.name for f in FIELDS.values() if f.quantity is not None}
 _DATA_VALUE_UNITS = ("value_v", "value_c", "value_deg")
 
 
@@ -512,7 +514,7 @@ def value_text(name: str, value: object, values: dict) -> tuple[str, str]:
         return name, "none"
     if base in _FIELD_OF_UNIT:
         field_name = _FIELD_OF_UNIT[base]
-        return prefix + field_name, _value(field_name, value, {base: value})
+        return prefix + field_name, _value(FIELDS[field_name], value, {base: value})
     if base in _DATA_VALUE_UNITS or (base == "value" and "data_id" in values):
         return prefix + "value", _data_value({"data_id": values.get("data_id"), "value": values.get("value")},
                                              {base: value} if base != "value" else {})
@@ -522,7 +524,7 @@ def value_text(name: str, value: object, values: dict) -> tuple[str, str]:
         return name, "[" + ",".join(map(str, value)) + "]"
     if isinstance(value, float):
         return name, f"{value:g}"
-    return name, _value(base, value, values)
+    return name, _value(FIELDS.get(base) or Field(base, base, "none"), value, values)
 
 
 # -- output -----------------------------------------------------------------

@@ -77,12 +77,8 @@ def options(args) -> Options:
                    read_jitter_ns=args.read_jitter, levels=dict(args.rule), baud=args.baud)
 
 
-def open_events(args, warnings: list[str], limit: int | None = None) -> tuple[Capture, Iterator[Event]]:
-    """The capture, and its analysed events. A live port ends as `capture.live.lost` says.
-
-    With `limit`, the capture is taken to end after that many records: what they still
-    wait for (a command's answer) is not waited for, as on a live port it may never come.
-    """
+def open_chain(args, warnings: list[str]) -> Chain:
+    """The capture opened, and the pass of the pipeline over it."""
     if args.baud == "auto":
         args.baud = auto_baud(args.capture)
     given = args.baud
@@ -92,21 +88,35 @@ def open_events(args, warnings: list[str], limit: int | None = None) -> tuple[Ca
     except CaptureError as e:
         raise UsageError(str(e)) from None
     args.baud = given or capture.baud or DEFAULT_BAUD
+    return Chain(capture, options(args), warnings.append)
 
-    def stream() -> Iterator[Event]:
-        chain = Chain(capture, options(args), warnings.append)
-        records = 0
-        for item, evs in chain.records():
-            yield from evs
-            records += item is not None and not isinstance(item, Tick)
-            if records == limit:
-                yield from chain.analyzer.flush()
-                return
-        args.baud = chain.options.baud  # as a baud change left it
-        if chain.error:
-            raise UsageError(chain.error)
 
-    return capture, stream()
+def open_events(args, warnings: list[str], limit: int | None = None) -> tuple[Capture, Iterator[Event]]:
+    """The capture, and its analysed events. A live port ends as `capture.live.lost` says.
+
+    With `limit`, the capture is taken to end after that many records: what they still
+    wait for (a command's answer) is not waited for, as on a live port it may never come.
+    """
+    chain = open_chain(args, warnings)
+    return chain.capture, ended(chain, args, chain.events() if limit is None else _first(chain, limit))
+
+
+def _first(chain: Chain, limit: int) -> Iterator[Event]:
+    records = 0
+    for item, evs in chain.records():
+        yield from evs
+        records += item is not None and not isinstance(item, Tick)
+        if records == limit:
+            yield from chain.analyzer.flush()
+            return
+
+
+def ended(chain: Chain, args, events: Iterator[Event]) -> Iterator[Event]:
+    """`events`, then what the pass left: the baud a change left, a read error."""
+    yield from events
+    args.baud = chain.options.baud  # as a baud change left it
+    if chain.error:
+        raise UsageError(chain.error)
 
 
 def auto_baud(path: str) -> int:
