@@ -29,6 +29,7 @@ from analyzer import __version__
 from analyzer.model import RESPONSE, Chunk, Decoded, Event, Junk, Tick
 from analyzer.output.records import record
 from analyzer.state import BusState, Servo
+from dissectors.fields import FIELDS
 from dissectors.units import STATUS_BITS
 
 RAW, FRAMES, FINDINGS, STATS = "/bus/raw", "/bus/frames", "/bus/findings", "/bus/stats"
@@ -46,6 +47,29 @@ def _schema(title: str, description: str, properties: dict) -> dict:
             "description": description, "type": "object", "properties": properties}
 
 
+_JSON_TYPES = {int: "integer", float: "number", bool: "boolean", str: "string", list: "array"}
+
+
+def _field_schemas() -> tuple[dict, dict]:
+    """The `fields` and `units` of a record, each described from the field table (dissectors/fields.py):
+    the same names, titles, units and named values as the text view, the filters and the Lua dissector."""
+    fields: dict = {}
+    units: dict = {}
+    for f in FIELDS.values():
+        text = f.title + (f" ({f.unit})" if f.unit else "") + (f": {f.description}" if f.description else "")
+        fields[f.name] = {"description": text}
+        if f.type != "none":  # a container (sync records): its items are records of other fields
+            fields[f.name]["type"] = "string" if f.type == "bytes" else "integer"  # bytes are lowercase hex
+        if f.values:
+            fields[f.name]["description"] += "; " + ", ".join(f"{k} {v}" for k, v in sorted(f.values.items()))
+        for key, typ in f.unit_keys().items():
+            units[key] = {"type": [_JSON_TYPES[typ], "null"], "description": f"{f.title}" + (
+                f", in {f.quantity.symbol}" if f.quantity is not None and key == f.unit_key else "")}
+    return fields, units
+
+
+_FIELDS, _UNITS = _field_schemas()
+
 RAW_SCHEMA = _schema("servoshark.RawChunk", "Bytes as one serial read (or a capture file's block) delivered them", {
     "t_ns": {**_INT, "description": "time of the last byte (of the first with start), ns since the epoch"},
     "data": {"type": "string", "contentEncoding": "base64"},
@@ -58,8 +82,9 @@ RECORD_SCHEMA = _schema("servoshark.Record", "A frame or junk run, as servoshark
     "cmd": {"type": "string"}, "servo": _INT, "length": _INT, "raw": {"type": "string"},
     "checksum_ok": {"type": ["boolean", "null"]}, "truncated": {"type": "boolean"},
     "malformed": {"type": ["string", "null"]}, "documented": {"type": "boolean"},
-    "fields": {"type": "object", "description": "wire integers under the document's field names"},
-    "units": {"type": "object", "description": "engineering units beside them"},
+    "fields": {"type": "object", "description": "wire integers under the document's field names",
+               "properties": _FIELDS},
+    "units": {"type": "object", "description": "engineering units beside them", "properties": _UNITS},
     "request_in": _INT, "response_in": {"type": ["array", "null"], "items": {"type": "integer"}},
     "latency_s": _NUMBER, "reason": {"type": "string"},
     "findings": {"type": "array", "items": {"type": "string"}},
