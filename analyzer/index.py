@@ -1,0 +1,309 @@
+"""The frame index: random access to every record of a capture, in about 50 bytes a record.
+
+One pass of the pipeline fills it (DESIGN "Frame index"): a record is appended as
+soon as the splitter and dissector yield it, so a frame is readable at once even
+while its answer is pending; its pairing and findings are filled in when its Event
+comes out of analysis, which runs behind. Per record it keeps compact columns
+(`array`, no Python object per record); the capture's bytes are kept once per
+channel, and record i is re-dissected from them when asked for.
+
+One thread writes (`Builder.run`), any number read. A reader sees `count`
+records and `analysed` analysed ones: both are raised only after the columns
+they cover are written, so whatever a reader indexes below them is whole.
+
+Bus state as of record i is the state after records 1..i, from a checkpoint
+taken every CHECKPOINT records and the records since it replayed: the live
+analyzer's state runs ahead of what it has written out, so it is never read.
+"""
+from __future__ import annotations
+
+import copy
+import threading
+from array import array
+from collections import OrderedDict
+from collections.abc import Callable, Iterable, Iterator
+
+from dissectors import dissect
+
+from .analysis import Analyzer
+from .model import COMMAND, NONE, RESPONSE, Chunk, Decoded, Event, Finding, Frame, Junk, Tick
+from .options import Options
+from .pipeline import DEFAULT_BAUD, decode
+from .state import BusState
+
+# Record kinds (column `kind`): a frame's direction, or a junk run's reason.
+KINDS = (COMMAND, RESPONSE, "noise", "false_header")
+_KIND = {k: i for i, k in enumerate(KINDS)}
+JUNK_KINDS = 2  # kind >= this is junk
+
+# Bits of column `flags`.
+CHECKSUM_OK, CHECKSUM_BAD, TRUNCATED, MALFORMED, UNDOCUMENTED, FINDINGS, ERRORS = (1 << b for b in range(7))
+
+NO_TIME = -(1 << 63)  # `t`: the capture has no time
+_U32 = 0xFFFFFFFF  # `dur`: does not fit, see _odd
+_NONE = -1  # cmd_id, servo, length, latency, response count: not known / not applicable
+CHECKPOINT = 1024  # records between two bus-state checkpoints
+ROWS = 4096  # rendered rows kept (LRU)
+
+
+class FrameIndex:
+    def __init__(self) -> None:
+        self.offset = array("q")  # of the first byte in its channel's stream
+        self.size = array("I")  # bytes
+        self.t = array("q")  # first byte, ns, or NO_TIME
+        self.dur = array("I")  # last byte's time less the first's
+        self.channel = array("B")
+        self.kind = array("B")
+        self.flags = array("H")
+        self.cmd_id = array("h")
+        self.servo = array("h")
+        self.length = array("i")  # content length from the length byte(s)
+        # On a response the command it answers, on a command its first response (0: none).
+        self.pair = array("i")
+        self.responses = array("h")  # on a command: how many (-1: expects none)
+        self.latency = array("i")  # ns, -1: none (beyond 2 s: in _odd)
+        self.findings: dict[int, tuple[Finding, ...]] = {}  # record number -> its findings (few have any)
+        self._more: dict[int, tuple[int, ...]] = {}  # record number -> responses, for commands with several
+        self._odd: dict[tuple[str, int], int | None] = {}  # (column, number) -> a value its column cannot hold
+        self.streams: dict[int, bytearray] = {}  # channel -> every byte it carried
+        self.count = 0  # records readable: published after their columns
+        self.analysed = 0  # records whose analysis is in: published after it
+        self.done = False  # the capture has ended and everything is analysed
+        self._state = BusState()
+        self._checkpoints: list[BusState] = []  # state before record k * CHECKPOINT + 1
+        self._rows: OrderedDict[int, tuple] = OrderedDict()
+        self._rows_lock = threading.Lock()
+
+    def __len__(self) -> int:
+        return self.count
+
+    # -- writing (one thread) ---------------------------------------------------
+    def tee(self, chunks: Iterable[Chunk]) -> Iterator[Chunk]:
+        """The chunks, unchanged, with their bytes kept: a record's offset points into them."""
+        streams = self.streams
+        for c in chunks:
+            if c.data:
+                s = streams.get(c.channel)
+                if s is None:
+                    s = streams[c.channel] = bytearray()
+                s += c.data
+            yield c
+
+    def add(self, item: Decoded | Junk) -> None:
+        """Append a record from `decode`, in order."""
+        i = self.count
+        if isinstance(item, Decoded):
+            rec, kind = item.frame, _KIND[item.frame.kind]
+        else:
+            rec, kind = item, _KIND[item.reason]
+        if rec.n != i + 1:
+            raise ValueError(f"record {rec.n} added as number {i + 1}")
+        if i % CHECKPOINT == 0:
+            self._checkpoints.append(copy.deepcopy(self._state))
+        self.offset.append(rec.offset)
+        self.size.append(len(rec.raw))
+        self.t.append(NO_TIME if rec.t_ns is None else rec.t_ns)
+        t, te = rec.t_ns, rec.t_end_ns
+        if t is not None and te is not None and 0 <= te - t < _U32:
+            self.dur.append(te - t)
+        elif t is None and te is None:
+            self.dur.append(0)
+        else:
+            self._odd[("dur", rec.n)] = te
+            self.dur.append(_U32)
+        self.channel.append(rec.channel)
+        self.kind.append(kind)
+        flags = 0
+        if isinstance(item, Decoded):
+            f = item.frame
+            flags = ((CHECKSUM_OK if f.checksum_ok else CHECKSUM_BAD if f.checksum_ok is False else 0)
+                     | (TRUNCATED if f.truncated else 0) | (MALFORMED if item.malformed else 0)
+                     | (0 if item.documented else UNDOCUMENTED))
+            if f.gap_ns:
+                self._odd[("gap", f.n)] = f.gap_ns
+            self.cmd_id.append(_NONE if f.cmd_id is None else f.cmd_id)
+            self.servo.append(_NONE if item.servo is None else item.servo)
+            self.length.append(_NONE if f.length is None else f.length)
+            self._state.update(item)
+        else:
+            self.cmd_id.append(_NONE)
+            self.servo.append(_NONE)
+            self.length.append(_NONE)
+        self.flags.append(flags)
+        self.pair.append(0)
+        self.responses.append(_NONE)
+        self.latency.append(_NONE)
+        self.count = i + 1  # last: the record is whole
+
+    def complete(self, ev: Event) -> None:
+        """Fill in what analysis found for a record already added (Events come out in order)."""
+        n = ev.n
+        i = n - 1
+        if ev.request_in is not None:
+            self.pair[i] = ev.request_in
+        if ev.response_in is not None:
+            self.responses[i] = len(ev.response_in)
+            if ev.response_in:
+                self.pair[i] = ev.response_in[0]
+            if len(ev.response_in) > 1:
+                self._more[n] = tuple(ev.response_in)
+        lat = ev.latency_ns
+        if lat is not None:
+            if 0 <= lat < 0x7FFFFFFF:
+                self.latency[i] = lat
+            else:
+                self._odd[("latency", n)] = lat
+        if ev.findings:
+            self.findings[n] = tuple(ev.findings)
+            errors = any(f.severity == "error" for f in ev.findings)
+            self.flags[i] |= FINDINGS | (ERRORS if errors else 0)
+        with self._rows_lock:
+            self._rows.pop(i, None)  # its row shows pairing and marks now
+        self.analysed = n  # last
+
+    # -- reading (any thread) ---------------------------------------------------
+    def raw(self, i: int) -> bytes:
+        off = self.offset[i]
+        return bytes(self.streams[self.channel[i]][off : off + self.size[i]])
+
+    def t_ns(self, i: int) -> int | None:
+        t = self.t[i]
+        return None if t == NO_TIME else t
+
+    def t_end_ns(self, i: int) -> int | None:
+        d = self.dur[i]
+        if d == _U32:
+            return self._odd.get(("dur", i + 1))
+        t = self.t[i]
+        return None if t == NO_TIME else t + d
+
+    def is_junk(self, i: int) -> bool:
+        return self.kind[i] >= JUNK_KINDS
+
+    def item(self, i: int) -> Decoded | Junk:
+        """Record i (from 0) as `decode` yielded it, re-dissected from its bytes."""
+        n, kind, raw = i + 1, self.kind[i], self.raw(i)
+        if kind >= JUNK_KINDS:
+            return Junk(n, self.t_ns(i), self.t_end_ns(i), raw, KINDS[kind], self.channel[i], self.offset[i])
+        flags, cmd_id, length = self.flags[i], self.cmd_id[i], self.length[i]
+        ok = True if flags & CHECKSUM_OK else False if flags & CHECKSUM_BAD else None
+        return dissect(Frame(n, self.t_ns(i), self.t_end_ns(i), raw, KINDS[kind],
+                             None if cmd_id == _NONE else cmd_id, None if length == _NONE else length, ok,
+                             self.channel[i], bool(flags & TRUNCATED), self._odd.get(("gap", n), 0),
+                             self.offset[i]))
+
+    def event(self, i: int) -> Event:
+        """Record i with its analysis as far as it is known (all of it once i < analysed)."""
+        ev = Event(self.item(i))
+        n = i + 1
+        count = self.responses[i]
+        if count != _NONE:
+            ev.response_in = list(self._more.get(n, (self.pair[i],) if count else ()))
+        elif self.pair[i]:
+            ev.request_in = self.pair[i]
+        lat = self.latency[i]
+        if lat != _NONE:
+            ev.latency_ns = lat
+        elif ("latency", n) in self._odd:
+            ev.latency_ns = self._odd[("latency", n)]
+        ev.findings = list(self.findings.get(n, ()))
+        return ev
+
+    def row(self, i: int, render: Callable[[Event], tuple]) -> tuple:
+        """`render(event(i))`, cached (an LRU of ROWS) once record i is analysed."""
+        with self._rows_lock:
+            hit = self._rows.get(i)
+            if hit is not None:
+                self._rows.move_to_end(i)
+                return hit
+        value = render(self.event(i))
+        if i < self.analysed:
+            with self._rows_lock:
+                self._rows[i] = value
+                if len(self._rows) > ROWS:
+                    self._rows.popitem(last=False)
+        return value
+
+    def clear_rows(self) -> None:
+        with self._rows_lock:
+            self._rows.clear()
+
+    def state_at(self, i: int) -> BusState:
+        """The bus state after record i (from 0), as the traffic up to it showed."""
+        k = min(i // CHECKPOINT, len(self._checkpoints) - 1)
+        state = copy.deepcopy(self._checkpoints[k])
+        for j in range(k * CHECKPOINT, min(i + 1, self.count)):
+            if self.kind[j] < JUNK_KINDS:
+                state.update(self.item(j))
+        return state
+
+    def find(self, start: int, step: int, test: Callable[[int], bool]) -> int | None:
+        """The first record from `start` in direction `step` (+1/-1) that `test` keeps."""
+        i, end = start, (self.count if step > 0 else -1)
+        while i != end:
+            if test(i):
+                return i
+            i += step
+        return None
+
+    def nbytes(self) -> int:
+        """The columns' own memory (the capture's bytes, findings and state not counted)."""
+        cols = (self.offset, self.size, self.t, self.dur, self.channel, self.kind, self.flags, self.cmd_id,
+                self.servo, self.length, self.pair, self.responses, self.latency)
+        return sum(c.buffer_info()[1] * c.itemsize for c in cols)
+
+
+class Builder:
+    """One pass of the pipeline into a FrameIndex: decode, append, analyse, fill in.
+
+    `run` blocks; call it from a worker thread. `stop()` ends it early (a live
+    port is closed by its own source). `on_event` sees every analysed Event
+    (the TUI counts stats with it); `on_batch` is called about every `every`
+    records and at the end, so a reader can be told there is more to show.
+    """
+
+    def __init__(self, index: FrameIndex, chunks: Iterable[Chunk], *, options: Options | None = None,
+                 quality: str = NONE, baud: int = DEFAULT_BAUD,
+                 on_event: Callable[[Event], None] | None = None) -> None:
+        self.index = index
+        self.chunks = chunks
+        self.analyzer = Analyzer(options, quality)
+        self.baud = baud
+        self.on_event = on_event
+        self._stop = threading.Event()
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def run(self, on_batch: Callable[[], None] | None = None, every: int = 256) -> None:
+        index, feed, on_event, stop = self.index, self.analyzer.feed, self.on_event, self._stop
+        add, complete = index.add, index.complete
+        since = 0
+        for item in decode(index.tee(self.chunks), baud=self.baud):
+            if stop.is_set():
+                break
+            if not isinstance(item, Tick):
+                add(item)
+                since += 1
+            for ev in feed(item):
+                complete(ev)
+                if on_event is not None:
+                    on_event(ev)
+            if on_batch is not None and (since >= every or isinstance(item, Tick)):
+                since = 0
+                on_batch()
+        for ev in self.analyzer.flush():
+            complete(ev)
+            if on_event is not None:
+                on_event(ev)
+        index.done = True
+        if on_batch is not None:
+            on_batch()
+
+
+def build(chunks: Iterable[Chunk], *, options: Options | None = None, quality: str = NONE,
+          baud: int = DEFAULT_BAUD) -> FrameIndex:
+    """A whole capture's index, in this thread."""
+    index = FrameIndex()
+    Builder(index, chunks, options=options, quality=quality, baud=baud).run()
+    return index

@@ -1,0 +1,164 @@
+"""The frame index: every record re-rendered from it is what `decode` prints; its memory is measured."""
+import json
+import subprocess
+import sys
+import threading
+import tracemalloc
+
+import pytest
+
+from analyzer.index import CHECKPOINT, Builder, FrameIndex, build
+from analyzer.model import ESTIMATED, Chunk, Decoded
+from analyzer.output.jsonl import lines
+from analyzer.output.text import pairing
+from analyzer.pipeline import decode
+from analyzer.sources import open_capture
+from analyzer.state import BusState
+from analyzer.synth import polling
+from conftest import ROOT
+
+CAPTURES = ROOT / "captures"
+EXPECTED = CAPTURES / "expected"
+NAMES = sorted(p.name for p in CAPTURES.iterdir() if p.suffix in (".txt", ".pcapng", ".bin", ".csv"))
+
+
+def _index(name: str) -> FrameIndex:
+    capture = open_capture(str(CAPTURES / name))
+    return build(capture.chunks, quality=capture.timing)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_every_record_from_the_index_is_what_decode_prints(name):
+    index = _index(name)
+    got = [line for i in range(len(index)) for line in lines(index.event(i))]
+    assert got == (EXPECTED / f"{name}.jsonl").read_text().splitlines()
+    assert index.done and index.analysed == index.count
+
+
+def test_bytes_are_kept_once_and_each_record_points_into_them():
+    index = _index("noisy.bin")
+    capture = open_capture(str(CAPTURES / "noisy.bin"))
+    assert bytes(index.streams[0]) == b"".join(c.data for c in capture.chunks)
+    assert b"".join(index.raw(i) for i in range(len(index))) == bytes(index.streams[0])
+
+
+def test_a_frame_is_readable_before_its_answer_and_filled_in_after():
+    chunks = list(polling((1,), 1))  # data monitor to servo 1, its answer
+    index = FrameIndex()
+    b = Builder(index, [], quality=ESTIMATED)
+    items = [x for x in decode(index.tee(chunks)) if isinstance(x, Decoded)]
+    index.add(items[0])
+    assert b.analyzer.feed(items[0]) == []  # analysis holds the command back
+    assert len(index) == 1 and index.analysed == 0
+    assert index.event(0).response_in is None  # not known yet
+    index.add(items[1])
+    for ev in b.analyzer.feed(items[1]):
+        index.complete(ev)
+    assert index.event(0).response_in == [2]
+    assert index.event(1).request_in == 1 and index.event(1).latency_ns is not None
+
+
+def test_state_as_of_a_record_is_the_state_after_it_not_the_end_of_the_capture():
+    chunks = list(polling((0,), CHECKPOINT + 10))  # two checkpoints, positions moving all the time
+    index = build(chunks, quality=ESTIMATED)
+    state = BusState()
+    for i, item in enumerate(x for x in decode(chunks) if isinstance(x, Decoded)):
+        state.update(item)
+        if i in (0, 1, 5, CHECKPOINT - 1, CHECKPOINT, CHECKPOINT + 7, len(index) - 1):
+            assert index.state_at(i) == state, i
+    assert index.state_at(1).servos[0].position_deg != index.state_at(len(index) - 1).servos[0].position_deg
+
+
+def test_a_reader_never_sees_a_half_written_record():
+    """While a worker appends, every record below `count` is whole and below `analysed` analysed."""
+    chunks = list(polling((0, 1, 2), 400))
+    index = FrameIndex()
+    t = threading.Thread(target=Builder(index, chunks, quality=ESTIMATED).run)
+    t.start()
+    seen = 0
+    while t.is_alive() or seen < index.count:
+        n, analysed = index.count, index.analysed
+        for i in range(seen, n):
+            ev = index.event(i)
+            assert isinstance(ev.item, Decoded) and len(ev.item.frame.raw) == index.size[i]
+            if i < analysed:
+                assert pairing(ev), i  # every frame of this capture is paired
+        seen = n
+    t.join()
+    assert seen == len(chunks)
+
+
+def test_rows_are_cached_once_analysed():
+    index = _index("polling.pcapng")
+    calls = []
+    render = lambda ev: calls.append(ev.n) or (ev.n,)  # noqa: E731
+    assert index.row(3, render) == (4,) and index.row(3, render) == (4,)
+    assert calls == [4]
+
+
+_FILL = """
+from analyzer.index import FrameIndex
+from analyzer.model import Decoded
+from analyzer.pipeline import decode
+from analyzer.synth import polling
+
+def fill(frames, index):
+    # One polling cycle's frames renumbered and moved along the stream: decoding a million
+    # would measure the decoder (and take minutes under tracemalloc), not the index.
+    cycle = [x for x in decode(polling((0, 1, 2, 3), 1)) if isinstance(x, Decoded)]
+    period = cycle[-1].frame.t_end_ns - cycle[0].frame.t_ns + 1_000_000
+    stream = index.streams[0] = bytearray()
+    for i in range(frames):
+        d = cycle[i % len(cycle)]
+        f = d.frame
+        shift = i // len(cycle) * period
+        index.add(d._replace(frame=f._replace(n=i + 1, offset=len(stream), t_ns=f.t_ns + shift,
+                                              t_end_ns=f.t_end_ns + shift)))
+        stream += f.raw
+    assert index.raw(frames - 1) == cycle[(frames - 1) % len(cycle)].frame.raw
+    return len(stream)
+"""
+
+
+def test_records_cost_under_64_bytes_each_beyond_their_bytes_by_tracemalloc():
+    scope: dict = {}
+    exec(_FILL, scope)
+    frames = 100_000
+    tracemalloc.start()
+    try:
+        before = tracemalloc.get_traced_memory()[0]
+        index = FrameIndex()
+        wire = scope["fill"](frames, index)
+        after = tracemalloc.get_traced_memory()[0]
+    finally:
+        tracemalloc.stop()
+    per_record = (after - before - wire) / frames
+    print(f"tracemalloc: {per_record:.1f} bytes a record ({index.nbytes() / frames:.1f} of them columns)")
+    assert per_record < 64
+
+
+def test_a_million_frames_cost_under_64_bytes_each_beyond_their_bytes_in_rss():
+    """In a fresh process: the resident memory a million records add, less their bytes."""
+    script = _FILL + """
+import sys
+def rss():
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * 4096
+index = FrameIndex()
+before = rss()
+wire = fill(1_000_000, index)
+print((rss() - before - wire) / 1_000_000)
+"""
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert out.returncode == 0, out.stderr
+    per_record = float(out.stdout)
+    print(f"RSS: {per_record:.1f} bytes a record")
+    assert 40 < per_record < 64  # 40: the columns alone; below it the measurement is wrong
+
+
+def test_a_gap_inside_a_frame_and_an_odd_time_survive_the_index():
+    chunks = [Chunk(1_000_000, bytes.fromhex("124c01")), Chunk(9_000_000_000, bytes.fromhex("010161"))]
+    index = build(chunks, quality=ESTIMATED)
+    ev = index.event(0)
+    assert ev.item.frame.gap_ns > 0 and ev.item.frame.t_end_ns - ev.item.frame.t_ns > 2**32
+    assert json.loads(lines(ev)[0])["t_end"] == ev.item.frame.t_end_ns / 1e9
