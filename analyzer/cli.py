@@ -13,7 +13,7 @@ import sys
 from . import __version__
 from .errors import UsageError
 
-SUBCOMMANDS = ("decode", "check", "stats", "record", "sim", "demo", "ports")
+SUBCOMMANDS = ("decode", "check", "stats", "view", "record", "sim", "demo", "ports")
 EXIT_USAGE = 2
 
 

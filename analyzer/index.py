@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import copy
 import threading
+import time
 from array import array
 from collections import OrderedDict
 from collections.abc import Callable, Iterable, Iterator
@@ -258,8 +259,9 @@ class Builder:
 
     `run` blocks; call it from a worker thread. `stop()` ends it early (a live
     port is closed by its own source). `on_event` sees every analysed Event
-    (the TUI counts stats with it); `on_batch` is called about every `every`
-    records and at the end, so a reader can be told there is more to show.
+    (the TUI counts stats with it); `on_batch` is called after `every` records,
+    or `period_s` after the last call when something came since, and at the end:
+    a reader is told in batches, and a slow live port's frame still shows at once.
     """
 
     def __init__(self, index: FrameIndex, chunks: Iterable[Chunk], *, options: Options | None = None,
@@ -275,10 +277,10 @@ class Builder:
     def stop(self) -> None:
         self._stop.set()
 
-    def run(self, on_batch: Callable[[], None] | None = None, every: int = 256) -> None:
+    def run(self, on_batch: Callable[[], None] | None = None, every: int = 4096, period_s: float = 0.05) -> None:
         index, feed, on_event, stop = self.index, self.analyzer.feed, self.on_event, self._stop
         add, complete = index.add, index.complete
-        since = 0
+        since, last, told = 0, time.monotonic(), (0, 0)
         for item in decode(index.tee(self.chunks), baud=self.baud):
             if stop.is_set():
                 break
@@ -289,9 +291,11 @@ class Builder:
                 complete(ev)
                 if on_event is not None:
                     on_event(ev)
-            if on_batch is not None and (since >= every or isinstance(item, Tick)):
-                since = 0
-                on_batch()
+            if on_batch is not None and (since >= every or time.monotonic() - last >= period_s):
+                if (index.count, index.analysed) != told:
+                    on_batch()
+                    told = (index.count, index.analysed)
+                since, last = 0, time.monotonic()
         for ev in self.analyzer.flush():
             complete(ev)
             if on_event is not None:

@@ -1,0 +1,71 @@
+"""`servoshark view SOURCE`: the TUI on a capture file, standard input or a live port."""
+from __future__ import annotations
+
+import argparse
+import io
+import os
+import sys
+
+from analyzer.errors import UsageError
+from analyzer.sources import CaptureError, open_capture
+
+from .common import add_analysis_args, add_capture_args, auto_baud, options, print_warnings
+
+
+def add_subparser(subparsers) -> None:
+    p = subparsers.add_parser(
+        "view",
+        help="the TUI: frame list, field tree, hex, filters, servos, findings, stats",
+        description="A full-screen, termshark-like view of a capture or a live port: the frame\n"
+        "list, the selected frame's field tree and bytes, a display filter (/), and tabs\n"
+        "for the servos, the findings and the statistics. The list shows the first frames\n"
+        "at once and grows while the rest is read; a live port is followed as it goes.\n"
+        "Press ? for every key.",
+        epilog="examples:\n  servoshark view captures/misbehaving.pcapng\n  servoshark view /dev/ttyUSB0 --baud 1000000\n"
+        "  servoshark demo          # the view on a virtual bus",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    add_capture_args(p)
+    add_analysis_args(p)
+    p.set_defaults(func=_do_view)
+
+
+def _do_view(args) -> int:
+    from analyzer.tui.app import ViewApp  # Textual loads only for the view
+
+    if not sys.stdout.isatty():
+        raise UsageError("view needs a terminal; 'servoshark decode' writes to a file or pipe")
+    if args.capture == "-":
+        _keys_from_terminal()
+    if args.baud == "auto":
+        args.baud = auto_baud(args.capture)
+    opts = options(args)
+    warnings: list[str] = []
+    try:
+        capture = open_capture(args.capture, warn=warnings.append, baud=args.baud,
+                               duration_s=getattr(args, "duration", None))
+    except CaptureError as e:
+        raise UsageError(str(e)) from None
+    app = ViewApp(capture, options=opts, baud=args.baud, warnings=warnings)
+    try:
+        app.run()
+    finally:
+        app.stop()
+    print_warnings(warnings)
+    if app.error:
+        print(f"servoshark: error: {app.error}; everything before it was shown", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _keys_from_terminal() -> None:
+    """A capture on standard input: read it from a copy of fd 0, and the keys from the terminal."""
+    if sys.stdin is None or sys.stdin.isatty():
+        raise UsageError("'-' reads the capture from standard input: pipe one in, e.g. servoshark view - < bus.pcapng")
+    try:
+        tty = os.open("/dev/tty", os.O_RDWR)
+    except OSError:
+        raise UsageError("view - needs a terminal to read keys from (/dev/tty)") from None
+    sys.stdin = io.TextIOWrapper(os.fdopen(os.dup(0), "rb"))
+    os.dup2(tty, 0)
+    os.close(tty)

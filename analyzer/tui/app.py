@@ -1,0 +1,375 @@
+"""The App: a frame list over the index with the selected frame's detail, and the Servos,
+Findings and Stats tabs. Indexing and filtering run in thread workers that post batched
+messages; the screen reads the index as it grows."""
+from __future__ import annotations
+
+import os
+import threading
+import time
+from array import array
+from collections.abc import Iterable, Iterator
+from pathlib import Path
+
+from textual import on, work
+from textual.app import App, ComposeResult
+from textual.binding import Binding
+from textual.containers import Vertical
+from textual.screen import ModalScreen
+from textual.widgets import Footer, Input, Static, TabbedContent, TabPane
+
+from analyzer.filters import compile_filter
+from analyzer.index import Builder, FrameIndex
+from analyzer.model import ESTIMATED, Chunk
+from analyzer.options import Options
+from analyzer.sources import Capture, CaptureError
+from analyzer.sources.pcapng import PcapngWriter
+
+from .detail import Detail
+from .filter_bar import FilterBar
+from .findings import FindingsTree
+from .frame_list import HEADER, FrameList
+from .help import HelpScreen, bindings_text
+from .messages import Filtered, Indexed, Jump, RecordSelected
+from .rows import Shown, run_filter
+from .servos import ServosTable, counts
+from .stats_view import LiveStats, StatsView
+from .status import Rates, StatusBar
+
+REFRESH_S = 0.1  # status and live list: at least 10 times a second
+
+
+class WriteScreen(ModalScreen[str | None]):
+    """Ask where to write the frames shown."""
+
+    BINDINGS = [Binding("escape", "cancel", "Cancel")]
+    DEFAULT_CSS = """
+    WriteScreen { align: center middle; }
+    WriteScreen > Vertical { width: 70; height: auto; border: thick $primary; background: $surface; padding: 1 2; }
+    """
+
+    def __init__(self, default: str, what: str):
+        super().__init__()
+        self.default = default
+        self.what = what
+
+    def compose(self) -> ComposeResult:
+        with Vertical():
+            yield Static(f"Write {self.what} to a pcapng file (Enter writes, Esc cancels):")
+            yield Input(self.default, id="write-path")
+
+    def on_input_submitted(self, event: Input.Submitted) -> None:
+        self.dismiss(event.value.strip() or None)
+
+    def action_cancel(self) -> None:
+        self.dismiss(None)
+
+
+class ViewApp(App):
+    TITLE = "servoshark"
+    HELP_TITLE = "Everywhere"
+    BINDINGS = [
+        Binding("q", "quit", "Quit"),
+        Binding("slash", "filter", "Filter"),
+        Binding("question_mark", "help", "Help"),
+        Binding("w", "write", "Write pcapng"),
+        Binding("1", "tab('frames')", "Frames tab", show=False),
+        Binding("2", "tab('servos')", "Servos tab", show=False),
+        Binding("3", "tab('findings')", "Findings tab", show=False),
+        Binding("4", "tab('stats')", "Stats tab", show=False),
+        Binding("escape", "clear_filter", "Clear the filter", show=False),
+    ]
+    CSS = """
+    #list-header { height: 1; background: $primary-darken-2; color: $text; text-style: bold; }
+    TabbedContent { height: 1fr; }
+    TabPane { padding: 0; }
+    """
+
+    def __init__(self, capture: Capture, *, options: Options | None = None, baud: int = 115200,
+                 warnings: list[str] | None = None, clock: bool = True):
+        super().__init__()
+        self.capture = capture
+        self.options = options or Options(baud=baud)
+        self.baud = baud
+        self.warnings = warnings if warnings is not None else []
+        self.clock = clock  # rates in the status bar (off for snapshots: no clock in the view)
+        self.live = capture.live is not None
+        self.index = FrameIndex()
+        self.stats = LiveStats(self.options.char_ns)
+        self.rates = Rates(self.index, baud)
+        self.builder = Builder(self.index, self._chunks(capture.chunks), options=self.options,
+                               quality=capture.timing, baud=baud, on_event=self.stats.add)
+        self.error: str | None = None  # why the capture stopped early
+        self.filter_text = ""
+        self._filter_stop = threading.Event()
+        self._generation = 0
+        self._shown_analysed: int | None = None  # the selected record, if shown before its analysis came
+        self.started = time.monotonic()
+        self.first_paint_s: float | None = None
+        self.indexed_s: float | None = None
+
+    # -- layout --------------------------------------------------------------
+    def compose(self) -> ComposeResult:
+        yield FilterBar(id="filter")
+        with TabbedContent(initial="frames"):
+            with TabPane("Frames", id="frames"):
+                yield Static(HEADER, id="list-header")
+                yield FrameList(self.index, id="list")
+                yield Detail(id="detail")
+            with TabPane("Servos", id="servos"):
+                yield ServosTable(id="servo-table")
+            with TabPane("Findings", id="findings"):
+                yield FindingsTree(id="findings-tree")
+            with TabPane("Stats", id="stats"):
+                yield StatsView(id="stats-view")
+        yield StatusBar("", id="status")
+        yield Footer()
+
+    @property
+    def frame_list(self) -> FrameList:
+        return self.query_one(FrameList)
+
+    def on_mount(self) -> None:
+        self.sub_title = self.capture.name
+        fl = self.frame_list
+        fl.follow = self.live
+        fl.focus()
+        self.index_worker()
+        self.set_interval(REFRESH_S, self._tick)
+        self._status()
+
+    # -- indexing --------------------------------------------------------------
+    def _chunks(self, chunks: Iterable[Chunk]) -> Iterator[Chunk]:
+        """The capture's chunks up to a read error, which is shown; what came before is kept."""
+        try:
+            yield from chunks
+        except CaptureError as e:
+            self.error = str(e)
+
+    @work(thread=True, exit_on_error=False, name="index")
+    def index_worker(self) -> None:
+        self.builder.run(on_batch=lambda: self.post_message(Indexed()))
+
+    def on_indexed(self, _: Indexed) -> None:
+        fl = self.frame_list
+        if self.filter_text == "":
+            fl.grow()
+        if self.first_paint_s is None and self.index.count:
+            self.call_after_refresh(self._painted)
+        if self.index.done and self.indexed_s is None:
+            self.indexed_s = time.monotonic() - self.started
+            self._refresh_tab()
+        if self._shown_analysed is not None and self._shown_analysed < self.index.analysed:
+            self._show_detail(self._shown_analysed)
+        self._status()
+
+    def _painted(self) -> None:
+        if self.first_paint_s is None and self.frame_list.painted:
+            self.first_paint_s = time.monotonic() - self.started
+
+    def _tick(self) -> None:
+        if self.live and self.filter_text == "":
+            self.frame_list.grow()
+        self._status()
+
+    def _status(self) -> None:
+        idx = self.index
+        parts = [self.capture.name]
+        shown = len(self.frame_list.shown)
+        if self.filter_text:
+            parts.append(f"{shown:,} of {idx.count:,} match" + ("" if self._filter_done() else
+                                                                  f" (filtering, {self._filter_seen():,} looked at)"))
+        else:
+            parts.append(f"{idx.count:,} records")
+        if not idx.done:
+            parts.append("live" if self.live else f"indexing {self._progress()}")
+        if self.clock:
+            fps, load = self.rates.update()
+            if self.live:
+                parts.append(f"{fps:,.0f} frames/s, bus load {load:.1f}%")
+        else:
+            self.rates.update(0.0)
+        parts.append(f"{self.rates.errors:,} errors")
+        if self.live:
+            parts.append("following" if self.frame_list.follow else "paused (End resumes)")
+            if self.capture.timing == ESTIMATED:
+                parts.append("timing: estimated from serial reads")
+        if self.warnings:
+            parts.append(f"warning: {self.warnings[-1]}")
+        if self.error:
+            parts.append(f"error: {self.error}")
+        self.query_one(StatusBar).update(" | ".join(parts))
+
+    def _progress(self) -> str:
+        stream = getattr(self.capture, "_stream", None)
+        try:
+            done, size = stream.tell(), os.fstat(stream.fileno()).st_size
+        except (AttributeError, OSError, ValueError):
+            return "..."
+        return f"{100 * done / size:.0f}%" if size else "..."
+
+    # -- selection and detail ----------------------------------------------------
+    def on_record_selected(self, message: RecordSelected) -> None:
+        self._show_detail(message.i)
+        if self._active() == "servos":
+            self._refresh_tab()
+
+    def _show_detail(self, i: int | None) -> None:
+        detail = self.query_one(Detail)
+        if i is None:
+            detail.show(None)
+            self._shown_analysed = None
+            return
+        detail.show(self.index.event(i))
+        self._shown_analysed = i if i >= self.index.analysed else None
+
+    # -- filtering ---------------------------------------------------------------
+    def action_filter(self) -> None:
+        self.query_one("#filter-input", Input).focus()
+
+    @on(FilterBar.Left)
+    def _leave_filter(self) -> None:
+        self.frame_list.focus()
+
+    @on(FilterBar.Applied)
+    def _apply(self, message: FilterBar.Applied) -> None:
+        self.apply_filter(message.text, message.keep)
+        self.frame_list.focus()
+
+    def apply_filter(self, text: str, keep) -> None:
+        self._filter_stop.set()
+        self._filter_stop = threading.Event()
+        self._generation += 1
+        fl = self.frame_list
+        keep_selected = fl.selected
+        self.filter_text = text
+        if keep is None:
+            fl.set_shown(Shown(self.index), keep=keep_selected)
+        else:
+            shown = Shown(self.index, array("i"))
+            fl.set_shown(shown, keep=keep_selected)
+            self.filter_worker(keep, shown, self._filter_stop, self._generation)
+        self.query_one(FilterBar).status("" if keep is None else "filtering...")
+        self._status()
+
+    @work(thread=True, exit_on_error=False, name="filter")
+    def filter_worker(self, keep, shown: Shown, stop: threading.Event, generation: int) -> None:
+        run_filter(self.index, keep, shown, stop, lambda: self.post_message(Filtered(generation, shown.seen)))
+
+    def on_filtered(self, message: Filtered) -> None:
+        if message.generation != self._generation:
+            return
+        fl = self.frame_list
+        before = fl.selected
+        fl.grow()
+        if before is None and fl.selected is not None:
+            fl.cursor_to(0)
+        state = "" if self._filter_done() else f" (filtering, {message.seen:,} of {self.index.count:,} looked at)"
+        self.query_one(FilterBar).status(f"{len(fl.shown):,} of {self.index.count:,} match{state}")
+        self._status()
+
+    def _filter_seen(self) -> int:
+        return self.frame_list.shown.seen
+
+    def _filter_done(self) -> bool:
+        return self.index.done and self._filter_seen() >= self.index.count
+
+    def action_clear_filter(self) -> None:
+        if self.filter_text:
+            self.query_one("#filter-input", Input).value = ""
+            self.apply_filter("", None)
+
+    # -- tabs --------------------------------------------------------------------
+    def _active(self) -> str:
+        return self.query_one(TabbedContent).active
+
+    def action_tab(self, tab: str) -> None:
+        self.query_one(TabbedContent).active = tab
+
+    @on(TabbedContent.TabActivated)
+    def _tab_activated(self) -> None:
+        self._refresh_tab()
+        if self._active() == "frames":
+            self.frame_list.focus()
+
+    def _refresh_tab(self) -> None:
+        tab = self._active()
+        upto = self.frame_list.selected
+        if tab == "servos":
+            table = self.query_one(ServosTable)
+            if upto is None:
+                table.clear()
+            else:
+                table.show(self.index, upto, self.index.state_at(upto), counts(self.index, upto))
+            table.focus()
+        elif tab == "findings":
+            tree = self.query_one(FindingsTree)
+            tree.show(self.index)
+            tree.focus()
+        elif tab == "stats":
+            self.query_one(StatsView).show(self.stats.text(self.capture.name, self.capture.timing, self.baud))
+
+    def on_jump(self, message: Jump) -> None:
+        fl = self.frame_list
+        if fl.shown.position(message.i) is None:
+            self.action_clear_filter()
+            self.notify("filter cleared to show the frame", timeout=2)
+        self.action_tab("frames")
+        fl.cursor_to(fl.shown.position(message.i) or 0)
+        fl.focus()
+
+    @on(ServosTable.Chosen)
+    def _servo_chosen(self, message: ServosTable.Chosen) -> None:
+        text = f"servo == {message.servo}"
+        self.query_one("#filter-input", Input).value = text
+        bar = self.query_one(FilterBar)
+        self.apply_filter(text, compile_filter(text))
+        bar.status(f"filtering: {text}")
+        self.action_tab("frames")
+
+    # -- help, write, quit ---------------------------------------------------------
+    def action_help(self) -> None:
+        self.push_screen(HelpScreen(bindings_text((ViewApp, FrameList, ServosTable, FilterBar))))
+
+    def action_write(self) -> None:
+        stem = Path(self.capture.name).stem if self.capture.name != "-" else "stdin"
+        stem = stem.replace("/", "_") or "capture"
+        what = f"the {len(self.frame_list.shown):,} frames the filter keeps" if self.filter_text else \
+            f"all {self.index.count:,} records"
+        default = f"{stem}-{'filtered' if self.filter_text else 'all'}.pcapng"
+
+        def chosen(path: str | None) -> None:
+            if path:
+                self.write_worker(path, self.frame_list.shown)
+
+        self.push_screen(WriteScreen(default, what), chosen)
+
+    @work(thread=True, exit_on_error=False, name="write")
+    def write_worker(self, path: str, shown: Shown) -> None:
+        index = self.index
+        channels = sorted(index.streams)
+        names = ("bus",) if channels in ([], [0]) else tuple(f"channel {c}" for c in range(1, max(channels) + 1))
+        try:
+            with open(path, "wb") as f, PcapngWriter(f, names) as w:
+                n = len(shown)
+                for k in range(n):
+                    i = shown.record(k)
+                    w.write(Chunk(index.t_end_ns(i), index.raw(i), index.channel[i]))
+        except OSError as e:
+            self.call_from_thread(self.notify, f"cannot write {path}: {e.strerror or e}", severity="error")
+            return
+        self.call_from_thread(self.notify, f"wrote {n:,} frames to {path}")
+
+    async def action_quit(self) -> None:
+        self.stop()
+        self.exit()
+
+    def on_unmount(self) -> None:
+        self.stop()
+
+    def stop(self) -> None:
+        """End the workers; a live port is closed here, which ends its reads at once.
+        (A file is closed by its reader when the indexing worker stops taking from it.)"""
+        self._filter_stop.set()
+        self.builder.stop()
+        if self.live:
+            self.capture.close()

@@ -1,0 +1,67 @@
+"""The filter bar (`/`): the `decode -Y` language, its errors shown at their column, "N of M match"."""
+from __future__ import annotations
+
+from textual.app import ComposeResult
+from textual.binding import Binding
+from textual.containers import Vertical
+from textual.message import Message
+from textual.widgets import Input, Static
+
+from analyzer.filters import FilterError, compile_filter
+from dissectors import field_names
+
+PROMPT = "Filter: "
+
+
+class FilterBar(Vertical):
+    BINDINGS = [Binding("escape", "leave", "Back to the list", show=False)]
+    DEFAULT_CSS = """
+    FilterBar { height: auto; }
+    FilterBar Input, FilterBar Input:focus { border: none; height: 1; padding: 0 1; }
+    FilterBar #filter-status { height: 1; padding: 0 1; color: $text-muted; }
+    FilterBar #filter-status.-error { color: $error; }
+    """
+
+    class Applied(Message):
+        """A filter to apply (`keep` is None: show everything)."""
+
+        def __init__(self, text: str, keep) -> None:
+            super().__init__()
+            self.text = text
+            self.keep = keep
+
+    class Left(Message):
+        """Focus goes back to the list."""
+
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        self._names = field_names()
+
+    def compose(self) -> ComposeResult:
+        yield Input(placeholder="display filter, e.g. servo == 1 && cmd == data_monitor, finding, !checksum_ok"
+                    "   (Enter applies, Esc returns)", id="filter-input")
+        yield Static("", id="filter-status", markup=False)
+
+    def status(self, text: str, error: bool = False) -> None:
+        s = self.query_one("#filter-status", Static)
+        s.set_class(error, "-error")
+        s.update(text)
+
+    def on_input_submitted(self, event: Input.Submitted) -> None:
+        event.stop()
+        text = event.value.strip()
+        if not text:
+            self.status("")
+            self.post_message(self.Applied("", None))
+            return
+        try:
+            keep = compile_filter(text, self._names)
+        except FilterError as e:
+            # The caret under the column the parser stopped at (columns count from 1).
+            lead = len(event.value) - len(event.value.lstrip())
+            self.status(" " * (lead + e.column - 1) + f"^ {e}", error=True)
+            return
+        self.post_message(self.Applied(text, keep))
+
+    def action_leave(self) -> None:
+        self.post_message(self.Left())

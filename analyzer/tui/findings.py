@@ -1,0 +1,46 @@
+"""The Findings tab: findings grouped by rule, with counts and document sections; Enter jumps to the frame."""
+from __future__ import annotations
+
+from rich.text import Text
+from textual.widgets import Tree
+
+from analyzer.index import FrameIndex
+from analyzer.rules import RULES
+
+from .messages import Jump
+
+SHOWN = 500  # findings listed per rule (the count is of all)
+
+
+class FindingsTree(Tree):
+    DEFAULT_CSS = "FindingsTree { height: 1fr; }"
+
+    def __init__(self, **kw):
+        super().__init__("Findings", **kw)
+        self.show_root = False
+
+    def show(self, index: FrameIndex) -> None:
+        by_rule: dict[str, list] = {}
+        for n, found in list(index.findings.items()):
+            for f in found:
+                by_rule.setdefault(f.rule, []).append(f)
+        self.clear()
+        order = list(RULES)
+        for rule in sorted(by_rule, key=lambda r: order.index(r) if r in order else len(order)):
+            found = by_rule[rule]
+            first = found[0]
+            r = RULES.get(rule)
+            what = f" - {r.description}" if r is not None else ""
+            node = self.root.add(Text(f"{rule} ({first.severity}, section {first.section or '-'}): {len(found)}{what}"),
+                                 expand=len(by_rule) == 1)
+            for f in found[:SHOWN]:
+                node.add_leaf(Text(f"frame {f.frames[0]}: {f.message}"), data=f.frames[0] - 1)
+            if len(found) > SHOWN:
+                node.add_leaf(f"... {len(found) - SHOWN} more (filter: findings contains {rule})")
+        if not by_rule:
+            self.root.add_leaf("no findings" + ("" if index.done else " yet"))
+
+    def on_tree_node_selected(self, event: Tree.NodeSelected) -> None:
+        if isinstance(event.node.data, int):
+            event.stop()
+            self.post_message(Jump(event.node.data))

@@ -1,0 +1,138 @@
+"""What the frame list shows: which records (all, or those a filter keeps) and each one's text.
+
+No Textual here: the rows are plain strings, the app styles them.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from array import array
+from bisect import bisect_left
+from collections.abc import Callable
+from datetime import datetime, timezone
+from typing import NamedTuple
+
+from analyzer.index import ERRORS, FINDINGS, FrameIndex
+from analyzer.model import Decoded, Event
+from analyzer.output.records import record
+from analyzer.output.summary import marks, summary
+from analyzer.output.text import _SHOWN, pairing
+from dissectors import basic, modes, position, syncasync, vendor
+
+DIR = {"command": "cmd", "response": "rsp"}
+# Command family (the dissectors' module) by cmd_id: the list colours by it.
+FAMILY = {spec.cmd_id: module.__name__.rsplit(".", 1)[-1]
+          for module in (basic, position, modes, syncasync, vendor) for spec in module.SPECS}
+TIME_MODES = ("relative", "absolute", "delta", "epoch")
+
+
+class Row(NamedTuple):
+    dir: str
+    servo: str
+    name: str
+    info: str  # fields in units, pairing, marks: as `decode` prints them
+    level: str  # "error", "warning", "info" or "" (the worst finding or mark)
+    family: str
+
+
+def render(ev: Event) -> Row:
+    item = ev.item
+    level = max((f.severity for f in ev.findings), key=_SEVERITY.index, default="")
+    if not isinstance(item, Decoded):
+        return Row("junk", "", "", summary(item), level, "junk")
+    flags = "".join(f" [{r}]" for r in dict.fromkeys(f.rule for f in ev.findings if f.rule not in _SHOWN))
+    shown = marks(item)
+    if item.frame.checksum_ok is False or item.frame.truncated:
+        level = "error"
+    info = " ".join(x for x in (summary(item), pairing(ev)) if x) + "".join(f" [{m}]" for m in shown) + flags
+    servo = "all" if item.servo == 0xFF else ("" if item.servo is None else str(item.servo))
+    return Row(DIR[item.frame.kind], servo, item.name, info, level, FAMILY.get(item.frame.cmd_id, "unknown"))
+
+
+_SEVERITY = ("", "info", "warning", "error")
+
+
+def format_time(index: FrameIndex, i: int, mode: str) -> str:
+    t = index.t_ns(i)
+    if t is None:
+        return "-"
+    if mode == "relative":
+        return f"{(t - index.t[0]) / 1e9:.6f}" if index.t_ns(0) is not None else "-"
+    if mode == "delta":
+        prev = index.t_ns(i - 1) if i else t
+        return f"{(t - (t if prev is None else prev)) / 1e9:.6f}"
+    if mode == "epoch":
+        return f"{t / 1e9:.6f}"
+    return datetime.fromtimestamp(t / 1e9, timezone.utc).strftime("%H:%M:%S.%f")
+
+
+class Shown:
+    """The records the list shows: all of them, or the filter's matches (positions in the list)."""
+
+    def __init__(self, index: FrameIndex, matches: array | None = None):
+        self.index = index
+        self.matches = matches
+        self.seen = 0  # records the filter has looked at, published after `matches` grew
+
+    def __len__(self) -> int:
+        return self.index.count if self.matches is None else len(self.matches)
+
+    def record(self, k: int) -> int:
+        return k if self.matches is None else self.matches[k]
+
+    def position(self, i: int) -> int | None:
+        """Where record i is in the list, or None when the filter hides it."""
+        if self.matches is None:
+            return i if i < self.index.count else None
+        k = bisect_left(self.matches, i)
+        return k if k < len(self.matches) and self.matches[k] == i else None
+
+    def nearest(self, i: int) -> int:
+        """The position of record i, or of the first shown record after it (the last when none)."""
+        if self.matches is None:
+            return min(i, max(0, self.index.count - 1))
+        return min(bisect_left(self.matches, i), max(0, len(self.matches) - 1))
+
+    def find(self, start: int, step: int, test: Callable[[int], bool]) -> int | None:
+        """The first position from `start` in direction `step` whose record `test` keeps."""
+        k, end = start, (len(self) if step > 0 else -1)
+        while k != end:
+            if test(self.record(k)):
+                return k
+            k += step
+        return None
+
+
+def has_finding(index: FrameIndex) -> Callable[[int], bool]:
+    flags = index.flags
+    return lambda i: bool(flags[i] & FINDINGS)
+
+
+def has_error(index: FrameIndex) -> Callable[[int], bool]:
+    flags = index.flags
+    return lambda i: bool(flags[i] & ERRORS)
+
+
+def run_filter(index: FrameIndex, keep: Callable[[dict], bool], shown: Shown, stop: threading.Event,
+               progress: Callable[[], None], period_s: float = 0.1) -> None:
+    """Fill `shown.matches` with the analysed records `keep` selects, telling `progress` as it goes.
+
+    Follows the index as it grows and ends when it is done and all seen, or on `stop`.
+    """
+    matches, i, last = shown.matches, 0, time.monotonic()
+    while not stop.is_set():
+        done = index.done
+        upto = index.analysed
+        while i < upto and not stop.is_set():
+            if keep(record(index.event(i))):
+                matches.append(i)
+            i += 1
+            shown.seen = i
+            if i % 512 == 0 and time.monotonic() - last >= period_s:
+                last = time.monotonic()
+                progress()
+        if done and i >= index.analysed:
+            break
+        progress()
+        stop.wait(period_s)
+    progress()

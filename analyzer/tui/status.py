@@ -1,0 +1,48 @@
+"""The status bar: records, indexing progress or live rates, errors, bus load, warnings."""
+from __future__ import annotations
+
+import time
+
+from textual.widgets import Static
+
+from analyzer.index import CHECKSUM_BAD, ERRORS, FrameIndex
+
+
+class Rates:
+    """Frames/s and bus load over the last second, and the running count of erroneous records."""
+
+    def __init__(self, index: FrameIndex, baud: int):
+        self.index = index
+        self.baud = baud
+        self.errors = 0
+        self._checked = 0  # records looked at for errors (analysed ones only)
+        self._summed = 0  # records whose bytes are counted
+        self._window: list[tuple[float, int, int]] = []  # (monotonic, records, bytes)
+        self._bytes = 0
+
+    def update(self, now: float | None = None) -> tuple[float, float]:
+        """Frames per second and bus load (%) over the last second."""
+        now = time.monotonic() if now is None else now
+        index, flags, size = self.index, self.index.flags, self.index.size
+        upto, count = index.analysed, index.count
+        for i in range(self._checked, upto):
+            if flags[i] & (ERRORS | CHECKSUM_BAD):
+                self.errors += 1
+        for i in range(self._summed, count):
+            self._bytes += size[i]
+        self._checked, self._summed = upto, count
+        self._window.append((now, count, self._bytes))
+        while len(self._window) > 2 and now - self._window[0][0] > 1.0:
+            self._window.pop(0)
+        t0, n0, b0 = self._window[0]
+        dt = now - t0
+        if dt <= 0:
+            return 0.0, 0.0
+        return (count - n0) / dt, 100 * (self._bytes - b0) * 10 / (dt * self.baud)
+
+
+class StatusBar(Static):
+    def __init__(self, *args, **kw):
+        super().__init__(*args, markup=False, **kw)
+
+    DEFAULT_CSS = "StatusBar { height: 1; background: $panel; color: $text; padding: 0 1; }"
