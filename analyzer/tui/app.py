@@ -109,24 +109,29 @@ class ViewApp(App):
 
     # -- layout --------------------------------------------------------------
     def compose(self) -> ComposeResult:
-        yield FilterBar(id="filter")
-        with TabbedContent(initial="frames"):
+        # Kept, not queried: a query looks only at the screen on top (help, write).
+        self.filter_bar = FilterBar(id="filter")
+        self.frame_list = FrameList(self.index, id="list")
+        self.detail = Detail(id="detail")
+        self.servos = ServosTable(id="servo-table")
+        self.findings = FindingsTree(id="findings-tree")
+        self.stats_view = StatsView(id="stats-view")
+        self.status_bar = StatusBar("", id="status")
+        self.tabs = TabbedContent(initial="frames")
+        yield self.filter_bar
+        with self.tabs:
             with TabPane("Frames", id="frames"):
                 yield Static(HEADER, id="list-header")
-                yield FrameList(self.index, id="list")
-                yield Detail(id="detail")
+                yield self.frame_list
+                yield self.detail
             with TabPane("Servos", id="servos"):
-                yield ServosTable(id="servo-table")
+                yield self.servos
             with TabPane("Findings", id="findings"):
-                yield FindingsTree(id="findings-tree")
+                yield self.findings
             with TabPane("Stats", id="stats"):
-                yield StatsView(id="stats-view")
-        yield StatusBar("", id="status")
+                yield self.stats_view
+        yield self.status_bar
         yield Footer()
-
-    @property
-    def frame_list(self) -> FrameList:
-        return self.query_one(FrameList)
 
     def on_mount(self) -> None:
         self.sub_title = self.capture.name
@@ -197,7 +202,7 @@ class ViewApp(App):
             parts.append(f"warning: {self.warnings[-1]}")
         if self.error:
             parts.append(f"error: {self.error}")
-        self.query_one(StatusBar).update(" | ".join(parts))
+        self.status_bar.update(" | ".join(parts))
 
     def _progress(self) -> str:
         stream = getattr(self.capture, "_stream", None)
@@ -214,7 +219,7 @@ class ViewApp(App):
             self._refresh_tab()
 
     def _show_detail(self, i: int | None) -> None:
-        detail = self.query_one(Detail)
+        detail = self.detail
         if i is None:
             detail.show(None)
             self._shown_analysed = None
@@ -224,7 +229,7 @@ class ViewApp(App):
 
     # -- filtering ---------------------------------------------------------------
     def action_filter(self) -> None:
-        self.query_one("#filter-input", Input).focus()
+        self.filter_bar.input.focus()
 
     @on(FilterBar.Left)
     def _leave_filter(self) -> None:
@@ -248,7 +253,7 @@ class ViewApp(App):
             shown = Shown(self.index, array("i"))
             fl.set_shown(shown, keep=keep_selected)
             self.filter_worker(keep, shown, self._filter_stop, self._generation)
-        self.query_one(FilterBar).status("" if keep is None else "filtering...")
+        self.filter_bar.status("" if keep is None else "filtering...")
         self._status()
 
     @work(thread=True, exit_on_error=False, name="filter")
@@ -264,7 +269,7 @@ class ViewApp(App):
         if before is None and fl.selected is not None:
             fl.cursor_to(0)
         state = "" if self._filter_done() else f" (filtering, {message.seen:,} of {self.index.count:,} looked at)"
-        self.query_one(FilterBar).status(f"{len(fl.shown):,} of {self.index.count:,} match{state}")
+        self.filter_bar.status(f"{len(fl.shown):,} of {self.index.count:,} match{state}")
         self._status()
 
     def _filter_seen(self) -> int:
@@ -275,15 +280,15 @@ class ViewApp(App):
 
     def action_clear_filter(self) -> None:
         if self.filter_text:
-            self.query_one("#filter-input", Input).value = ""
+            self.filter_bar.input.value = ""
             self.apply_filter("", None)
 
     # -- tabs --------------------------------------------------------------------
     def _active(self) -> str:
-        return self.query_one(TabbedContent).active
+        return self.tabs.active
 
     def action_tab(self, tab: str) -> None:
-        self.query_one(TabbedContent).active = tab
+        self.tabs.active = tab
 
     @on(TabbedContent.TabActivated)
     def _tab_activated(self) -> None:
@@ -295,18 +300,18 @@ class ViewApp(App):
         tab = self._active()
         upto = self.frame_list.selected
         if tab == "servos":
-            table = self.query_one(ServosTable)
+            table = self.servos
             if upto is None:
                 table.clear()
             else:
                 table.show(self.index, upto, self.index.state_at(upto), counts(self.index, upto))
             table.focus()
         elif tab == "findings":
-            tree = self.query_one(FindingsTree)
+            tree = self.findings
             tree.show(self.index)
             tree.focus()
         elif tab == "stats":
-            self.query_one(StatsView).show(self.stats.text(self.capture.name, self.capture.timing, self.baud))
+            self.stats_view.show(self.stats.text(self.capture.name, self.capture.timing, self.baud))
 
     def on_jump(self, message: Jump) -> None:
         fl = self.frame_list
@@ -320,8 +325,8 @@ class ViewApp(App):
     @on(ServosTable.Chosen)
     def _servo_chosen(self, message: ServosTable.Chosen) -> None:
         text = f"servo == {message.servo}"
-        self.query_one("#filter-input", Input).value = text
-        bar = self.query_one(FilterBar)
+        self.filter_bar.input.value = text
+        bar = self.filter_bar
         self.apply_filter(text, compile_filter(text))
         bar.status(f"filtering: {text}")
         self.action_tab("frames")

@@ -20,7 +20,10 @@ WIDTH = 16  # bytes a hex row
 class HexPane(Static):
     DEFAULT_CSS = "HexPane { width: 58; height: 100%; border-left: solid $primary-darken-2; padding: 0 1; }"
 
+    lit = b""  # the bytes highlighted
+
     def show(self, raw: bytes, span: tuple[int, int] | None) -> None:
+        self.lit = raw[span[0] : span[1]] if span else b""
         text = Text()
         for row in range(0, len(raw), WIDTH):
             text.append(f"{row:04x}  ", style="dim")
@@ -69,6 +72,8 @@ class Detail(Horizontal):
             label = line.strip()
             name = label.split(":", 1)[0]
             node_span = by_name.get(_PART.get(name, name))
+            if node_span is None and isinstance(item, Decoded) and name in item.fields:
+                node_span = by_name.get("content")  # a layout with no fixed places: its content
             parent = parents.get(depth - 1, t.root)
             node = parent.add(Text(label), data=node_span, expand=True)
             parents[depth] = node

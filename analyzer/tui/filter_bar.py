@@ -38,12 +38,14 @@ class FilterBar(Vertical):
         self._names = field_names()
 
     def compose(self) -> ComposeResult:
-        yield Input(placeholder="display filter, e.g. servo == 1 && cmd == data_monitor, finding, !checksum_ok"
-                    "   (Enter applies, Esc returns)", id="filter-input")
-        yield Static("", id="filter-status", markup=False)
+        self.input = Input(placeholder="display filter, e.g. servo == 1 && cmd == data_monitor, finding, "
+                           "!checksum_ok   (Enter applies, Esc returns)", id="filter-input")
+        self._status = Static("", id="filter-status", markup=False)
+        yield self.input
+        yield self._status
 
     def status(self, text: str, error: bool = False) -> None:
-        s = self.query_one("#filter-status", Static)
+        s = self._status
         s.set_class(error, "-error")
         s.update(text)
 

@@ -77,7 +77,7 @@ class FrameList(ScrollView, can_focus=True):
             self.virtual_size = Size(self.size.width, rows)
         if self.follow and rows:
             self.cursor_to(rows - 1, follow=True)
-        elif rows and self._announced is None:
+        elif rows and self.selected != self._announced:
             self._select()
         self.refresh()
 

@@ -1,0 +1,264 @@
+"""The TUI driven by a Pilot, key by key, over the bundled captures."""
+import asyncio
+
+import pytest
+from textual.widgets import Input, Tree
+
+from analyzer.sources import open_capture
+from analyzer.tui.app import ViewApp
+from analyzer.tui.detail import HexPane
+from analyzer.tui.findings import FindingsTree
+from analyzer.tui.frame_list import FrameList
+from analyzer.tui.help import HelpScreen
+from analyzer.tui.servos import ServosTable
+from analyzer.tui.stats_view import StatsView
+from conftest import ROOT
+
+CAPTURES = ROOT / "captures"
+SIZE = (150, 45)
+
+
+def run(name: str, script, size=SIZE):
+    """Open captures/NAME in the app, wait until it is indexed, and run `script(app, pilot)`."""
+
+    async def go():
+        app = ViewApp(open_capture(str(CAPTURES / name)), clock=False)
+        async with app.run_test(size=size) as pilot:
+            for _ in range(100):
+                if app.index.done:
+                    break
+                await pilot.pause(0.05)
+            await pilot.pause()
+            await script(app, pilot)
+        return app
+
+    return asyncio.run(go())
+
+
+async def typed(pilot, text: str) -> None:
+    await pilot.press(*text)
+
+
+def label(app) -> str:
+    return str(app.query_one("#fields", Tree).root.label)
+
+
+def test_open_shows_every_record_and_the_first_frame_selected():
+    async def script(app, pilot):
+        assert len(app.frame_list.shown) == app.index.count == 55
+        assert app.frame_list.painted and app.first_paint_s is not None
+        assert label(app).startswith("Frame 1: 6 bytes, command ping")
+        line = app.frame_list.render_line(4).text
+        assert line.split()[:5] == ["5", "0.015000", "✖", "cmd", "all"] and "[param.servo_id]" in line
+
+    run("misbehaving.pcapng", script)
+
+
+def test_select_moves_the_detail_and_r_jumps_to_the_answer_and_back():
+    async def script(app, pilot):
+        await pilot.press("j", "j", "j", "j", "j", "j", "j", "j", "j", "j")
+        assert label(app).startswith("Frame 11:")
+        assert app.frame_list.partner == 11  # record 12 answers it: marked
+        await pilot.press("r")
+        assert label(app).startswith("Frame 12: ") and app.frame_list.cursor == 11
+        await pilot.press("r")
+        assert label(app).startswith("Frame 11:")
+        await pilot.press("G")
+        assert app.frame_list.cursor == 54
+        await pilot.press("g")
+        assert app.frame_list.cursor == 0
+        await pilot.press("pagedown")
+        assert app.frame_list.cursor > 10
+
+    run("misbehaving.pcapng", script)
+
+
+def test_a_click_selects_the_row_under_it():
+    async def script(app, pilot):
+        fl = app.frame_list
+        await pilot.click(FrameList, offset=(10, 6))
+        assert fl.cursor == 6 and label(app).startswith("Frame 7:")
+
+    run("misbehaving.pcapng", script)
+
+
+def test_the_field_under_the_tree_cursor_is_lit_in_the_hex():
+    async def script(app, pilot):
+        app.frame_list.cursor_to(53)  # frame 54: a data monitor's answer, every field in its place
+        await pilot.pause()
+        tree = app.query_one("#fields", Tree)
+        tree.focus()
+        await pilot.pause()
+        lines = [str(tree.get_node_at_line(k).label) for k in range(tree.last_line + 1)]
+        k = next(k for k, s in enumerate(lines) if s.startswith("current"))
+        tree.move_cursor_to_line(k)
+        await pilot.pause()
+        # 05 1c | 16 | 0f | servo_id | voltage u16 | current u16
+        assert tree.get_node_at_line(k).data == (7, 9)
+        assert app.query_one(HexPane).lit == app.index.raw(53)[7:9]
+
+    run("misbehaving.pcapng", script)
+
+
+def test_filter_keeps_what_decode_Y_keeps_and_says_how_many():
+    async def script(app, pilot):
+        await pilot.press("slash")
+        await typed(pilot, "servo == 2 || findings contains resp.missing")
+        await pilot.press("enter")
+        for _ in range(50):
+            if app._filter_done():
+                break
+            await pilot.pause(0.05)
+        await pilot.pause()
+        fl = app.frame_list
+        assert [fl.shown.record(k) + 1 for k in range(len(fl.shown))] == [10, 29, 30, 34, 35, 43, 53, 54]
+        assert str(app.query_one("#filter-status").render()) == "8 of 55 match"
+        assert app.focused is fl and label(app).startswith("Frame 10:")
+        await pilot.press("escape")  # clears the filter, keeps the selected frame
+        assert len(fl.shown) == 55 and label(app).startswith("Frame 10:")
+
+    run("misbehaving.pcapng", script)
+
+
+def test_a_bad_filter_is_shown_at_its_column_and_changes_nothing():
+    async def script(app, pilot):
+        await pilot.press("slash")
+        await typed(pilot, "servo == ")
+        await pilot.press("enter")
+        status = str(app.query_one("#filter-status").render())
+        assert status == " " * 8 + "^ expected a value after '==' at column 9"
+        assert len(app.frame_list.shown) == 55 and isinstance(app.focused, Input)
+
+    run("misbehaving.pcapng", script)
+
+
+def test_n_and_N_go_from_finding_to_finding():
+    async def script(app, pilot):
+        await pilot.press("n")
+        assert label(app).startswith("Frame 3:")  # config.changed
+        await pilot.press("n")
+        assert label(app).startswith("Frame 5:")
+        await pilot.press("N")
+        assert label(app).startswith("Frame 3:")
+
+    run("misbehaving.pcapng", script)
+
+
+def test_tabs_show_servos_findings_and_stats_as_of_the_selected_frame():
+    async def script(app, pilot):
+        await pilot.press("2")
+        table = app.query_one(ServosTable)
+        assert app.focused is table and table.row_count == 1  # only servo 1 so far: frame 1 is selected
+        await pilot.press("1", "G", "2")
+        assert table.row_count == 3
+        cells = table.get_row("2")
+        assert cells[6] == "stall" and cells[2] == "0.0°"  # the last data monitor's answer
+        await pilot.press("4")
+        text = str(app.query_one(StatsView).query_one("#stats-text").render())
+        assert "54 frames, 3 junk bytes, 460 bytes" in text and "response latency" in text
+        await pilot.press("3")
+        tree = app.query_one(FindingsTree)
+        assert [str(n.label).split(" ")[0] for n in tree.root.children][:2] == ["frame.checksum", "frame.length"]
+
+    run("misbehaving.pcapng", script)
+
+
+def test_enter_on_a_finding_jumps_to_its_frame():
+    async def script(app, pilot):
+        await pilot.press("3")
+        tree = app.query_one(FindingsTree)
+        rule = next(n for n in tree.root.children if str(n.label).startswith("resp.missing"))
+        rule.expand()
+        await pilot.pause()
+        tree.move_cursor(rule.children[0])
+        await pilot.pause()
+        await pilot.press("enter")
+        await pilot.pause()
+        assert app.query_one("TabbedContent").active == "frames"
+        assert label(app).startswith("Frame 43:")
+
+    run("misbehaving.pcapng", script)
+
+
+def test_enter_on_a_servo_filters_the_list_to_it():
+    async def script(app, pilot):
+        await pilot.press("G", "2", "down", "enter")  # servo 2
+        for _ in range(50):
+            if app._filter_done():
+                break
+            await pilot.pause(0.05)
+        fl = app.frame_list
+        assert app.filter_text == "servo == 2" and app.query_one("TabbedContent").active == "frames"
+        assert {app.index.event(fl.shown.record(k)).item.servo for k in range(len(fl.shown))} == {2}
+
+    run("misbehaving.pcapng", script)
+
+
+def test_w_writes_the_frames_shown_to_a_pcapng(tmp_path):
+    out = tmp_path / "kept.pcapng"
+
+    async def script(app, pilot):
+        await pilot.press("slash")
+        await typed(pilot, "servo == 3")
+        await pilot.press("enter")
+        for _ in range(50):
+            if app._filter_done():
+                break
+            await pilot.pause(0.05)
+        await pilot.press("w")
+        await pilot.pause()
+        field = app.screen.query_one("#write-path", Input)
+        assert field.value == "misbehaving-filtered.pcapng"
+        field.value = str(out)
+        await pilot.press("enter")
+        for _ in range(50):
+            writers = [w for w in app.workers if w.name == "write"]
+            if writers and all(w.is_finished for w in writers):
+                break
+            await pilot.pause(0.05)
+        fl = app.frame_list
+        kept.extend(app.index.raw(fl.shown.record(k)) for k in range(len(fl.shown)))
+
+    kept: list[bytes] = []
+    run("misbehaving.pcapng", script)
+    capture = open_capture(str(out))
+    assert capture.format == "pcapng" and len(kept) == 10
+    assert [c.data for c in capture.chunks] == kept
+
+
+def test_help_lists_every_binding_with_its_description():
+    async def script(app, pilot):
+        await pilot.press("question_mark")
+        await pilot.pause()
+        assert isinstance(app.screen, HelpScreen)
+        for owner in (ViewApp, FrameList, ServosTable):
+            for b in owner.BINDINGS:
+                assert b.description and b.description in app.screen.text
+        await pilot.press("escape")
+        assert not isinstance(app.screen, HelpScreen)
+        assert app.frame_list.render_line(0).text.split()[0] == "1"
+
+    run("misbehaving.pcapng", script)
+
+
+@pytest.mark.parametrize("name", ["noisy.bin", "document-examples.txt", "logic2.csv", "compliant.pcapng",
+                                  "polling.pcapng"])
+def test_every_bundled_capture_opens_and_every_record_renders(name):
+    async def script(app, pilot):
+        fl = app.frame_list
+        for k in range(len(fl.shown)):
+            fl.cursor_to(k)
+            await pilot.pause()
+            assert label(app).split(":")[0].split()[-1] == str(k + 1)
+        assert app.index.count == len(fl.shown) > 0
+
+    run(name, script)
+
+
+def test_q_quits():
+    async def script(app, pilot):
+        await pilot.press("q")
+        await pilot.pause()
+        assert not app.is_running
+
+    run("polling.pcapng", script)
