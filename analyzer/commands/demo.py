@@ -94,7 +94,7 @@ def _show(view: str, sniffer: str, args, extra: list[str], signals: _Signals) ->
     """Run the view in this thread until it ends, Ctrl-C, SIGTERM or --duration."""
     from analyzer.cli import main
 
-    argv = ["view", sniffer, *extra] if view == "tui" else ["decode", sniffer, "--baud", str(args.baud), *extra]
+    argv = ["view" if view == "tui" else "decode", sniffer, "--baud", str(args.baud), *extra]
     timer = threading.Timer(args.duration, _thread.interrupt_main) if args.duration else None
     switch = sys.getswitchinterval()
     sys.setswitchinterval(0.0005)  # the bus thread keeps its timing beside a busy view

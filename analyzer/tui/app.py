@@ -185,19 +185,19 @@ class ViewApp(App):
                                                                   f" (filtering, {self._filter_seen():,} looked at)"))
         else:
             parts.append(f"{idx.count:,} records")
-        if not idx.done:
-            parts.append("live" if self.live else f"indexing {self._progress()}")
+        if self.live:
+            parts.append("live, following" if self.frame_list.follow else "live, paused (End resumes)")
+        elif not idx.done:
+            parts.append(f"indexing {self._progress()}")
+        parts.append(f"{self.rates.errors:,} errors")
         if self.clock:
             fps, load = self.rates.update()
             if self.live:
                 parts.append(f"{fps:,.0f} frames/s, bus load {load:.1f}%")
         else:
             self.rates.update(0.0)
-        parts.append(f"{self.rates.errors:,} errors")
-        if self.live:
-            parts.append("following" if self.frame_list.follow else "paused (End resumes)")
-            if self.capture.timing == ESTIMATED:
-                parts.append("timing: estimated from serial reads")
+        if self.live and self.capture.timing == ESTIMATED:
+            parts.append("timing: estimated from serial reads")
         if self.warnings:
             parts.append(f"warning: {self.warnings[-1]}")
         if self.error:

@@ -38,7 +38,7 @@ class HexPane(Static):
 
 class Detail(Horizontal):
     DEFAULT_CSS = """
-    Detail { height: 14; border-top: solid $primary-darken-2; }
+    Detail { height: 40%; min-height: 6; border-top: solid $primary-darken-2; }
     Detail Tree { width: 1fr; height: 100%; }
     """
 

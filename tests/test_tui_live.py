@@ -1,0 +1,144 @@
+"""The TUI on a live virtual bus (Pilot), and the real `servoshark view` and `demo` in tmux."""
+import asyncio
+import shutil
+import subprocess
+import sys
+import time
+import uuid
+
+import pytest
+
+from analyzer.sim.bus import Bus
+from analyzer.sim.master import ScriptedMaster
+from analyzer.sim.servo import SimServo
+from analyzer.sources import open_capture
+from analyzer.tui.app import ViewApp
+from conftest import ROOT
+
+
+async def until(pilot, test, timeout: float = 10.0) -> None:
+    end = time.monotonic() + timeout
+    while not test():
+        assert time.monotonic() < end, "timed out"
+        await pilot.pause(0.05)
+
+
+def test_live_follows_the_tail_pauses_on_scroll_up_and_end_resumes():
+    bus = Bus([SimServo(0, seed=1), SimServo(1, seed=2)], seed=3).start()
+    master = ScriptedMaster(bus.master.path, "motion+polling", [0, 1], interval_ns=7_000_000, seed=0).start()
+    capture = open_capture(bus.sniffer.path)
+    live = capture.live
+
+    async def go():
+        app = ViewApp(capture, clock=False)
+        async with app.run_test(size=(150, 45)) as pilot:
+            fl = app.frame_list
+            await until(pilot, lambda: app.index.count > 40)
+            await pilot.pause(0.2)
+            assert fl.follow and fl.cursor >= len(fl.shown) - 30  # at the tail, give or take a refresh
+            await pilot.press("up")
+            assert not fl.follow
+            held, count = fl.cursor, app.index.count
+            await until(pilot, lambda: app.index.count > count + 20)
+            await pilot.pause(0.2)
+            assert fl.cursor == held and not fl.follow  # the list grew under a paused cursor
+            assert "paused (End resumes)" in str(app.status_bar.render())
+            await pilot.press("end")
+            count = app.index.count
+            await until(pilot, lambda: app.index.count > count + 10)
+            await pilot.pause(0.2)
+            assert fl.follow and fl.cursor > held + 20
+            await pilot.press("q")
+        return app
+
+    try:
+        app = asyncio.run(go())
+    finally:
+        master.stop()
+        bus.close()
+    assert app.index.analysed > 60
+    assert all(not p.is_open for p in live.ports)  # quitting closed the port
+    assert not any(t.is_alive() for t in live._threads)
+
+
+# -- the real program in a real terminal ------------------------------------------
+tmux = pytest.mark.skipif(shutil.which("tmux") is None, reason="tmux is not installed (.ci/run installs it)")
+
+
+class Tmux:
+    def __init__(self, command: str, width: int = 150, height: int = 45):
+        self.name = f"servoshark-test-{uuid.uuid4().hex[:8]}"
+        shell = f"cd {ROOT} && {sys.executable} -m analyzer {command}; echo EXIT $?; sleep 30"
+        subprocess.run(["tmux", "new-session", "-d", "-s", self.name, "-x", str(width), "-y", str(height), shell],
+                       check=True)
+        # The size of the window, not of whichever client is attached to the server.
+        subprocess.run(["tmux", "set-option", "-t", self.name, "window-size", "manual"], capture_output=True)
+        subprocess.run(["tmux", "resize-window", "-t", self.name, "-x", str(width), "-y", str(height)], check=True)
+
+    def screen(self) -> str:
+        return subprocess.run(["tmux", "capture-pane", "-p", "-t", self.name], capture_output=True, text=True,
+                              check=True).stdout
+
+    def keys(self, *keys: str) -> None:
+        subprocess.run(["tmux", "send-keys", "-t", self.name, *keys], check=True)
+
+    def wait_for(self, text: str, timeout: float = 20.0) -> str:
+        end = time.monotonic() + timeout
+        while True:
+            screen = self.screen()
+            if text in screen:
+                return screen
+            assert time.monotonic() < end, f"{text!r} never appeared on:\n{screen}"
+            time.sleep(0.1)
+
+    def pids(self) -> list[int]:
+        """The processes running in the session's pane (the shell's children)."""
+        out = subprocess.run(["tmux", "list-panes", "-t", self.name, "-F", "#{pane_pid}"], capture_output=True,
+                             text=True).stdout.split()
+        if not out:
+            return []
+        kids = subprocess.run(["pgrep", "-P", out[0]], capture_output=True, text=True).stdout.split()
+        return [int(k) for k in kids]
+
+    def close(self) -> None:
+        subprocess.run(["tmux", "kill-session", "-t", self.name], capture_output=True)
+
+
+@tmux
+def test_view_in_a_terminal_filters_with_slash_and_quits_with_q():
+    t = Tmux("view captures/misbehaving.pcapng")
+    try:
+        t.wait_for("55 records")
+        screen = t.wait_for("[bad checksum]")
+        assert "     7 " in screen
+        t.keys("/")
+        time.sleep(0.3)
+        t.keys("findings contains resp.missing", "Enter")
+        screen = t.wait_for("1 of 55 match")
+        rows = [line for line in screen.splitlines() if line[:7].strip().isdigit()]
+        assert len(rows) == 1 and rows[0].split()[0] == "43" and "[resp.missing]" in rows[0]
+        assert "Frame 43:" in screen  # its detail
+        t.keys("q")
+        t.wait_for("EXIT 0")
+    finally:
+        t.close()
+
+
+@tmux
+def test_demo_in_a_terminal_shows_the_bus_live_and_leaves_nothing_running_after_q():
+    t = Tmux("demo --seed 1")
+    try:
+        screen = t.wait_for("live, following")
+        assert "frames/s" in screen
+        t.wait_for("data_monitor")
+        before = t.pids()
+        assert before  # the demo is running in the pane
+        t.keys("q")
+        screen = t.wait_for("EXIT 0")
+        assert "servoshark: bus:" in screen  # the demo's summary: the bus was taken down
+        time.sleep(0.3)
+        alive = [p for p in before if subprocess.run(["kill", "-0", str(p)], capture_output=True).returncode == 0]
+        assert all(p in t.pids() for p in alive)  # only the pane's `sleep` remains
+        assert not [p for p in t.pids() if "analyzer" in open(f"/proc/{p}/cmdline").read()]
+    finally:
+        t.close()
