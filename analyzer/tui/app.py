@@ -152,7 +152,9 @@ class ViewApp(App):
 
     @work(thread=True, exit_on_error=False, name="index")
     def index_worker(self) -> None:
-        self.builder.run(on_batch=lambda: self.post_message(Indexed()))
+        # A live port's frames show within 50 ms; a file's batches come 4 times a second,
+        # so the screen takes little from the indexing (Toolong's batch time).
+        self.builder.run(on_batch=lambda: self.post_message(Indexed()), period_s=0.05 if self.live else 0.25)
 
     def on_indexed(self, _: Indexed) -> None:
         fl = self.frame_list
