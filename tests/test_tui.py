@@ -35,8 +35,18 @@ def run(name: str, script, size=SIZE):
     return asyncio.run(go())
 
 
-async def typed(pilot, text: str) -> None:
-    await pilot.press(*text)
+async def filter_by(pilot, text: str) -> None:
+    """/, the filter typed key by key, Enter."""
+    await pilot.press("slash", *text, "enter")
+
+
+async def filtered(app, pilot) -> None:
+    """Wait for the filter worker to have looked at every record."""
+    for _ in range(100):
+        if app._filter_done():
+            break
+        await pilot.pause(0.05)
+    await pilot.pause()
 
 
 def label(app) -> str:
@@ -102,13 +112,8 @@ def test_the_field_under_the_tree_cursor_is_lit_in_the_hex():
 
 def test_filter_keeps_what_decode_Y_keeps_and_says_how_many():
     async def script(app, pilot):
-        await pilot.press("slash")
-        await typed(pilot, "servo == 2 || findings contains resp.missing")
-        await pilot.press("enter")
-        for _ in range(50):
-            if app._filter_done():
-                break
-            await pilot.pause(0.05)
+        await filter_by(pilot, "servo == 2 || findings contains resp.missing")
+        await filtered(app, pilot)
         await pilot.pause()
         fl = app.frame_list
         assert [fl.shown.record(k) + 1 for k in range(len(fl.shown))] == [10, 29, 30, 34, 35, 43, 53, 54]
@@ -122,9 +127,7 @@ def test_filter_keeps_what_decode_Y_keeps_and_says_how_many():
 
 def test_a_bad_filter_is_shown_at_its_column_and_changes_nothing():
     async def script(app, pilot):
-        await pilot.press("slash")
-        await typed(pilot, "servo == ")
-        await pilot.press("enter")
+        await filter_by(pilot, "servo == ")
         status = str(app.query_one("#filter-status").render())
         assert status == " " * 8 + "^ expected a value after '==' at column 9"
         assert len(app.frame_list.shown) == 55 and isinstance(app.focused, Input)
@@ -183,10 +186,7 @@ def test_enter_on_a_finding_jumps_to_its_frame():
 def test_enter_on_a_servo_filters_the_list_to_it():
     async def script(app, pilot):
         await pilot.press("G", "2", "down", "enter")  # servo 2
-        for _ in range(50):
-            if app._filter_done():
-                break
-            await pilot.pause(0.05)
+        await filtered(app, pilot)
         fl = app.frame_list
         assert app.filter_text == "servo == 2" and app.query_one("TabbedContent").active == "frames"
         assert {app.index.event(fl.shown.record(k)).item.servo for k in range(len(fl.shown))} == {2}
@@ -198,13 +198,8 @@ def test_w_writes_the_frames_shown_to_a_pcapng(tmp_path):
     out = tmp_path / "kept.pcapng"
 
     async def script(app, pilot):
-        await pilot.press("slash")
-        await typed(pilot, "servo == 3")
-        await pilot.press("enter")
-        for _ in range(50):
-            if app._filter_done():
-                break
-            await pilot.pause(0.05)
+        await filter_by(pilot, "servo == 3")
+        await filtered(app, pilot)
         await pilot.press("w")
         await pilot.pause()
         field = app.screen.query_one("#write-path", Input)
@@ -262,3 +257,31 @@ def test_q_quits():
         assert not app.is_running
 
     run("polling.pcapng", script)
+
+
+def test_rates_count_frames_per_second_bus_load_and_errors():
+    from analyzer.index import FrameIndex
+    from analyzer.model import Decoded
+    from analyzer.pipeline import decode
+    from analyzer.synth import polling
+    from analyzer.tui.status import Rates
+
+    index = FrameIndex()
+    items = [x for x in decode(index.tee(polling((0, 1), 50))) if isinstance(x, Decoded)]
+    rates = Rates(index, 115200)
+    for d in items[:100]:
+        index.add(d)
+    rates.update(0.0)
+    for d in items[100:]:
+        index.add(d)
+    fps, load = rates.update(0.5)
+    assert fps == 200.0 * (len(items) - 100) / 100
+    assert load == pytest.approx(100 * sum(len(d.frame.raw) for d in items[100:]) * 10 / (0.5 * 115200))
+    assert rates.errors == 0
+
+
+def test_view_without_a_terminal_is_one_error_line(cli):
+    from conftest import one_error_line
+
+    line = one_error_line(cli("view", "captures/polling.pcapng"))
+    assert "view needs a terminal" in line
