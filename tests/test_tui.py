@@ -285,3 +285,45 @@ def test_view_without_a_terminal_is_one_error_line(cli):
 
     line = one_error_line(cli("view", "captures/polling.pcapng"))
     assert "view needs a terminal" in line
+
+
+def test_G_and_filtering_work_while_the_capture_is_still_being_indexed():
+    """The capture's second half is held back until the test lets it go: the index is half built."""
+    import threading
+
+    from analyzer.model import ESTIMATED
+    from analyzer.sources import Capture
+    from analyzer.synth import polling
+
+    chunks = list(polling((0, 1, 2, 3), 500))  # 4,000 frames
+    go_on = threading.Event()
+
+    def held_back():
+        yield from chunks[:2000]
+        go_on.wait(10)
+        yield from chunks[2000:]
+
+    async def go():
+        app = ViewApp(Capture("held", "pcapng", ESTIMATED, held_back()), clock=False)
+        async with app.run_test(size=SIZE) as pilot:
+            fl = app.frame_list
+            while app.index.count < 1990:
+                await pilot.pause(0.05)
+            await pilot.press("G")
+            await pilot.pause(0.3)
+            assert not app.index.done and "indexing" in str(app.status_bar.render())
+            assert fl.follow and fl.cursor == len(fl.shown) - 1 >= 1990
+            await filter_by(pilot, "servo == 3 && dir == response")
+            while fl.shown.seen < app.index.analysed:
+                await pilot.pause(0.05)
+            await pilot.pause(0.2)
+            assert 240 <= len(fl.shown) <= 250 and not app._filter_done()  # what is indexed so far
+            assert "filtering" in str(app.filter_bar._status.render())
+            go_on.set()
+            while not app._filter_done():
+                await pilot.pause(0.05)
+            await pilot.pause()
+            assert len(fl.shown) == 500 and fl.follow and fl.selected == fl.shown.record(499)
+            assert str(app.filter_bar._status.render()) == "500 of 4,000 match"
+
+    asyncio.run(go())

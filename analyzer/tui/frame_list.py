@@ -66,8 +66,11 @@ class FrameList(ScrollView, can_focus=True):
     def set_shown(self, shown: Shown, keep: int | None = None) -> None:
         """Show other records (a filter, or all again), keeping record `keep` selected if shown."""
         self.shown = shown
-        self.grow()
-        self.cursor_to(shown.nearest(keep) if keep is not None else 0)
+        if self.follow:  # following the tail goes on in the new list
+            self.grow()
+        else:
+            self.cursor_to(shown.nearest(keep) if keep is not None else 0)
+            self.grow()
         self.refresh()
 
     def grow(self) -> None:
