@@ -112,7 +112,7 @@ def test_view_in_a_terminal_filters_with_slash_and_quits_with_q():
         screen = t.wait_for("[bad checksum]")
         assert "     7 " in screen
         t.keys("/")
-        time.sleep(0.3)
+        t.wait_for("Enter applies the filter")
         t.keys("findings contains resp.missing", "Enter")
         screen = t.wait_for("1 of 55 match")
         rows = [line for line in screen.splitlines() if line[:7].strip().isdigit()]

@@ -10,7 +10,7 @@ from textual.widgets import Input, Static
 from analyzer.filters import FilterError, compile_filter
 from dissectors import field_names
 
-PROMPT = "Filter: "
+HINT = "Enter applies the filter (empty: show all), Esc goes back to the list"
 
 
 class FilterBar(Vertical):
@@ -36,18 +36,28 @@ class FilterBar(Vertical):
     def __init__(self, **kw):
         super().__init__(**kw)
         self._names = field_names()
+        self._said: tuple[str, bool] = ("", False)
 
     def compose(self) -> ComposeResult:
-        self.input = Input(placeholder="display filter, e.g. servo == 1 && cmd == data_monitor, finding, "
-                           "!checksum_ok   (Enter applies, Esc returns)", id="filter-input")
+        self.input = Input(placeholder="display filter (/), e.g. servo == 1 && cmd == data_monitor, finding, "
+                           "!checksum_ok", id="filter-input")
         self._status = Static("", id="filter-status", markup=False)
         yield self.input
         yield self._status
 
     def status(self, text: str, error: bool = False) -> None:
+        if text != HINT:
+            self._said = (text, error)
         s = self._status
         s.set_class(error, "-error")
         s.update(text)
+
+    def on_descendant_focus(self) -> None:
+        if not self._status.has_class("-error"):
+            self.status(HINT)
+
+    def on_descendant_blur(self) -> None:
+        self.status(*self._said)  # what was said before the hint
 
     def on_input_submitted(self, event: Input.Submitted) -> None:
         event.stop()

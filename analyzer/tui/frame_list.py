@@ -27,7 +27,7 @@ FAMILY_STYLE = {
 }
 LEVEL_STYLE = {"error": Style(color="red", bold=True), "warning": Style(color="yellow"), "info": Style(color="blue")}
 MARK = {"error": "✖", "warning": "▲", "info": "·", "": " "}
-CURSOR = Style(reverse=True)
+CURSOR = Style(bgcolor="#264f78", bold=True)
 PARTNER = Style(underline=True, bold=True)
 HEADER = f"{'No.':>7} {'Time':>15} {'':1} {'Dir':4}{'Servo':>5}  {'Command':<18} Info"
 
@@ -46,7 +46,7 @@ class FrameList(ScrollView, can_focus=True):
         Binding("t", "time_mode", "Time format"),
     ]
     DEFAULT_CSS = """
-    FrameList { height: 1fr; scrollbar-gutter: stable; }
+    FrameList { height: 1fr; scrollbar-gutter: stable; overflow-x: hidden; }
     """
 
     cursor: reactive[int] = reactive(0, repaint=False)
@@ -136,14 +136,15 @@ class FrameList(ScrollView, can_focus=True):
 
     def _line(self, i: int, state: str) -> Strip:
         row = self.index.row(i, render)
-        base = FAMILY_STYLE.get(row.family, Style())
         level = LEVEL_STYLE.get(row.level)
+        # Colour by command family; a record with an error is red all along.
+        base = level if row.level == "error" else FAMILY_STYLE.get(row.family, Style())
         t = format_time(self.index, i, self.time_mode)
         segs = [
             Segment(f"{i + 1:>7} {t:>15} ", base),
             Segment(MARK[row.level], level or base),
             Segment(f" {row.dir:4}{row.servo:>5}  {row.name:<18} ", base),
-            Segment(row.info, base + level if row.level == "error" else base),
+            Segment(row.info, base),
         ]
         strip = Strip(segs)
         if state == "cursor":
