@@ -266,43 +266,47 @@ class Builder:
 
     def __init__(self, index: FrameIndex, chunks: Iterable[Chunk], *, options: Options | None = None,
                  quality: str = NONE, baud: int = DEFAULT_BAUD,
-                 on_event: Callable[[Event], None] | None = None) -> None:
+                 on_event: Callable[[Event], None] | None = None,
+                 events: Callable[[Iterator[Event]], Iterator[Event]] | None = None) -> None:
         self.index = index
         self.chunks = chunks
         self.analyzer = Analyzer(options, quality)
         self.baud = baud
         self.on_event = on_event
+        self.events = events  # wraps the analysed events: a live port follows a baud change with it
         self._stop = threading.Event()
 
     def stop(self) -> None:
         self._stop.set()
 
     def run(self, on_batch: Callable[[], None] | None = None, every: int = 4096, period_s: float = 0.05) -> None:
-        index, feed, on_event, stop = self.index, self.analyzer.feed, self.on_event, self._stop
-        add, complete = index.add, index.complete
-        since, last, told = 0, time.monotonic(), (0, 0)
-        for item in decode(index.tee(self.chunks), baud=self.baud):
-            if stop.is_set():
-                break
-            if not isinstance(item, Tick):
-                add(item)
-                since += 1
-            for ev in feed(item):
-                complete(ev)
-                if on_event is not None:
-                    on_event(ev)
-            if on_batch is not None and (since >= every or time.monotonic() - last >= period_s):
-                if (index.count, index.analysed) != told:
-                    on_batch()
-                    told = (index.count, index.analysed)
-                since, last = 0, time.monotonic()
-        for ev in self.analyzer.flush():
-            complete(ev)
+        index, on_event = self.index, self.on_event
+        events = self._analysed(on_batch, every, period_s)
+        for ev in events if self.events is None else self.events(events):
+            index.complete(ev)
             if on_event is not None:
                 on_event(ev)
         index.done = True
         if on_batch is not None:
             on_batch()
+
+    def _analysed(self, on_batch: Callable[[], None] | None, every: int, period_s: float) -> Iterator[Event]:
+        """Each record appended as it is cut, then its Events (later, for commands awaiting answers)."""
+        index, feed, stop = self.index, self.analyzer.feed, self._stop
+        since, last, told = 0, time.monotonic(), (0, 0)
+        for item in decode(index.tee(self.chunks), baud=self.baud):
+            if stop.is_set():
+                break
+            if not isinstance(item, Tick):
+                index.add(item)
+                since += 1
+            yield from feed(item)
+            if on_batch is not None and (since >= every or time.monotonic() - last >= period_s):
+                if (index.count, index.analysed) != told:
+                    on_batch()
+                    told = (index.count, index.analysed)
+                since, last = 0, time.monotonic()
+        yield from self.analyzer.flush()
 
 
 def build(chunks: Iterable[Chunk], *, options: Options | None = None, quality: str = NONE,

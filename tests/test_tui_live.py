@@ -68,12 +68,19 @@ tmux = pytest.mark.skipif(shutil.which("tmux") is None, reason="tmux is not inst
 class Tmux:
     def __init__(self, command: str, width: int = 150, height: int = 45):
         self.name = f"servoshark-test-{uuid.uuid4().hex[:8]}"
-        shell = f"cd {ROOT} && {sys.executable} -m analyzer {command}; echo EXIT $?; sleep 30"
+        # The program starts once the pane has its size, and reads it from the pane, not from
+        # COLUMNS/LINES the test run may have set.
+        shell = (f"unset COLUMNS LINES; while [ \"$(stty size)\" != '{height} {width}' ]; do sleep 0.05; done; "
+                 f"cd {ROOT} && {sys.executable} -m analyzer {command}; echo EXIT $?; sleep 30")
         subprocess.run(["tmux", "new-session", "-d", "-s", self.name, "-x", str(width), "-y", str(height), shell],
                        check=True)
         # The size of the window, not of whichever client is attached to the server.
         subprocess.run(["tmux", "set-option", "-t", self.name, "window-size", "manual"], capture_output=True)
         subprocess.run(["tmux", "resize-window", "-t", self.name, "-x", str(width), "-y", str(height)], check=True)
+
+    def size(self) -> str:
+        return subprocess.run(["tmux", "display", "-p", "-t", self.name, "#{window_width}x#{window_height}"],
+                              capture_output=True, text=True).stdout.strip()
 
     def screen(self) -> str:
         return subprocess.run(["tmux", "capture-pane", "-p", "-t", self.name], capture_output=True, text=True,
@@ -88,7 +95,7 @@ class Tmux:
             screen = self.screen()
             if text in screen:
                 return screen
-            assert time.monotonic() < end, f"{text!r} never appeared on:\n{screen}"
+            assert time.monotonic() < end, f"{text!r} never appeared on ({self.size()}):\n{screen}"
             time.sleep(0.1)
 
     def pids(self) -> list[int]:
@@ -142,3 +149,24 @@ def test_demo_in_a_terminal_shows_the_bus_live_and_leaves_nothing_running_after_
         assert not [p for p in t.pids() if "analyzer" in open(f"/proc/{p}/cmdline").read()]
     finally:
         t.close()
+
+
+@tmux
+def test_view_of_a_live_port_follows_an_acknowledged_baud_change():
+    from livebus import pty
+
+    from dissectors import build
+
+    change = (build("command", "write_data", servo_id=1, data_id=36, value=8)
+              + build("response", "write_data", servo_id=1, data_id=36, result=1))
+    with pty() as p:
+        t = Tmux(f"view {p.path}")
+        try:
+            t.wait_for("live, following")
+            p.send_paced(change)
+            screen = t.wait_for("acknowledged a baud rate of 1000000")
+            assert "write_data" in screen
+            t.keys("q")
+            t.wait_for("EXIT 0")
+        finally:
+            t.close()

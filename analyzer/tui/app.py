@@ -7,7 +7,7 @@ import os
 import threading
 import time
 from array import array
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 
 from textual import on, work
@@ -19,7 +19,7 @@ from textual.widgets import Footer, Input, Static, TabbedContent, TabPane
 
 from analyzer.filters import compile_filter
 from analyzer.index import Builder, FrameIndex
-from analyzer.model import ESTIMATED, Chunk
+from analyzer.model import ESTIMATED, Chunk, Event
 from analyzer.options import Options
 from analyzer.sources import Capture, CaptureError
 from analyzer.sources.pcapng import PcapngWriter
@@ -85,7 +85,8 @@ class ViewApp(App):
     """
 
     def __init__(self, capture: Capture, *, options: Options | None = None, baud: int = 115200,
-                 warnings: list[str] | None = None, clock: bool = True):
+                 warnings: list[str] | None = None, clock: bool = True,
+                 events: Callable[[Iterator[Event]], Iterator[Event]] | None = None):
         super().__init__()
         self.capture = capture
         self.options = options or Options(baud=baud)
@@ -97,7 +98,7 @@ class ViewApp(App):
         self.stats = LiveStats(self.options.char_ns)
         self.rates = Rates(self.index, baud)
         self.builder = Builder(self.index, self._chunks(capture.chunks), options=self.options,
-                               quality=capture.timing, baud=baud, on_event=self.stats.add)
+                               quality=capture.timing, baud=baud, on_event=self.stats.add, events=events)
         self.error: str | None = None  # why the capture stopped early
         self.filter_text = ""
         self._filter_stop = threading.Event()
@@ -191,6 +192,10 @@ class ViewApp(App):
             parts.append("live, following" if self.frame_list.follow else "live, paused (End resumes)")
         elif not idx.done:
             parts.append(f"indexing {self._progress()}")
+        if self.error:
+            parts.append(f"error: {self.error}")
+        if self.warnings:
+            parts.append(f"warning: {self.warnings[-1]}")
         parts.append(f"{self.rates.errors:,} errors")
         if self.clock:
             fps, load = self.rates.update()
@@ -200,10 +205,6 @@ class ViewApp(App):
             self.rates.update(0.0)
         if self.live and self.capture.timing == ESTIMATED:
             parts.append("timing: estimated from serial reads")
-        if self.warnings:
-            parts.append(f"warning: {self.warnings[-1]}")
-        if self.error:
-            parts.append(f"error: {self.error}")
         self.status_bar.update(" | ".join(parts))
 
     def _progress(self) -> str:
