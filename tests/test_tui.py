@@ -327,3 +327,17 @@ def test_G_and_filtering_work_while_the_capture_is_still_being_indexed():
             assert str(app.filter_bar._status.render()) == "500 of 4,000 match"
 
     asyncio.run(go())
+
+
+def test_a_servo_whose_fixed_answer_did_not_come_is_offline_until_it_answers_again():
+    async def script(app, pilot):
+        table = app.servos
+        app.frame_list.cursor_to(49)  # after frame 43's read to servo 2 went unanswered
+        await pilot.press("2")
+        assert table.get_row("2")[1] == "offline"
+        await pilot.press("1")
+        app.frame_list.cursor_to(53)  # frame 54: servo 2 answers a data monitor
+        await pilot.press("2")
+        assert table.get_row("2")[1] == "online"
+
+    run("misbehaving.pcapng", script)

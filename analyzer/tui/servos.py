@@ -43,6 +43,21 @@ def samples(index: FrameIndex, upto: int, servo: int) -> tuple[list[float], list
     return pos[::-1], cur[::-1]
 
 
+def silent(index: FrameIndex, upto: int) -> dict[int, int]:
+    """Servo -> the last record up to `upto` whose fixed answer never came (resp.missing)."""
+    out: dict[int, int] = {}
+    for n, found in list(index.findings.items()):
+        if n - 1 <= upto and any(f.rule == "resp.missing" for f in found) and index.servo[n - 1] >= 0:
+            out[index.servo[n - 1]] = n - 1
+    return out
+
+
+def answered_after(index: FrameIndex, upto: int, servo: int, since: int) -> bool:
+    """Whether the servo answered anything after record `since`, up to `upto`."""
+    kind, sv = index.kind, index.servo
+    return any(kind[i] == 1 and sv[i] == servo for i in range(upto, since, -1))
+
+
 def counts(index: FrameIndex, upto: int) -> dict[int, tuple[int, int]]:
     """Frames and erroneous frames per servo, records 0..upto."""
     frames: dict[int, int] = {}
@@ -81,11 +96,15 @@ class ServosTable(DataTable):
     def show(self, index: FrameIndex, upto: int, state: BusState, per_servo: dict[int, tuple[int, int]]) -> None:
         row = self.cursor_row
         self.clear()
+        missing = silent(index, upto)
         for sid in sorted(state.servos):
             s = state.servos[sid]
             pos, cur = samples(index, upto, sid)
             frames, errors = per_servo.get(sid, (0, 0))
-            online = {True: "online", False: "offline", None: "?"}[s.online]
+            online = s.online
+            if sid in missing and not answered_after(index, upto, sid, missing[sid]):
+                online = False  # its last fixed answer did not come (analysis marks it missing)
+            online = {True: "online", False: "offline", None: "?"}[online]
             self.add_row(str(sid), online, _v(s.position_deg, "{:.1f}°"), _v(s.voltage_v, "{:.3f} V"),
                          _v(s.current_ma, "{} mA"), _v(s.temperature_c, "{:.1f} °C"),
                          ",".join(s.status_flags) or "ok", _t(index, s.last_seen_ns), str(frames), str(errors),
