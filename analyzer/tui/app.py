@@ -117,7 +117,7 @@ class ViewApp(App):
         self.servos = ServosTable(id="servo-table")
         self.findings = FindingsTree(id="findings-tree")
         self.stats_view = StatsView(id="stats-view")
-        self.status_bar = StatusBar("", id="status")
+        self.status_bar = StatusBar(id="status")
         self.tabs = TabbedContent(initial="frames")
         yield self.filter_bar
         with self.tabs:

@@ -3,7 +3,8 @@ from __future__ import annotations
 
 import time
 
-from textual.widgets import Static
+from rich.text import Text
+from textual.widget import Widget
 
 from analyzer.index import CHECKSUM_BAD, ERRORS, FrameIndex
 
@@ -41,8 +42,19 @@ class Rates:
         return (count - n0) / dt, 100 * (self._bytes - b0) * 10 / (dt * self.baud)
 
 
-class StatusBar(Static):
-    def __init__(self, *args, **kw):
-        super().__init__(*args, markup=False, **kw)
+class StatusBar(Widget):
+    """One line, repainted in place: no layout pass for a text that changes 10 times a second."""
 
     DEFAULT_CSS = "StatusBar { height: 1; background: $panel; color: $text; padding: 0 1; }"
+
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        self.text = ""
+
+    def update(self, text: str) -> None:
+        if text != self.text:
+            self.text = text
+            self.refresh()
+
+    def render(self) -> Text:
+        return Text(self.text, no_wrap=True, overflow="ellipsis")
