@@ -170,3 +170,40 @@ def test_view_of_a_live_port_follows_an_acknowledged_baud_change():
             t.wait_for("EXIT 0")
         finally:
             t.close()
+
+
+@tmux
+def test_view_of_a_port_that_goes_away_says_so_keeps_the_frames_and_exits_1():
+    from livebus import Pty
+
+    from dissectors import build
+
+    p = Pty()
+    t = Tmux(f"view {p.path}")
+    try:
+        t.wait_for("live, following")
+        p.send_paced(build("command", "ping", servo_id=1) + build("response", "ping", servo_id=1))
+        t.wait_for("[answers 1")
+        p.hang_up()
+        screen = t.wait_for("live capture ended")
+        assert "error: " in screen and "2 records" in screen
+        t.keys("q")
+        screen = t.wait_for("EXIT 1")
+        assert "everything before it was shown" in screen
+    finally:
+        p.close()
+        t.close()
+
+
+@tmux
+def test_view_reads_a_capture_on_standard_input_and_keys_from_the_terminal():
+    t = Tmux("view - < captures/polling.pcapng")
+    try:
+        t.wait_for("60 records")
+        t.keys("G")
+        screen = t.wait_for("Frame 60:")
+        assert "     60 " in screen
+        t.keys("q")
+        t.wait_for("EXIT 0")
+    finally:
+        t.close()

@@ -165,6 +165,8 @@ class ViewApp(App):
             self.call_after_refresh(self._painted)
         if self.index.done and self.indexed_s is None:
             self.indexed_s = time.monotonic() - self.started
+            if self.live and self.capture.live.lost:
+                self.error = self.capture.live.lost  # the port went away: what came before is kept
             self._refresh_tab()
         if self._shown_analysed is not None and self._shown_analysed < self.index.analysed:
             self._show_detail(self._shown_analysed)
@@ -188,7 +190,9 @@ class ViewApp(App):
                                                                   f" (filtering, {self._filter_seen():,} looked at)"))
         else:
             parts.append(f"{idx.count:,} records")
-        if self.live:
+        if self.live and idx.done:
+            parts.append("live capture ended")
+        elif self.live:
             parts.append("live, following" if self.frame_list.follow else "live, paused (End resumes)")
         elif not idx.done:
             parts.append(f"indexing {self._progress()}")
@@ -339,8 +343,7 @@ class ViewApp(App):
         self.push_screen(HelpScreen(bindings_text((ViewApp, FrameList, ServosTable, FilterBar))))
 
     def action_write(self) -> None:
-        stem = Path(self.capture.name).stem if self.capture.name != "-" else "stdin"
-        stem = stem.replace("/", "_") or "capture"
+        stem = "live" if self.live else "stdin" if self.capture.name == "-" else Path(self.capture.name).stem
         what = f"the {len(self.frame_list.shown):,} frames the filter keeps" if self.filter_text else \
             f"all {self.index.count:,} records"
         default = f"{stem}-{'filtered' if self.filter_text else 'all'}.pcapng"
