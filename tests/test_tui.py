@@ -170,12 +170,8 @@ def test_enter_on_a_finding_jumps_to_its_frame():
     async def script(app, pilot):
         await pilot.press("3")
         tree = app.query_one(FindingsTree)
-        rule = next(n for n in tree.root.children if str(n.label).startswith("resp.missing"))
-        rule.expand()
-        await pilot.pause()
-        tree.move_cursor(rule.children[0])
-        await pilot.pause()
-        await pilot.press("enter")
+        rules = [str(n.label).split(" ")[0] for n in tree.root.children]
+        await pilot.press(*["down"] * rules.index("resp.missing"), "enter", "down", "enter")
         await pilot.pause()
         assert app.query_one("TabbedContent").active == "frames"
         assert label(app).startswith("Frame 43:")

@@ -340,7 +340,7 @@ class ViewApp(App):
 
     # -- help, write, quit ---------------------------------------------------------
     def action_help(self) -> None:
-        self.push_screen(HelpScreen(bindings_text((ViewApp, FrameList, ServosTable, FilterBar))))
+        self.push_screen(HelpScreen(bindings_text((ViewApp, FrameList, FindingsTree, ServosTable, FilterBar))))
 
     def action_write(self) -> None:
         stem = "live" if self.live else "stdin" if self.capture.name == "-" else Path(self.capture.name).stem

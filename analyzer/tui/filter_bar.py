@@ -14,6 +14,7 @@ HINT = "Enter applies the filter (empty: show all), Esc goes back to the list"
 
 
 class FilterBar(Vertical):
+    HELP_TITLE = "Filter bar"
     BINDINGS = [Binding("escape", "leave", "Back to the list", show=False)]
     DEFAULT_CSS = """
     FilterBar { height: auto; }

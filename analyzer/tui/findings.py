@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from rich.text import Text
+from textual.binding import Binding
 from textual.widgets import Tree
 
 from analyzer.index import FrameIndex
@@ -13,6 +14,8 @@ SHOWN = 500  # findings listed per rule (the count is of all)
 
 
 class FindingsTree(Tree):
+    HELP_TITLE = "Findings tab"
+    BINDINGS = [Binding("enter", "select_cursor", "Open a rule / go to the finding's frame")]
     DEFAULT_CSS = "FindingsTree { height: 1fr; }"
 
     def __init__(self, **kw):
@@ -39,6 +42,7 @@ class FindingsTree(Tree):
                 node.add_leaf(f"... {len(found) - SHOWN} more (filter: findings contains {rule})")
         if not by_rule:
             self.root.add_leaf("no findings" + ("" if index.done else " yet"))
+        self.cursor_line = 0  # on the first rule: Enter opens it, and on a finding jumps to its frame
 
     def on_tree_node_selected(self, event: Tree.NodeSelected) -> None:
         if isinstance(event.node.data, int):

@@ -33,6 +33,7 @@ HEADER = f"{'No.':>7} {'Time':>15} {'':1} {'Dir':4}{'Servo':>5}  {'Command':<18}
 
 
 class FrameList(ScrollView, can_focus=True):
+    HELP_TITLE = "Frame list"
     BINDINGS = [
         Binding("up,k", "cursor(-1)", "Previous frame", show=False),
         Binding("down,j", "cursor(1)", "Next frame", show=False),

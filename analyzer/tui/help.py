@@ -8,6 +8,10 @@ from textual.screen import ModalScreen
 from textual.widgets import Static
 
 
+KEY_NAMES = {"slash": "/", "question_mark": "?", "escape": "Esc", "pageup": "PgUp", "pagedown": "PgDn",
+             "home": "Home", "end": "End", "enter": "Enter", "up": "Up", "down": "Down"}
+
+
 def bindings_text(owners) -> str:
     lines = []
     for owner in owners:
@@ -15,7 +19,7 @@ def bindings_text(owners) -> str:
         lines.append(f"[b]{title}[/b]")
         for b in owner.BINDINGS:
             if isinstance(b, Binding):
-                keys = ", ".join(k.strip() for k in b.key.split(","))
+                keys = ", ".join(KEY_NAMES.get(k.strip(), k.strip()) for k in b.key.split(","))
                 lines.append(f"  {keys:<22} {b.description}")
         lines.append("")
     return "\n".join(lines)

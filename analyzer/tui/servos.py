@@ -82,6 +82,7 @@ def _v(value, fmt: str) -> str:
 
 
 class ServosTable(DataTable):
+    HELP_TITLE = "Servos tab"
     BINDINGS = [Binding("enter", "filter_servo", "Filter the list to this servo")]
 
     class Chosen(Message):
