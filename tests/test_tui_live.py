@@ -48,6 +48,10 @@ def test_live_follows_the_tail_pauses_on_scroll_up_and_end_resumes():
             await until(pilot, lambda: app.index.count > count + 10)
             await pilot.pause(0.2)
             assert fl.follow and fl.cursor > held + 20
+            await pilot.press("4")  # the stats count on while the tab is open
+            text = lambda: str(app.stats_view.query_one("#stats-text").render())  # noqa: E731
+            first = text()
+            await until(pilot, lambda: text() != first and "frames" in text())
             await pilot.press("q")
         return app
 

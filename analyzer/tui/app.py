@@ -105,6 +105,7 @@ class ViewApp(App):
         self._generation = 0
         self._shown_analysed: int | None = None  # the selected record, if shown before its analysis came
         self.started = time.monotonic()
+        self._stats_shown = 0.0
         self.first_paint_s: float | None = None
         self.indexed_s: float | None = None
 
@@ -179,6 +180,8 @@ class ViewApp(App):
     def _tick(self) -> None:
         if self.live and self.filter_text == "":
             self.frame_list.grow()
+        if self.live and self._active() == "stats" and time.monotonic() - self._stats_shown >= 1.0:
+            self._refresh_tab()  # live counts, once a second (the percentiles sort every value)
         self._status()
 
     def _status(self) -> None:
@@ -318,6 +321,7 @@ class ViewApp(App):
             tree.show(self.index)
             tree.focus()
         elif tab == "stats":
+            self._stats_shown = time.monotonic()
             self.stats_view.show(self.stats.text(self.capture.name, self.capture.timing, self.baud))
 
     def on_jump(self, message: Jump) -> None:
