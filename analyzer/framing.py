@@ -35,8 +35,11 @@ Recovery cases:
   cannot hold the output back for 64 KiB.
 - An unknown cmd_id with a good checksum and a header (or the end) after it: a
   Frame like any other; a false header in noise rarely passes both tests.
-- A frame cut off at the end of the capture: a Frame with ``truncated = True``
-  and ``checksum_ok = None``, never dropped.
+- A frame cut off at the end of the capture: a Frame with ``truncated = True``,
+  ``at_end = True`` and ``checksum_ok = None``, never dropped.
+- Bytes before the first frame of a channel, shorter than a frame: Junk with
+  reason ``capture_start`` (the capture began inside a frame), not ``noise``;
+  a lone first header byte at its very end: Junk with reason ``capture_end``.
 
 Contract: every input byte ends in exactly one Frame or Junk, in stream order;
 the output does not depend on how the input is cut into chunks (each decision
@@ -52,7 +55,7 @@ from itertools import count
 
 from dissectors import REGISTRY
 
-from .model import COMMAND, RESPONSE, Chunk, Frame, Junk, Tick
+from .model import CAPTURE_END, CAPTURE_START, COMMAND, FALSE_HEADER, NOISE, RESPONSE, Chunk, Frame, Junk, Tick
 
 HEADER = re.compile(b"\x12\x4c|\x05\x1c")
 FIRST_HEADER_BYTES = (0x12, 0x05)
@@ -65,6 +68,7 @@ _LIMITS = {
     for (kind, cmd), spec in REGISTRY.items()
 }
 _KIND = {0x12: COMMAND, 0x05: RESPONSE}
+MAX_FRAME = 6 + max(longest for longest, _, _ in _LIMITS.values()) + 1  # header, extended length, content, checksum
 # The same limits as flat tables for the fast path: [header byte][cmd_id] -> the lengths
 # taken at once; empty for unknown commands and extended forms, which take the careful path.
 _TAKEN = {b: [frozenset()] * 256 for b in (0x12, 0x05)}
@@ -80,17 +84,20 @@ class Splitter:
     """Streaming splitter for one channel. Feed chunks, then `flush` at the end."""
 
     def __init__(self, *, char_ns: int = 0, channel: int = 0, numbers: Iterator[int] | None = None,
-                 max_junk: int = MAX_JUNK):
+                 max_junk: int = MAX_JUNK, warn: Callable[[str], None] | None = None):
         self.char_ns = char_ns  # one character on the wire, for back-computing byte times
         self.max_junk = max_junk
         self.channel = channel
+        self.warn = warn
+        self.backwards = 0  # reads stamped before the one before them
         self._numbers = numbers if numbers is not None else count(1)
         self._buf = bytearray()
         self._base = 0  # stream offset of _buf[0]
         self._pos = 0  # where the hunt goes on, in _buf
         self._junk: int | None = None  # start of the pending junk run, in _buf
         self._ends: list[int] = []  # stream offset after each chunk still in _buf
-        self._dropped = 0  # chunks trimmed from the lists: _ends[k] is read number _dropped + k
+        self._begins: list[int] = []  # and of its first byte
+        self._starts: list[bool] = []  # whether it was stamped at its first byte (else at its last)
         self._times: list[int | None] = []  # each such chunk's t_ns
         # each such chunk's floor: no byte of it is placed before the last byte of the one before
         self._floors: list[int | None] = []
@@ -105,9 +112,12 @@ class Splitter:
                 t_ns += (len(data) - 1) * self.char_ns
             floor = self._last_t
             if t_ns is not None and floor is not None and t_ns < floor:
+                self._went_back(floor - t_ns)
                 t_ns = floor  # a host clock stepped back: keep byte times in order
+            self._begins.append(self._base + len(self._buf))
             self._buf += data
             self._ends.append(self._base + len(self._buf))
+            self._starts.append(start)
             self._times.append(t_ns)
             self._floors.append(floor)
             if t_ns is not None:
@@ -118,8 +128,18 @@ class Splitter:
     def flush(self) -> list[Frame | Junk]:
         """The capture has ended: decide everything still pending."""
         self._run(final=True)
-        self._emit_junk(len(self._buf))
+        self._emit_junk(len(self._buf), at_end=True)
+        if self.backwards > 1 and self.warn is not None:
+            self.warn(f"{_channel(self.channel)}time went backwards at {self.backwards} reads in all")
         return self._take()
+
+    def _went_back(self, by_ns: int) -> None:
+        """Say so the first time; the times are kept in order by holding them at the last one."""
+        self.backwards += 1
+        if self.backwards == 1 and self.warn is not None:
+            self.warn(f"{_channel(self.channel)}time goes back {by_ns / 1e6:.3f} ms at byte "
+                      f"{self._base + len(self._buf)}: a read stamped earlier than one before it; its bytes are "
+                      f"placed at the latest time so far (further ones are counted at the end)")
 
     def _take(self) -> list[Frame | Junk]:
         out, self._out = self._out, []
@@ -173,7 +193,7 @@ class Splitter:
                 self._skip_to(inner)
             return True
         if state == CUT:
-            self._frame(h, len(self._buf), cmd, length, None, truncated=True)
+            self._frame(h, len(self._buf), cmd, length, None, truncated=True, at_end=True)
             return True
         after = self._next_is_frame(end, final)
         if after is None:
@@ -256,12 +276,19 @@ class Splitter:
             while self._junk is not None and self._pos - self._junk >= self.max_junk:
                 self._emit_junk(self._junk + self.max_junk)
 
-    def _emit_junk(self, upto: int) -> None:
+    def _emit_junk(self, upto: int, before_frame: bool = False, at_end: bool = False) -> None:
         start = self._junk
         if start is None:
             return
         raw = bytes(self._buf[start:upto])
-        reason = "false_header" if HEADER.match(raw) else "noise"
+        if HEADER.match(raw):
+            reason = FALSE_HEADER
+        elif (before_frame or at_end and upto == len(self._buf)) and self._base + start == 0 and len(raw) < MAX_FRAME:
+            reason = CAPTURE_START  # the tail of a frame whose start was before the capture's
+        elif at_end and len(raw) == 1 and raw[0] in FIRST_HEADER_BYTES:
+            reason = CAPTURE_END  # a frame's first byte, and the capture ended
+        else:
+            reason = NOISE
         self._out.append(
             Junk(next(self._numbers), self._time(start), self._time(upto - 1), raw, reason, self.channel,
                  self._base + start)
@@ -269,24 +296,31 @@ class Splitter:
         self._junk = upto if upto < self._pos else None
 
     def _frame(self, h: int, end: int, cmd: int | None, length: int | None, ok: bool | None,
-               truncated: bool = False) -> None:
+               truncated: bool = False, at_end: bool = False) -> None:
         if self._junk is not None:
-            self._emit_junk(h)
+            self._emit_junk(h, before_frame=True)
         buf, ends, base = self._buf, self._ends, self._base
-        first, last = bisect_right(ends, base + h), bisect_right(ends, base + end - 1)
+        fs, fe = base + h, base + end
+        first, last = bisect_right(ends, fs), bisect_right(ends, fe - 1)
         self._out.append(
             Frame(next(self._numbers), self._time(h, first), self._time(end - 1, last), bytes(buf[h:end]),
                   _KIND[buf[h]], cmd, length, ok, self.channel, truncated,
-                  self._gap(first, last) if first != last else 0, base + h,
-                  self._dropped + first, self._dropped + last)
+                  self._gap(first, last, fs, fe) if first != last else 0, fs,
+                  self._measured(first, fs, fe), self._measured(last, fs, fe), at_end)
         )
         self._pos = end
 
-    def _gap(self, k: int, last: int) -> int:
+    def _measured(self, k: int, start: int, end: int) -> bool:
+        """Are the times of chunk k's bytes in the frame [start, end) measured? They are placed a
+        character apart from the chunk's stamp, which is right only when no byte outside the frame
+        (and so no silence of unknown length) lies between them and the stamp."""
+        return self._begins[k] >= start if self._starts[k] else self._ends[k] <= end
+
+    def _gap(self, k: int, last: int, start: int, end: int) -> int:
         """The longest pause between the bytes of chunks k..last, beyond one character time.
 
-        Bytes of one read are back-computed a character apart, so pauses can
-        only show between reads.
+        Bytes of one read are placed a character apart, so pauses can only show
+        between reads, and only where both sides' times were measured.
         """
         ends, times = self._ends, self._times
         gap = 0
@@ -294,8 +328,9 @@ class Splitter:
             t0, t1 = times[k], times[k + 1]
             if t0 is None or t1 is None:
                 return 0
-            first_next = max(t1 - (ends[k + 1] - 1 - ends[k]) * self.char_ns, t0)
-            gap = max(gap, first_next - t0 - self.char_ns)
+            if self._measured(k, start, end) and self._measured(k + 1, start, end):
+                first_next = max(t1 - (ends[k + 1] - 1 - ends[k]) * self.char_ns, t0)
+                gap = max(gap, first_next - t0 - self.char_ns)
             k += 1
         return gap
 
@@ -319,9 +354,10 @@ class Splitter:
             self._base += keep
             self._pos = 0
             self._junk = None
-            self._dropped += len(self._ends)
             self._buf.clear()
             self._ends.clear()
+            self._begins.clear()
+            self._starts.clear()
             self._times.clear()
             self._floors.clear()
         elif keep:
@@ -332,14 +368,19 @@ class Splitter:
                 self._junk -= keep
             drop = bisect_right(self._ends, self._base)
             if drop:
-                self._dropped += drop
                 del self._ends[:drop]
+                del self._begins[:drop]
+                del self._starts[:drop]
                 del self._times[:drop]
                 del self._floors[:drop]
 
 
-def split(chunks: Iterable[Chunk], *, char_ns: int = 0,
-          on_splitter: Callable[[Splitter], None] | None = None) -> Iterator[Frame | Junk | Tick]:
+def _channel(channel: int) -> str:
+    return f"channel {channel}: " if channel else ""
+
+
+def split(chunks: Iterable[Chunk], *, char_ns: int = 0, on_splitter: Callable[[Splitter], None] | None = None,
+          warn: Callable[[str], None] | None = None) -> Iterator[Frame | Junk | Tick]:
     """Frames and junk of a whole capture; one splitter per channel, numbered in one sequence.
 
     An empty chunk with a time (an idle live port) comes out as a Tick.
@@ -353,7 +394,8 @@ def split(chunks: Iterable[Chunk], *, char_ns: int = 0,
             continue
         sp = splitters.get(chunk.channel)
         if sp is None:
-            sp = splitters[chunk.channel] = Splitter(char_ns=char_ns, channel=chunk.channel, numbers=numbers)
+            sp = splitters[chunk.channel] = Splitter(char_ns=char_ns, channel=chunk.channel, numbers=numbers,
+                                                     warn=warn)
             if on_splitter:
                 on_splitter(sp)
         yield from sp.feed(chunk.data, chunk.t_ns, chunk.start)
