@@ -18,6 +18,7 @@ analyzer's state runs ahead of what it has written out, so it is never read.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import threading
 import time
 from array import array
@@ -26,19 +27,20 @@ from collections.abc import Callable, Iterable, Iterator
 
 from dissectors import dissect
 
-from .analysis import Analyzer
-from .model import COMMAND, NONE, RESPONSE, Chunk, Decoded, Event, Finding, Frame, Junk, Tick
+from .model import COMMAND, JUNK_REASONS, RESPONSE, Chunk, Decoded, Event, Finding, Frame, Junk, Tick
 from .options import Options
-from .pipeline import DEFAULT_BAUD, decode
+from .pipeline import Chain
+from .sources import Capture
 from .state import BusState
 
 # Record kinds (column `kind`): a frame's direction, or a junk run's reason.
-KINDS = (COMMAND, RESPONSE, "noise", "false_header")
+KINDS = (COMMAND, RESPONSE, *JUNK_REASONS)
 _KIND = {k: i for i, k in enumerate(KINDS)}
 JUNK_KINDS = 2  # kind >= this is junk
 
 # Bits of column `flags`.
-CHECKSUM_OK, CHECKSUM_BAD, TRUNCATED, MALFORMED, UNDOCUMENTED, FINDINGS, ERRORS = (1 << b for b in range(7))
+(CHECKSUM_OK, CHECKSUM_BAD, TRUNCATED, MALFORMED, UNDOCUMENTED, FINDINGS, ERRORS,
+ START_GUESSED, END_GUESSED, AT_END) = (1 << b for b in range(10))
 
 NO_TIME = -(1 << 63)  # `t`: the capture has no time
 _U32 = 0xFFFFFFFF  # `dur`: does not fit, see _odd
@@ -119,7 +121,8 @@ class FrameIndex:
             f = item.frame
             flags = ((CHECKSUM_OK if f.checksum_ok else CHECKSUM_BAD if f.checksum_ok is False else 0)
                      | (TRUNCATED if f.truncated else 0) | (MALFORMED if item.malformed else 0)
-                     | (0 if item.documented else UNDOCUMENTED))
+                     | (0 if item.documented else UNDOCUMENTED) | (0 if f.start_measured else START_GUESSED)
+                     | (0 if f.end_measured else END_GUESSED) | (AT_END if f.at_end else 0))
             if f.gap_ns:
                 self._odd[("gap", f.n)] = f.gap_ns
             self.cmd_id.append(_NONE if f.cmd_id is None else f.cmd_id)
@@ -191,7 +194,8 @@ class FrameIndex:
         return dissect(Frame(n, self.t_ns(i), self.t_end_ns(i), raw, KINDS[kind],
                              None if cmd_id == _NONE else cmd_id, None if length == _NONE else length, ok,
                              self.channel[i], bool(flags & TRUNCATED), self._odd.get(("gap", n), 0),
-                             self.offset[i]))
+                             self.offset[i], not flags & START_GUESSED, not flags & END_GUESSED,
+                             bool(flags & AT_END)))
 
     def event(self, i: int) -> Event:
         """Record i with its analysis as far as it is known (all of it once i < analysed)."""
@@ -255,63 +259,60 @@ class FrameIndex:
 
 
 class Builder:
-    """One pass of the pipeline into a FrameIndex: decode, append, analyse, fill in.
+    """One pass of the pipeline (`pipeline.Chain`) into a FrameIndex: append, analyse, fill in.
 
     `run` blocks; call it from a worker thread. `stop()` ends it early (a live
     port is closed by its own source). `on_event` sees every analysed Event
     (the TUI counts stats with it); `on_batch` is called after `every` records,
     or `period_s` after the last call when something came since, and at the end:
     a reader is told in batches, and a slow live port's frame still shows at once.
+    Warnings (a baud rate followed, a clock stepping back) go to `warn`; a read
+    error ends the pass and is kept in `error`.
     """
 
-    def __init__(self, index: FrameIndex, chunks: Iterable[Chunk], *, options: Options | None = None,
-                 quality: str = NONE, baud: int = DEFAULT_BAUD,
-                 on_event: Callable[[Event], None] | None = None,
-                 events: Callable[[Iterator[Event]], Iterator[Event]] | None = None) -> None:
+    def __init__(self, index: FrameIndex, capture: Capture, options: Options | None = None, *,
+                 warn: Callable[[str], None] = lambda m: None,
+                 on_event: Callable[[Event], None] | None = None) -> None:
         self.index = index
-        self.chunks = chunks
-        self.analyzer = Analyzer(options, quality)
-        self.baud = baud
+        # The chain reads the capture through the index, which keeps its bytes.
+        self.chain = Chain(dataclasses.replace(capture, chunks=index.tee(capture.chunks)),
+                           options or Options(), warn)
         self.on_event = on_event
-        self.events = events  # wraps the analysed events: a live port follows a baud change with it
         self._stop = threading.Event()
+
+    @property
+    def error(self) -> str | None:
+        return self.chain.error
 
     def stop(self) -> None:
         self._stop.set()
 
     def run(self, on_batch: Callable[[], None] | None = None, every: int = 4096, period_s: float = 0.05) -> None:
-        index, on_event = self.index, self.on_event
-        events = self._analysed(on_batch, every, period_s)
-        for ev in events if self.events is None else self.events(events):
-            index.complete(ev)
-            if on_event is not None:
-                on_event(ev)
-        index.done = True
-        if on_batch is not None:
-            on_batch()
-
-    def _analysed(self, on_batch: Callable[[], None] | None, every: int, period_s: float) -> Iterator[Event]:
-        """Each record appended as it is cut, then its Events (later, for commands awaiting answers)."""
-        index, feed, stop = self.index, self.analyzer.feed, self._stop
+        index, on_event, stop = self.index, self.on_event, self._stop
+        add, complete = index.add, index.complete
         since, last, told = 0, time.monotonic(), (0, 0)
-        for item in decode(index.tee(self.chunks), baud=self.baud):
+        for item, events in self.chain.records():
             if stop.is_set():
                 break
-            if not isinstance(item, Tick):
-                index.add(item)
+            if item is not None and not isinstance(item, Tick):
+                add(item)
                 since += 1
-            yield from feed(item)
+            for ev in events:
+                complete(ev)
+                if on_event is not None:
+                    on_event(ev)
             if on_batch is not None and (since >= every or time.monotonic() - last >= period_s):
                 if (index.count, index.analysed) != told:
                     on_batch()
                     told = (index.count, index.analysed)
                 since, last = 0, time.monotonic()
-        yield from self.analyzer.flush()
+        index.done = True
+        if on_batch is not None:
+            on_batch()
 
 
-def build(chunks: Iterable[Chunk], *, options: Options | None = None, quality: str = NONE,
-          baud: int = DEFAULT_BAUD) -> FrameIndex:
+def build(capture: Capture, options: Options | None = None) -> FrameIndex:
     """A whole capture's index, in this thread."""
     index = FrameIndex()
-    Builder(index, chunks, options=options, quality=quality, baud=baud).run()
+    Builder(index, capture, options).run()
     return index

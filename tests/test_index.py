@@ -12,7 +12,7 @@ from analyzer.model import ESTIMATED, Chunk, Decoded
 from analyzer.output.jsonl import lines
 from analyzer.output.text import pairing
 from analyzer.pipeline import decode
-from analyzer.sources import open_capture
+from analyzer.sources import Capture, open_capture
 from analyzer.state import BusState
 from analyzer.synth import polling
 from conftest import ROOT
@@ -23,8 +23,12 @@ NAMES = sorted(p.name for p in CAPTURES.iterdir() if p.suffix in (".txt", ".pcap
 
 
 def _index(name: str) -> FrameIndex:
-    capture = open_capture(str(CAPTURES / name))
-    return build(capture.chunks, quality=capture.timing)
+    return build(open_capture(str(CAPTURES / name)))
+
+
+def _capture(chunks) -> Capture:
+    """Chunks made here, as a capture with times from serial reads."""
+    return Capture("synthetic", "synthetic", ESTIMATED, iter(chunks))
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -45,14 +49,15 @@ def test_bytes_are_kept_once_and_each_record_points_into_them():
 def test_a_frame_is_readable_before_its_answer_and_filled_in_after():
     chunks = list(polling((1,), 1))  # data monitor to servo 1, its answer
     index = FrameIndex()
-    b = Builder(index, [], quality=ESTIMATED)
-    items = [x for x in decode(index.tee(chunks)) if isinstance(x, Decoded)]
-    index.add(items[0])
-    assert b.analyzer.feed(items[0]) == []  # analysis holds the command back
+    records = Builder(index, _capture(chunks)).chain.records()
+    item, events = next(records)
+    index.add(item)
+    assert events == []  # analysis holds the command back
     assert len(index) == 1 and index.analysed == 0
     assert index.event(0).response_in is None  # not known yet
-    index.add(items[1])
-    for ev in b.analyzer.feed(items[1]):
+    item, events = next(records)
+    index.add(item)
+    for ev in events:
         index.complete(ev)
     assert index.event(0).response_in == [2]
     assert index.event(1).request_in == 1 and index.event(1).latency_ns is not None
@@ -60,7 +65,7 @@ def test_a_frame_is_readable_before_its_answer_and_filled_in_after():
 
 def test_state_as_of_a_record_is_the_state_after_it_not_the_end_of_the_capture():
     chunks = list(polling((0,), CHECKPOINT + 10))  # two checkpoints, positions moving all the time
-    index = build(chunks, quality=ESTIMATED)
+    index = build(_capture(chunks))
     state = BusState()
     for i, item in enumerate(x for x in decode(chunks) if isinstance(x, Decoded)):
         state.update(item)
@@ -73,7 +78,7 @@ def test_a_reader_never_sees_a_half_written_record():
     """While a worker appends, every record below `count` is whole and below `analysed` analysed."""
     chunks = list(polling((0, 1, 2), 400))
     index = FrameIndex()
-    t = threading.Thread(target=Builder(index, chunks, quality=ESTIMATED).run)
+    t = threading.Thread(target=Builder(index, _capture(chunks)).run)
     t.start()
     seen = 0
     while t.is_alive() or seen < index.count:
@@ -158,7 +163,7 @@ print((rss() - before - wire) / 1_000_000)
 
 def test_a_gap_inside_a_frame_and_an_odd_time_survive_the_index():
     chunks = [Chunk(1_000_000, bytes.fromhex("124c01")), Chunk(9_000_000_000, bytes.fromhex("010161"))]
-    index = build(chunks, quality=ESTIMATED)
+    index = build(_capture(chunks))
     ev = index.event(0)
     assert ev.item.frame.gap_ns > 0 and ev.item.frame.t_end_ns - ev.item.frame.t_ns > 2**32
     assert json.loads(lines(ev)[0])["t_end"] == ev.item.frame.t_end_ns / 1e9

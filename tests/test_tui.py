@@ -55,7 +55,7 @@ def label(app) -> str:
 
 def test_open_shows_every_record_and_the_first_frame_selected():
     async def script(app, pilot):
-        assert len(app.frame_list.shown) == app.index.count == 55
+        assert len(app.frame_list.shown) == app.index.count == 62
         assert app.frame_list.painted and app.first_paint_s is not None
         assert label(app).startswith("Frame 1: 6 bytes, command ping")
         line = app.frame_list.render_line(4).text
@@ -74,7 +74,7 @@ def test_select_moves_the_detail_and_r_jumps_to_the_answer_and_back():
         await pilot.press("r")
         assert label(app).startswith("Frame 11:")
         await pilot.press("G")
-        assert app.frame_list.cursor == 54
+        assert app.frame_list.cursor == 61
         await pilot.press("g")
         assert app.frame_list.cursor == 0
         await pilot.press("pagedown")
@@ -94,7 +94,7 @@ def test_a_click_selects_the_row_under_it():
 
 def test_the_field_under_the_tree_cursor_is_lit_in_the_hex():
     async def script(app, pilot):
-        app.frame_list.cursor_to(53)  # frame 54: a data monitor's answer, every field in its place
+        app.frame_list.cursor_to(60)  # frame 61: a data monitor's answer, every field in its place
         await pilot.pause()
         tree = app.query_one("#fields", Tree)
         tree.focus()
@@ -105,7 +105,7 @@ def test_the_field_under_the_tree_cursor_is_lit_in_the_hex():
         await pilot.pause()
         # 05 1c | 16 | 0f | servo_id | voltage u16 | current u16
         assert tree.get_node_at_line(k).data == (7, 9)
-        assert app.query_one(HexPane).lit == app.index.raw(53)[7:9]
+        assert app.query_one(HexPane).lit == app.index.raw(60)[7:9]
 
     run("misbehaving.pcapng", script)
 
@@ -116,11 +116,11 @@ def test_filter_keeps_what_decode_Y_keeps_and_says_how_many():
         await filtered(app, pilot)
         await pilot.pause()
         fl = app.frame_list
-        assert [fl.shown.record(k) + 1 for k in range(len(fl.shown))] == [10, 29, 30, 34, 35, 43, 53, 54]
-        assert str(app.query_one("#filter-status").render()) == "8 of 55 match"
+        assert [fl.shown.record(k) + 1 for k in range(len(fl.shown))] == [10, 29, 30, 34, 35, 42, 60, 61]
+        assert str(app.query_one("#filter-status").render()) == "8 of 62 match"
         assert app.focused is fl and label(app).startswith("Frame 10:")
         await pilot.press("escape")  # clears the filter, keeps the selected frame
-        assert len(fl.shown) == 55 and label(app).startswith("Frame 10:")
+        assert len(fl.shown) == 62 and label(app).startswith("Frame 10:")
 
     run("misbehaving.pcapng", script)
 
@@ -129,8 +129,8 @@ def test_a_bad_filter_is_shown_at_its_column_and_changes_nothing():
     async def script(app, pilot):
         await filter_by(pilot, "servo == ")
         status = str(app.query_one("#filter-status").render())
-        assert status == " " * 8 + "^ expected a value after '==' at column 9"
-        assert len(app.frame_list.shown) == 55 and isinstance(app.focused, Input)
+        assert status == " " * 8 + "^ expected a value after '==' (column 9)"
+        assert len(app.frame_list.shown) == 62 and isinstance(app.focused, Input)
 
     run("misbehaving.pcapng", script)
 
@@ -147,7 +147,9 @@ def test_n_and_N_go_from_finding_to_finding():
     run("misbehaving.pcapng", script)
 
 
-def test_tabs_show_servos_findings_and_stats_as_of_the_selected_frame():
+def test_tabs_show_servos_findings_and_stats_as_of_the_selected_frame(cli):
+    stats_text = cli("stats", "captures/misbehaving.pcapng").stdout.decode()
+
     async def script(app, pilot):
         await pilot.press("2")
         table = app.query_one(ServosTable)
@@ -158,7 +160,7 @@ def test_tabs_show_servos_findings_and_stats_as_of_the_selected_frame():
         assert cells[6] == "stall" and cells[2] == "0.0°"  # the last data monitor's answer
         await pilot.press("4")
         text = str(app.query_one(StatsView).query_one("#stats-text").render())
-        assert "54 frames, 3 junk bytes, 460 bytes" in text and "response latency" in text
+        assert text == stats_text.replace("captures/misbehaving.pcapng", app.capture.name)
         await pilot.press("3")
         tree = app.query_one(FindingsTree)
         assert [str(n.label).split(" ")[0] for n in tree.root.children][:2] == ["frame.checksum", "frame.length"]
@@ -174,7 +176,7 @@ def test_enter_on_a_finding_jumps_to_its_frame():
         await pilot.press(*["down"] * rules.index("resp.missing"), "enter", "down", "enter")
         await pilot.pause()
         assert app.query_one("TabbedContent").active == "frames"
-        assert label(app).startswith("Frame 43:")
+        assert label(app).startswith("Frame 42:")
 
     run("misbehaving.pcapng", script)
 
@@ -213,7 +215,7 @@ def test_w_writes_the_frames_shown_to_a_pcapng(tmp_path):
     kept: list[bytes] = []
     run("misbehaving.pcapng", script)
     capture = open_capture(str(out))
-    assert capture.format == "pcapng" and len(kept) == 10
+    assert capture.format == "pcapng" and len(kept) == 11
     assert [c.data for c in capture.chunks] == kept
 
 
@@ -328,11 +330,11 @@ def test_G_and_filtering_work_while_the_capture_is_still_being_indexed():
 def test_a_servo_whose_fixed_answer_did_not_come_is_offline_until_it_answers_again():
     async def script(app, pilot):
         table = app.servos
-        app.frame_list.cursor_to(49)  # after frame 43's read to servo 2 went unanswered
+        app.frame_list.cursor_to(49)  # after frame 42's read to servo 2 went unanswered
         await pilot.press("2")
         assert table.get_row("2")[1] == "offline"
         await pilot.press("1")
-        app.frame_list.cursor_to(53)  # frame 54: servo 2 answers a data monitor
+        app.frame_list.cursor_to(60)  # frame 61: servo 2 answers a data monitor
         await pilot.press("2")
         assert table.get_row("2")[1] == "online"
 

@@ -76,8 +76,13 @@ class Tmux:
         # COLUMNS/LINES the test run may have set.
         shell = (f"unset COLUMNS LINES; while [ \"$(stty size)\" != '{height} {width}' ]; do sleep 0.05; done; "
                  f"cd {ROOT} && {sys.executable} -m analyzer {command}; echo EXIT $?; sleep 30")
-        subprocess.run(["tmux", "new-session", "-d", "-s", self.name, "-x", str(width), "-y", str(height), shell],
-                       check=True)
+        new = ["tmux", "new-session", "-d", "-s", self.name, "-x", str(width), "-y", str(height), shell]
+        for attempt in range(3):  # a server still exiting after the last session refuses the first try
+            if subprocess.run(new, capture_output=True).returncode == 0:
+                break
+            time.sleep(0.2)
+        else:
+            subprocess.run(new, check=True)
         # The size of the window, not of whichever client is attached to the server.
         subprocess.run(["tmux", "set-option", "-t", self.name, "window-size", "manual"], capture_output=True)
         subprocess.run(["tmux", "resize-window", "-t", self.name, "-x", str(width), "-y", str(height)], check=True)
@@ -111,6 +116,11 @@ class Tmux:
         kids = subprocess.run(["pgrep", "-P", out[0]], capture_output=True, text=True).stdout.split()
         return [int(k) for k in kids]
 
+    def quit(self, code: int = 0) -> str:
+        """q, and the screen once the program has exited with `code`."""
+        self.keys("q")
+        return self.wait_for(f"EXIT {code}")
+
     def close(self) -> None:
         subprocess.run(["tmux", "kill-session", "-t", self.name], capture_output=True)
 
@@ -119,18 +129,17 @@ class Tmux:
 def test_view_in_a_terminal_filters_with_slash_and_quits_with_q():
     t = Tmux("view captures/misbehaving.pcapng")
     try:
-        t.wait_for("55 records")
+        t.wait_for("62 records")
         screen = t.wait_for("[bad checksum]")
         assert "     7 " in screen
         t.keys("/")
         t.wait_for("Enter applies the filter")
         t.keys("findings contains resp.missing", "Enter")
-        screen = t.wait_for("1 of 55 match")
+        screen = t.wait_for("1 of 62 match")
         rows = [line for line in screen.splitlines() if line[:7].strip().isdigit()]
-        assert len(rows) == 1 and rows[0].split()[0] == "43" and "[resp.missing]" in rows[0]
-        assert "Frame 43:" in screen  # its detail
-        t.keys("q")
-        t.wait_for("EXIT 0")
+        assert len(rows) == 1 and rows[0].split()[0] == "42" and "[resp.missing]" in rows[0]
+        t.wait_for("Frame 42:")  # its detail, once the list has told it
+        t.quit()
     finally:
         t.close()
 
@@ -144,8 +153,7 @@ def test_demo_in_a_terminal_shows_the_bus_live_and_leaves_nothing_running_after_
         t.wait_for("data_monitor")
         before = t.pids()
         assert before  # the demo is running in the pane
-        t.keys("q")
-        screen = t.wait_for("EXIT 0")
+        screen = t.quit()
         assert "servoshark: bus:" in screen  # the demo's summary: the bus was taken down
         time.sleep(0.3)
         alive = [p for p in before if subprocess.run(["kill", "-0", str(p)], capture_output=True).returncode == 0]
@@ -170,8 +178,7 @@ def test_view_of_a_live_port_follows_an_acknowledged_baud_change():
             p.send_paced(change)
             screen = t.wait_for("acknowledged a baud rate of 1000000")
             assert "write_data" in screen
-            t.keys("q")
-            t.wait_for("EXIT 0")
+            t.quit()
         finally:
             t.close()
 
@@ -191,8 +198,7 @@ def test_view_of_a_port_that_goes_away_says_so_keeps_the_frames_and_exits_1():
         p.hang_up()
         screen = t.wait_for("live capture ended")
         assert "error: " in screen and "2 records" in screen
-        t.keys("q")
-        screen = t.wait_for("EXIT 1")
+        screen = t.quit(1)
         assert "everything before it was shown" in screen
     finally:
         p.close()
@@ -207,7 +213,6 @@ def test_view_reads_a_capture_on_standard_input_and_keys_from_the_terminal():
         t.keys("G")
         screen = t.wait_for("Frame 60:")
         assert "     60 " in screen
-        t.keys("q")
-        t.wait_for("EXIT 0")
+        t.quit()
     finally:
         t.close()

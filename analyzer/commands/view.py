@@ -9,7 +9,7 @@ import sys
 from analyzer.errors import UsageError
 from analyzer.sources import CaptureError, open_capture
 
-from .common import _follow_baud, add_analysis_args, add_capture_args, auto_baud, options, print_warnings
+from .common import add_analysis_args, add_capture_args, auto_baud, options, print_warnings
 
 
 def add_subparser(subparsers) -> None:
@@ -46,9 +46,7 @@ def _do_view(args) -> int:
                                duration_s=getattr(args, "duration", None))
     except CaptureError as e:
         raise UsageError(str(e)) from None
-    # A live port follows a baud rate a servo acknowledged, as decode does.
-    follow = None if capture.live is None else (lambda evs: _follow_baud(evs, capture, warnings))
-    app = ViewApp(capture, options=opts, baud=args.baud, warnings=warnings, events=follow)
+    app = ViewApp(capture, options=opts, baud=args.baud, warnings=warnings)
     try:
         app.run()
     finally:

@@ -7,7 +7,6 @@ import os
 import threading
 import time
 from array import array
-from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 
 from textual import on, work
@@ -19,10 +18,10 @@ from textual.widgets import Footer, Input, Static, TabbedContent, TabPane
 
 from analyzer.filters import compile_filter
 from analyzer.index import Builder, FrameIndex
-from analyzer.model import ESTIMATED, Chunk, Event
+from analyzer.model import ESTIMATED
 from analyzer.options import Options
-from analyzer.sources import Capture, CaptureError
-from analyzer.sources.pcapng import PcapngWriter
+from analyzer.output.pcapng import FrameWriter
+from analyzer.sources import Capture
 
 from .detail import Detail
 from .filter_bar import FilterBar
@@ -85,8 +84,7 @@ class ViewApp(App):
     """
 
     def __init__(self, capture: Capture, *, options: Options | None = None, baud: int = 115200,
-                 warnings: list[str] | None = None, clock: bool = True,
-                 events: Callable[[Iterator[Event]], Iterator[Event]] | None = None):
+                 warnings: list[str] | None = None, clock: bool = True):
         super().__init__()
         self.capture = capture
         self.options = options or Options(baud=baud)
@@ -97,8 +95,8 @@ class ViewApp(App):
         self.index = FrameIndex()
         self.stats = LiveStats(self.options.char_ns)
         self.rates = Rates(self.index, baud)
-        self.builder = Builder(self.index, self._chunks(capture.chunks), options=self.options,
-                               quality=capture.timing, baud=baud, on_event=self.stats.add, events=events)
+        self.builder = Builder(self.index, capture, self.options, warn=self.warnings.append,
+                               on_event=self.stats.add)
         self.error: str | None = None  # why the capture stopped early
         self.filter_text = ""
         self._filter_stop = threading.Event()
@@ -145,13 +143,6 @@ class ViewApp(App):
         self._status()
 
     # -- indexing --------------------------------------------------------------
-    def _chunks(self, chunks: Iterable[Chunk]) -> Iterator[Chunk]:
-        """The capture's chunks up to a read error, which is shown; what came before is kept."""
-        try:
-            yield from chunks
-        except CaptureError as e:
-            self.error = str(e)
-
     @work(thread=True, exit_on_error=False, name="index")
     def index_worker(self) -> None:
         # A live port's frames show within 50 ms; a file's batches come 4 times a second,
@@ -166,8 +157,8 @@ class ViewApp(App):
             self.call_after_refresh(self._painted)
         if self.index.done and self.indexed_s is None:
             self.indexed_s = time.monotonic() - self.started
-            if self.live and self.capture.live.lost:
-                self.error = self.capture.live.lost  # the port went away: what came before is kept
+            # A read error, or a port that went away: what came before it is kept and shown.
+            self.error = self.builder.error or (self.capture.live.lost if self.live else None)
             self._refresh_tab()
         if self._shown_analysed is not None and self._shown_analysed < self.index.analysed:
             self._show_detail(self._shown_analysed)
@@ -360,15 +351,15 @@ class ViewApp(App):
 
     @work(thread=True, exit_on_error=False, name="write")
     def write_worker(self, path: str, shown: Shown) -> None:
+        """As `decode -w` writes them: a block per record, its findings as comments."""
         index = self.index
-        channels = sorted(index.streams)
-        names = ("bus",) if channels in ([], [0]) else tuple(f"channel {c}" for c in range(1, max(channels) + 1))
         try:
-            with open(path, "wb") as f, PcapngWriter(f, names) as w:
+            with open(path, "wb") as f:
+                w = FrameWriter(f)
                 n = len(shown)
                 for k in range(n):
-                    i = shown.record(k)
-                    w.write(Chunk(index.t_end_ns(i), index.raw(i), index.channel[i]))
+                    w.write(index.event(shown.record(k)))
+                w.close()
         except OSError as e:
             self.call_from_thread(self.notify, f"cannot write {path}: {e.strerror or e}", severity="error")
             return

@@ -72,7 +72,7 @@ class FilterBar(Vertical):
         except FilterError as e:
             # The caret under the column the parser stopped at (columns count from 1).
             lead = len(event.value) - len(event.value.lstrip())
-            self.status(" " * (lead + e.column - 1) + f"^ {e}", error=True)
+            self.status(" " * (lead + e.column - 1) + f"^ {e.message} (column {e.column})", error=True)
             return
         self.post_message(self.Applied(text, keep))
 

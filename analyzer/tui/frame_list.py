@@ -20,11 +20,10 @@ from analyzer.index import FrameIndex
 from .messages import RecordSelected
 from .rows import TIME_MODES, Shown, format_time, has_finding, render
 
-FAMILY_STYLE = {
-    "basic": Style(color="cyan"), "position": Style(color="green"), "modes": Style(color="magenta"),
-    "syncasync": Style(color="yellow"), "vendor": Style(color="blue"), "unknown": Style(color="bright_black"),
-    "junk": Style(color="bright_black", italic=True),
-}
+# `decode --color`'s SGR colours (text.color_of) as styles; junk and unknown commands have none.
+SGR_STYLE = {"31": Style(color="red", bold=True), "32": Style(color="green"), "33": Style(color="yellow"),
+             "34": Style(color="blue"), "35": Style(color="magenta"), "36": Style(color="cyan")}
+PLAIN = Style(color="bright_black")
 LEVEL_STYLE = {"error": Style(color="red", bold=True), "warning": Style(color="yellow"), "info": Style(color="blue")}
 MARK = {"error": "✖", "warning": "▲", "info": "·", "": " "}
 CURSOR = Style(bgcolor="#264f78", bold=True)
@@ -138,8 +137,7 @@ class FrameList(ScrollView, can_focus=True):
     def _line(self, i: int, state: str) -> Strip:
         row = self.index.row(i, render)
         level = LEVEL_STYLE.get(row.level)
-        # Colour by command family; a record with an error is red all along.
-        base = level if row.level == "error" else FAMILY_STYLE.get(row.family, Style())
+        base = SGR_STYLE.get(row.color, PLAIN)
         t = format_time(self.index, i, self.time_mode)
         segs = [
             Segment(f"{i + 1:>7} {t:>15} ", base),

@@ -9,20 +9,16 @@ import time
 from array import array
 from bisect import bisect_left
 from collections.abc import Callable
-from datetime import datetime, timezone
+from datetime import datetime
 from typing import NamedTuple
 
 from analyzer.index import ERRORS, FINDINGS, FrameIndex
 from analyzer.model import Decoded, Event
-from analyzer.output.records import record
+from analyzer.output.records import filter_record
 from analyzer.output.summary import marks, summary
-from analyzer.output.text import _SHOWN, pairing
-from dissectors import basic, modes, position, syncasync, vendor
+from analyzer.output.text import _SHOWN, color_of, pairing
 
 DIR = {"command": "cmd", "response": "rsp"}
-# Command family (the dissectors' module) by cmd_id: the list colours by it.
-FAMILY = {spec.cmd_id: module.__name__.rsplit(".", 1)[-1]
-          for module in (basic, position, modes, syncasync, vendor) for spec in module.SPECS}
 TIME_MODES = ("relative", "absolute", "delta", "epoch")
 
 
@@ -32,21 +28,21 @@ class Row(NamedTuple):
     name: str
     info: str  # fields in units, pairing, marks: as `decode` prints them
     level: str  # "error", "warning", "info" or "" (the worst finding or mark)
-    family: str
+    color: str | None  # as `decode --color` paints the line: its command's family, red for an error
 
 
 def render(ev: Event) -> Row:
     item = ev.item
     level = max((f.severity for f in ev.findings), key=_SEVERITY.index, default="")
     if not isinstance(item, Decoded):
-        return Row("junk", "", "", summary(item), level, "junk")
-    flags = "".join(f" [{r}]" for r in dict.fromkeys(f.rule for f in ev.findings if f.rule not in _SHOWN))
-    shown = marks(item)
+        return Row("junk", "", "", summary(item), level, None)
     if item.frame.checksum_ok is False or item.frame.truncated:
         level = "error"
-    info = " ".join(x for x in (summary(item), pairing(ev)) if x) + "".join(f" [{m}]" for m in shown) + flags
+    # Info, pairing and marks, as the text listing writes them.
+    rules = dict.fromkeys(f.rule for f in ev.findings if f.rule not in _SHOWN)
+    info = " ".join([x for x in (summary(item), pairing(ev)) if x] + [f"[{m}]" for m in [*marks(item), *rules]])
     servo = "all" if item.servo == 0xFF else ("" if item.servo is None else str(item.servo))
-    return Row(DIR[item.frame.kind], servo, item.name, info, level, FAMILY.get(item.frame.cmd_id, "unknown"))
+    return Row(DIR[item.frame.kind], servo, item.name, info, level, color_of(ev))
 
 
 _SEVERITY = ("", "info", "warning", "error")
@@ -63,7 +59,7 @@ def format_time(index: FrameIndex, i: int, mode: str) -> str:
         return f"{(t - (t if prev is None else prev)) / 1e9:.6f}"
     if mode == "epoch":
         return f"{t / 1e9:.6f}"
-    return datetime.fromtimestamp(t / 1e9, timezone.utc).strftime("%H:%M:%S.%f")
+    return datetime.fromtimestamp(t / 1e9).strftime("%H:%M:%S.%f")  # local time of day, as tshark -t a
 
 
 class Shown:
@@ -124,7 +120,7 @@ def run_filter(index: FrameIndex, keep: Callable[[dict], bool], shown: Shown, st
         done = index.done
         upto = index.analysed
         while i < upto and not stop.is_set():
-            if keep(record(index.event(i))):
+            if keep(filter_record(index.event(i))):
                 matches.append(i)
             i += 1
             shown.seen = i
