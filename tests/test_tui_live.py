@@ -48,6 +48,12 @@ def test_live_follows_the_tail_pauses_on_scroll_up_and_end_resumes():
             await until(pilot, lambda: app.index.count > count + 10)
             await pilot.pause(0.2)
             assert fl.follow and fl.cursor > held + 20
+            app.filter_bar.input.value = "dir == response"  # typed key by key in test_tui
+            await pilot.press("slash", "enter")  # live, a filter keeps up with the bus
+            await until(pilot, lambda: app._filter_done() and len(fl.shown) > 10)
+            assert " match" in str(app.status_bar.render()) and "filtering" not in str(app.status_bar.render())
+            assert fl.follow and app.index.event(fl.selected).item.frame.kind == "response"
+            await pilot.press("escape")
             await pilot.press("4")  # the stats count on while the tab is open
             text = lambda: str(app.stats_view.query_one("#stats-text").render())  # noqa: E731
             first = text()

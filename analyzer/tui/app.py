@@ -35,6 +35,8 @@ from .stats_view import LiveStats, StatsView
 from .status import Rates, StatusBar
 
 REFRESH_S = 0.1  # status and live list: at least 10 times a second
+DETAIL_S = 0.5  # while following a live bus, the detail of the newest frame at most this often
+_NOTHING = object()
 
 
 class WriteScreen(ModalScreen[str | None]):
@@ -104,6 +106,8 @@ class ViewApp(App):
         self._shown_analysed: int | None = None  # the selected record, if shown before its analysis came
         self.started = time.monotonic()
         self._stats_shown = 0.0
+        self._due: object = _NOTHING  # a record to show in the detail at the next tick
+        self._detail_at = 0.0
         self.first_paint_s: float | None = None
         self.indexed_s: float | None = None
 
@@ -171,6 +175,9 @@ class ViewApp(App):
     def _tick(self) -> None:
         if self.live and self.filter_text == "":
             self.frame_list.grow()
+        if self._due is not _NOTHING and time.monotonic() - self._detail_at >= DETAIL_S:
+            self._show_detail(self._due)
+            self._due = _NOTHING
         if self.live and self._active() == "stats" and time.monotonic() - self._stats_shown >= 1.0:
             self._refresh_tab()  # live counts, once a second (the percentiles sort every value)
         self._status()
@@ -215,11 +222,16 @@ class ViewApp(App):
 
     # -- selection and detail ----------------------------------------------------
     def on_record_selected(self, message: RecordSelected) -> None:
+        if self.live and self.frame_list.follow:
+            self._due = message.i  # following a live bus: the detail keeps up at DETAIL_S, not per frame
+            return
+        self._due = _NOTHING
         self._show_detail(message.i)
         if self._active() == "servos":
             self._refresh_tab()
 
     def _show_detail(self, i: int | None) -> None:
+        self._detail_at = time.monotonic()
         detail = self.detail
         if i is None:
             detail.show(None)
@@ -277,7 +289,9 @@ class ViewApp(App):
         return self.frame_list.shown.seen
 
     def _filter_done(self) -> bool:
-        return self.index.done and self._filter_seen() >= self.index.count
+        """Every record looked at: of the whole capture, or live, of all analysed so far."""
+        seen = self._filter_seen()
+        return seen >= self.index.count if self.index.done else self.live and seen >= self.index.analysed
 
     def action_clear_filter(self) -> None:
         if self.filter_text:
