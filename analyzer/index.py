@@ -229,10 +229,6 @@ class FrameIndex:
                     self._rows.popitem(last=False)
         return value
 
-    def clear_rows(self) -> None:
-        with self._rows_lock:
-            self._rows.clear()
-
     def state_at(self, i: int) -> BusState:
         """The bus state after record i (from 0), as the traffic up to it showed."""
         k = min(i // CHECKPOINT, len(self._checkpoints) - 1)
@@ -241,15 +237,6 @@ class FrameIndex:
             if self.kind[j] < JUNK_KINDS:
                 state.update(self.item(j))
         return state
-
-    def find(self, start: int, step: int, test: Callable[[int], bool]) -> int | None:
-        """The first record from `start` in direction `step` (+1/-1) that `test` keeps."""
-        i, end = start, (self.count if step > 0 else -1)
-        while i != end:
-            if test(i):
-                return i
-            i += step
-        return None
 
     def nbytes(self) -> int:
         """The columns' own memory (the capture's bytes, findings and state not counted)."""

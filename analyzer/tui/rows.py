@@ -12,7 +12,7 @@ from collections.abc import Callable
 from datetime import datetime
 from typing import NamedTuple
 
-from analyzer.index import ERRORS, FINDINGS, FrameIndex
+from analyzer.index import FINDINGS, FrameIndex
 from analyzer.model import Decoded, Event
 from analyzer.output.records import filter_record
 from analyzer.output.summary import marks, summary
@@ -102,11 +102,6 @@ class Shown:
 def has_finding(index: FrameIndex) -> Callable[[int], bool]:
     flags = index.flags
     return lambda i: bool(flags[i] & FINDINGS)
-
-
-def has_error(index: FrameIndex) -> Callable[[int], bool]:
-    flags = index.flags
-    return lambda i: bool(flags[i] & ERRORS)
 
 
 def run_filter(index: FrameIndex, keep: Callable[[dict], bool], shown: Shown, stop: threading.Event,
