@@ -58,6 +58,13 @@ def test_live_follows_the_tail_pauses_on_scroll_up_and_end_resumes():
             text = lambda: str(app.stats_view.query_one("#stats-text").render())  # noqa: E731
             first = text()
             await until(pilot, lambda: text() != first and "frames" in text())
+            await pilot.press("3")  # and the findings, with what was opened kept open
+            tree = app.findings
+            await until(pilot, lambda: tree.shown > 0)
+            await pilot.press("enter")
+            opened, shown = tree.root.children[0].data, tree.shown
+            await until(pilot, lambda: tree.shown > shown)
+            assert next(n for n in tree.root.children if n.data == opened).is_expanded
             await pilot.press("q")
         return app
 

@@ -105,7 +105,7 @@ class ViewApp(App):
         self._generation = 0
         self._shown_analysed: int | None = None  # the selected record, if shown before its analysis came
         self.started = time.monotonic()
-        self._stats_shown = 0.0
+        self._tab_shown = 0.0
         self._due: object = _NOTHING  # a record to show in the detail at the next tick
         self._detail_at = 0.0
         self.first_paint_s: float | None = None
@@ -178,8 +178,11 @@ class ViewApp(App):
         if self._due is not _NOTHING and time.monotonic() - self._detail_at >= DETAIL_S:
             self._show_detail(self._due)
             self._due = _NOTHING
-        if self.live and self._active() == "stats" and time.monotonic() - self._stats_shown >= 1.0:
-            self._refresh_tab()  # live counts, once a second (the percentiles sort every value)
+        if self.live and time.monotonic() - self._tab_shown >= 1.0:
+            # Live counts, once a second (the percentiles sort every value), and new findings.
+            if self._active() == "stats" or (self._active() == "findings"
+                                             and self.findings.shown != len(self.index.findings)):
+                self._refresh_tab()
         self._status()
 
     def _status(self) -> None:
@@ -322,11 +325,12 @@ class ViewApp(App):
                 table.show(self.index, upto, self.index.state_at(upto), counts(self.index, upto))
             table.focus()
         elif tab == "findings":
+            self._tab_shown = time.monotonic()
             tree = self.findings
             tree.show(self.index)
             tree.focus()
         elif tab == "stats":
-            self._stats_shown = time.monotonic()
+            self._tab_shown = time.monotonic()
             self.stats_view.show(self.stats.text(self.capture.name, self.capture.timing, self.baud))
 
     def on_jump(self, message: Jump) -> None:

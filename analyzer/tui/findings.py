@@ -21,8 +21,13 @@ class FindingsTree(Tree):
     def __init__(self, **kw):
         super().__init__("Findings", **kw)
         self.show_root = False
+        self.shown = 0  # findings in the tree
 
     def show(self, index: FrameIndex) -> None:
+        """All findings so far; rules open before stay open, the cursor stays on its line."""
+        opened = {n.data for n in self.root.children if n.is_expanded}
+        line = self.cursor_line
+        self.shown = len(index.findings)
         by_rule: dict[str, list] = {}
         for n, found in list(index.findings.items()):
             for f in found:
@@ -35,14 +40,14 @@ class FindingsTree(Tree):
             r = RULES.get(rule)
             what = f" - {r.description}" if r is not None else ""
             node = self.root.add(Text(f"{rule} ({first.severity}, section {first.section or '-'}): {len(found)}{what}"),
-                                 expand=len(by_rule) == 1)
+                                 data=rule, expand=len(by_rule) == 1 or rule in opened)
             for f in found[:SHOWN]:
                 node.add_leaf(Text(f"frame {f.frames[0]}: {f.message}"), data=f.frames[0] - 1)
             if len(found) > SHOWN:
                 node.add_leaf(f"... {len(found) - SHOWN} more (filter: findings contains {rule})")
         if not by_rule:
             self.root.add_leaf("no findings" + ("" if index.done else " yet"))
-        self.cursor_line = 0  # on the first rule: Enter opens it, and on a finding jumps to its frame
+        self.cursor_line = max(0, line)  # first on the first rule: Enter opens it, on a finding jumps to its frame
 
     def on_tree_node_selected(self, event: Tree.NodeSelected) -> None:
         if isinstance(event.node.data, int):
