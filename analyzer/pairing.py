@@ -4,8 +4,8 @@ A command opens expectations: one for its servo, or one per record of a sync
 command (the servos answer in record order, section 18.4); a broadcast (0xFF),
 a damaged command and the commands without a response open none. A response
 takes the oldest open expectation with its cmd_id and servo id; in a sync
-group, one that comes before an earlier record's servo has answered is out of
-order, and the earlier ones stay open.
+group, one that comes after a later record's servo has answered is out of
+order (a servo that never answers is missing, not out of order).
 
 An expectation closes when it is answered; when its timeout passes (captures
 with times); when its servo answers a later question (a servo answers in
@@ -28,18 +28,20 @@ it is None, never 0.
 """
 from __future__ import annotations
 
-from dissectors import lookup
+from dissectors import Cmd, lookup
 
 from .model import Decoded, Event
 from .state import BROADCAST, BusState
 
 # Why an expectation closed unanswered.
 TIMEOUT, SUPERSEDED, AGED, END = "timeout", "superseded", "aged", "end"
+# Read data and write data: their answers echo the data_id (ERRATA 13, 15), which must be the one asked for.
+ECHO_DATA_ID = frozenset((Cmd.READ_DATA, Cmd.WRITE_DATA))
 
 
 class Expectation:
     __slots__ = ("command", "cmd_id", "servo", "fixed", "deadline_ns", "seq", "group", "index", "record",
-                 "switch_on", "owed_by", "after", "closed_by")
+                 "switch_on", "owed_by", "after", "closed_by", "answered")
 
     def __init__(self, command: Event, cmd_id: int, servo: int, fixed: bool, deadline_ns: int | None,
                  seq: int, group: list[Expectation] | None, index: int, record: int = 0,
@@ -57,6 +59,7 @@ class Expectation:
         self.owed_by: list[Event] = []  # later commands to its servo sent while it was due
         self.after: Event | None = None  # the command whose answer was due when this one was sent
         self.closed_by: str | None = None  # TIMEOUT, SUPERSEDED, AGED or END when closed unanswered
+        self.answered = False
 
     @property
     def name(self) -> str:
@@ -138,7 +141,7 @@ class Pairer:
         f = d.frame
         if f.checksum_ok is not True or d.malformed or d.servo == BROADCAST:
             return []  # a servo ignores a damaged command; a broadcast is never answered
-        spec = lookup(f.kind, f.cmd_id)
+        spec = d.spec
         deadline = None if f.t_end_ns is None else f.t_end_ns + self.timeout_ns
         if spec is not None and spec.name == "sync":
             inner = lookup("command", d.fields["cmd"])
@@ -162,21 +165,22 @@ class Pairer:
 
     def response(self, ev: Event, d: Decoded
                  ) -> tuple[Expectation | None, list[Expectation], Event | None, list[Expectation]]:
-        """(the expectation `d` answers or None, the earlier ones of its sync group still unanswered,
-        a command sent meanwhile that no collision was reported for yet, the expectations it closed:
-        a servo answers in order, so its questions older than the one answered get no answer)."""
+        """(the expectation `d` answers or None, the later records of its sync group already answered
+        (so this answer is out of record order), a command sent meanwhile that no collision was
+        reported for yet, the expectations it closed: a servo answers in order, so its questions
+        older than the one answered get no answer)."""
         f = d.frame
         for i, e in enumerate(self.open):
-            # read/write data answers echo the data_id (ERRATA 13, 15): it must be the one asked for
             if e.cmd_id == f.cmd_id and e.servo == d.servo and (
-                    f.cmd_id not in (0x03, 0x04) or d.fields.get("data_id") == e.command.item.fields.get("data_id")):
+                    f.cmd_id not in ECHO_DATA_ID or d.fields.get("data_id") == e.command.item.fields.get("data_id")):
                 break
         else:
             return None, [], None, []
         del self.open[i]
+        e.answered = True
         cmd = e.command
         cmd.waiting -= 1
-        early = [x for x in e.group[: e.index] if x in self.open] if e.group else []
+        ahead = [x for x in e.group[e.index + 1:] if x.answered] if e.group else []
         cmd.response_in.append(f.n)
         ev.request_in = cmd.n
         c = cmd.item.frame
@@ -195,7 +199,7 @@ class Pairer:
             x.closed_by = SUPERSEDED
         if older:
             self._close(older)
-        return e, early, meanwhile, older
+        return e, ahead, meanwhile, older
 
     def expire(self, t_ns: int) -> list[Expectation]:
         """Close the expectations whose timeout has passed by `t_ns`."""

@@ -15,6 +15,7 @@ from analyzer.model import Decoded, Frame
 
 from . import basic, modes, position, syncasync, vendor
 from .common import EXTENDED, Spec, envelope
+from .ids import Cmd, DataId, StopMode
 from .units import UNIT_KEYS
 
 REGISTRY: dict[tuple[str, int], Spec] = {
@@ -89,10 +90,10 @@ def parse_content(spec: Spec, content: bytes) -> tuple[dict, str | None]:
 def _dissect(kind: str, cmd_id: int, content: bytes):
     spec = REGISTRY.get((kind, cmd_id))
     if spec is None:
-        return UNKNOWN, None, {}, {}, False, "unknown command"
+        return UNKNOWN, None, {}, {}, False, "unknown command", None
     fields, malformed = parse_content(spec, content)
     servo = fields.get("servo_id")
-    return spec.name, servo, fields, spec.units(fields), spec.documented, malformed
+    return spec.name, servo, fields, spec.units(fields), spec.documented, malformed, spec
 
 
 # raw frame -> dissection. A polling master sends the same frames over and over;
@@ -106,7 +107,7 @@ def dissect(frame: Frame) -> Decoded:
         # Cut short, its header may be noise: it is named by its cmd_id, but no fields are read into it.
         spec = REGISTRY.get((frame.kind, frame.cmd_id))
         name, documented = (UNKNOWN, True) if spec is None else (spec.name, spec.documented)
-        return Decoded(frame, name, None, {}, {}, documented, "truncated")
+        return Decoded(frame, name, None, {}, {}, documented, "truncated", spec)
     hit = _cache.get(frame.raw)
     if hit is None:
         if len(_cache) >= _CACHE_SIZE:
@@ -173,5 +174,5 @@ def field_names() -> set[str]:
     return {name for spec in REGISTRY.values() for name, _ in layout_fields(spec.struct)} | UNIT_KEYS
 
 
-__all__ = ["BY_NAME", "REGISTRY", "UNKNOWN", "Spec", "build", "dissect", "field_names", "header_length",
-           "layout_fields", "lookup", "parse_content"]
+__all__ = ["BY_NAME", "REGISTRY", "UNKNOWN", "Cmd", "DataId", "Spec", "StopMode", "build", "dissect", "field_names",
+           "header_length", "layout_fields", "lookup", "parse_content"]

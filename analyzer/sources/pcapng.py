@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from typing import BinaryIO
 
 from analyzer.model import ESTIMATED, Chunk
-from analyzer.sources import CaptureError
+from analyzer.sources import OUT_OF_RANGE, CaptureError, checked_ns
 
 NAME = "pcapng"
 DESCRIPTION = "pcapng, link type USER0 (147) or Wireshark upper-PDU (252), one packet a serial read"
@@ -28,7 +28,8 @@ LINKTYPE_USER0 = 147
 LINKTYPE_WIRESHARK_UPPER_PDU = 252
 _LINKTYPES = (LINKTYPE_USER0, LINKTYPE_WIRESHARK_UPPER_PDU)
 
-_SHB, _IDB, _SPB, _EPB = 0x0A0D0D0A, 1, 3, 6
+_SHB, _IDB, _SPB, _ISB, _EPB = 0x0A0D0D0A, 1, 3, 5, 6
+_ISB_ENDTIME = 3  # when the capture of the interface ended
 _SHB_MAGIC = b"\x0a\x0d\x0d\x0a"
 _BYTE_ORDERS = {b"\x4d\x3c\x2b\x1a": "<", b"\x1a\x2b\x3c\x4d": ">"}
 _CLASSIC_MAGICS = {bytes.fromhex(m) for m in ("a1b2c3d4", "d4c3b2a1", "a1b23c4d", "4d3cb2a1")}
@@ -45,13 +46,34 @@ def sniff(head: bytes) -> bool:
 
 
 def read(stream: BinaryIO, warn: Callable[[str], None], name: str = "-") -> Iterator[Chunk]:
-    """Check the file's start now, then yield its packets lazily."""
+    """Check the file's start and its first section header now, then yield its packets lazily.
+
+    A file cut short inside that header is a capture cut short (no packets, a
+    warning); one whose header is whole but wrong is no pcapng file.
+    """
     magic = stream.read(4)
     if magic in _CLASSIC_MAGICS:
         raise CaptureError(f"{name}: classic pcap is not supported; convert with: editcap -F pcapng IN OUT")
     if magic != _SHB_MAGIC:
         raise CaptureError(f"{name}: not a pcapng file")
-    return _packets(stream, magic, warn, name)
+    head = magic + stream.read(8)  # the block length and the byte-order magic
+    if len(head) == 12:
+        order = _BYTE_ORDERS.get(head[8:])
+        if order is None:
+            raise CaptureError(f"{name}: not a pcapng file: its section header has no byte-order magic")
+        (length,) = struct.unpack(order + "I", head[4:8])
+        if not _fits(_SHB, length):
+            raise CaptureError(f"{name}: not a pcapng file: its section header says it is {length} bytes long")
+        head += stream.read(length - 12)
+        if len(head) == length:
+            (trailer,) = struct.unpack(order + "I", head[-4:])
+            if trailer != length:
+                raise CaptureError(f"{name}: not a pcapng file: its section header ends with the length "
+                                   f"{trailer}, not {length}")
+            (major,) = struct.unpack_from(order + "H", head, 12)
+            if major != 1:
+                raise CaptureError(f"{name}: pcapng version {major} is not supported (only 1)")
+    return _packets(stream, head, warn, name)
 
 
 class _Broken(Exception):
@@ -81,13 +103,13 @@ class _Interface:
     warned: bool = False
 
 
-def _packets(stream: BinaryIO, magic: bytes, warn: Callable[[str], None], name: str) -> Iterator[Chunk]:
+def _packets(stream: BinaryIO, head: bytes, warn: Callable[[str], None], name: str) -> Iterator[Chunk]:
     interfaces: list[_Interface] = []
     several: bool | None = None  # fixed at a section's first packet, so a channel never changes
     warned: set[object] = set()
     count = 0
     try:
-        for offset, order, btype, body in _blocks(stream, magic):
+        for offset, order, btype, body in _blocks(stream, head):
             chunk = None
             try:
                 if btype == _SHB:
@@ -104,6 +126,8 @@ def _packets(stream: BinaryIO, magic: bytes, warn: Callable[[str], None], name: 
                              f"that stays channel 0, interface i is channel i + 1")
                 elif btype in (_EPB, _SPB):
                     chunk = _packet(order, btype, body, interfaces, offset, warn, name)
+                elif btype == _ISB:
+                    chunk = _end(order, body, interfaces)
             except struct.error:
                 warn(f"{name}: block at byte {offset} is too short for its fields; skipped")
             except _Skip as e:
@@ -115,19 +139,26 @@ def _packets(stream: BinaryIO, magic: bytes, warn: Callable[[str], None], name: 
                     several = len(interfaces) > 1
                 if several or chunk.channel:
                     chunk = chunk._replace(channel=chunk.channel + 1)
-                count += 1
+                count += btype != _ISB  # an end marker is time passing, not a packet
                 yield chunk
     except _Broken as e:
         warn(f"{name}: cut off in the middle of a block at byte {e.offset}; "
              f"decoded the {count} packets before it")
 
 
-def _blocks(stream: BinaryIO, magic: bytes) -> Iterator[tuple[int, str, int, bytes]]:
-    """(offset, byte order, block type, body) of each whole block; _Broken at the first that is not."""
-    offset, order, pending = 0, "<", magic
+def _blocks(stream: BinaryIO, pending: bytes) -> Iterator[tuple[int, str, int, bytes]]:
+    """(offset, byte order, block type, body) of each whole block; _Broken at the first that is not.
+
+    `pending` is the start of the stream, already read.
+    """
+    def take(n: int) -> bytes:
+        nonlocal pending
+        data, pending = pending[:n], pending[n:]
+        return data + stream.read(n - len(data)) if len(data) < n else data
+
+    offset, order = 0, "<"
     while True:
-        head = pending + stream.read(8 - len(pending))
-        pending = b""
+        head = take(8)
         if not head:
             return
         if len(head) < 8:
@@ -135,19 +166,23 @@ def _blocks(stream: BinaryIO, magic: bytes) -> Iterator[tuple[int, str, int, byt
         prefix = b""
         if head[:4] == _SHB_MAGIC:
             # The byte-order magic after the length says how to read the length.
-            prefix = stream.read(4)
+            prefix = take(4)
             if prefix not in _BYTE_ORDERS:
                 raise _Broken(offset)
             order = _BYTE_ORDERS[prefix]
         btype, length = struct.unpack(order + "II", head)
-        smallest = 28 if btype == _SHB else 12
-        if length % 4 or not smallest <= length <= _MAX_BLOCK:
+        if not _fits(btype, length):
             raise _Broken(offset)
-        rest = stream.read(length - 8 - len(prefix))
+        rest = take(length - 8 - len(prefix))
         if len(rest) < length - 8 - len(prefix) or struct.unpack(order + "I", rest[-4:])[0] != length:
             raise _Broken(offset)
         yield offset, order, btype, prefix + rest[:-4]
         offset += length
+
+
+def _fits(btype: int, length: int) -> bool:
+    """A block length pcapng allows: whole 32-bit words, at least the block's own fields, within the limit."""
+    return length % 4 == 0 and (28 if btype == _SHB else 12) <= length <= _MAX_BLOCK
 
 
 def _options(order: str, body: bytes, start: int) -> Iterator[tuple[int, bytes]]:
@@ -206,9 +241,34 @@ def _packet(order: str, btype: int, body: bytes, interfaces: list[_Interface], o
         data = payload
     t_ns = None
     if high is not None:
+        # Integers throughout: any resolution from 1 s to 2^-127 s is exact to the ns.
         ticks = high << 32 | low
         t_ns = (ticks * _NS + interface.per_second // 2) // interface.per_second + interface.offset_s * _NS
+        try:
+            checked_ns(t_ns)
+        except ValueError:
+            raise _Skip(f"packet at byte {offset} has a time {OUT_OF_RANGE}; skipped, with any more such "
+                        f"packets of interface {iface_id}", once=("time", iface_id)) from None
     return Chunk(t_ns, data, iface_id)  # the interface id; _packets makes it the channel
+
+
+def _end(order: str, body: bytes, interfaces: list[_Interface]) -> Chunk | None:
+    """An Interface Statistics Block's isb_endtime, as an empty chunk: the capture went on until then,
+    so what was still expected at the last packet may have been due before the end."""
+    iface_id = struct.unpack_from(order + "I", body)[0]
+    if iface_id >= len(interfaces) or interfaces[iface_id].linktype is None:
+        return None
+    interface = interfaces[iface_id]
+    for code, value in _options(order, body, 12):
+        if code == _ISB_ENDTIME and len(value) == 8:
+            high, low = struct.unpack(order + "II", value)
+            t_ns = ((high << 32 | low) * _NS + interface.per_second // 2) // interface.per_second \
+                + interface.offset_s * _NS
+            try:
+                return Chunk(checked_ns(t_ns), b"", iface_id)
+            except ValueError:
+                return None
+    return None
 
 
 def _upper_pdu_payload(data: bytes) -> bytes | None:
@@ -259,6 +319,13 @@ class PcapngWriter:
             options += _option(_OPT_END, b"")
         header = struct.pack("<IIIII", iface_id, ticks >> 32, ticks & 0xFFFFFFFF, size, size)
         self._stream.write(_block(_EPB, header + _padded(data) + options))
+
+    def end(self, t_ns: int) -> None:
+        """An Interface Statistics Block per interface with isb_endtime: when the capture ended."""
+        ticks = struct.pack("<II", t_ns >> 32, t_ns & 0xFFFFFFFF)
+        for iface_id in range(self._interfaces):
+            body = struct.pack("<I", iface_id) + ticks + _option(_ISB_ENDTIME, ticks) + _option(_OPT_END, b"")
+            self._stream.write(_block(_ISB, body))
 
     def simple_packet(self, data: bytes) -> None:
         """One Simple Packet Block: interface 0, and no time (nor options)."""
