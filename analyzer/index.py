@@ -29,7 +29,7 @@ from dissectors import dissect
 
 from .model import COMMAND, JUNK_REASONS, RESPONSE, Chunk, Decoded, Event, Finding, Frame, Junk, Tick
 from .options import Options
-from .pipeline import Chain
+from .pipeline import DEFAULT_BAUD, Chain
 from .sources import Capture
 from .state import BusState
 
@@ -262,8 +262,8 @@ class Builder:
                  on_event: Callable[[Event], None] | None = None) -> None:
         self.index = index
         # The chain reads the capture through the index, which keeps its bytes.
-        self.chain = Chain(dataclasses.replace(capture, chunks=index.tee(capture.chunks)),
-                           options or Options(), warn)
+        options = options or Options(baud=capture.baud or DEFAULT_BAUD)  # a capture's own rate, else the default
+        self.chain = Chain(dataclasses.replace(capture, chunks=index.tee(capture.chunks)), options, warn)
         self.on_event = on_event
         self._stop = threading.Event()
 

@@ -7,9 +7,7 @@ import os
 import sys
 
 from analyzer.errors import UsageError
-from analyzer.sources import CaptureError, open_capture
-
-from .common import add_analysis_args, add_capture_args, auto_baud, options, print_warnings
+from .common import add_analysis_args, add_capture_args, open_events, options, print_warnings
 
 
 def add_subparser(subparsers) -> None:
@@ -37,16 +35,11 @@ def _do_view(args) -> int:
         raise UsageError("view needs a terminal; 'servoshark decode' writes to a file or pipe")
     if args.capture == "-":
         _keys_from_terminal()
-    if args.baud == "auto":
-        args.baud = auto_baud(args.capture)
-    opts = options(args)
     warnings: list[str] = []
-    try:
-        capture = open_capture(args.capture, warn=warnings.append, baud=args.baud,
-                               duration_s=getattr(args, "duration", None))
-    except CaptureError as e:
-        raise UsageError(str(e)) from None
-    app = ViewApp(capture, options=opts, baud=args.baud, warnings=warnings)
+    # The capture opened as decode opens it (--baud auto, a capture's own rate); its events
+    # are not taken from there: the view's index runs the chain itself, record by record.
+    capture, _ = open_events(args, warnings)
+    app = ViewApp(capture, options=options(args), warnings=warnings)
     try:
         app.run()
     finally:

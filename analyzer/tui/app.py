@@ -20,6 +20,7 @@ from analyzer.filters import compile_filter
 from analyzer.index import Builder, FrameIndex
 from analyzer.model import ESTIMATED
 from analyzer.options import Options
+from analyzer.pipeline import DEFAULT_BAUD
 from analyzer.output.pcapng import FrameWriter
 from analyzer.sources import Capture
 
@@ -85,12 +86,12 @@ class ViewApp(App):
     TabPane { padding: 0; }
     """
 
-    def __init__(self, capture: Capture, *, options: Options | None = None, baud: int = 115200,
-                 warnings: list[str] | None = None, clock: bool = True):
+    def __init__(self, capture: Capture, *, options: Options | None = None, warnings: list[str] | None = None,
+                 clock: bool = True):
         super().__init__()
         self.capture = capture
-        self.options = options or Options(baud=baud)
-        self.baud = baud
+        self.options = options or Options(baud=capture.baud or DEFAULT_BAUD)  # a capture's own rate
+        baud = self.baud = self.options.baud
         self.warnings = warnings if warnings is not None else []
         self.clock = clock  # rates in the status bar (off for snapshots: no clock in the view)
         self.live = capture.live is not None
