@@ -50,8 +50,9 @@ def test_live_follows_the_tail_pauses_on_scroll_up_and_end_resumes():
             assert fl.follow and fl.cursor > held + 20
             app.filter_bar.input.value = "dir == response"  # typed key by key in test_tui
             await pilot.press("slash", "enter")  # live, a filter keeps up with the bus
+            status = lambda: str(app.status_bar.render())  # noqa: E731
             await until(pilot, lambda: app._filter_done() and len(fl.shown) > 10)
-            assert " match" in str(app.status_bar.render()) and "filtering" not in str(app.status_bar.render())
+            await until(pilot, lambda: " match" in status() and "filtering" not in status())  # at the next tick
             assert fl.follow and app.index.event(fl.selected).item.frame.kind == "response"
             await pilot.press("escape")
             await pilot.press("4")  # the stats count on while the tab is open
@@ -63,7 +64,7 @@ def test_live_follows_the_tail_pauses_on_scroll_up_and_end_resumes():
             await until(pilot, lambda: tree.shown > 0)
             await pilot.press("enter")
             opened, shown = tree.root.children[0].data, tree.shown
-            await until(pilot, lambda: tree.shown > shown)
+            await until(pilot, lambda: tree.shown > shown, timeout=30)  # the bus's next finding
             assert next(n for n in tree.root.children if n.data == opened).is_expanded
             await pilot.press("q")
         return app
