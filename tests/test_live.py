@@ -425,3 +425,13 @@ def test_record_follows_an_acknowledged_baud_change(tmp_path):
     assert proc.returncode == 0, err
     assert b"acknowledged a baud rate of 1000000" in err
     assert b"".join(c.data for c in recorded(out)) == traffic(2) + change
+
+
+def test_a_taps_two_lines_come_out_in_time_order():
+    # A reader thread held up between stamping a read and queueing it: the later read queued first.
+    from analyzer.sources.serial_port import _in_time_order
+    ms = 1_000_000
+    arrivals = [Chunk(10 * ms, b"rsp", 2), Chunk(9 * ms, b"cmd", 1), Chunk(15 * ms, b""), Chunk(40 * ms, b""),
+                Chunk(41 * ms, b"late", 1)]
+    out = list(_in_time_order(iter(arrivals), 20 * ms))
+    assert [(c.t_ns // ms, c.data) for c in out] == [(-5, b""), (9, b"cmd"), (10, b"rsp"), (20, b""), (41, b"late")]

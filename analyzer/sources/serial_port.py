@@ -9,6 +9,7 @@ work on POSIX, so pauses are found from these stamps, not from it.
 from __future__ import annotations
 
 import os
+import heapq
 import queue
 import re
 import signal
@@ -26,6 +27,7 @@ NAME = "serial"
 TIMING = ESTIMATED
 READ_TIMEOUT_S = 0.02  # how long a read waits for a first byte: bounds how late a stop is noticed
 TICK_NS = 50_000_000  # an idle port still tells the pipeline that time passes
+HOLD_NS = 20_000_000  # how long a read of one line of a tap may be queued after a later read of the other
 
 SYSFS_USB_SERIAL = Path("/sys/bus/usb-serial/devices")
 _URL = re.compile(r"[a-z][a-z0-9+.-]*://", re.I)
@@ -162,7 +164,15 @@ class LiveCapture:
             port.baudrate = baud
 
     def chunks(self, duration_s: float | None = None) -> Iterator[Chunk]:
-        """Chunks until `duration_s`, Ctrl-C, a lost port, or close(); idle ticks as empty chunks."""
+        """Chunks until `duration_s`, Ctrl-C, a lost port, or close(); idle ticks as empty chunks.
+
+        With several ports, in the order of their stamps: each port's thread stamps its reads,
+        but a thread can be held up between stamping a read and queueing it, so the two lines of
+        a tap are put back in time order over a short hold."""
+        arrivals = self._arrivals(duration_s)
+        return _in_time_order(arrivals, HOLD_NS) if len(self.ports) > 1 else arrivals
+
+    def _arrivals(self, duration_s: float | None) -> Iterator[Chunk]:
         for t in self._threads:
             t.start()
         end = None if duration_s is None else time.monotonic() + duration_s
@@ -203,6 +213,23 @@ class LiveCapture:
                 port.close()
             except (serial.SerialException, OSError):
                 pass
+
+
+def _in_time_order(chunks: Iterator[Chunk], hold_ns: int) -> Iterator[Chunk]:
+    """`chunks` sorted by time, each held until nothing stamped before it can still come (hold_ns)."""
+    held: list[tuple[int, int, Chunk]] = []
+    newest = None
+    for seq, chunk in enumerate(chunks):
+        if chunk.data:
+            heapq.heappush(held, (chunk.t_ns, seq, chunk))
+        newest = chunk.t_ns if newest is None else max(newest, chunk.t_ns)
+        while held and held[0][0] <= newest - hold_ns:
+            yield heapq.heappop(held)[2]
+        if not chunk.data:
+            # time passing, up to what has been let go: no read stamped before it is still held
+            yield chunk._replace(t_ns=newest - hold_ns)
+    while held:
+        yield heapq.heappop(held)[2]
 
 
 class _first_interrupt_stops:
