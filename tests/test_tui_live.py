@@ -213,7 +213,7 @@ def test_view_of_a_port_that_goes_away_says_so_keeps_the_frames_and_exits_1():
         screen = t.wait_for("live capture ended")
         assert "error: " in screen and "2 records" in screen
         screen = t.quit(1)
-        assert "everything before it was shown" in screen
+        assert "everything before it was shown" in screen.replace("\n", "")  # the error line may wrap
     finally:
         p.close()
         t.close()
