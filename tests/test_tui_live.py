@@ -230,3 +230,29 @@ def test_view_reads_a_capture_on_standard_input_and_keys_from_the_terminal():
         t.quit()
     finally:
         t.close()
+
+
+@tmux
+def test_view_follow_shows_what_is_appended_and_quits_at_once(tmp_path):
+    from analyzer.model import Chunk
+    from analyzer.sources.pcapng import PcapngWriter
+    from dissectors import build
+
+    path = tmp_path / "growing.pcapng"
+    f = open(path, "wb")
+    w = PcapngWriter(f, ["ttyUSB0"])
+    t0 = 1_765_000_000_000_000_000
+    w.write(Chunk(t0, build("command", "ping", servo_id=1)))
+    f.flush()
+    t = Tmux(f"view --follow {path}")
+    try:
+        t.wait_for("1 record")
+        w.write(Chunk(t0 + 1_000_000, build("response", "ping", servo_id=1)))
+        f.flush()
+        t.wait_for("[answers 1")  # appended after the view opened it
+        start = time.monotonic()
+        t.quit(0)
+        assert time.monotonic() - start < 5  # the wait for more ends with q
+    finally:
+        t.close()
+        f.close()

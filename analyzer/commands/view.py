@@ -20,10 +20,11 @@ def add_subparser(subparsers) -> None:
         "at once and grows while the rest is read; a live port is followed as it goes.\n"
         "Press ? for every key.",
         epilog="examples:\n  servoshark view captures/misbehaving.pcapng\n  servoshark view /dev/ttyUSB0 --baud 1000000\n"
+        "  servoshark view --follow bus.pcapng   # a capture that record is still writing\n"
         "  servoshark demo          # the view on a virtual bus",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    add_capture_args(p)
+    add_capture_args(p, follow_option=True)
     add_analysis_args(p)
     p.set_defaults(func=_do_view)
 

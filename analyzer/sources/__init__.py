@@ -69,7 +69,7 @@ def quoted(text: str, limit: int = 40) -> str:
 # The format modules use CaptureError and seconds_to_ns, so they come after them.
 from analyzer.sources import hextext, mcap, pcapng, raw, saleae, serial_port  # noqa: E402
 from analyzer.sources.serial_port import LiveCapture  # noqa: E402
-from analyzer.sources.follow import FollowedFile as follow_file  # noqa: E402
+from analyzer.sources.follow import FollowedFile  # noqa: E402
 
 _LISTED = (raw, hextext, pcapng, saleae, mcap)
 # Strong magic first, then hex text; raw's sniff (a header anywhere) is weak and yields to a suffix.
@@ -91,6 +91,15 @@ class Capture:
     baud: int | None = None  # the line rate the capture itself shows (a Saleae export's byte durations)
     _stream: BinaryIO | None = field(default=None, repr=False, compare=False)
     live: LiveCapture | None = field(default=None, repr=False, compare=False)  # a serial port
+    followed: FollowedFile | None = field(default=None, repr=False, compare=False)  # a file still being written
+
+    def stop(self) -> None:
+        """End the reading of a live port or a followed file at once, from any thread: what was
+        read is still decoded to the end (a plain file simply ends)."""
+        if self.live is not None:
+            self.live.close()
+        if self.followed is not None:
+            self.followed.stop()
 
     def close(self) -> None:
         """Close the file or port early (stdin is left open)."""
@@ -131,7 +140,7 @@ def open_capture(path: str, *, warn: Callable[[str], None] = _ignore, baud: int 
         file: BinaryIO = sys.stdin.buffer
     else:
         try:
-            file = follow_file(path, duration_s) if follow else open(path, "rb")
+            file = FollowedFile(path, duration_s) if follow else open(path, "rb")
         except OSError as e:
             raise CaptureError(f"{label}: {_os_reason(e)}") from None
     try:
@@ -150,7 +159,8 @@ def open_capture(path: str, *, warn: Callable[[str], None] = _ignore, baud: int 
         raise
     # Closing the reader's stream closes the file under it; stdin stays open.
     owned = None if path == "-" else stream
-    return Capture(path, module.NAME, timing, _guarded(chunks, owned, label), rate, owned)
+    return Capture(path, module.NAME, timing, _guarded(chunks, owned, label), rate, owned,
+                   followed=file if isinstance(file, FollowedFile) else None)
 
 
 def _pick(head: bytes, path: str, label: str) -> ModuleType:

@@ -27,6 +27,10 @@ class FollowedFile(io.RawIOBase):
     def readable(self) -> bool:
         return True
 
+    def stop(self) -> None:
+        """End the following: a read waiting for more returns what there is (the TUI's quit)."""
+        self._stopped.set()
+
     def readinto(self, buffer) -> int:
         while True:
             n = self._file.readinto(buffer)

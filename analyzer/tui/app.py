@@ -95,6 +95,7 @@ class ViewApp(App):
         self.warnings = warnings if warnings is not None else []
         self.clock = clock  # rates in the status bar (off for snapshots: no clock in the view)
         self.live = capture.live is not None
+        self.growing = self.live or capture.followed is not None  # a port, or a file still being written
         self.index = FrameIndex()
         self.stats = LiveStats(self.options.char_ns)
         self.rates = Rates(self.index, baud)
@@ -141,7 +142,7 @@ class ViewApp(App):
     def on_mount(self) -> None:
         self.sub_title = self.capture.name
         fl = self.frame_list
-        fl.follow = self.live
+        fl.follow = self.growing
         fl.focus()
         self.index_worker()
         self.set_interval(REFRESH_S, self._tick)
@@ -152,7 +153,7 @@ class ViewApp(App):
     def index_worker(self) -> None:
         # A live port's frames show within 50 ms; a file's batches come 4 times a second,
         # so the screen takes little from the indexing (Toolong's batch time).
-        self.builder.run(on_batch=lambda: self.post_message(Indexed()), period_s=0.05 if self.live else 0.25)
+        self.builder.run(on_batch=lambda: self.post_message(Indexed()), period_s=0.05 if self.growing else 0.25)
 
     def on_indexed(self, _: Indexed) -> None:
         fl = self.frame_list
@@ -396,5 +397,5 @@ class ViewApp(App):
         (A file is closed by its reader when the indexing worker stops taking from it.)"""
         self._filter_stop.set()
         self.builder.stop()
-        if self.live:
-            self.capture.close()
+        if self.growing:
+            self.capture.stop()
