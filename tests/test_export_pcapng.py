@@ -42,7 +42,7 @@ def test_tshark_reads_one_packet_per_record_with_its_time_direction_and_findings
             continue
         assert direction == {"command": "0x00000002", "response": "0x00000001"}.get(r.get("dir"), "")
         assert abs(Decimal(epoch) - Decimal(repr(r["t_end"]))) < Decimal("1e-6")
-        assert interface == f"captures/{name}"
+        assert interface == ("ttyUSB0" if name.endswith(".pcapng") else f"captures/{name}")  # the source's, kept
         assert comment == ",".join(findings.get(r["n"], []))  # tshark joins a packet's comments with commas
 
 
@@ -69,3 +69,30 @@ def test_mcap_and_pcapng_in_one_pass(cli, tmp_path):
 def test_a_full_disk_is_one_error_line(cli, flag):
     assert "/dev/full: cannot write: No space left on device" in one_error_line(
         cli("export", "captures/polling.pcapng", flag, "/dev/full"))
+
+
+@pytest.mark.skipif(TSHARK is None, reason="tshark is not installed")
+def test_the_captures_interfaces_are_kept(cli, tmp_path):
+    from analyzer.model import Chunk
+    from analyzer.sources.pcapng import PcapngWriter
+    from dissectors import build
+
+    tap = tmp_path / "tap.pcapng"
+    t0 = 1_765_000_000_000_000_000
+    with open(tap, "wb") as f:  # a tap: master TX on one port, servo TX on the other
+        w = PcapngWriter(f, ["/dev/ttyUSB0", "/dev/ttyUSB1"])
+        w.write(Chunk(t0, build("command", "ping", servo_id=1), 1))
+        w.write(Chunk(t0 + 1_000_000, build("response", "ping", servo_id=1), 2))
+    for how in (["export", str(tap), "--pcapng"], ["decode", str(tap), "-w"]):
+        out = tmp_path / f"{how[0]}.pcapng"
+        result = cli(*how, str(out))
+        assert result.returncode == 0, result.stderr
+        shown = subprocess.run([TSHARK, "-r", str(out), "-T", "fields", "-e", "frame.interface_name"],
+                               capture_output=True, text=True, check=True).stdout.split()
+        assert shown == ["/dev/ttyUSB0", "/dev/ttyUSB1"], how
+    # one interface named as the source's
+    out = tmp_path / "polling.pcapng"
+    assert cli("export", "captures/polling.pcapng", "--pcapng", str(out)).returncode == 0
+    names = subprocess.run([TSHARK, "-r", str(out), "-T", "fields", "-e", "frame.interface_name"],
+                           capture_output=True, text=True, check=True).stdout.split()
+    assert set(names) == {"ttyUSB0"}

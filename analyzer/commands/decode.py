@@ -130,9 +130,10 @@ def _sink(args, out, columns: dict):
     return sink(out, verbose=args.verbose, hex=args.hex, time_format=args.time_format)
 
 
-def _writer(path: str, warn) -> FrameWriter:
+def _writer(path: str, warn, interfaces: tuple[str, ...] | None = None) -> FrameWriter:
     try:
-        return FrameWriter(sys.stdout.buffer if path == "-" else open(path, "wb"), warn=warn)
+        return FrameWriter(sys.stdout.buffer if path == "-" else open(path, "wb"), interfaces or ("servoshark",),
+                           warn=warn)
     except OSError as e:
         raise _cannot_write(path, e) from None
 
@@ -176,7 +177,7 @@ def _do_decode(args) -> int:
     endless = args.follow or (args.capture == "-" and not _regular(sys.stdin))
     capture, stream = open_events(args, warnings, limit=args.count if endless else None)
     try:  # only once the capture opened: a capture that cannot be read leaves the -w file as it was
-        writer = _writer(args.write, warnings.append) if args.write is not None else None
+        writer = _writer(args.write, warnings.append, capture.interfaces) if args.write is not None else None
     except UsageError:
         capture.close()
         raise

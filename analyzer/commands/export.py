@@ -75,7 +75,7 @@ def _do_export(args) -> int:
             closers.append(_guarded(args.mcap, mcap.close))
         pcapng = None
         if args.pcapng:
-            pcapng = FrameWriter(_open(args.pcapng), interface=capture.name)
+            pcapng = FrameWriter(_open(args.pcapng), capture.interfaces or (capture.name,))
             write_frame = _guarded(args.pcapng, pcapng.write)
             closers.append(_guarded(args.pcapng, pcapng.close if args.pcapng != "-" else pcapng.flush))
         if serve is not None:

@@ -3,7 +3,9 @@
 Read back, the file gives the same bytes at the same times: each block is stamped
 with its record's last byte, as a serial read is. A command is outbound and a
 response inbound (epb_flags); a record's findings are its packet comments, which
-Wireshark shows as frame.comment. Every record is on one interface. A record
+Wireshark shows as frame.comment. The capture's interfaces are kept (a tap's two
+lines stay two interfaces, under their names), at ns resolution, which holds any
+source's times exactly. A record
 without a time (from a raw capture) is a Simple Packet Block, which has no time,
 so that none is made up; it has no options either. So is a record whose time an
 Enhanced Packet Block cannot hold (before 1970, after 2554: a hex text's negative
@@ -11,7 +13,7 @@ or huge stamps), with a warning the first time.
 """
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import BinaryIO
 
 from analyzer.model import COMMAND, Decoded, Event
@@ -19,23 +21,25 @@ from analyzer.sources.pcapng import EPB_INBOUND, EPB_OUTBOUND, PcapngWriter
 
 
 class FrameWriter:
-    def __init__(self, stream: BinaryIO, interface: str = "servoshark",
+    def __init__(self, stream: BinaryIO, interfaces: Sequence[str] = ("servoshark",),
                  warn: Callable[[str], None] | None = None) -> None:
-        self._writer = PcapngWriter(stream, (interface,))
+        self._writer = PcapngWriter(stream, interfaces)
+        self._several = len(interfaces) > 1  # channels 1, 2, ... are interfaces 0, 1, ... (as PcapngWriter's)
         self._warn = warn
 
     def write(self, ev: Event) -> None:
         item = ev.item
         if isinstance(item, Decoded):
             f = item.frame
-            raw, t_end, flags = f.raw, f.t_end_ns, EPB_OUTBOUND if f.kind == COMMAND else EPB_INBOUND
+            raw, t_end, flags, channel = f.raw, f.t_end_ns, EPB_OUTBOUND if f.kind == COMMAND else EPB_INBOUND, f.channel
         else:
-            raw, t_end, flags = item.raw, item.t_end_ns, None
+            raw, t_end, flags, channel = item.raw, item.t_end_ns, None, item.channel
         if t_end is None:
             self._writer.simple_packet(raw)
             return
         comments = [f"{x.severity} {x.rule}: {x.message}" for x in ev.findings]
-        if not self._writer.packet(0, t_end, raw, flags=flags, comments=comments) and self._warn is not None:
+        iface = max(0, channel - 1) if self._several else 0
+        if not self._writer.packet(iface, t_end, raw, flags=flags, comments=comments) and self._warn is not None:
             self._warn(f"record {ev.n} is at {t_end / 1e9:.9f} s, a time pcapng cannot hold: written without "
                        "a time (a simple packet), as are any more such records")
             self._warn = None

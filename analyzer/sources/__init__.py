@@ -89,6 +89,7 @@ class Capture:
     timing: str  # model.EXACT | model.ESTIMATED | model.NONE
     chunks: Iterator[Chunk]  # lazily read; the file is closed when they run out
     baud: int | None = None  # the line rate the capture itself shows (a Saleae export's byte durations)
+    interfaces: tuple[str, ...] | None = None  # its interfaces' names (a pcapng's, a port's), if it has any
     _stream: BinaryIO | None = field(default=None, repr=False, compare=False)
     live: LiveCapture | None = field(default=None, repr=False, compare=False)  # a serial port
     followed: FollowedFile | None = field(default=None, repr=False, compare=False)  # a file still being written
@@ -132,7 +133,8 @@ def open_capture(path: str, *, warn: Callable[[str], None] = _ignore, baud: int 
             live = serial_port.LiveCapture([path], baud, warn)
         except serial_port.PortError as e:
             raise CaptureError(str(e)) from None
-        return Capture(path, serial_port.NAME, serial_port.TIMING, live.chunks(duration_s), live=live)
+        return Capture(path, serial_port.NAME, serial_port.TIMING, live.chunks(duration_s), interfaces=(path,),
+                       live=live)
     label = "<stdin>" if path == "-" else path
     if path == "-":
         if sys.stdin is None:
@@ -150,6 +152,7 @@ def open_capture(path: str, *, warn: Callable[[str], None] = _ignore, baud: int 
         timing = module.timing(head) if hasattr(module, "timing") else module.TIMING
         # The rate the capture itself shows: a Saleae export's byte durations, an MCAP's metadata.
         rate = module.baud(head) if hasattr(module, "baud") else None
+        names = module.interfaces(head) if hasattr(module, "interfaces") else None
         chunks = module.read(stream, warn, name=label)
     except BaseException as e:
         if path != "-":
@@ -159,7 +162,7 @@ def open_capture(path: str, *, warn: Callable[[str], None] = _ignore, baud: int 
         raise
     # Closing the reader's stream closes the file under it; stdin stays open.
     owned = None if path == "-" else stream
-    return Capture(path, module.NAME, timing, _guarded(chunks, owned, label), rate, owned,
+    return Capture(path, module.NAME, timing, _guarded(chunks, owned, label), rate, names, owned,
                    followed=file if isinstance(file, FollowedFile) else None)
 
 

@@ -11,6 +11,7 @@ several (a two-port tap), interface i is channel i + 1.
 """
 from __future__ import annotations
 
+import io
 import struct
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
@@ -102,6 +103,24 @@ class _Interface:
     per_second: int = 10**6  # timestamp units per second; pcapng's default is microseconds
     offset_s: int = 0
     warned: bool = False
+
+
+def interfaces(head: bytes) -> tuple[str, ...] | None:
+    """The names of the first section's interfaces (if_name, else "interface N"), from the
+    start of the file: an export of the capture keeps them."""
+    names: list[str] = []
+    try:
+        for _offset, order, btype, body in _blocks(io.BytesIO(b""), head):
+            if btype == _SHB and names:
+                break
+            if btype == _IDB:
+                name = next((v.decode("utf-8", "replace") for c, v in _options(order, body, 8) if c == _IF_NAME), "")
+                names.append(name or f"interface {len(names)}")
+            elif btype in (_EPB, _SPB, _ISB):
+                break
+    except (_Broken, struct.error):
+        pass
+    return tuple(names) or None
 
 
 def _packets(stream: BinaryIO, head: bytes, warn: Callable[[str], None], name: str) -> Iterator[Chunk]:
