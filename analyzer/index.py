@@ -245,6 +245,9 @@ class FrameIndex:
         return sum(c.buffer_info()[1] * c.itemsize for c in cols)
 
 
+FIRST_SHOW_S = 1.0  # how long the pass waits for its reader to show the first batch
+
+
 class Builder:
     """One pass of the pipeline (`pipeline.Chain`) into a FrameIndex: append, analyse, fill in.
 
@@ -266,6 +269,9 @@ class Builder:
         self.chain = Chain(dataclasses.replace(capture, chunks=index.tee(capture.chunks)), options, warn)
         self.on_event = on_event
         self._stop = threading.Event()
+        # Set by a reader once it has shown the first batch: until then the pass waits (a second at
+        # most), so the reader's first screen does not compete with it for the interpreter.
+        self.shown = threading.Event()
 
     @property
     def error(self) -> str | None:
@@ -291,6 +297,8 @@ class Builder:
             if on_batch is not None and (since >= every or time.monotonic() - last >= period_s):
                 if (index.count, index.analysed) != told:
                     on_batch()
+                    if told == (0, 0):
+                        self.shown.wait(FIRST_SHOW_S)
                     told = (index.count, index.analysed)
                 since, last = 0, time.monotonic()
         index.done = True

@@ -173,6 +173,7 @@ class ViewApp(App):
     def _painted(self) -> None:
         if self.first_paint_s is None and self.frame_list.painted:
             self.first_paint_s = time.monotonic() - self.started
+            self.builder.shown.set()  # the indexing goes on at full speed
 
     def _tick(self) -> None:
         if self.live and self.filter_text == "":
