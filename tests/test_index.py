@@ -167,3 +167,26 @@ def test_a_gap_inside_a_frame_and_an_odd_time_survive_the_index():
     ev = index.event(0)
     assert ev.item.frame.gap_ns > 0 and ev.item.frame.t_end_ns - ev.item.frame.t_ns > 2**32
     assert json.loads(lines(ev)[0])["t_end"] == ev.item.frame.t_end_ns / 1e9
+
+
+def test_the_pass_waits_for_its_first_batch_to_be_shown():
+    # The reader's first screen does not compete with the pass: after the first batch it waits.
+    capture = open_capture("captures/polling.pcapng")
+    index = FrameIndex()
+    builder = Builder(index, capture)
+    counts: list[int] = []
+    first = threading.Event()
+
+    def on_batch() -> None:
+        counts.append(index.count)
+        first.set()
+
+    worker = threading.Thread(target=builder.run, kwargs={"on_batch": on_batch, "every": 8})
+    worker.start()
+    assert first.wait(5)
+    held = index.count
+    worker.join(0.3)
+    assert worker.is_alive() and index.count == held < 60  # waiting to be shown
+    builder.shown.set()
+    worker.join(5)
+    assert not worker.is_alive() and index.count == 60 and index.done
