@@ -34,7 +34,7 @@ from .model import COMMAND, Chunk, Decoded, Event, Junk
 from .output.report import junit_failure, junit_suite, write_junit_suite
 from dissectors.fields import FIELDS, Field
 
-from .output.summary import _data_value, _value, marks, summary
+from .output.summary import data_value, field_value, marks, summary
 from .pipeline import decode
 from .rules import RULES
 
@@ -514,9 +514,9 @@ def value_text(name: str, value: object, values: dict) -> tuple[str, str]:
         return name, "none"
     if base in _FIELD_OF_UNIT:
         field_name = _FIELD_OF_UNIT[base]
-        return prefix + field_name, _value(FIELDS[field_name], value, {base: value})
+        return prefix + field_name, field_value(FIELDS[field_name], value, {base: value})
     if base in _DATA_VALUE_UNITS or (base == "value" and "data_id" in values):
-        return prefix + "value", _data_value({"data_id": values.get("data_id"), "value": values.get("value")},
+        return prefix + "value", data_value({"data_id": values.get("data_id"), "value": values.get("value")},
                                              {base: value} if base != "value" else {})
     if isinstance(value, bool):
         return name, "true" if value else "false"
@@ -524,7 +524,7 @@ def value_text(name: str, value: object, values: dict) -> tuple[str, str]:
         return name, "[" + ",".join(map(str, value)) + "]"
     if isinstance(value, float):
         return name, f"{value:g}"
-    return name, _value(FIELDS.get(base) or Field(base, base, "none"), value, values)
+    return name, field_value(FIELDS.get(base) or Field(base, base, "none"), value, values)
 
 
 # -- output -----------------------------------------------------------------

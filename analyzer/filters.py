@@ -238,7 +238,7 @@ class _Missing:
         return False
 
 
-_MISSING = _Missing()
+MISSING = _Missing()
 
 
 class _Token(NamedTuple):
@@ -330,27 +330,27 @@ def _tokenize(text: str) -> list[_Token]:
     return tokens
 
 
-def _getter(name: str) -> Callable[[Record], Any]:
+def getter(name: str) -> Callable[[Record], Any]:
     container, dot, key = name.partition(".")
     if dot and container in _CONTAINERS:
 
         def get_in(r: Record) -> Any:
             c = r.get(container)
-            return c.get(key, _MISSING) if type(c) is dict else _MISSING
+            return c.get(key, MISSING) if type(c) is dict else MISSING
 
         return get_in
     top = name not in _CONTAINERS
 
     def get(r: Record) -> Any:
-        v = r.get(name, _MISSING) if top else _MISSING
-        if v is _MISSING:
+        v = r.get(name, MISSING) if top else MISSING
+        if v is MISSING:
             f = r.get("fields")
             if f:
-                v = f.get(name, _MISSING)
-            if v is _MISSING:
+                v = f.get(name, MISSING)
+            if v is MISSING:
                 u = r.get("units")
                 if u:
-                    v = u.get(name, _MISSING)
+                    v = u.get(name, MISSING)
         return v
 
     return get
@@ -478,7 +478,7 @@ def _present(get: Callable[[Record], Any]) -> _Node:
     """A bare name that is not a boolean: the field is there (a list: not empty), as in Wireshark."""
     def there(r: Record) -> bool:
         v = get(r)
-        return v is not _MISSING and v is not None and v != []
+        return v is not MISSING and v is not None and v != []
 
     return _Node(there, lambda r: not there(r))
 
@@ -486,7 +486,7 @@ def _present(get: Callable[[Record], Any]) -> _Node:
 def _truthy(get: Callable[[Record], Any]) -> _Node:
     def falsy(r: Record) -> bool:
         v = get(r)
-        return v is not _MISSING and not v
+        return v is not MISSING and not v
 
     return _Node(lambda r: bool(get(r)), falsy)
 
@@ -621,7 +621,7 @@ class _Parser:
                 raise FilterError(f"{_quote(name)} is a record test and cannot be compared", self._peek().column)
             return _Node(RECORD_TESTS[name])
         self._check_name(name, tok.column)
-        get = self.getters.get(name) or self.getters.setdefault(name, _getter(name))
+        get = self.getters.get(name) or self.getters.setdefault(name, getter(name))
         kind = _kind(name)
         if self._at(*_RELATIONS, *_WORD_RELATIONS):
             op = self._advance()

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import difflib
+import os
 import sys
 import time
 from collections.abc import Callable, Iterator
@@ -139,6 +140,18 @@ def port_lost(live: LiveCapture | None, kept: str) -> bool:
         return False
     print(f"servoshark: error: {live.lost}; {kept}", file=sys.stderr)
     return True
+
+
+def cannot_write(path: str, e: OSError) -> UsageError:
+    return UsageError(f"{path}: cannot write: {e.strerror or e}")
+
+
+def same_file(a: str, b: str) -> bool:
+    """Are two paths one file (an output that would overwrite the capture being read)?"""
+    try:
+        return os.path.samefile(a, b)
+    except (OSError, ValueError):  # one of them is not there (yet), or not a path
+        return False
 
 
 def print_warnings(warnings: list[str]) -> None:

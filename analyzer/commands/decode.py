@@ -21,7 +21,7 @@ from analyzer.output.text import TIME_FORMATS, ColorTextSink, TextSink
 from dissectors import field_names
 
 from .argtypes import positive_int
-from .common import add_analysis_args, add_capture_args, consume, open_events, port_lost
+from .common import add_analysis_args, add_capture_args, cannot_write, consume, open_events, port_lost, same_file
 
 FILTER_FILE_MAX = 1_000_000  # characters of a -Y @FILE: a filter is a line or a few, /dev/zero is endless
 SINKS = {"text": TextSink, "jsonl": JsonlSink, "json": JsonSink, "csv": CsvSink, "fields": FieldsSink}
@@ -135,18 +135,7 @@ def _writer(path: str, warn, interfaces: tuple[str, ...] | None = None) -> Frame
         return FrameWriter(sys.stdout.buffer if path == "-" else open(path, "wb"), interfaces or ("servoshark",),
                            warn=warn)
     except OSError as e:
-        raise _cannot_write(path, e) from None
-
-
-def _cannot_write(path: str, e: OSError) -> UsageError:
-    return UsageError(f"{path}: cannot write: {e.strerror or e}")
-
-
-def _same_file(a: str, b: str) -> bool:
-    try:
-        return os.path.samefile(a, b)
-    except (OSError, ValueError):  # one of them is not there (yet), or not a path
-        return False
+        raise cannot_write(path, e) from None
 
 
 def _regular(f) -> bool:
@@ -169,7 +158,7 @@ def _do_decode(args) -> int:
         raise UsageError("-w - writes the pcapng to standard output: the records cannot be printed there too")
     keep = display_filter(args.filter)
     columns = _columns(args)
-    if args.write not in (None, "-") and _same_file(args.write, args.capture):
+    if args.write not in (None, "-") and same_file(args.write, args.capture):
         raise UsageError(f"-w {args.write} is the capture being read: write to another file")
     warnings: list[str] = []
     # -c on a file being written or a pipe: the Nth record ends it, with no wait for what may answer it, which
@@ -198,7 +187,7 @@ def _do_decode(args) -> int:
                 try:
                     writer.write(ev)
                 except OSError as e:
-                    raise _cannot_write(args.write, e) from None
+                    raise cannot_write(args.write, e) from None
             if sink is not None:
                 sink.write(ev)
             if streaming:
@@ -221,7 +210,7 @@ def _do_decode(args) -> int:
             try:
                 writer.flush() if args.write == "-" else writer.close()
             except OSError as e:
-                raise _cannot_write(args.write, e) from None
+                raise cannot_write(args.write, e) from None
         out.flush()
     summary = (f"{capture.name}: {plural(counts['frames'], 'frame')}, {plural(counts['junk'], 'junk run')}, "
                f"{plural(counts['findings'], 'finding')}"

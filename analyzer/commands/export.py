@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 from collections.abc import Callable
@@ -12,8 +11,8 @@ from analyzer.errors import UsageError
 from analyzer.output.mcap import LIVE_FLUSH_NS, McapSink, metadata, run, schema_of
 from analyzer.output.pcapng import FrameWriter
 
-from .common import add_analysis_args, add_capture_args, consume, ended, open_chain, port_lost
-from .decode import _cannot_write
+from .common import (add_analysis_args, add_capture_args, cannot_write, consume, ended, open_chain, port_lost,
+                     same_file)
 
 WS_PORT = 8765  # Foxglove's default
 
@@ -54,7 +53,7 @@ def _do_export(args) -> int:
     if args.port != WS_PORT and not args.foxglove_ws:
         raise UsageError("--port is the --foxglove-ws server's")
     for out in (args.mcap, args.pcapng):
-        if out not in (None, "-") and _same_file(out, args.capture):
+        if out not in (None, "-") and same_file(out, args.capture):
             raise UsageError(f"{out} is the capture being read: write to another file")
     serve = _server(args.port) if args.foxglove_ws else None  # before anything is opened: the extra may be missing
     warnings: list[str] = []
@@ -109,20 +108,13 @@ def tcp_port(text: str) -> int:
     return int(text)
 
 
-def _same_file(a: str, b: str) -> bool:
-    try:
-        return os.path.samefile(a, b)
-    except (OSError, ValueError):  # one of them is not there (yet), or not a path
-        return False
-
-
 def _open(path: str):
     if path == "-":
         return sys.stdout.buffer
     try:
         return open(path, "wb")
     except OSError as e:
-        raise _cannot_write(path, e) from None
+        raise cannot_write(path, e) from None
 
 
 def _guarded(path: str, write: Callable) -> Callable:
@@ -131,7 +123,7 @@ def _guarded(path: str, write: Callable) -> Callable:
         try:
             return write(*args)
         except OSError as e:
-            raise _cannot_write(path, e) from None
+            raise cannot_write(path, e) from None
     return call
 
 

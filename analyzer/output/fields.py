@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 from typing import TextIO
 
-from analyzer.filters import _MISSING, RECORD_TESTS, _getter
+from analyzer.filters import MISSING, RECORD_TESTS, getter
 from analyzer.model import Decoded, Event
 
 from .records import filter_record
@@ -25,7 +25,7 @@ class FieldsSink:
                  quote: str = "n"):
         self.out = out
         self.getters = [_TIMES[n] if n in _TIMES else (lambda r, ev, t=RECORD_TESTS[n]: int(t(r)))
-                        if n in RECORD_TESTS else (lambda r, ev, get=_getter(n): get(r)) for n in names]
+                        if n in RECORD_TESTS else (lambda r, ev, get=getter(n): get(r)) for n in names]
         self.separator = _SEPARATORS.get(separator, separator)
         self.quote = _QUOTES[quote]
         if header:
@@ -60,7 +60,7 @@ _TIMES = {"t": lambda r, ev: _item_time(ev, False), "t_end": lambda r, ev: _item
 
 
 def _text(value) -> str:
-    if value is _MISSING or value is None:
+    if value is MISSING or value is None:
         return ""
     if isinstance(value, bool):
         return "1" if value else "0"

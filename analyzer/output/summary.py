@@ -12,7 +12,7 @@ def plural(n: int, word: str) -> str:
     return f"{n} {word}{'' if n == 1 else 's'}"
 
 
-def _value(f: Field, value, units: dict) -> str:
+def field_value(f: Field, value, units: dict) -> str:
     """A raw value as its field's metadata shows it: converted, named, or with its unit."""
     q = f.quantity
     if q is not None:
@@ -28,7 +28,7 @@ def _value(f: Field, value, units: dict) -> str:
     return f"{value}{f.unit}"
 
 
-def _data_value(fields: dict, units: dict) -> str:
+def data_value(fields: dict, units: dict) -> str:
     f = value_field(fields["data_id"])
     value = fields["value"]
     if f.name_key == "baud":
@@ -37,7 +37,7 @@ def _data_value(fields: dict, units: dict) -> str:
         return str(value)
     if f.bits and "status_flags" not in units:
         return str(value)
-    return _value(f, value, units)
+    return field_value(f, value, units)
 
 
 def _fields(fields: dict, units: dict, table=FIELDS) -> str:
@@ -49,12 +49,12 @@ def _fields(fields: dict, units: dict, table=FIELDS) -> str:
         if name in ("servo_id", "data_id", "records", "cmd", "length", "count") or (
                 name == "value" and "data_id" in fields):
             continue
-        parts.append(f"{name}={_value(table.get(name) or FIELDS[name], value, units)}")
+        parts.append(f"{name}={field_value(table.get(name) or FIELDS[name], value, units)}")
         if name == "method" and "clockwise" in units:
             parts.append("clockwise" if units["clockwise"] else "counterclockwise")
     if "data_id" in fields:
         head = f"{units.get('data_name', fields['data_id'])}"
-        parts.insert(0, f"{head}={_data_value(fields, units)}" if "value" in fields else head)
+        parts.insert(0, f"{head}={data_value(fields, units)}" if "value" in fields else head)
     text = " ".join(parts)
     return f"no data ({text})" if units.get("no_data") else text
 
@@ -157,7 +157,7 @@ def _tree_fields(fields: dict, units: dict, indent: str, table=FIELDS) -> list[s
                 lines += _tree_fields(rec, u, indent + "    ") if isinstance(rec, dict) else [
                     f"{indent}    {rec}"]
             continue
-        shown = str(value) if isinstance(value, str) else _value(table.get(name) or FIELDS[name], value, units)
+        shown = str(value) if isinstance(value, str) else field_value(table.get(name) or FIELDS[name], value, units)
         if name == "method" and "clockwise" in units:
             shown += ", clockwise" if units["clockwise"] else ", counterclockwise"
         elif name == "cmd" and "records" in fields:
@@ -168,7 +168,7 @@ def _tree_fields(fields: dict, units: dict, indent: str, table=FIELDS) -> list[s
         if name == "data_id" and "data_name" in units:
             extra = f" ({units['data_name']})"
         if name == "value" and "data_id" in fields:
-            shown = _data_value(fields, units)
+            shown = data_value(fields, units)
             extra = f" ({shown})" if shown != str(value) else ""
         lines.append(f"{indent}{name}: {value}{extra}")
     return lines
