@@ -13,12 +13,16 @@ from __future__ import annotations
 from collections import deque
 from collections.abc import Iterable, Iterator
 
+from dissectors import Cmd
+
 from .model import COMMAND, ESTIMATED, Decoded, Event, Finding, Junk, Tick
 from .options import Options
 from .pairing import Expectation, Pairer
-from .rules import FRAME, JUNK, RULES, SEVERITIES, TRUNCATED, UNANSWERED, Facts, Rule, ended_early
-from .state import BusState
-from .timing import Timing
+from .rules import (AHEAD, ARMED, COLLIDED, FAST, FRAME, IS_SYNC, JUNK, LATE, RESPONSE, RULES, SEVERITIES, SLOW,
+                    TO_BROADCAST, TRUNCATED, UNANSWERED, UNPAIRED, Facts, Rule, ended_early)
+from .state import BROADCAST, BusState
+
+SYNC = Cmd.SYNC  # looked up once: an enum member's look-up costs about 70 ns
 
 
 class Analyzer:
@@ -28,7 +32,8 @@ class Analyzer:
         estimated = quality == ESTIMATED
         self.pairer = Pairer(self.state, timeout_ns=self.options.timeout_ns, char_ns=self.options.char_ns,
                              estimated=estimated)
-        self.timing = Timing(estimated)
+        self._estimated = estimated  # times from serial reads: see timing's "measured"
+        self._prev_command: Event | None = None
         self.rules = active_rules(self.options)
         self._tables: dict[tuple[str, int | None, bool], list[Rule]] = {}
         self._queue: deque[Event] = deque()
@@ -44,42 +49,88 @@ class Analyzer:
 
     def feed(self, item: Decoded | Junk | Tick) -> list[Event]:
         pairer = self.pairer
-        if isinstance(item, Tick):
+        if type(item) is Tick:
             self._seen(item.t_ns, item.t_ns)
             self._closed(pairer.expire(item.t_ns))
             return self._drain()
         ev = Event(item)
         self._queue.append(ev)
-        self._closed(pairer.record())
+        junk = type(item) is Junk
+        rec = item if junk else item.frame
+        t = rec.t_ns
+        pairer.records += 1
+        open_ = pairer.open
+        if open_:
+            # Only what is at the front can have waited too long (see Pairer.front).
+            e = open_[0]
+            deadline = e.deadline_ns
+            if deadline is None:
+                if pairer.records - e.record > pairer.max_records:
+                    self._closed(pairer.front(t))
+            elif t is not None and deadline < t:
+                self._closed(pairer.front(t))
         x = self._facts
+        if t is not None:
+            if x.start_ns is None:
+                x.start_ns = t
+            t_end = rec.t_end_ns
+            if t_end is not None and (x.end_ns is None or t_end > x.end_ns):
+                x.end_ns = self._unanswered.end_ns = t_end
+        elif rec.t_end_ns is not None:
+            self._seen(None, rec.t_end_ns)
         x.event, x.paired, x.meanwhile, x.prev_command, x.interval_ns = ev, None, None, None, None
         x.collided = x.ahead = ()
-        rec = item if isinstance(item, Junk) else item.frame
-        self._seen(rec.t_ns, rec.t_end_ns)
-        if rec.t_ns is not None and pairer.open:
-            self._closed(pairer.expire(rec.t_ns))
-        x.timed, x.commands_seen = rec.t_ns is not None, pairer.commands
-        if isinstance(item, Junk):
+        x.timed, x.commands_seen = t is not None, pairer.commands
+        if junk:
             x.junk, x.d = item, None
-            self._run(self._for(JUNK, None, False), x, ev)
+            self._run(self._for(JUNK, None, False, 0), x, ev)
             return self._drain()
         f = rec
         x.d, x.junk = item, None
         if f.truncated:
             # Cut short: its header may be noise, so no meaning is read into it (no pairing,
             # timing, state or parameter rules), only that it was cut.
-            self._run(self._for(TRUNCATED, None, False), x, ev)
+            self._run(self._for(TRUNCATED, None, False, 0), x, ev)
             return self._drain()
+        o = self.options
+        signals = ARMED if self.state.async_armed else 0
         if f.kind == COMMAND:
-            x.prev_command, x.interval_ns = self.timing.command(ev)
-            ev.interval_ns = x.interval_ns
+            prev, self._prev_command = self._prev_command, ev
+            if prev is not None:
+                x.prev_command = prev
+                a = prev.item.frame
+                if t is not None and a.t_ns is not None and not (
+                        self._estimated and not (a.start_measured and f.start_measured)):
+                    interval = x.interval_ns = ev.interval_ns = t - a.t_ns
+                    if interval < o.interval_min_ns:
+                        signals |= FAST
+                    if interval > o.interval_max_ns:
+                        signals |= SLOW
             closed, x.collided = pairer.command(ev, item)
-            self._closed(closed)
-        elif f.checksum_ok:
-            x.paired, x.ahead, x.meanwhile, closed = pairer.response(ev, item)
-            self._closed(closed)
+            if closed:
+                self._closed(closed)
+            if x.collided:
+                signals |= COLLIDED
+            if item.servo == BROADCAST:
+                signals |= TO_BROADCAST
+            if f.cmd_id == SYNC:
+                signals |= IS_SYNC
+        else:
+            if f.checksum_ok:
+                x.paired, x.ahead, x.meanwhile, closed = pairer.response(ev, item)
+                if closed:
+                    self._closed(closed)
+                if x.ahead:
+                    signals |= AHEAD
+                if x.meanwhile is not None and x.paired is not None:
+                    signals |= COLLIDED
+                latency = ev.latency_ns
+                if latency is not None and latency > o.latency_max_ns:
+                    signals |= LATE
+            if x.paired is None:
+                signals |= UNPAIRED
         clean = f.checksum_ok is True and not (f.gap_ns or item.malformed) and item.documented
-        self._run(self._for(f.kind, f.cmd_id, not clean), x, ev)
+        self._run(self._for(f.kind, f.cmd_id, not clean, signals), x, ev)
         self.state.update(item)
         return self._drain()
 
@@ -106,20 +157,23 @@ class Analyzer:
         x.commands_seen = self.pairer.commands
         for e in closed:
             x.event, x.d, x.unanswered = e.command, e.command.item, [e]
-            self._run(self._for(UNANSWERED, None, False), x, e.command)
+            self._run(self._for(UNANSWERED, None, False, 0), x, e.command)
             if e.fixed and not ended_early(x, e):
                 self.state.mark_missing(e.servo)
 
-    def _for(self, on: str, cmd_id: int | None, anomalous: bool) -> list[Rule]:
-        """The active rules for a kind of record, in catalog order (cached)."""
-        key = (on, cmd_id, anomalous)
+    def _for(self, on: str, cmd_id: int | None, anomalous: bool, signals: int) -> list[Rule]:
+        """The active rules for a kind of record with these signals, in catalog order (cached).
+        A rule's `needs` filters only commands and responses: the other kinds raise no signals."""
+        key = (on, cmd_id, anomalous, signals)
         table = self._tables.get(key)
         if table is None:
             ons = {on}
             if anomalous:
                 ons.add(FRAME)
+            framed = on in (COMMAND, RESPONSE)
             table = self._tables[key] = [
-                r for r in self.rules if r.on & ons and (r.cmds is None or cmd_id in r.cmds)]
+                r for r in self.rules if r.on & ons and (r.cmds is None or cmd_id in r.cmds)
+                and not (framed and r.needs and not r.needs & signals)]
         return table
 
     def _run(self, rules: list[Rule], x: Facts, anchor: Event) -> None:

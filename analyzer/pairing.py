@@ -125,13 +125,30 @@ class Pairer:
             e.after = next((o.command for o in owed if o.servo == e.servo), None)
         return closed, owed
 
-    def record(self) -> list[Expectation]:
-        """Count one record of any kind; close the untimed expectations `max_records` records old."""
-        self.records += 1
-        if not self.open:
-            return []
-        return self._close_oldest(lambda e: e.deadline_ns is None and self.records - e.record > self.max_records,
-                                  AGED)
+    def front(self, t_ns: int | None) -> list[Expectation]:
+        """Close what has waited too long by this record (the caller counted it in `records`):
+        untimed expectations `max_records` records old, then timed ones whose timeout passed by
+        `t_ns`. They are open in time and record order, so those are at the front."""
+        closed: list[Expectation] = []
+        records, open_ = self.records, self.open
+        k = 0
+        for e in open_:  # aged out first, then expired, as before
+            if e.deadline_ns is None and records - e.record > self.max_records:
+                e.closed_by = AGED
+                k += 1
+            else:
+                break
+        if t_ns is not None:
+            for e in open_[k:]:
+                if e.deadline_ns is not None and e.deadline_ns < t_ns:
+                    e.closed_by = TIMEOUT
+                    k += 1
+                else:
+                    break
+        if k:
+            closed = open_[:k]
+            self._close(closed)
+        return closed
 
     def _switch(self, servo: int) -> bool | None:
         s = self.state.servos.get(servo)
@@ -202,19 +219,12 @@ class Pairer:
         return e, ahead, meanwhile, older
 
     def expire(self, t_ns: int) -> list[Expectation]:
-        """Close the expectations whose timeout has passed by `t_ns`."""
-        if not self.open:
-            return []
-        return self._close_oldest(lambda e: e.deadline_ns is not None and e.deadline_ns < t_ns, TIMEOUT)
-
-    def _close_oldest(self, done, why: str) -> list[Expectation]:
-        """Close the leading expectations for which `done` holds: they are open in
-        time and record order, so the ones that have waited too long are at the front."""
+        """Close the expectations whose timeout has passed by `t_ns` (time passing with no record)."""
         k = 0
         for e in self.open:
-            if not done(e):
+            if e.deadline_ns is None or e.deadline_ns >= t_ns:
                 break
-            e.closed_by = why
+            e.closed_by = TIMEOUT
             k += 1
         if not k:
             return []

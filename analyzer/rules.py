@@ -26,9 +26,14 @@ SEVERITIES = ("info", "warning", "error")
 # junk, or expectations closed unanswered.
 FRAME, COMMAND, RESPONSE, TRUNCATED, JUNK, UNANSWERED = (
     "frame", "command", "response", "truncated", "junk", "unanswered")
+# What a rule on commands and responses needs to have anything to say (its prefilter, any one of
+# these): the analysis sets these signals per record from pairing and timing, and a rule whose
+# signals are all unset is not called. Most frames of a healthy bus raise none.
+SIGNALS = ("fast", "slow", "late", "unpaired", "collided", "ahead", "broadcast", "sync", "armed")
+FAST, SLOW, LATE, UNPAIRED, COLLIDED, AHEAD, TO_BROADCAST, IS_SYNC, ARMED = (1 << i for i in range(len(SIGNALS)))
 
 
-@dataclass
+@dataclass(slots=True)
 class Facts:
     """What is known when a record is looked at. `state` is as it was before this record."""
 
@@ -65,17 +70,21 @@ class Rule:
     cmds: frozenset[int] | None
     check: Callable[[Facts], object]
     needs_time: bool = False  # looks only at times: silent on a capture without them
+    needs: int = 0  # on commands and responses: called only when one of these SIGNALS is set (0: always)
 
 
 RULES: dict[str, Rule] = {}
 
 
 def rule(id: str, severity: str, section: str, description: str, on: str | tuple[str, ...] = FRAME,
-         cmds: tuple[int, ...] | None = None, needs_time: bool = False):
+         cmds: tuple[int, ...] | None = None, needs_time: bool = False, needs: tuple[str, ...] = ()):
     def register(check):
         ons = frozenset((on,) if isinstance(on, str) else on)
+        mask = 0
+        for signal in needs:
+            mask |= 1 << SIGNALS.index(signal)
         RULES[id] = Rule(id, severity, section, description, ons, None if cmds is None else frozenset(cmds), check,
-                         needs_time)
+                         needs_time, mask)
         return check
 
     return register
@@ -182,7 +191,7 @@ def _bytes(n: int) -> str:
 
 
 @rule("capture.edge", "info", "-", "the capture starts or ends inside the traffic (not the bus's fault)",
-      on=(TRUNCATED, JUNK, RESPONSE, UNANSWERED))
+      on=(TRUNCATED, JUNK, RESPONSE, UNANSWERED), needs=("unpaired",))
 def _edge(x: Facts):
     # What a ring-buffer file or a timed capture of a healthy bus shows at its edges: not the bus's fault.
     if x.junk is not None:
@@ -208,7 +217,7 @@ def _edge(x: Facts):
 
 # -- parameters -----------------------------------------------------------
 @rule("param.servo_id", "error", "1.2", "broadcast id where the command does not allow it (reads, pings)",
-      on=COMMAND)
+      on=COMMAND, needs=("broadcast", "sync"))
 def _servo_id(x: Facts):
     d = x.d
     if d.servo == BROADCAST and d.frame.cmd_id not in BROADCAST_OK and d.name != "unknown":
@@ -327,7 +336,7 @@ def _async_without_write(x: Facts):
 
 
 @rule("seq.async_double_buffer", "info", "19.2", "second command to a servo with one already buffered (runs at once)",
-      on=COMMAND, cmds=MOVES)
+      on=COMMAND, cmds=MOVES, needs=("armed",))
 def _async_double_buffer(x: Facts):
     d = x.d
     s = x.state.servos.get(d.servo) if d.servo is not None else None
@@ -364,7 +373,7 @@ def _sync_duplicate(x: Facts):
 
 # -- timing ---------------------------------------------------------------
 @rule("timing.command_interval", "warning", "1.3", "next command started less than 5 ms after the previous",
-      on=COMMAND, needs_time=True)
+      on=COMMAND, needs_time=True, needs=("fast",))
 def _interval(x: Facts):
     # The later command first: it is the one that came too soon (too late, below).
     if x.interval_ns is not None and x.interval_ns < x.options.interval_min_ns:
@@ -373,7 +382,8 @@ def _interval(x: Facts):
                 f"{x.options.interval_min_ns / 1e6:g}-{x.options.interval_max_ns / 1e6:g} ms")
 
 
-@rule("timing.command_interval_slow", "info", "1.3", "more than 10 ms between commands of a burst", on=COMMAND, needs_time=True)
+@rule("timing.command_interval_slow", "info", "1.3", "more than 10 ms between commands of a burst", on=COMMAND, needs_time=True,
+      needs=("slow",))
 def _interval_slow(x: Facts):
     o = x.options
     if x.interval_ns is not None and o.interval_max_ns < x.interval_ns <= o.burst_gap_ns:
@@ -395,7 +405,8 @@ def _intra_frame_gap(x: Facts):
         return f"a pause of {gap / 1e3:.0f} us ({gap / o.char_ns:.1f} characters) inside the frame"
 
 
-@rule("timing.response_latency", "info", "5.3", "response latency above a threshold", on=RESPONSE, needs_time=True)
+@rule("timing.response_latency", "info", "5.3", "response latency above a threshold", on=RESPONSE, needs_time=True,
+      needs=("late",))
 def _latency(x: Facts):
     lat = x.event.latency_ns
     if lat is not None and lat > x.options.latency_max_ns:
@@ -422,13 +433,15 @@ def _missing(x: Facts):
     return out
 
 
-@rule("resp.unsolicited", "error", "1.1", "response with no command to answer (second master, echo)", on=RESPONSE)
+@rule("resp.unsolicited", "error", "1.1", "response with no command to answer (second master, echo)", on=RESPONSE,
+      needs=("unpaired",))
 def _unsolicited(x: Facts):
     if x.paired is None and x.d.servo is not None and x.d.frame.checksum_ok and not before_capture(x):
         return f"{x.d.name} response from servo {x.d.servo} answers no command"
 
 
-@rule("resp.collision", "error", "1.1", "command sent while a response was still due", on=(COMMAND, RESPONSE))
+@rule("resp.collision", "error", "1.1", "command sent while a response was still due", on=(COMMAND, RESPONSE),
+      needs=("collided",))
 def _collision(x: Facts):
     # On the later command in both cases: to a servo that still owed an answer (found when it is
     # sent), or to another servo before an answer that then came (found when the answer comes).
@@ -449,7 +462,7 @@ def _ago(x: Facts, e: Expectation) -> str:
     return f"{max(0, b.t_ns - a.t_end_ns) / 1e6:.3f} ms after it"  # only found with times
 
 
-@rule("resp.out_of_order", "warning", "18.4", "sync replies not in record order", on=RESPONSE)
+@rule("resp.out_of_order", "warning", "18.4", "sync replies not in record order", on=RESPONSE, needs=("ahead",))
 def _out_of_order(x: Facts):
     if x.ahead:
         ahead = ", ".join(str(e.servo) for e in x.ahead)
