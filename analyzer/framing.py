@@ -55,6 +55,7 @@ from itertools import count
 
 from dissectors import REGISTRY
 
+from .core import frame_ends
 from .model import CAPTURE_END, CAPTURE_START, COMMAND, FALSE_HEADER, NOISE, RESPONSE, Chunk, Frame, Junk, Tick
 
 HEADER = re.compile(b"\x12\x4c|\x05\x1c")
@@ -75,6 +76,10 @@ _TAKEN = {b: [frozenset()] * 256 for b in (0x12, 0x05)}
 for (_b, _cmd), (_longest, _lengths, _ext) in _LIMITS.items():
     if not _ext:
         _TAKEN[_b][_cmd] = _lengths if _lengths is not None else frozenset(range(_longest + 1))
+
+# The same as one table of bytes for `frame_ends`: row (0 command, 1 response) * 65536 + cmd_id * 256 + length.
+TAKEN = bytes(1 if length in _TAKEN[b][cmd] else 0
+              for b in (0x12, 0x05) for cmd in range(256) for length in range(256))
 
 # Outcomes of looking at a header.
 NEED, GOOD, SUSPECT, CUT, FALSE = range(5)
@@ -107,6 +112,14 @@ class Splitter:
     # -- input -------------------------------------------------------------
     def feed(self, data: bytes, t_ns: int | None = None, start: bool = False) -> list[Frame | Junk]:
         """`t_ns` is the time of the chunk's last byte, or of its first when `start`."""
+        if type(data) is not bytes:
+            data = bytes(data)
+        if data and not self._buf:
+            # Nothing pending and the chunk is whole good frames (a pcapng block or a serial read
+            # of a healthy bus): they are what the hunt would find, without its bookkeeping.
+            ends = frame_ends(data, 0, TAKEN)
+            if ends and ends[-1] == len(data):
+                return self._whole(data, t_ns, start, ends)
         if data:
             if start and t_ns is not None:
                 t_ns += (len(data) - 1) * self.char_ns
@@ -124,6 +137,37 @@ class Splitter:
                 self._last_t = t_ns
             self._run(final=False)
         return self._take()
+
+    def _whole(self, data: bytes, t_ns: int | None, start: bool, ends: list[int]) -> list[Frame | Junk]:
+        """The frames of a chunk that is exactly `ends`' frames, with nothing pending before it:
+        one chunk, so no gaps, and only the frame at its stamped end has measured times."""
+        n = len(data)
+        ch = self.char_ns
+        floor = self._last_t
+        if t_ns is not None:
+            if start:
+                t_ns += (n - 1) * ch
+            if floor is not None and t_ns < floor:
+                self._went_back(floor - t_ns)
+                t_ns = floor
+            self._last_t = t_ns
+        out: list[Frame | Junk] = []
+        base, channel, numbers = self._base, self.channel, self._numbers
+        h = 0
+        for end in ends:
+            if t_ns is None:
+                t = te = None
+            else:
+                t = t_ns - (n - 1 - h) * ch
+                te = t_ns - (n - end) * ch
+                if floor is not None:
+                    t, te = max(t, floor), max(te, floor)
+            measured = h == 0 if start else end == n
+            out.append(Frame(next(numbers), t, te, data[h:end], _KIND[data[h]], data[h + 2], data[h + 3], True,
+                             channel, False, 0, base + h, measured, measured, False))
+            h = end
+        self._base = base + n
+        return out
 
     def flush(self) -> list[Frame | Junk]:
         """The capture has ended: decide everything still pending."""
