@@ -1,0 +1,253 @@
+/* analyzer._core: the compiled twins of analyzer/core.py's py_frame_ends, py_epb_scan and
+ * py_checksum, which define what these do (see that module's docstring).
+ *
+ * The parsing is plain C over (pointer, length) with no Python in it, so that a fuzz harness
+ * can call it directly: compiled with SERVOSHARK_CORE_ONLY defined, this file is that part
+ * alone (tests/fuzz/core_fuzz.c includes it so). The bytes are untrusted: every read is
+ * checked against the length first, and every sum of offsets is written so that it cannot
+ * overflow.
+ */
+#ifndef SERVOSHARK_CORE_ONLY
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#endif
+
+#include <stddef.h>
+#include <stdint.h>
+
+#define SS_TAKEN_SIZE 131072u     /* [row][cmd_id][length], row 0 commands, row 1 responses */
+#define SS_EPB 6u                 /* Enhanced Packet Block */
+#define SS_EPB_MIN 32u            /* type, length, interface, two time words, two lengths, length */
+#define SS_EPB_DATA 28u           /* where its packet data starts */
+#define SS_MAX_BLOCK (16u << 20)  /* the reader's limit for a block */
+
+/* The end of the fast-path frame at h (always > h), or 0 where there is none. */
+static size_t ss_frame_end(const uint8_t *d, size_t n, size_t h, const uint8_t *taken)
+{
+    size_t row, length, i;
+    unsigned sum = 0;
+
+    if (h > n || n - h < 4)
+        return 0;
+    if (d[h] == 0x12 && d[h + 1] == 0x4C)
+        row = 0;
+    else if (d[h] == 0x05 && d[h + 1] == 0x1C)
+        row = 65536;
+    else
+        return 0;
+    length = d[h + 3];
+    if (n - h < 5 + length)
+        return 0;
+    if (!taken[row + ((size_t)d[h + 2] << 8) + length])
+        return 0;
+    for (i = h; i < h + 4 + length; i++)
+        sum += d[i];
+    if ((sum & 0xFF) != d[h + 4 + length])
+        return 0;
+    return h + 5 + length;
+}
+
+static unsigned ss_checksum(const uint8_t *d, size_t n)
+{
+    unsigned sum = 0;
+    size_t i;
+
+    for (i = 0; i < n; i++)
+        sum += d[i];
+    return sum & 0xFF;
+}
+
+static uint32_t ss_word(const uint8_t *p, int big)
+{
+    return big ? (uint32_t)p[0] << 24 | (uint32_t)p[1] << 16 | (uint32_t)p[2] << 8 | p[3]
+               : (uint32_t)p[3] << 24 | (uint32_t)p[2] << 16 | (uint32_t)p[1] << 8 | p[0];
+}
+
+typedef struct {
+    uint32_t iface;
+    uint64_t ts;       /* (high << 32) | low */
+    size_t data;       /* offset of the packet data in the buffer */
+    size_t captured;   /* its length */
+} ss_packet;
+
+/* The length of the EPB at pos, its fields in *out; 0 where there is none to take. */
+static size_t ss_epb_next(const uint8_t *b, size_t n, size_t pos, int big, ss_packet *out)
+{
+    uint32_t length, captured;
+
+    if (pos > n || n - pos < SS_EPB_MIN)
+        return 0;
+    if (ss_word(b + pos, big) != SS_EPB)
+        return 0;
+    length = ss_word(b + pos + 4, big);
+    if (length < SS_EPB_MIN || length % 4 || length > SS_MAX_BLOCK || length > n - pos)
+        return 0;
+    if (ss_word(b + pos + length - 4, big) != length)
+        return 0;
+    captured = ss_word(b + pos + 20, big);
+    if (captured > length - SS_EPB_MIN)
+        return 0;
+    out->iface = ss_word(b + pos + 8, big);
+    out->ts = (uint64_t)ss_word(b + pos + 12, big) << 32 | ss_word(b + pos + 16, big);
+    out->data = pos + SS_EPB_DATA;
+    out->captured = captured;
+    return length;
+}
+
+#ifndef SERVOSHARK_CORE_ONLY
+
+/* An index argument: its int (for the messages, as the Python twin words them) and its value,
+ * clipped to the Py_ssize_t range (beyond it, it is out of range anyway). */
+static PyObject *ss_index(PyObject *arg, Py_ssize_t *value)
+{
+    PyObject *number = PyNumber_Index(arg);
+
+    if (number != NULL)
+        *value = PyNumber_AsSsize_t(number, NULL);
+    return number;
+}
+
+static int ss_nargs(const char *name, Py_ssize_t nargs, Py_ssize_t want)
+{
+    if (nargs == want)
+        return 0;
+    PyErr_Format(PyExc_TypeError, "%s() takes %zd positional arguments but %zd were given", name, want, nargs);
+    return -1;
+}
+
+static PyObject *frame_ends(PyObject *module, PyObject *const *args, Py_ssize_t nargs)
+{
+    Py_buffer data, taken;
+    PyObject *pos_obj, *ends = NULL, *end_obj;
+    Py_ssize_t pos;
+    size_t h, end;
+
+    (void)module;
+    if (ss_nargs("frame_ends", nargs, 3) < 0)
+        return NULL;
+    if (PyObject_GetBuffer(args[0], &data, PyBUF_SIMPLE) < 0)
+        return NULL;
+    if ((pos_obj = ss_index(args[1], &pos)) == NULL)
+        goto release_data;
+    if (pos < 0 || pos > data.len) {
+        PyErr_Format(PyExc_ValueError, "pos %S is outside the data (0 to %zd)", pos_obj, data.len);
+        goto release_pos;
+    }
+    if (PyObject_GetBuffer(args[2], &taken, PyBUF_SIMPLE) < 0)
+        goto release_pos;
+    if (taken.len != SS_TAKEN_SIZE) {
+        PyErr_Format(PyExc_ValueError, "taken must be %u bytes, not %zd", SS_TAKEN_SIZE, taken.len);
+        goto release_taken;
+    }
+    if ((ends = PyList_New(0)) == NULL)
+        goto release_taken;
+    h = (size_t)pos;
+    while ((end = ss_frame_end(data.buf, (size_t)data.len, h, taken.buf)) != 0) {
+        if ((end_obj = PyLong_FromSize_t(end)) == NULL || PyList_Append(ends, end_obj) < 0) {
+            Py_XDECREF(end_obj);
+            Py_CLEAR(ends);
+            break;
+        }
+        Py_DECREF(end_obj);
+        h = end;
+    }
+release_taken:
+    PyBuffer_Release(&taken);
+release_pos:
+    Py_DECREF(pos_obj);
+release_data:
+    PyBuffer_Release(&data);
+    return ends;
+}
+
+static PyObject *epb_scan(PyObject *module, PyObject *const *args, Py_ssize_t nargs)
+{
+    Py_buffer buf;
+    PyObject *pos_obj, *limit_obj = NULL, *packets = NULL, *packet, *result = NULL;
+    Py_ssize_t pos, limit, taken = 0;
+    size_t at, length;
+    ss_packet p;
+    int big;
+
+    (void)module;
+    if (ss_nargs("epb_scan", nargs, 4) < 0)
+        return NULL;
+    if (PyObject_GetBuffer(args[0], &buf, PyBUF_SIMPLE) < 0)
+        return NULL;
+    if ((pos_obj = ss_index(args[1], &pos)) == NULL)
+        goto release_buf;
+    if ((limit_obj = ss_index(args[3], &limit)) == NULL)
+        goto release_pos;
+    if (pos < 0 || pos > buf.len) {
+        PyErr_Format(PyExc_ValueError, "pos %S is outside the buffer (0 to %zd)", pos_obj, buf.len);
+        goto release_limit;
+    }
+    if (limit < 0) {
+        PyErr_Format(PyExc_ValueError, "limit %S is negative", limit_obj);
+        goto release_limit;
+    }
+    if ((big = PyObject_IsTrue(args[2])) < 0)
+        goto release_limit;
+    if ((packets = PyList_New(0)) == NULL)
+        goto release_limit;
+    at = (size_t)pos;
+    while (taken < limit && (length = ss_epb_next(buf.buf, (size_t)buf.len, at, big, &p)) != 0) {
+        packet = Py_BuildValue("(kKy#)", (unsigned long)p.iface, (unsigned long long)p.ts,
+                               (const char *)buf.buf + p.data, (Py_ssize_t)p.captured);
+        if (packet == NULL || PyList_Append(packets, packet) < 0) {
+            Py_XDECREF(packet);
+            goto release_packets;
+        }
+        Py_DECREF(packet);
+        taken++;
+        at += length;
+    }
+    result = Py_BuildValue("(Nn)", packets, (Py_ssize_t)at);
+    packets = NULL;  /* "N" took it, or dropped it on failure */
+release_packets:
+    Py_XDECREF(packets);
+release_limit:
+    Py_DECREF(limit_obj);
+release_pos:
+    Py_DECREF(pos_obj);
+release_buf:
+    PyBuffer_Release(&buf);
+    return result;
+}
+
+static PyObject *checksum(PyObject *module, PyObject *arg)
+{
+    Py_buffer data;
+    unsigned sum;
+
+    (void)module;
+    if (PyObject_GetBuffer(arg, &data, PyBUF_SIMPLE) < 0)
+        return NULL;
+    sum = ss_checksum(data.buf, (size_t)data.len);
+    PyBuffer_Release(&data);
+    return PyLong_FromUnsignedLong(sum);
+}
+
+static PyMethodDef methods[] = {
+    {"frame_ends", (PyCFunction)(void (*)(void))frame_ends, METH_FASTCALL,
+     "frame_ends(data, pos, taken, /)\n--\n\n"
+     "The end offsets of the consecutive fast-path frames from data[pos] on (see analyzer.core)."},
+    {"epb_scan", (PyCFunction)(void (*)(void))epb_scan, METH_FASTCALL,
+     "epb_scan(buf, pos, big_endian, limit, /)\n--\n\n"
+     "Up to limit consecutive pcapng Enhanced Packet Blocks from buf[pos] on (see analyzer.core)."},
+    {"checksum", checksum, METH_O, "checksum(data, /)\n--\n\nsum(data) % 256."},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT, "analyzer._core",
+    "The compiled twins of analyzer.core's scans (frames, pcapng blocks, checksums).", 0, methods,
+    NULL, NULL, NULL, NULL,
+};
+
+PyMODINIT_FUNC PyInit__core(void)
+{
+    return PyModuleDef_Init(&module);
+}
+
+#endif /* SERVOSHARK_CORE_ONLY */

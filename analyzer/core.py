@@ -1,0 +1,101 @@
+"""The hot path's scans over bytes: compiled (analyzer/_core.c) where it was built, else Python.
+
+- `frame_ends`: the splitter's fast path over a run of frames (framing.py): complete, a
+  header, a length the command takes at once, a good checksum.
+- `epb_scan`: the pcapng reader's over a run of Enhanced Packet Blocks (sources/pcapng.py).
+- `checksum`: a frame's checksum, the sum of its bytes modulo 256.
+
+Each scan stops at the first thing that is not plain and says where; the careful code
+decides it from there. The Python twins below are the definition: the compiled functions
+give the same results and raise the same errors on the same input (tests/test_core.py
+compares them on random streams, tests/fuzz the same under coverage and AddressSanitizer).
+
+BACKEND is "compiled" when analyzer._core is in use, "python" when it was not built (no
+compiler at install) or SERVOSHARK_PURE is set to anything but "" or "0".
+"""
+from __future__ import annotations
+
+import os
+import struct
+from operator import index
+
+TAKEN_SIZE = 2 * 65536  # [row][cmd_id][length]: row 0 commands (12 4C), row 1 responses (05 1C)
+EPB = 6
+MAX_BLOCK = 16 * 1024 * 1024  # the reader's limit; a longer block is corruption, not taken here
+_EPB_MIN = 32  # block type, two lengths, interface, two time words, two packet lengths
+_EPB_HEAD = {False: struct.Struct("<6I"), True: struct.Struct(">6I")}  # type, length, iface, high, low, captured
+_WORD = {False: struct.Struct("<I"), True: struct.Struct(">I")}
+
+
+def py_frame_ends(data, pos, taken, /) -> list[int]:
+    """The end offsets of the consecutive fast-path frames from data[pos] on (none: [])."""
+    pos = index(pos)
+    n = len(data)
+    if not 0 <= pos <= n:
+        raise ValueError(f"pos {pos} is outside the data (0 to {n})")
+    if len(taken) != TAKEN_SIZE:
+        raise ValueError(f"taken must be {TAKEN_SIZE} bytes, not {len(taken)}")
+    ends = []
+    h = pos
+    while h + 4 <= n:
+        first, second = data[h], data[h + 1]
+        if first == 0x12 and second == 0x4C:
+            row = 0
+        elif first == 0x05 and second == 0x1C:
+            row = 65536
+        else:
+            break
+        length = data[h + 3]
+        end = h + 5 + length
+        if end > n or not taken[row + (data[h + 2] << 8) + length] or sum(data[h : end - 1]) & 0xFF != data[end - 1]:
+            break
+        ends.append(end)
+        h = end
+    return ends
+
+
+def py_epb_scan(buf, pos, big_endian, limit, /) -> tuple[list[tuple[int, int, bytes]], int]:
+    """Up to `limit` consecutive Enhanced Packet Blocks from buf[pos] on: ([(interface id,
+    timestamp, packet data)], the offset of the first block not taken)."""
+    pos, limit = index(pos), index(limit)
+    n = len(buf)
+    if not 0 <= pos <= n:
+        raise ValueError(f"pos {pos} is outside the buffer (0 to {n})")
+    if limit < 0:
+        raise ValueError(f"limit {limit} is negative")
+    big = bool(big_endian)
+    head, word = _EPB_HEAD[big], _WORD[big]
+    packets = []
+    # A block that starts less than 32 bytes from the end cannot be a whole EPB.
+    while len(packets) < limit and pos + _EPB_MIN <= n:
+        btype, length, iface, high, low, captured = head.unpack_from(buf, pos)
+        if btype != EPB or length < _EPB_MIN or length % 4 or length > MAX_BLOCK or length > n - pos \
+                or word.unpack_from(buf, pos + length - 4)[0] != length or captured > length - _EPB_MIN:
+            break
+        packets.append((iface, high << 32 | low, bytes(buf[pos + 28 : pos + 28 + captured])))
+        pos += length
+    return packets, pos
+
+
+def py_checksum(data, /) -> int:
+    """sum(data) % 256."""
+    return sum(data) & 0xFF
+
+
+def _compiled():
+    if os.environ.get("SERVOSHARK_PURE", "") not in ("", "0"):
+        return None
+    try:
+        from analyzer import _core
+    except ImportError:
+        return None
+    return _core
+
+
+compiled = _compiled()  # the extension module in use, or None
+if compiled is not None:
+    BACKEND = "compiled"
+    frame_ends, epb_scan, checksum = compiled.frame_ends, compiled.epb_scan, compiled.checksum
+else:
+    BACKEND = "python"
+    frame_ends, epb_scan, checksum = py_frame_ends, py_epb_scan, py_checksum
