@@ -78,8 +78,12 @@ for (_b, _cmd), (_longest, _lengths, _ext) in _LIMITS.items():
         _TAKEN[_b][_cmd] = _lengths if _lengths is not None else frozenset(range(_longest + 1))
 
 # The same as one table of bytes for `frame_ends`: row (0 command, 1 response) * 65536 + cmd_id * 256 + length.
-TAKEN = bytes(1 if length in _TAKEN[b][cmd] else 0
-              for b in (0x12, 0x05) for cmd in range(256) for length in range(256))
+_taken = bytearray(2 * 65536)
+for _row, _b in enumerate((0x12, 0x05)):
+    for _cmd, _ok in enumerate(_TAKEN[_b]):
+        for _length in _ok:
+            _taken[_row * 65536 + _cmd * 256 + _length] = 1
+TAKEN = bytes(_taken)
 
 # Outcomes of looking at a header.
 NEED, GOOD, SUSPECT, CUT, FALSE = range(5)

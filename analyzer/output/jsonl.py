@@ -9,6 +9,7 @@ import json
 from typing import TextIO
 
 from analyzer.model import Decoded, Event
+from dissectors import Spec
 
 from .records import body, finding_record, record
 from .summary import summary
@@ -23,12 +24,40 @@ def _t(t_ns: int | None) -> str:
     return "null" if t_ns is None else repr(t_ns / 1e9)
 
 
+# Spec -> (its keys up to "servo", its fields as a %-template): a flat layout's fields are a row of
+# integers, so its line is filled in rather than serialised key by key (the same bytes as _dumps).
+_layouts: dict[Spec, tuple[str, str]] = {}
+_JSON = {None: "null", True: "true", False: "false"}
+
+
+def _layout(spec: Spec) -> tuple[str, str]:
+    got = _layouts.get(spec)
+    if got is None:
+        head = _dumps({"dir": spec.kind, "cmd_id": spec.cmd_id, "cmd": spec.name})[1:-1]
+        row = ", ".join(f"{_dumps(name)}: %d" for name in spec.flat[1])
+        got = _layouts[spec] = (head, "{" + row + "}")
+    return got
+
+
+def _tail(d: Decoded) -> str:
+    """`body(d)` as JSON, without its braces."""
+    f, spec = d.frame, d.spec
+    if spec is None or spec.flat is None or d.malformed is not None or f.truncated or f.kind != spec.kind:
+        return _dumps(body(d))[1:-1]
+    head, row = _layout(spec)
+    servo = "null" if d.servo is None else d.servo
+    return (f'{head}, "servo": {servo}, "length": {f.length}, "raw": "{f.raw.hex()}", '
+            f'"checksum_ok": {_JSON[f.checksum_ok]}, "truncated": false, "malformed": null, '
+            f'"documented": {_JSON[d.documented]}, "fields": {row % tuple(d.fields.values())}, '
+            f'"units": {_dumps(d.units)}')
+
+
 def _frame_line(ev: Event, d: Decoded) -> str:
     """`record(ev)` as JSON, with the byte-determined part serialised once per distinct frame."""
     f = d.frame
     tail = None if f.truncated else _tail_cache.get(f.raw)
     if tail is None:
-        tail = _dumps(body(d))[1:-1]
+        tail = _tail(d)
         if not f.truncated:
             if len(_tail_cache) >= 8192:
                 _tail_cache.clear()
