@@ -6,8 +6,19 @@ a file is cut off, since that is how a recording that was killed ends. A whole
 block whose content is bad is skipped with a warning. The writer is what
 `record` and `export` write.
 
+Blocks read: Section Header (its byte-order magic sets the order of every block up to
+the next one), Interface Description (link type, snaplen, if_tsresol, if_tsoffset,
+if_name), Enhanced Packet, Simple Packet, the obsolete Packet Block, and Interface
+Statistics (isb_endtime). Name Resolution, Decryption Secrets, custom blocks
+(0x00000BAD, 0x40000BAD) and any other type carry nothing a serial capture needs:
+their length skips them whole.
+
 Channels: a section with one interface is channel 0, the single shared wire; with
-several (a two-port tap), interface i is channel i + 1.
+several (a two-port tap), interface i is channel i + 1. A Section Header starts
+interface ids again from 0, so a channel is taken from the interface's place in
+its own section, fixed at that section's first packet: the two lines of a tap stay
+two channels, and recordings of one setup appended to each other (`cat a b`) keep
+their lines on the same channels from one section to the next.
 """
 from __future__ import annotations
 
@@ -30,7 +41,8 @@ LINKTYPE_USER0 = 147
 LINKTYPE_WIRESHARK_UPPER_PDU = 252
 _LINKTYPES = (LINKTYPE_USER0, LINKTYPE_WIRESHARK_UPPER_PDU)
 
-_SHB, _IDB, _SPB, _ISB, _EPB = 0x0A0D0D0A, 1, 3, 5, 6
+_SHB, _IDB, _PB, _SPB, _ISB, _EPB = 0x0A0D0D0A, 1, 2, 3, 5, 6
+_PACKETS = (_EPB, _SPB, _PB)  # _PB: the obsolete Packet Block, which old writers still leave
 _ISB_ENDTIME = 3  # when the capture of the interface ended
 _SHB_MAGIC = b"\x0a\x0d\x0d\x0a"
 _BYTE_ORDERS = {b"\x4d\x3c\x2b\x1a": "<", b"\x1a\x2b\x3c\x4d": ">"}
@@ -100,6 +112,7 @@ class _Skip(Exception):
 @dataclass
 class _Interface:
     linktype: int | None  # None: its block was broken, so its packets are skipped
+    snaplen: int = 0  # the most bytes of a packet kept; 0: no limit
     per_second: int = 10**6  # timestamp units per second; pcapng's default is microseconds
     offset_s: int = 0
     warned: bool = False
@@ -116,7 +129,7 @@ def interfaces(head: bytes) -> tuple[str, ...] | None:
             if btype == _IDB:
                 name = next((v.decode("utf-8", "replace") for c, v in _options(order, body, 8) if c == _IF_NAME), "")
                 names.append(name or f"interface {len(names)}")
-            elif btype in (_EPB, _SPB, _ISB):
+            elif btype in (*_PACKETS, _ISB):
                 break
     except (_Broken, struct.error):
         pass
@@ -127,6 +140,7 @@ def _packets(stream: BinaryIO, head: bytes, warn: Callable[[str], None], name: s
     interfaces: list[_Interface] = []
     several: bool | None = None  # fixed at a section's first packet, so a channel never changes
     warned: set[object] = set()
+    unsupported = False  # a section of another pcapng version: its blocks are skipped
     count = 0
     try:
         for offset, order, btype, body in _blocks(stream, head):
@@ -134,6 +148,13 @@ def _packets(stream: BinaryIO, head: bytes, warn: Callable[[str], None], name: s
             try:
                 if btype == _SHB:
                     interfaces, several, warned = [], None, set()  # interface ids restart in each section
+                    (major,) = struct.unpack_from(order + "H", body, 4)
+                    unsupported = major != 1
+                    if unsupported:
+                        warn(f"{name}: the section at byte {offset} is pcapng version {major}, which is not "
+                             f"supported (only 1); its blocks are skipped")
+                elif unsupported:
+                    pass
                 elif btype == _IDB:
                     try:
                         interfaces.append(_interface(order, body))
@@ -144,7 +165,7 @@ def _packets(stream: BinaryIO, head: bytes, warn: Callable[[str], None], name: s
                     if several is False and len(interfaces) == 2:
                         warn(f"{name}: interface block at byte {offset} comes after packets of interface 0: "
                              f"that stays channel 0, interface i is channel i + 1")
-                elif btype in (_EPB, _SPB):
+                elif btype in _PACKETS:
                     chunk = _packet(order, btype, body, interfaces, offset, warn, name)
                 elif btype == _ISB:
                     chunk = _end(order, body, interfaces)
@@ -216,8 +237,8 @@ def _options(order: str, body: bytes, start: int) -> Iterator[tuple[int, bytes]]
 
 
 def _interface(order: str, body: bytes) -> _Interface:
-    linktype, _reserved, _snaplen = struct.unpack_from(order + "HHI", body)
-    interface = _Interface(linktype)
+    linktype, _reserved, snaplen = struct.unpack_from(order + "HHI", body)
+    interface = _Interface(linktype, snaplen)
     for code, value in _options(order, body, 8):
         if code == _IF_TSRESOL and value:
             # High bit set: a negative power of 2; clear: a negative power of 10.
@@ -230,8 +251,26 @@ def _interface(order: str, body: bytes) -> _Interface:
 
 def _packet(order: str, btype: int, body: bytes, interfaces: list[_Interface], offset: int,
             warn: Callable[[str], None], name: str) -> Chunk | None:
-    if btype == _EPB:
-        iface_id, high, low, captured = struct.unpack_from(order + "IIII", body)
+    if btype == _SPB:  # interface 0, no time
+        if not interfaces:
+            raise _Skip(f"simple packet at byte {offset} comes before any interface block; skipped", once="simple packet")
+        iface_id, high, low = 0, None, None
+        (original,) = struct.unpack_from(order + "I", body)
+        # The block says only the packet's original length: what it holds is that, cut to the
+        # interface's snaplen. The rest of the block is padding, never data.
+        snaplen = interfaces[0].snaplen
+        captured = min(original, snaplen) if snaplen else original
+        data = body[4 : 4 + captured]
+        if len(data) < captured:
+            raise _Skip(f"simple packet at byte {offset} holds {captured} bytes by its lengths, "
+                        f"but its block has room for {max(0, len(body) - 4)}; skipped")
+    else:
+        # An Enhanced Packet Block's 32-bit interface id; the obsolete Packet Block's is 16 bits,
+        # then 16 bits of drop count. The fields after are the same.
+        if btype == _EPB:
+            iface_id, high, low, captured = struct.unpack_from(order + "IIII", body)
+        else:
+            iface_id, _drops, high, low, captured = struct.unpack_from(order + "HHIII", body)
         if iface_id >= len(interfaces):
             raise _Skip(f"packet at byte {offset} is on interface {iface_id}, "
                         f"which no interface block describes; skipped", once=("interface", iface_id))
@@ -239,12 +278,6 @@ def _packet(order: str, btype: int, body: bytes, interfaces: list[_Interface], o
         if len(data) < captured:
             raise _Skip(f"packet at byte {offset} says it captured {captured} bytes, "
                         f"but its block holds {max(0, len(body) - 20)}; skipped")
-    else:  # a simple packet: interface 0, no time
-        if not interfaces:
-            raise _Skip(f"simple packet at byte {offset} comes before any interface block; skipped", once="simple packet")
-        iface_id, high, low = 0, None, None
-        (original,) = struct.unpack_from(order + "I", body)
-        data = body[4 : 4 + original]  # the rest is padding, or the snap length cut it
     interface = interfaces[iface_id]
     if interface.linktype is None:
         return None  # its broken interface block was warned about
