@@ -17,7 +17,7 @@ from collections.abc import Callable, Iterator
 from typing import BinaryIO
 
 from mcap.exceptions import EndOfFile, McapError
-from mcap.records import Channel, Message, Metadata
+from mcap.records import Channel, McapRecord, Message, Metadata
 from mcap.records import Chunk as McapChunk
 from mcap.stream_reader import StreamReader, breakup_chunk
 import lz4.frame
@@ -25,6 +25,7 @@ import zstandard
 from zstandard import ZstdError
 
 from analyzer.model import ESTIMATED, EXACT, NONE, Chunk
+from analyzer.output.summary import plural
 from analyzer.sources import MAX_NS, MIN_NS, CaptureError
 
 NAME = "mcap"
@@ -66,8 +67,9 @@ def _metadata(head: bytes) -> dict[str, str]:
 
 
 def read(stream: BinaryIO, warn: Callable[[str], None], name: str = "-") -> Iterator[Chunk]:
-    reader = StreamReader(_Whole(stream), emit_chunks=True, validate_crcs=True, record_size_limit=RECORD_LIMIT)
-    return _chunks(_records(reader.records), warn, name)
+    whole = _Whole(stream)
+    reader = StreamReader(whole, emit_chunks=True, validate_crcs=True, record_size_limit=RECORD_LIMIT)
+    return _chunks(_records(reader.records, whole), whole, warn, name)
 
 
 # No record, nor a chunk's content, is this long in a file servoshark writes (its chunks are
@@ -76,9 +78,10 @@ RECORD_LIMIT = 64 * 1024 * 1024
 _PIECE = 1024 * 1024
 
 
-def _records(records: Iterator) -> Iterator:
+def _records(records: Iterator[McapRecord], whole: _Whole) -> Iterator[McapRecord]:
     """The records, a chunk's unpacked in its place (with its CRC checked), once its size is believable."""
     for rec in records:
+        whole.boundary = whole.offset  # the stream reader has read the record whole, padding too
         if not isinstance(rec, McapChunk):
             yield rec
         elif rec.uncompressed_size > RECORD_LIMIT or _content_size(rec) not in (None, rec.uncompressed_size):
@@ -105,6 +108,8 @@ class _Whole:
 
     def __init__(self, stream: BinaryIO):
         self._stream = stream
+        self.offset = 0  # the bytes read so far
+        self.boundary = len(MAGIC)  # where the last whole record ended
 
     def read(self, n: int) -> bytes:
         if n <= _PIECE:
@@ -115,12 +120,21 @@ class _Whole:
                 parts.append(part)
                 left -= len(part)
             data = b"".join(parts)
+        self.offset += len(data)
         if 0 < len(data) < n:
             raise EndOfFile()
         return data
 
+    def cut(self) -> str:
+        """Where the file ends, for the warning that it was cut off there."""
+        if self.offset < len(MAGIC):
+            return "in its magic"
+        if self.offset == self.boundary:
+            return f"at byte {self.offset}, between records, with no footer"
+        return f"in the middle of the record at byte {self.boundary}"
 
-def _chunks(records: Iterator, warn: Callable[[str], None], name: str) -> Iterator[Chunk]:
+
+def _chunks(records: Iterator[McapRecord], whole: _Whole, warn: Callable[[str], None], name: str) -> Iterator[Chunk]:
     raw: int | None = None
     count = 0
     try:
@@ -135,7 +149,7 @@ def _chunks(records: Iterator, warn: Callable[[str], None], name: str) -> Iterat
                 count += 1
                 yield chunk
     except EndOfFile:
-        warn(f"{name}: cut off in the middle of a record; decoded the {count} reads before it")
+        warn(f"{name}: cut off {whole.cut()}; decoded the {plural(count, 'read')} before it")
         return
     # A bad CRC, a record or a chunk that does not parse or decompress (lz4's errors are RuntimeErrors).
     except (McapError, ValueError, ZstdError, RuntimeError, OverflowError, struct.error) as e:

@@ -11,6 +11,11 @@ one analyzer every byte is on channel 0; with several (a two-port tap),
 analyzers are channels 1, 2, ... in order of first appearance. A byte the
 analyzer flagged (a framing or parity error) is kept as it was read, and counted
 in one warning. The line rate is measured from the bytes' durations.
+
+Logic 2 ends every row with a line end, so a last row without one is where the file
+was cut off (a copy or a disk that stopped short): when it does not read, the rows
+before it are decoded, with a warning, not an error; when it does, its last field may
+still be cut short (0x1 for 0x12), which a warning says.
 """
 from __future__ import annotations
 
@@ -102,7 +107,7 @@ def _columns(header: bytes) -> dict[str, int] | None:
         row = next(csv.reader([text]), [])
     except csv.Error:
         return None
-    columns = {}
+    columns: dict[str, int] = {}
     for i, cell in enumerate(row):
         columns.setdefault(cell.strip().lower(), i)
     return columns if all(c in columns for c in _REQUIRED) else None
@@ -125,60 +130,96 @@ def _several_names(stream: BinaryIO, column: int) -> bool:
         text.detach()  # hand the stream back open
 
 
+class _Lines:
+    """The text's lines as csv reads them, the last one kept: one with no line end is the file's end."""
+
+    def __init__(self, text: io.TextIOWrapper) -> None:
+        self._text = text
+        self.last = "\n"
+
+    def __iter__(self) -> Iterator[str]:
+        for line in self._text:
+            self.last = line
+            yield line
+
+    def cut(self) -> bool:
+        return not self.last.endswith(("\n", "\r"))
+
+
 def _chunks(stream: BinaryIO, columns: dict[str, int], several: bool | None,
             warn: Callable[[str], None], name: str) -> Iterator[Chunk]:
     text = io.TextIOWrapper(stream, encoding="utf-8", errors="replace", newline="")
-    rows = csv.reader(text)
+    lines = _Lines(text)
+    try:
+        yield from _rows(lines, columns, several, warn, name)
+    except _RowError as e:
+        if not lines.cut():
+            raise CaptureError(str(e)) from None
+        warn(f"{e}; it is the last row, with no line end: the file was cut off in it, "
+             f"and the rows before it are decoded")
+    else:
+        if lines.cut() and lines.last.strip():
+            field = lines.last.rsplit(",", 1)[-1]
+            warn(f"{name}: the last row has no line end: if the file was cut off there, "
+                 f"its last field ({quoted(field)}) may be cut short")
+    finally:
+        text.detach()
+
+
+class _RowError(Exception):
+    """A row that cannot be read; str() is the message, with the file name and line."""
+
+
+def _rows(lines: _Lines, columns: dict[str, int], several: bool | None,
+          warn: Callable[[str], None], name: str) -> Iterator[Chunk]:
+    rows = csv.reader(lines)
     width = max(columns.values()) + 1
     channels: dict[str, int] = {}
     lineno = 1
     flagged = 0
     form = None  # _IN_SECONDS or _IN_ISO, from the first row
-    try:
-        while True:
-            try:
-                row = next(rows, None)
-            except csv.Error as e:
-                raise CaptureError(f"{name}:{lineno + 1}: {e}") from None
-            if row is None:
-                if flagged:
-                    warn(f"{name}: {flagged} bytes were flagged with a framing or parity error; "
-                         f"they are kept as read")
-                return
-            lineno = 1 + rows.line_num
-            if not row:
-                continue
-            if len(row) < width:
-                raise CaptureError(f"{name}:{lineno}: {len(row)} columns, the header has {width}")
-            analyzer = row[columns["name"]]
-            if analyzer not in channels:
-                if several is None and len(channels) == 1:
-                    warn(f"{name}:{lineno}: a second analyzer {quoted(analyzer)} in a stream that cannot be "
-                         f"scanned ahead: it is channel 2, the first stays channel 0")
-                channels[analyzer] = len(channels) + 1 if several or channels else 0
-            data = row[columns["data"]]
-            if data == "":
-                continue  # a row with no byte, e.g. a framing error alone
-            try:
-                byte = _byte(data)
-            except ValueError:
-                raise CaptureError(f"{name}:{lineno}: data is not a byte: {quoted(data)}") from None
-            stamp = row[columns["start_time"]].strip()
-            kind = _IN_ISO if _DATE.match(stamp) else _IN_SECONDS
-            if form is None:
-                form = kind
-            elif kind != form:
-                raise CaptureError(f"{name}:{lineno}: start_time {quoted(stamp)} is {kind}, the rows before it "
-                                   f"{form}: one file holds one of the two")
-            try:
-                t_ns = _iso_to_ns(stamp) if kind == _IN_ISO else seconds_to_ns(stamp)
-            except ValueError as e:
-                raise CaptureError(f"{name}:{lineno}: bad start_time {quoted(stamp)}: {e}") from None
-            if _flagged(row, columns):
-                flagged += 1
-            yield Chunk(t_ns, bytes([byte]), channels[analyzer])
-    finally:
-        text.detach()
+    while True:
+        try:
+            row = next(rows, None)
+        except csv.Error as e:
+            raise _RowError(f"{name}:{lineno + 1}: {e}") from None
+        if row is None:
+            if flagged:
+                warn(f"{name}: {flagged} bytes were flagged with a framing or parity error; "
+                     f"they are kept as read")
+            return
+        lineno = 1 + rows.line_num
+        if not row:
+            continue
+        if len(row) < width:
+            raise _RowError(f"{name}:{lineno}: {len(row)} columns, the header has {width}")
+        analyzer = row[columns["name"]]
+        if analyzer not in channels:
+            if several is None and len(channels) == 1:
+                warn(f"{name}:{lineno}: a second analyzer {quoted(analyzer)} in a stream that cannot be "
+                     f"scanned ahead: it is channel 2, the first stays channel 0")
+            channels[analyzer] = len(channels) + 1 if several or channels else 0
+        data = row[columns["data"]]
+        if data == "":
+            continue  # a row with no byte, e.g. a framing error alone
+        try:
+            byte = _byte(data)
+        except ValueError:
+            raise _RowError(f"{name}:{lineno}: data is not a byte: {quoted(data)}") from None
+        stamp = row[columns["start_time"]].strip()
+        kind = _IN_ISO if _DATE.match(stamp) else _IN_SECONDS
+        if form is None:
+            form = kind
+        elif kind != form:
+            raise _RowError(f"{name}:{lineno}: start_time {quoted(stamp)} is {kind}, the rows before it "
+                               f"{form}: one file holds one of the two")
+        try:
+            t_ns = _iso_to_ns(stamp) if kind == _IN_ISO else seconds_to_ns(stamp)
+        except ValueError as e:
+            raise _RowError(f"{name}:{lineno}: bad start_time {quoted(stamp)}: {e}") from None
+        if _flagged(row, columns):
+            flagged += 1
+        yield Chunk(t_ns, bytes([byte]), channels[analyzer])
 
 
 def _iso_to_ns(text: str) -> int:
