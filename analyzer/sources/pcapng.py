@@ -147,14 +147,16 @@ def _packets(stream: BinaryIO, head: bytes, warn: Callable[[str], None], name: s
             chunk = None
             try:
                 if btype == _SHB:
-                    interfaces, several, warned = [], None, set()  # interface ids restart in each section
+                    # Interface ids restart in each section, and its channels are taken afresh from its own
+                    # interfaces (module docstring): a tap's lines stay apart, appended recordings line up.
+                    interfaces, several, warned = [], None, set()
                     (major,) = struct.unpack_from(order + "H", body, 4)
                     unsupported = major != 1
                     if unsupported:
                         warn(f"{name}: the section at byte {offset} is pcapng version {major}, which is not "
                              f"supported (only 1); its blocks are skipped")
                 elif unsupported:
-                    pass
+                    pass  # its blocks need not mean what version 1's do
                 elif btype == _IDB:
                     try:
                         interfaces.append(_interface(order, body))
