@@ -73,6 +73,9 @@ Semantics:
   the output never prints. The predicate stays a function of one dict, and
   the JSON-lines contract is untouched. `findings contains ID` (or
   `findings == ID`) tests the rule ids.
+- Digits are ASCII 0-9. Another script's digit, which int() would read (`١`,
+  Arabic-Indic one), is a word character: `servo == ١` is an error, as any
+  word against a number is, never a test that looks like none.
 - Integers are exact in any length of writing (`000...3`, `0x...`), and
   numbers compare exactly; a number beyond a float's range (about 1.8e308:
   `1e999`, a 400-digit integer) is an error, never infinity.
@@ -171,7 +174,7 @@ _KEYWORDS = frozenset({"or", "and", "not", "contains", "in", *_WORD_RELATIONS})
 _TOKEN = re.compile(
     r"""
     (?P<space>\s+)
-  | (?P<number>-?(?:0[xX][0-9a-fA-F]+|\d+(?:\.\d+)?(?:[eE][-+]?\d+)?)(?![\w-]|\.\w))
+  | (?P<number>-?(?:0[xX][0-9a-fA-F]+|[0-9]+(?:\.[0-9]+)?(?:[eE][-+]?[0-9]+)?)(?![\w-]|\.\w))
   | (?P<word>\w[\w-]*(?:\.\w[\w-]*)*)
   | (?P<op>&&|\|\||==|!=|<=|>=|\.\.|[<>!(){},])
   | (?P<string>")
