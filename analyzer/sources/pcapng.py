@@ -28,9 +28,10 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import BinaryIO
 
+from analyzer.core import epb_scan
 from analyzer.model import ESTIMATED, Chunk
 from analyzer.output.summary import plural
-from analyzer.sources import OUT_OF_RANGE, CaptureError, checked_ns
+from analyzer.sources import MAX_NS, MIN_NS, OUT_OF_RANGE, CaptureError, checked_ns
 
 NAME = "pcapng"
 DESCRIPTION = "pcapng, link type USER0 (147) or Wireshark upper-PDU (252), one packet a serial read"
@@ -52,6 +53,7 @@ _EPB_FLAGS = 2
 EPB_INBOUND, EPB_OUTBOUND = 1, 2  # epb_flags bits 0-1: the packet's direction
 _MAX_BLOCK = 16 * 1024 * 1024  # Wireshark's own limit; a longer length is corruption
 _NS = 1_000_000_000
+_RUN = 4096  # EPBs taken at once
 
 
 def sniff(head: bytes) -> bool:
@@ -142,8 +144,29 @@ def _packets(stream: BinaryIO, head: bytes, warn: Callable[[str], None], name: s
     warned: set[object] = set()
     unsupported = False  # a section of another pcapng version: its blocks are skipped
     count = 0
+    blocks = _blocks(stream, head)
     try:
-        for offset, order, btype, body in _blocks(stream, head):
+        while True:
+            if several is not None and not unsupported:
+                # The bulk: runs of EPBs on the section's USER0 interfaces, taken at once.
+                first, run = blocks.run(_RUN)
+                for i, (iface_id, ticks, data) in enumerate(run):
+                    interface = interfaces[iface_id] if iface_id < len(interfaces) else None
+                    if interface is None or interface.linktype != LINKTYPE_USER0:
+                        t_ns = None
+                    else:
+                        per_second = interface.per_second
+                        t_ns = (ticks * _NS + per_second // 2) // per_second + interface.offset_s * _NS
+                    if t_ns is None or not MIN_NS <= t_ns <= MAX_NS:
+                        # Anything else is the block-by-block path's to say: back to this block.
+                        blocks.skip_to(blocks.offset_of(first, i))
+                        break
+                    count += 1
+                    yield Chunk(t_ns, data, iface_id + 1 if several or iface_id else 0)
+            try:
+                offset, order, btype, body = next(blocks)
+            except StopIteration:
+                break
             chunk = None
             try:
                 if btype == _SHB:
@@ -189,38 +212,84 @@ def _packets(stream: BinaryIO, head: bytes, warn: Callable[[str], None], name: s
              f"decoded the {plural(count, 'packet')} before it")
 
 
-def _blocks(stream: BinaryIO, pending: bytes) -> Iterator[tuple[int, str, int, bytes]]:
+class _Blocks:
     """(offset, byte order, block type, body) of each whole block; _Broken at the first that is not.
 
-    `pending` is the start of the stream, already read.
+    The stream is read in large pieces (`read1`: a file still being written gives what it has,
+    not a wait for a whole piece). Between blocks, `run` takes a run of Enhanced Packet Blocks
+    at once (core.epb_scan): the bulk of a recording, without a Python step per block.
     """
-    def take(n: int) -> bytes:
-        nonlocal pending
-        data, pending = pending[:n], pending[n:]
-        return data + stream.read(n - len(data)) if len(data) < n else data
 
-    offset, order = 0, "<"
-    while True:
-        head = take(8)
+    PIECE = 1 << 20
+
+    def __init__(self, stream: BinaryIO, pending: bytes) -> None:
+        self._read = getattr(stream, "read1", stream.read)
+        self.buf = pending  # bytes from stream offset `base` on, consumed up to `pos`
+        self.pos = 0
+        self.base = 0
+        self.order = "<"
+
+    def _take(self, n: int) -> bytes:
+        """The next n bytes, or fewer at the end of the stream."""
+        if len(self.buf) - self.pos < n:
+            parts = [self.buf[self.pos:]]
+            have = len(parts[0])
+            while have < n:
+                more = self._read(max(n - have, self.PIECE))
+                if not more:
+                    break
+                parts.append(more)
+                have += len(more)
+            self.base += self.pos
+            self.buf, self.pos = b"".join(parts), 0
+        data = self.buf[self.pos : self.pos + n]
+        self.pos += len(data)
+        return data
+
+    def __iter__(self) -> _Blocks:
+        return self
+
+    def __next__(self) -> tuple[int, str, int, bytes]:
+        offset = self.base + self.pos
+        head = self._take(8)
         if not head:
-            return
+            raise StopIteration
         if len(head) < 8:
             raise _Broken(offset)
         prefix = b""
         if head[:4] == _SHB_MAGIC:
             # The byte-order magic after the length says how to read the length.
-            prefix = take(4)
+            prefix = self._take(4)
             if prefix not in _BYTE_ORDERS:
                 raise _Broken(offset)
-            order = _BYTE_ORDERS[prefix]
+            self.order = _BYTE_ORDERS[prefix]
+        order = self.order
         btype, length = struct.unpack(order + "II", head)
         if not _fits(btype, length):
             raise _Broken(offset)
-        rest = take(length - 8 - len(prefix))
+        rest = self._take(length - 8 - len(prefix))
         if len(rest) < length - 8 - len(prefix) or struct.unpack(order + "I", rest[-4:])[0] != length:
             raise _Broken(offset)
-        yield offset, order, btype, prefix + rest[:-4]
-        offset += length
+        return offset, order, btype, prefix + rest[:-4]
+
+    def run(self, limit: int) -> tuple[int, list[tuple[int, int, bytes]]]:
+        """(offset of the first, [(interface id, timestamp, data)]) of the whole EPBs next in the
+        buffer, at most `limit`; none when the next block is another, or not yet all read."""
+        start = self.pos
+        packets, self.pos = epb_scan(self.buf, start, self.order == ">", limit)
+        return self.base + start, packets
+
+    def offset_of(self, first: int, i: int) -> int:
+        """Where packet i of the run taken at `first` starts."""
+        return self.base + epb_scan(self.buf, first - self.base, self.order == ">", i)[1]
+
+    def skip_to(self, offset: int) -> None:
+        """Go back to the block at `offset`, inside the run just taken."""
+        self.pos = offset - self.base
+
+
+def _blocks(stream: BinaryIO, pending: bytes) -> _Blocks:
+    return _Blocks(stream, pending)
 
 
 def _fits(btype: int, length: int) -> bool:
