@@ -30,10 +30,10 @@ from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from difflib import SequenceMatcher
 
-from .model import COMMAND, Chunk, Decoded, Event, Junk
-from .output.report import junit_failure, junit_suite, write_junit_suite
 from dissectors.fields import FIELDS, Field
 
+from .model import COMMAND, Chunk, Decoded, Event, Junk
+from .output.report import junit_failure, junit_suite, write_junit_suite
 from .output.summary import data_value, field_value, marks, summary
 from .pipeline import decode
 from .rules import RULES

@@ -4,8 +4,14 @@ from construct import Array, FixedSized, GreedyBytes, Struct, Switch, this
 from .common import pair, u8
 from .ids import Cmd
 from .modes import DATA_MONITOR
-from .position import (MULTI_TURN_BASIC, MULTI_TURN_SPEED, MULTI_TURN_TIME, SINGLE_TURN_BASIC,
-                       SINGLE_TURN_SPEED, SINGLE_TURN_TIME)
+from .position import (
+    MULTI_TURN_BASIC,
+    MULTI_TURN_SPEED,
+    MULTI_TURN_TIME,
+    SINGLE_TURN_BASIC,
+    SINGLE_TURN_SPEED,
+    SINGLE_TURN_TIME,
+)
 
 # 18.3 with ERRATA 10: inner command -> its per-servo record layout and length d.
 SYNC_INNER = {

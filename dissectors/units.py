@@ -7,9 +7,24 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 
-from .fields import (ASYNC_ACTIONS, BAUD_CODES, BOARD_POWER_FIELDS, DATA_IDS, DATA_VALUES, FIELDS, NO_DATA_POSITION,
-                     RESULTS, SIGNED_DATA_IDS, STATUS_BITS, STOP_MODES, WHEEL_MODE_FIELDS, DataIdInfo, Field,
-                     temperature_c, value_field)
+from .fields import (
+    ASYNC_ACTIONS,
+    BAUD_CODES,
+    BOARD_POWER_FIELDS,
+    DATA_IDS,
+    DATA_VALUES,
+    FIELDS,
+    NO_DATA_POSITION,
+    RESULTS,
+    SIGNED_DATA_IDS,
+    STATUS_BITS,
+    STOP_MODES,
+    WHEEL_MODE_FIELDS,
+    DataIdInfo,
+    Field,
+    temperature_c,
+    value_field,
+)
 
 __all__ = ["ASYNC_ACTIONS", "BAUD_CODES", "DATA_IDS", "NO_DATA_POSITION", "RESULTS", "SIGNED_DATA_IDS",
            "STATUS_BITS", "STOP_MODES", "UNIT_KEYS", "DataIdInfo", "derive", "deriver", "status_flags",

@@ -17,8 +17,7 @@ from analyzer.sources.pcapng import PcapngWriter
 from analyzer.synth import polling
 from dissectors import build
 
-from conftest import ROOT
-from conftest import one_error_line
+from conftest import ROOT, one_error_line
 
 NOISY = "captures/noisy.bin"
 # The error rules that fire on noisy.bin; with all of them off, only warnings and info remain.

@@ -13,6 +13,7 @@ from analyzer.analysis import analyze
 from analyzer.pipeline import decode
 from analyzer.rules import RULES
 from analyzer.sources import open_capture
+
 from conftest import ROOT
 
 CAPTURES = ROOT / "captures"

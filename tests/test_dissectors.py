@@ -19,8 +19,7 @@ from analyzer.model import COMMAND, RESPONSE, Chunk, Frame
 from dissectors import REGISTRY, Cmd, DataId, StopMode, build, dissect, field_names, lookup, parse_content
 from dissectors.common import checksum, envelope
 from dissectors.syncasync import SYNC_INNER, SYNC_LENGTHS
-from dissectors.units import (BAUD_CODES, DATA_IDS, STATUS_BITS, STOP_MODES, derive, status_flags,
-                              temperature_c)
+from dissectors.units import BAUD_CODES, DATA_IDS, STATUS_BITS, STOP_MODES, derive, status_flags, temperature_c
 
 PROTOCOL = Path("/work/shared/protocol/bus-servo-protocol-v1.0.25.txt")
 

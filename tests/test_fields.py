@@ -10,11 +10,25 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from analyzer.model import Frame
-from conftest import ROOT
 from dissectors import REGISTRY, build, dissect, field_names, layout_fields
-from dissectors.fields import (CELSIUS, DATA_IDS, DATA_VALUES, DEGREES, DEGREES_PER_S, ENVELOPE, FIELDS, VOLTS,
-                               WHOLE_DEGREES_PER_S, Slot, names, spans, value_field)
+from dissectors.fields import (
+    CELSIUS,
+    DATA_IDS,
+    DATA_VALUES,
+    DEGREES,
+    DEGREES_PER_S,
+    ENVELOPE,
+    FIELDS,
+    VOLTS,
+    WHOLE_DEGREES_PER_S,
+    Slot,
+    names,
+    spans,
+    value_field,
+)
 from dissectors.units import UNIT_KEYS, UNIT_TYPES, deriver
+
+from conftest import ROOT
 
 # The widest value each Wireshark integer type holds: (bytes, signed).
 _HOLDS = {"uint8": (1, False), "uint16": (2, False), "uint32": (4, False), "int16": (2, True), "int32": (4, True),

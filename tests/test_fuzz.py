@@ -3,10 +3,9 @@ runs found is one of them), and a short hypothesis run per target."""
 from __future__ import annotations
 
 import pytest
+from fuzz.targets import TARGETS, TOKENS, corpus
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-
-from fuzz.targets import TARGETS, TOKENS, corpus
 
 REPLAYS = [(name, path) for name in TARGETS for path in corpus(name)]
 

@@ -15,6 +15,7 @@ from analyzer.pipeline import decode
 from analyzer.sources import Capture, open_capture
 from analyzer.state import BusState
 from analyzer.synth import polling
+
 from conftest import ROOT
 
 CAPTURES = ROOT / "captures"

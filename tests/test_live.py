@@ -9,8 +9,7 @@ import pytest
 
 from analyzer.model import Chunk
 from analyzer.recorder import FLUSH_NS
-from analyzer.sources import open_capture
-from analyzer.sources import serial_port
+from analyzer.sources import open_capture, serial_port
 from analyzer.sources.autobaud import _Score, score
 from dissectors import build
 

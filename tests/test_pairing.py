@@ -13,6 +13,7 @@ from analyzer.options import MS, Options
 from analyzer.output.jsonl import lines
 from analyzer.pipeline import decode
 from analyzer.synth import polling
+
 from test_rules import CHAR, TURNAROUND, Gap, Late, cmd, events, fired, lay_out, monitor_rsp, move, ping, rsp, sync
 
 FIXED = {

@@ -26,9 +26,9 @@ from serial.serialposix import TIOCINQ
 
 from analyzer.cli import main
 from analyzer.sources import autobaud, serial_port
-from conftest import ROOT, one_error_line
 from dissectors import build
 
+from conftest import ROOT, one_error_line
 from livebus import pty
 
 LINES = termios.TIOCM_DTR | termios.TIOCM_RTS

@@ -21,7 +21,7 @@ import serial
 
 from analyzer.framing import Splitter
 from analyzer.model import Frame
-from analyzer.sim.faults import FaultSpec, Faults, parse_faults
+from analyzer.sim.faults import Faults, FaultSpec, parse_faults
 from analyzer.sim.line import Line
 from analyzer.sim.servo import SimServo
 from dissectors import build, dissect

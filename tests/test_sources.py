@@ -12,11 +12,12 @@ import threading
 from types import SimpleNamespace
 
 import pytest
-from conftest import ROOT, one_error_line
 
 from analyzer.model import ESTIMATED, EXACT, NONE, Chunk
 from analyzer.sources import CaptureError, formats, open_capture
 from analyzer.sources.pcapng import PcapngWriter
+
+from conftest import ROOT, one_error_line
 
 PING = bytes.fromhex("124c01010060")
 PONG = bytes.fromhex("051c01010021")

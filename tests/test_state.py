@@ -6,6 +6,7 @@ import pytest
 from analyzer.analysis import Analyzer
 from analyzer.pipeline import decode
 from analyzer.state import DAMPING, HOLDING, RELEASED
+
 from test_rules import START, Gap, cmd, lay_out, monitor_rsp, move, ping, rsp, stop, sync
 
 

@@ -12,6 +12,7 @@ from analyzer.tui.frame_list import FrameList
 from analyzer.tui.help import HelpScreen
 from analyzer.tui.servos import ServosTable
 from analyzer.tui.stats_view import StatsView
+
 from conftest import ROOT
 
 CAPTURES = ROOT / "captures"

@@ -13,6 +13,7 @@ from analyzer.sim.master import ScriptedMaster
 from analyzer.sim.servo import SimServo
 from analyzer.sources import open_capture
 from analyzer.tui.app import ViewApp
+
 from conftest import ROOT
 
 
@@ -179,9 +180,9 @@ def test_demo_in_a_terminal_shows_the_bus_live_and_leaves_nothing_running_after_
 
 @tmux
 def test_view_of_a_live_port_follows_an_acknowledged_baud_change():
-    from livebus import pty
-
     from dissectors import build
+
+    from livebus import pty
 
     change = (build("command", "write_data", servo_id=1, data_id=36, value=8)
               + build("response", "write_data", servo_id=1, data_id=36, result=1))
@@ -199,9 +200,9 @@ def test_view_of_a_live_port_follows_an_acknowledged_baud_change():
 
 @tmux
 def test_view_of_a_port_that_goes_away_says_so_keeps_the_frames_and_exits_1():
-    from livebus import Pty
-
     from dissectors import build
+
+    from livebus import Pty
 
     p = Pty()
     t = Tmux(f"view {p.path}")

@@ -4,6 +4,7 @@ import pytest
 
 from analyzer.sources import open_capture
 from analyzer.tui.app import ViewApp
+
 from conftest import ROOT
 
 SIZE = (130, 40)  # fixed: a snapshot is of one terminal size

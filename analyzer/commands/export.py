@@ -11,8 +11,7 @@ from analyzer.errors import UsageError
 from analyzer.output.mcap import LIVE_FLUSH_NS, McapSink, metadata, run, schema_of
 from analyzer.output.pcapng import FrameWriter
 
-from .common import (add_analysis_args, add_capture_args, cannot_write, consume, ended, open_chain, port_lost,
-                     same_file)
+from .common import add_analysis_args, add_capture_args, cannot_write, consume, ended, open_chain, port_lost, same_file
 
 WS_PORT = 8765  # Foxglove's default
 

@@ -7,6 +7,7 @@ import os
 import sys
 
 from analyzer.errors import UsageError
+
 from .common import add_analysis_args, add_capture_args, open_events, options, print_warnings
 
 

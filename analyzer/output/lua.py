@@ -24,8 +24,23 @@ from analyzer import __version__
 from analyzer.framing import MAX_FRAME, MAX_JUNK, UNKNOWN_MAX_LENGTH
 from analyzer.rules import RULES
 from dissectors import REGISTRY
-from dissectors.fields import (ADC_RANGE, BITS_KEY, DATA_IDS, DATA_VALUES, ENVELOPE, FIELDS, NO_DATA_POSITION, NTC_B,
-                               NTC_T0_K, STATUS_BITS, WHEEL_MODE_FIELDS, Field, Slot, names, value_field)
+from dissectors.fields import (
+    ADC_RANGE,
+    BITS_KEY,
+    DATA_IDS,
+    DATA_VALUES,
+    ENVELOPE,
+    FIELDS,
+    NO_DATA_POSITION,
+    NTC_B,
+    NTC_T0_K,
+    STATUS_BITS,
+    WHEEL_MODE_FIELDS,
+    Field,
+    Slot,
+    names,
+    value_field,
+)
 from dissectors.units import UNIT_TYPES
 
 PROTOCOL = "servoshark"

@@ -10,8 +10,8 @@ import json
 import xml.etree.ElementTree as ET
 from typing import TextIO
 
-from analyzer.model import EXACT, ESTIMATED, NONE, Event, Finding
 from analyzer.analysis import active_rules
+from analyzer.model import ESTIMATED, EXACT, NONE, Event, Finding
 from analyzer.options import Options
 from analyzer.rules import RULES, SEVERITIES, Rule
 

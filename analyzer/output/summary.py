@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from analyzer.model import Decoded, Junk
 from dissectors import header_length
-from dissectors.fields import ENVELOPE, FIELDS, Field, spans as layout_spans, value_field
+from dissectors.fields import ENVELOPE, FIELDS, Field, value_field
+from dissectors.fields import spans as layout_spans
 
 
 def plural(n: int, word: str) -> str:

@@ -12,7 +12,7 @@
     master.py     ScriptedMaster: a pyserial client running a scenario
 """
 from .bus import Bus
-from .faults import FaultSpec, Faults, parse_faults
+from .faults import Faults, FaultSpec, parse_faults
 from .line import Line
 from .master import ScriptedMaster
 from .servo import SimServo

@@ -68,8 +68,8 @@ def quoted(text: str, limit: int = 40) -> str:
 
 # The format modules use CaptureError and seconds_to_ns, so they come after them.
 from analyzer.sources import hextext, mcap, pcapng, raw, saleae, serial_port  # noqa: E402
-from analyzer.sources.serial_port import LiveCapture  # noqa: E402
 from analyzer.sources.follow import FollowedFile  # noqa: E402
+from analyzer.sources.serial_port import LiveCapture  # noqa: E402
 
 _LISTED = (raw, hextext, pcapng, saleae, mcap)
 # Strong magic first, then hex text; raw's sniff (a header anywhere) is weak and yields to a suffix.

@@ -16,12 +16,12 @@ import struct
 from collections.abc import Callable, Iterator
 from typing import BinaryIO
 
+import lz4.frame
+import zstandard
 from mcap.exceptions import EndOfFile, McapError
 from mcap.records import Channel, Message, Metadata
 from mcap.records import Chunk as McapChunk
 from mcap.stream_reader import StreamReader, breakup_chunk
-import lz4.frame
-import zstandard
 from zstandard import ZstdError
 
 from analyzer.model import ESTIMATED, EXACT, NONE, Chunk

@@ -8,8 +8,8 @@ work on POSIX, so pauses are found from these stamps, not from it.
 """
 from __future__ import annotations
 
-import os
 import heapq
+import os
 import queue
 import re
 import signal

@@ -20,8 +20,8 @@ from analyzer.filters import compile_filter
 from analyzer.index import Builder, FrameIndex
 from analyzer.model import ESTIMATED
 from analyzer.options import Options
-from analyzer.pipeline import DEFAULT_BAUD
 from analyzer.output.pcapng import FrameWriter
+from analyzer.pipeline import DEFAULT_BAUD
 from analyzer.sources import Capture
 
 from .detail import Detail

@@ -7,7 +7,6 @@ from textual.containers import VerticalScroll
 from textual.screen import ModalScreen
 from textual.widgets import Static
 
-
 KEY_NAMES = {"slash": "/", "question_mark": "?", "escape": "Esc", "pageup": "PgUp", "pagedown": "PgDn",
              "home": "Home", "end": "End", "enter": "Enter", "up": "Up", "down": "Down"}
 
