@@ -29,6 +29,7 @@ from collections import Counter, deque
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from difflib import SequenceMatcher
+from itertools import pairwise
 
 from dissectors.fields import FIELDS, Field
 
@@ -100,7 +101,7 @@ class Side:
     def _raws(self, i: int) -> list[bytes]:
         first = i + self.first_answer[i]  # frames before it: one head per transaction and the answers
         ends = self.frame_end[first : first + 2 + self.first_answer[i + 1] - self.first_answer[i]]
-        return [bytes(self.raw[a:b]) for a, b in zip(ends, ends[1:])]
+        return [bytes(self.raw[a:b]) for a, b in pairwise(ends)]
 
     def get(self, i: int) -> tuple:
         """The transaction's key, from its bytes dissected again."""
@@ -401,9 +402,9 @@ class _Walk:
                 self._time("interval_ms", a.interval_ns(i), b.interval_ns(j), times)
             self.prev = self.last_pair = (i, j)
         la, lb = a.latencies(i), b.latencies(j)
-        moved["latency"] = len(la) != len(lb) or any(self._moved(ta, tb) for ta, tb in zip(la, lb))
+        moved["latency"] = len(la) != len(lb) or any(self._moved(ta, tb) for ta, tb in zip(la, lb, strict=False))
         if self.timing:
-            for x, (ta, tb) in enumerate(zip(la, lb)):
+            for x, (ta, tb) in enumerate(zip(la, lb, strict=False)):
                 self._time(f"{_answer(x, min(len(la), len(lb)))}latency_ms", ta, tb, times)
         changes += self._findings(a.findings[i], b.findings[j], moved) + times
         if changes:
@@ -454,7 +455,7 @@ def _answer(x: int, count: int) -> str:
 def _frame_changes(prefix: str, fa: tuple, fb: tuple) -> list[Change]:
     """The names whose values differ; a field is shown by its unit when it has one (position as position_deg)."""
     out = []
-    for name, (ga, gb) in zip(("dir", "cmd_id", "cmd", "servo"), zip(fa[:4], fb[:4])):
+    for name, (ga, gb) in zip(("dir", "cmd_id", "cmd", "servo"), zip(fa[:4], fb[:4], strict=True), strict=True):
         if ga != gb and name != "cmd_id":
             out.append(Change(prefix + name, ga, gb))
     va, vb = dict(fa[4]), dict(fb[4])
@@ -604,7 +605,8 @@ def write_json(report: Report, out) -> None:
     """One difference a line, written as it goes."""
     r = report.result
     head = {
-        "golden": {"capture": report.golden, "transactions": r.golden_transactions, "timing": report.golden_side.timing},
+        "golden": {"capture": report.golden, "transactions": r.golden_transactions,
+                   "timing": report.golden_side.timing},
         "new": {"capture": report.new, "transactions": r.new_transactions, "timing": report.new_side.timing},
         "timing": r.timing,
         "tolerance_ms": report.tolerance_ns / 1e6,
@@ -637,7 +639,7 @@ def write_junit(report: Report, out) -> None:
         heads = [f"{d.kind} golden {_frames(d.golden)}, new {_frames(d.new)}" for d in diffs]
         text = "".join(f"{head}: {what}\n" + "".join(f"    {line}\n" for line in
                                                     (_lines(d) if d.kind == "changed" else [d.detail, *_lines(d)]))
-                       for head, d in zip(heads, diffs))
+                       for head, d in zip(heads, diffs, strict=True))
         kinds = {d.kind for d in diffs}
         junit_failure(case, kinds.pop() if len(kinds) == 1 else "differ", f"{heads[0]}: {what}", len(diffs),
                       "difference", text)

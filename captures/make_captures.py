@@ -25,7 +25,8 @@ DOCUMENT = HERE.parent.parent / "shared" / "protocol" / "bus-servo-protocol-v1.0
 def document_examples() -> None:
     """The document's 25 example packets, in its own hex form, 5 ms apart."""
     if DOCUMENT.exists():
-        lines = [ln for ln in DOCUMENT.read_text().splitlines() if re.fullmatch(r"0x(12 0x4c|05 0x1c)( 0x[0-9a-f]{2})+", ln, re.I)]
+        example = re.compile(r"0x(12 0x4c|05 0x1c)( 0x[0-9a-f]{2})+", re.I)
+        lines = [ln for ln in DOCUMENT.read_text().splitlines() if example.fullmatch(ln)]
     else:  # keep the committed file when the document is not beside the repository
         return
     with open(HERE / "document-examples.txt", "w") as f:

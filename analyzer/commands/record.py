@@ -83,7 +83,8 @@ def _do_record(args) -> int:
         raise UsageError(str(e)) from None
     opening = out
     try:
-        files = RingFiles(out, args.ports, None if args.max_size is None else round(args.max_size * 1_000_000), args.ring)
+        max_bytes = None if args.max_size is None else round(args.max_size * 1_000_000)
+        files = RingFiles(out, args.ports, max_bytes, args.ring)
         opening = args.mcap
         mcap = None if args.mcap is None else McapRecording(args.mcap, args.ports, live, rate, warn)
     except OSError as e:

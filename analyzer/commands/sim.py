@@ -106,7 +106,8 @@ def running_bus(args) -> Iterator[Bus]:
         if args.link_sniffer:
             lines.append(f"sniffer link: {args.link_sniffer}")
         ids = ", ".join(map(str, args.servos))
-        lines.append(f"servos: {ids} at {args.baud} baud" + (f", faults: {_fault_text(args.fault)}" if args.fault else ""))
+        faults = f", faults: {_fault_text(args.fault)}" if args.fault else ""
+        lines.append(f"servos: {ids} at {args.baud} baud{faults}")
         print("\n".join(lines), flush=True)
         yield bus
     finally:

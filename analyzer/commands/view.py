@@ -20,7 +20,8 @@ def add_subparser(subparsers) -> None:
         "for the servos, the findings and the statistics. The list shows the first frames\n"
         "at once and grows while the rest is read; a live port is followed as it goes.\n"
         "Press ? for every key.",
-        epilog="examples:\n  servoshark view captures/misbehaving.pcapng\n  servoshark view /dev/ttyUSB0 --baud 1000000\n"
+        epilog="examples:\n  servoshark view captures/misbehaving.pcapng\n"
+        "  servoshark view /dev/ttyUSB0 --baud 1000000\n"
         "  servoshark view --follow bus.pcapng   # a capture that record is still writing\n"
         "  servoshark demo          # the view on a virtual bus",
         formatter_class=argparse.RawDescriptionHelpFormatter,

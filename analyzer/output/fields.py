@@ -2,15 +2,17 @@
 
 A column is any display-filter name, looked up as the filter looks it up
 (a top-level key, else a field, else a unit); a record test (`junk`,
-`finding`, ...) and a boolean are 1 or 0; `t` and `t_end` are seconds with 9 decimals. A missing value is an empty column; a list's items
-are joined with commas.
+`finding`, ...) and a boolean are 1 or 0; `t` and `t_end` are seconds with 9
+decimals. A missing value is an empty column; a list's items are joined with
+commas.
 """
 from __future__ import annotations
 
 import json
-from typing import TextIO
+from collections.abc import Callable
+from typing import Any, TextIO
 
-from analyzer.filters import MISSING, RECORD_TESTS, getter
+from analyzer.filters import MISSING, RECORD_TESTS, Record, getter
 from analyzer.model import Decoded, Event
 
 from .records import filter_record
@@ -24,8 +26,7 @@ class FieldsSink:
     def __init__(self, out: TextIO, names: list[str], *, separator: str = "\t", header: bool = False,
                  quote: str = "n"):
         self.out = out
-        self.getters = [_TIMES[n] if n in _TIMES else (lambda r, ev, t=RECORD_TESTS[n]: int(t(r)))
-                        if n in RECORD_TESTS else (lambda r, ev, get=getter(n): get(r)) for n in names]
+        self.getters = [_column(n) for n in names]
         self.separator = _SEPARATORS.get(separator, separator)
         self.quote = _QUOTES[quote]
         if header:
@@ -56,7 +57,19 @@ def _item_time(ev: Event, end: bool):
     return _epoch(rec.t_end_ns if end else rec.t_ns)
 
 
-_TIMES = {"t": lambda r, ev: _item_time(ev, False), "t_end": lambda r, ev: _item_time(ev, True)}
+Column = Callable[[Record, Event], Any]
+_TIMES: dict[str, Column] = {"t": lambda r, ev: _item_time(ev, False), "t_end": lambda r, ev: _item_time(ev, True)}
+
+
+def _column(name: str) -> Column:
+    """A time, a record test as 1 or 0, else the filter's value of that name."""
+    if name in _TIMES:
+        return _TIMES[name]
+    if name in RECORD_TESTS:
+        test = RECORD_TESTS[name]
+        return lambda r, ev: int(test(r))
+    get = getter(name)
+    return lambda r, ev: get(r)
 
 
 def _text(value) -> str:

@@ -722,7 +722,8 @@ function proto.dissector(tvb, pinfo, tree)
         infos[#infos + 1] = rec.junk and show_junk(rec, t, tree) or show_frame(rec, t, tree)
     end
     for _, c in ipairs(continued) do
-        local item = tree:add(proto, tvb:range(c.off, c.len), "servoshark: " .. c.len .. " bytes of a record in packet " .. c.into)
+        local item = tree:add(proto, tvb:range(c.off, c.len),
+                              "servoshark: " .. c.len .. " bytes of a record in packet " .. c.into)
         item:add(F.reassembled_in, tvb:range(c.off, c.len), c.into):set_generated()
         infos[#infos + 1] = "[continued in " .. c.into .. "]"
     end

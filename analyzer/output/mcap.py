@@ -4,7 +4,7 @@
 
 | topic | schema | one message per |
 |---|---|---|
-| `/bus/raw` | servoshark.RawChunk | chunk as read (`t_ns`, base64 `data`, `channel`, `start`): what `sources.mcap` reads back |
+| `/bus/raw` | servoshark.RawChunk | chunk as read (`t_ns`, base64 `data`, `channel`, `start`), for `sources.mcap` |
 | `/bus/frames` | servoshark.Record | frame or junk run: its JSON-lines object (README "JSON lines") |
 | `/servo/<id>/state` | servoshark.ServoState | response of the servo: its state after it, in units (deg, V, A, W, °C) |
 | `/bus/findings` | foxglove.Log | finding: level from severity, name the rule id, file:line the capture and frame |

@@ -31,7 +31,8 @@ class FrameWriter:
         item = ev.item
         if isinstance(item, Decoded):
             f = item.frame
-            raw, t_end, flags, channel = f.raw, f.t_end_ns, EPB_OUTBOUND if f.kind == COMMAND else EPB_INBOUND, f.channel
+            raw, t_end, channel = f.raw, f.t_end_ns, f.channel
+            flags = EPB_OUTBOUND if f.kind == COMMAND else EPB_INBOUND
         else:
             raw, t_end, flags, channel = item.raw, item.t_end_ns, None, item.channel
         if t_end is None:

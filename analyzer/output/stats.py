@@ -208,7 +208,8 @@ def _table(head: tuple[str, ...], rows: list[tuple]) -> list[str]:
     cells = [head, *(tuple(map(str, r)) for r in rows)]
     widths = [max(len(row[i]) for row in cells) for i in range(len(head))]
     numeric = [all(isinstance(r[i], int) for r in rows) for i in range(len(head))]
-    return ["  " + "  ".join(c.rjust(w) if num else c.ljust(w) for c, w, num in zip(row, widths, numeric)).rstrip()
+    return ["  " + "  ".join(c.rjust(w) if num else c.ljust(w)
+                             for c, w, num in zip(row, widths, numeric, strict=True)).rstrip()
             for row in cells]
 
 

@@ -73,7 +73,7 @@ def summary(item: Decoded | Junk) -> str:
     count = f" x{fields['count']}" if "count" in fields else ""
     recs = "; ".join(
         f"[{r.get('servo_id', '?')}] {_fields(r, u)}".rstrip() if isinstance(r, dict) else f"[?] {r}"
-        for r, u in zip(fields.get("records", ()), units.get("records", ()))
+        for r, u in zip(fields.get("records", ()), units.get("records", ()), strict=False)
     )
     return f"{inner}{count}: {recs}" if recs else f"{inner}{count}"
 
@@ -153,7 +153,7 @@ def _tree_fields(fields: dict, units: dict, indent: str, table=FIELDS) -> list[s
     lines = []
     for name, value in fields.items():
         if name == "records" and isinstance(value, list):
-            for i, (rec, u) in enumerate(zip(value, units.get("records", [{}] * len(value)))):
+            for i, (rec, u) in enumerate(zip(value, units.get("records", [{}] * len(value)), strict=False)):
                 lines.append(f"{indent}Record {i + 1}:")
                 lines += _tree_fields(rec, u, indent + "    ") if isinstance(rec, dict) else [
                     f"{indent}    {rec}"]

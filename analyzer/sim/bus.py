@@ -9,8 +9,9 @@
 One thread moves bytes between the ptys and the Line: it waits on the master
 side with select(), reads what the client wrote, and writes what is due.
 Each byte is released at its wire time (when its last bit is sent); when the
-thread wakes late, everything due goes out in one write. A reader that does not read at all is not waited for: once its pty
-buffer is full, what does not fit is dropped and counted.
+thread wakes late, everything due goes out in one write. A reader that does
+not read at all is not waited for: once its pty buffer is full, what does not
+fit is dropped and counted.
 
 The line rate is `baud` for the whole run; the servos keep a baud-rate write
 (data_id 36) in their configuration but the bus does not change its pace.

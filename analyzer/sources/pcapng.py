@@ -241,7 +241,8 @@ def _packet(order: str, btype: int, body: bytes, interfaces: list[_Interface], o
                         f"but its block holds {max(0, len(body) - 20)}; skipped")
     else:  # a simple packet: interface 0, no time
         if not interfaces:
-            raise _Skip(f"simple packet at byte {offset} comes before any interface block; skipped", once="simple packet")
+            raise _Skip(f"simple packet at byte {offset} comes before any interface block; skipped",
+                        once="simple packet")
         iface_id, high, low = 0, None, None
         (original,) = struct.unpack_from(order + "I", body)
         data = body[4 : 4 + original]  # the rest is padding, or the snap length cut it

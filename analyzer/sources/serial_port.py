@@ -155,7 +155,8 @@ class LiveCapture:
         except (serial.SerialException, OSError, TypeError) as e:
             # TypeError: pyserial reading a port closed under it
             if not self._stop.is_set():
-                self._q.put(PortError(f"{self.urls[i]}: {_reason(e)} (adapter unplugged, or another program reading the port?)"))
+                self._q.put(PortError(f"{self.urls[i]}: {_reason(e)}"
+                                      " (adapter unplugged, or another program reading the port?)"))
 
     def set_baud(self, baud: int) -> None:
         """Follow a baud-rate change seen on the bus."""

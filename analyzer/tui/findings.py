@@ -29,7 +29,7 @@ class FindingsTree(Tree):
         line = self.cursor_line
         self.shown = len(index.findings)
         by_rule: dict[str, list] = {}
-        for n, found in list(index.findings.items()):
+        for found in list(index.findings.values()):
             for f in found:
                 by_rule.setdefault(f.rule, []).append(f)
         self.clear()

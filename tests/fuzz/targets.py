@@ -46,7 +46,7 @@ def splitter(data: bytes) -> None:
     cuts = sorted(rng.sample(range(1, len(data)), min(len(data) - 1, rng.randrange(8)))) if len(data) > 1 else []
     if rng.random() < 0.2:
         cuts = list(range(1, len(data)))  # byte by byte
-    pieces = [data[a:b] for a, b in zip([0, *cuts], [*cuts, len(data)])]
+    pieces = [data[a:b] for a, b in zip([0, *cuts], [*cuts, len(data)], strict=True)]
     cut = _split(pieces, char_ns, rng)
     for out in (whole, cut):
         assert b"".join(item.raw for item in out) == data, "bytes lost, doubled or out of order"
