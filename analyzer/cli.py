@@ -13,6 +13,8 @@ import io
 import json
 import os
 import sys
+from collections.abc import Sequence
+from typing import NoReturn
 
 from . import __version__
 from .errors import UsageError
@@ -26,17 +28,21 @@ DEBUG_HELP = "show the traceback of an error"
 class _Parser(argparse.ArgumentParser):
     """argparse, with its errors as one `servoshark: error:` line and exit 2."""
 
-    def error(self, message: str):  # noqa: D401 - argparse's name
+    commands: argparse._SubParsersAction[_Parser]  # the root's subcommands, set by build_parser
+
+    def error(self, message: str) -> NoReturn:  # noqa: D401 - argparse's name
         raise UsageError(f"{message} (see '{self.prog} --help')")
 
-    def parse_args(self, args=None, namespace=None):
+    def parse_args(  # type: ignore[override]  # one signature for argparse's overloads: the program calls this one
+            self, args: Sequence[str] | None = None, namespace: argparse.Namespace | None = None) -> argparse.Namespace:
         # What no parser knows is the subcommand's to report, so its help is the one named.
         argv = sys.argv[1:] if args is None else list(args)
         parsed, extra = self.parse_known_args(argv, namespace)
         if extra:
             sub = getattr(parsed, "command", None)
             after = sub is not None and argv.index(sub) < argv.index(extra[0])
-            (self.commands.choices[sub] if after else self).error(f"unrecognized arguments: {' '.join(extra)}")
+            named = self.commands.choices[sub] if sub is not None and after else self
+            named.error(f"unrecognized arguments: {' '.join(extra)}")
         return parsed
 
 
@@ -70,6 +76,8 @@ _PLAIN = {"°": "deg", "µ": "u"}
 
 
 def _plain(e: UnicodeError) -> tuple[str, int]:
+    if not isinstance(e, UnicodeEncodeError):  # registered for standard output's encoding only
+        raise e
     text = e.object[e.start:e.end]
     return "".join(_PLAIN.get(c) or json.dumps(c)[1:-1] for c in text), e.end
 

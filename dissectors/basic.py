@@ -1,12 +1,14 @@
 """Ping, read data, write data (sections 5, 21, 23; ERRATA 13, 15)."""
-from construct import BytesInteger, Struct, Switch, this
+from typing import Any
+
+from construct import BytesInteger, Construct, Struct, Switch, this
 
 from .common import pair, u8
 from .ids import Cmd
 from .units import DATA_IDS, SIGNED_DATA_IDS
 
 
-def _value():
+def _value() -> Construct:
     """The data value: length-2 bytes, signed for the int16_t data_ids (appendix B)."""
     size = this._.length - 2
     # plain int keys: construct's compiler writes Switch cases out with repr()
@@ -14,15 +16,16 @@ def _value():
     return "value" / Switch(this.data_id, signed, default=BytesInteger(size, swapped=True))
 
 
-def _value_width(fields: dict, length: int) -> str | None:
+def _value_width(fields: dict[str, Any], length: int) -> str | None:
     """A read-data answer carries the data_id's own width (appendix A-B)."""
-    info = DATA_IDS.get(fields.get("data_id"))
+    data_id = fields.get("data_id")
+    info = None if data_id is None else DATA_IDS.get(data_id)
     if info is None or length - 2 == info.size:
         return None
     return f"value is {length - 2} bytes; data_id {fields['data_id']} ({info.name}) is {info.size}"
 
 
-def _data_length(fields: dict) -> int:
+def _data_length(fields: dict[str, Any]) -> int:
     info = DATA_IDS.get(fields["data_id"])
     return 2 + (info.size if info else 2)
 

@@ -8,10 +8,11 @@ and the Wireshark Lua dissector is generated from it. Pure data: no IO.
 """
 from __future__ import annotations
 
+import builtins
 import math
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 from construct import Array, Bytes, ConstructError, FormatField, Renamed, Struct, Switch
 
@@ -31,7 +32,8 @@ STATUS_BITS = (
 )
 # Appendix B, data_id 36.
 BAUD_CODES = {1: 9600, 2: 19200, 3: 38400, 4: 57600, 5: 115200, 6: 250000, 7: 500000, 8: 1000000}
-STOP_MODES = {StopMode.RELEASE: "release", StopMode.HOLD: "hold", StopMode.DAMPING: "damping"}  # section 14.2
+# section 14.2
+STOP_MODES: dict[int, str] = {StopMode.RELEASE: "release", StopMode.HOLD: "hold", StopMode.DAMPING: "damping"}
 ASYNC_ACTIONS = {0: "execute", 1: "cancel"}  # section 20.2
 RESULTS = {0: "failure", 1: "success"}  # section 6.3
 WHEEL_MODES = {0: "stop", 1: "run", 2: "turns", 3: "timed"}  # vendor wheel mode, the method's low bits
@@ -127,7 +129,7 @@ class Field:
     type: str  # Wireshark's type that holds it in every layout: uint8..uint32, int32, int64, bytes, none
     unit: str = ""  # shown after a raw value that has no quantity: ms, mV, mA, mW
     quantity: Quantity | None = None
-    values: Mapping[int, str] | None = None  # named values
+    values: Mapping[int, str | int] | None = None  # named values (the baud codes name theirs by a number)
     name_key: str | None = None  # the units key of the value's name (mode -> mode_name)
     unknown: str | None = "unknown_%d"  # the name of a value not in `values`; None: no name
     mask: int = 0  # `values` name these bits only (0: all of them)
@@ -142,9 +144,9 @@ class Field:
             return self.name + self.quantity.suffix
         return self.name_key or (BITS_KEY if self.bits else None)
 
-    def unit_keys(self) -> dict[str, type]:
+    def unit_keys(self) -> dict[str, builtins.type]:  # `type` is a field here
         """Every units key it gives, and the type of its value."""
-        out: dict[str, type] = {}
+        out: dict[str, builtins.type] = {}
         if self.quantity is not None:
             out[self.name + self.quantity.suffix] = float
         if self.flag is not None:
@@ -155,10 +157,11 @@ class Field:
             out[BITS_KEY] = list
         return out
 
-    def named(self, raw: int):
+    def named(self, raw: int) -> str | int | None:
         """The name of a raw value (`values`, after `mask`)."""
         v = raw & self.mask if self.mask else raw
-        return self.values.get(v) if self.unknown is None else self.values.get(v, self.unknown % v)
+        values = self.values or {}
+        return values.get(v) if self.unknown is None else values.get(v, self.unknown % v)
 
 
 BITS_KEY = "status_flags"
@@ -241,9 +244,9 @@ class Slot(NamedTuple):
     records: Mapping[int, tuple[Slot, ...]] | None = None  # sync: each record's layout by inner cmd_id
 
 
-def slots(layout) -> tuple[Slot, ...]:
+def slots(layout: Any) -> tuple[Slot, ...]:  # a construct Construct: the library has no types
     """The fields of a construct layout in wire order; nested sync records by their inner command."""
-    out = []
+    out: list[Slot] = []
     for sc in getattr(layout, "subcons", ()):
         inner = sc.subcon if isinstance(sc, Renamed) else sc
         if isinstance(inner, FormatField):
@@ -271,14 +274,15 @@ def names(layout: tuple[Slot, ...]) -> Iterator[str]:
             yield from names(inner)
 
 
-def spans(layout: tuple[Slot, ...], fields: dict, start: int, end: int,
+def spans(layout: tuple[Slot, ...], fields: dict[str, Any], start: int, end: int,
           prefix: str = "") -> list[tuple[int, int, str]]:
     """(start, end, name) of each field of `fields` as `layout` lays them out from `start` to `end`.
 
     Each sync record is its `length` bytes, cut as its inner command; what is left over
     is named after the field it should hold, or `extra` past the layout's end.
     """
-    out, pos, rest = [], start, "extra"
+    out: list[tuple[int, int, str]] = []
+    pos, rest = start, "extra"
     for slot in layout:
         if slot.records is not None and isinstance(fields.get(slot.name), list):
             inner = slot.records.get(fields["cmd"])

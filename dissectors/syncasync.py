@@ -1,4 +1,6 @@
 """Synchronous instruction, asynchronous write and activate (sections 18-20; ERRATA 9-11)."""
+from typing import Any
+
 from construct import Array, FixedSized, GreedyBytes, Struct, Switch, this
 
 from .common import pair, u8
@@ -40,7 +42,7 @@ SYNC = Struct(
 )
 
 
-def _sync_check(fields: dict, length: int) -> str | None:
+def _sync_check(fields: dict[str, Any], length: int) -> str | None:
     expected = fields["length"] * fields["count"] + 3
     return None if length == expected else f"length {length}, expected d*n+3 = {expected}"
 

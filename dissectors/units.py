@@ -6,6 +6,7 @@ Raw values stay integers in `fields`; `derive` adds `units` entries such as
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
+from typing import Any
 
 from .fields import (
     ASYNC_ACTIONS,
@@ -38,37 +39,45 @@ def status_flags(status: int) -> list[str]:
 
 _FLAGS = [[name for bit, name in enumerate(STATUS_BITS) if value >> bit & 1] for value in range(256)]
 
-Put = Callable[[int, dict, dict], None]  # (raw value, all fields, units out)
+Put = Callable[[int, dict[str, Any], dict[str, Any]], None]  # (raw value, all fields, units out)
 
 
 def _put(f: Field) -> Put | None:
     """What a field adds to units, from its metadata; None when nothing."""
     key = f.unit_key
+    if key is None:  # no quantity, bits nor name: at most a flag
+        if f.flag is None:
+            return None
+        only_flag, only_bit = f.flag
+
+        def put_flag(v: int, fields: dict[str, Any], out: dict[str, Any]) -> None:
+            out[only_flag] = bool(v & only_bit)
+        return put_flag
     if f.quantity is not None:
         divisor = f.quantity.divisor
         if divisor:
-            def put(v, fields, out):
+            def put(v: int, fields: dict[str, Any], out: dict[str, Any]) -> None:
                 out[key] = v / divisor
         else:
-            def put(v, fields, out):
+            def put(v: int, fields: dict[str, Any], out: dict[str, Any]) -> None:
                 out[key] = temperature_c(v)
     elif f.bits:
-        def put(v, fields, out):
+        def put(v: int, fields: dict[str, Any], out: dict[str, Any]) -> None:
             out[key] = status_flags(v)
     elif f.flag is not None:
         flag, bit = f.flag
         named = f.named
 
-        def put(v, fields, out):
+        def put(v: int, fields: dict[str, Any], out: dict[str, Any]) -> None:
             out[flag] = bool(v & bit)
             out[key] = named(v)
     elif f.name_key is not None:
-        values, unknown = f.values, f.unknown
+        values, unknown = f.values or {}, f.unknown
         if unknown is None:
-            def put(v, fields, out):
+            def put(v: int, fields: dict[str, Any], out: dict[str, Any]) -> None:
                 out[key] = values.get(v)
         else:
-            def put(v, fields, out):
+            def put(v: int, fields: dict[str, Any], out: dict[str, Any]) -> None:
                 out[key] = values.get(v, unknown % v)
     else:
         return None
@@ -81,7 +90,7 @@ _DATA_VALUES = {data_id: (8 * info.size, _put(value_field(data_id))) for data_id
 
 def _data(name_put: Put) -> Put:
     """data_id: its name, and the units of the value it gives (when the value fits its width)."""
-    def put(data_id, fields, out):
+    def put(data_id: int, fields: dict[str, Any], out: dict[str, Any]) -> None:
         name_put(data_id, fields, out)
         entry = _DATA_VALUES.get(data_id)
         value = fields.get("value")
@@ -92,18 +101,14 @@ def _data(name_put: Put) -> Put:
     return put
 
 
-def deriver(table: Mapping[str, Field]) -> Callable[[dict], dict]:
+def deriver(table: Mapping[str, Field]) -> Callable[[dict[str, Any]], dict[str, Any]]:
     """`derive` for a layout whose fields mean what `table` says; units in the table's order."""
-    steps = []
-    for f in table.values():
-        put = _put(f)
-        if put is not None:
-            steps.append((f.name, _data(put) if f.name == "data_id" else put))
-    steps = tuple(steps)
+    puts = ((f.name, _put(f)) for f in table.values())
+    steps = tuple((name, _data(put) if name == "data_id" else put) for name, put in puts if put is not None)
 
-    def derive(fields: dict) -> dict:
+    def derive(fields: dict[str, Any]) -> dict[str, Any]:
         """Units for a parsed content, keyed by the document's field names."""
-        out: dict = {}
+        out: dict[str, Any] = {}
         get = fields.get
         for name, put in steps:
             if (v := get(name)) is not None:

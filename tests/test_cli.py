@@ -121,7 +121,7 @@ def test_csv_reads_back_as_the_json_lines_say(cli, capture):
                              "checksum_ok", "raw", "request_in", "response_in", "latency_s", "findings", "info"]
     assert len(rows) == len(records)
     answered = 0
-    for row, rec in zip(rows, records):
+    for row, rec in zip(rows, records, strict=True):
         assert int(row["n"]) == rec["n"] and int(row["channel"]) == rec["channel"] and row["raw"] == rec["raw"]
         assert row["checksum_ok"] == {True: "true", False: "false", None: ""}[rec.get("checksum_ok")]
         assert row["response_in"] == " ".join(map(str, rec.get("response_in") or []))

@@ -192,11 +192,11 @@ def test_text_reads_like_a_review(cli, tmp_path, variant):
     lines = result.stdout.decode().splitlines()
     heads = [ln for ln in lines if ln.startswith(("changed", "missing", "added"))]
     assert len(heads) == len(EXPECTED[variant])
-    for head, (kind, golden, new, what, changes) in zip(heads, EXPECTED[variant]):
+    for head, (kind, golden, new, what, changes) in zip(heads, EXPECTED[variant], strict=True):
         assert head.split()[:5] == [kind, "golden", ",".join(map(str, golden)) or "-", "new",
                                     ",".join(map(str, new))]
         assert what in head
-        for name, a, b in changes:
+        for name, _a, b in changes:
             if name == "finding":
                 assert any(ln.startswith(f"         finding appeared: {b} (") for ln in lines), lines
     # Values and times as decode words them, never a float's str().

@@ -182,8 +182,12 @@ def struct_strategy(layout):
     return st.fixed_dictionaries(parts)
 
 
+# The documented data_ids and a few that are not.
+SOME_DATA_IDS = st.sampled_from(sorted(DATA_IDS) + [0, 99, 200])
+
+
 @st.composite
-def data_value(draw, data_id_strategy=st.sampled_from(sorted(DATA_IDS) + [0, 99, 200])):
+def data_value(draw, data_id_strategy=SOME_DATA_IDS):
     """servo_id, data_id and a value of the size and signedness appendix B gives that data_id."""
     data_id = draw(data_id_strategy)
     info = DATA_IDS.get(data_id)
@@ -279,7 +283,7 @@ def test_flat_path_agrees_with_construct(key, data):
     spec = REGISTRY[key]
     packer, names = spec.flat
     content = data.draw(st.binary(min_size=packer.size, max_size=packer.size))
-    fast = dict(zip(names, packer.unpack(content)))
+    fast = dict(zip(names, packer.unpack(content), strict=True))
 
     def fields(container):
         return {k: v for k, v in container.items() if not k.startswith("_")}
@@ -343,7 +347,8 @@ def test_status_flags_in_data_monitor_and_read_data():
     assert d.units["position_deg"] == -3.5 and d.fields["turns"] == -1
     assert d.units["temperature_c"] == pytest.approx(79, abs=0.5)
     d = dissect(frame_of(build(RESPONSE, "read_data", servo_id=3, data_id=5, value=0x84)))
-    assert d.fields["value"] == 0x84 and d.units == {"data_name": "status", "status_flags": ["stall", "overtemperature"]}
+    assert d.fields["value"] == 0x84
+    assert d.units == {"data_name": "status", "status_flags": ["stall", "overtemperature"]}
     assert len(d.frame.content) == 3
 
 

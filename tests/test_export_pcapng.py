@@ -36,7 +36,7 @@ def test_tshark_reads_one_packet_per_record_with_its_time_direction_and_findings
             findings.setdefault(current, []).append(f"{r['severity']} {r['rule']}: {r['message']}")
         else:
             current = r["n"]
-    for (epoch, direction, interface, data, comment), r in zip(rows, recs):
+    for (epoch, direction, interface, data, comment), r in zip(rows, recs, strict=True):
         assert data.replace(":", "") == r["raw"]
         if r["t_end"] is None:  # a Simple Packet Block: no time, no options
             continue

@@ -31,8 +31,9 @@ def serving_port(proc: subprocess.Popen) -> int:
 
 def test_a_client_on_loopback_sees_the_channels_advertised_and_gets_their_messages(tmp_path):
     with servoshark_sim(tmp_path, "--servos", "0,1", "--master", "polling", "--seed", "5") as sim:
-        proc = subprocess.Popen([sys.executable, "-m", "analyzer", "export", sim.sniffer, "--foxglove-ws", "--port", "0",
-                                 "--duration", "20"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        proc = subprocess.Popen([sys.executable, "-m", "analyzer", "export", sim.sniffer, "--foxglove-ws",
+                                 "--port", "0", "--duration", "20"],
+                                cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
         try:
             port = serving_port(proc)
             channels, got = {}, {}

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import struct
+from itertools import pairwise
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -380,7 +381,7 @@ def valid_frames(draw):
         cmd = draw(st.sampled_from(sorted(SYNC_INNER)))
         inner = SYNC_INNER[cmd]
         count = draw(st.one_of(st.integers(0, 3), st.just(40)))
-        records = [dict(zip(*_flat_fields(inner, draw))) for _ in range(count)]
+        records = [dict(zip(*_flat_fields(inner, draw), strict=True)) for _ in range(count)]
         return build(COMMAND, "sync", cmd=cmd, length=SYNC_LENGTHS[cmd], count=count, records=records)
     if pick == 8:
         data_id = draw(st.sampled_from(sorted(DATA_IDS)))
@@ -392,7 +393,7 @@ def valid_frames(draw):
         return build(kind, name, servo_id=draw(st.integers(0, 255)), data_id=data_id, value=value)
     spec = draw(st.sampled_from(FLAT_SPECS))
     names, values = _flat_fields(spec.struct, draw)
-    return build(spec.kind, spec.cmd_id, dict(zip(names, values)))
+    return build(spec.kind, spec.cmd_id, dict(zip(names, values, strict=True)))
 
 
 def _flat_fields(layout, draw):
@@ -444,7 +445,7 @@ def check_times(records, char_ns: int) -> None:
 def test_byte_accounting(data):
     records = feed(data)
     check_accounting(data, records)
-    for prev, r in zip(records, records[1:]):
+    for prev, r in pairwise(records):
         if isinstance(prev, Junk) and isinstance(r, Junk):
             assert len(prev.raw) == MAX_JUNK  # junk runs are only split at MAX_JUNK
     for r in records:
@@ -501,7 +502,7 @@ def test_feeds_agree_with_short_junk_runs(case, limit):
     assert feed(data, range(1, len(data)), char_ns=CHAR_NS, timed=True, max_junk=limit) == whole
     check_accounting(data, whole)
     check_times(whole, CHAR_NS)
-    for prev, r in zip(whole, whole[1:]):
+    for prev, r in pairwise(whole):
         if isinstance(prev, Junk) and isinstance(r, Junk):
             assert len(prev.raw) == limit
     assert all(len(r.raw) <= limit for r in whole if isinstance(r, Junk))
@@ -571,10 +572,10 @@ def test_split_calls_back_once_per_channel():
 def two_channel_capture(draw):
     streams_by_channel = {ch: draw(streams) for ch in (0, 1)}
     chunks = []
-    for ch, data in streams_by_channel.items():
+    for data in streams_by_channel.values():
         cuts = sorted(set(draw(st.lists(st.integers(1, max(1, len(data) - 1)), max_size=5))))
         bounds = [0, *[c for c in cuts if c < len(data)], len(data)]
-        chunks.append([data[a:b] for a, b in zip(bounds, bounds[1:]) if b > a])
+        chunks.append([data[a:b] for a, b in pairwise(bounds) if b > a])
     order = draw(st.permutations([0] * len(chunks[0]) + [1] * len(chunks[1])))
     pending = [list(chunks[0]), list(chunks[1])]
     interleaved = [Chunk(None, pending[ch].pop(0), ch) for ch in order]
@@ -625,7 +626,7 @@ def test_byte_times_never_go_back_across_reads():
     out = sp.feed(cmd, 10_000) + sp.feed(b"\x00" * 3, 10_050) + sp.feed(PING, 10_100) + sp.flush()
     times = [(r.t_ns, r.t_end_ns) for r in out]
     assert all(t <= t_end for t, t_end in times)
-    assert all(a[1] <= b[0] for a, b in zip(times, times[1:]))
+    assert all(a[1] <= b[0] for a, b in pairwise(times))
 
 
 def test_a_clock_stepping_back_keeps_times_in_order():

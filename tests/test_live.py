@@ -4,6 +4,7 @@ import os
 import random
 import signal
 import time
+from itertools import pairwise
 
 import pytest
 
@@ -47,7 +48,7 @@ def test_record_keeps_exactly_the_bytes_in_order(tmp_path):
     chunks = recorded(out)
     assert b"".join(c.data for c in chunks) == data
     times = [c.t_ns for c in chunks]
-    assert all(a < b for a, b in zip(times, times[1:]))
+    assert all(a < b for a, b in pairwise(times))
     assert len(chunks) > 1  # paced bytes arrive over many reads
     assert f"wrote {out}".encode() in err and b"Traceback" not in err
 

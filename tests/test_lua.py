@@ -59,7 +59,7 @@ def _wireshark_records(plugin: Path, capture: Path) -> tuple[int, dict[int, dict
                          or "[]")
     full = json.loads(_tshark(plugin, capture, "-T", "json", "--no-duplicate-keys") or "[]")
     records, infos = {}, {}
-    for brief, packet in zip(packets, full):
+    for brief, packet in zip(packets, full, strict=True):
         layer = packet["_source"]["layers"].get("servoshark", [])
         for node in layer if isinstance(layer, list) else [layer]:
             flat = _flat(node, {})
@@ -136,7 +136,7 @@ def _assert_fields(w: dict, fields: dict, units: dict) -> None:
         values = [v for v in values if v is not None]
         got = w.get(f"servoshark.{key}", [])
         assert len(got) == len(values), (key, got, values)
-        for g, v in zip(got, values):
+        for g, v in zip(got, values, strict=True):
             if isinstance(v, bool):
                 assert g == ("1" if v else "0"), key
             elif isinstance(v, (int, float)):

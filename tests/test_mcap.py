@@ -113,7 +113,7 @@ def test_frames_are_the_json_lines_and_findings_are_foxglove_logs(exported, name
     logs = topic(path, "/bus/findings")
     findings = [r for r in records if r["type"] == "finding"]
     assert len(logs) == len(findings)
-    for (t, log), finding in zip(logs, sorted(findings, key=lambda x: x["frames"][0])):
+    for (t, log), finding in zip(logs, sorted(findings, key=lambda x: x["frames"][0]), strict=True):
         assert set(log) == LOG_KEYS
         assert (log["name"], log["message"], log["line"]) == (finding["rule"], finding["message"], finding["frames"][0])
         assert log["level"] == LEVELS[finding["severity"]] and log["file"] == f"captures/{name}"
@@ -188,7 +188,8 @@ def test_a_line_stamped_at_its_first_byte_keeps_its_start_flag(cli, tmp_path):
     assert cli("export", str(hex_file), "--mcap", str(out)).returncode == 0
     raw = [m for _, m in topic(out, "/bus/raw")]
     assert [(m["t_ns"], m["start"]) for m in raw] == [(12_500_000, True), (20_000_000, True)]
-    assert cli("decode", str(out), "--format", "jsonl").stdout == cli("decode", str(hex_file), "--format", "jsonl").stdout
+    decoded = cli("decode", str(out), "--format", "jsonl").stdout
+    assert decoded == cli("decode", str(hex_file), "--format", "jsonl").stdout
 
 
 def test_an_export_through_a_pipe_reads_back_with_its_timing(cli):
@@ -206,7 +207,8 @@ def test_an_mcap_cut_short_decodes_up_to_the_cut(cli, exported, tmp_path):
     result = cli("decode", str(cut), "--format", "jsonl")
     assert result.returncode == 0 and b"cut off" in result.stderr, result.stderr
     got = result.stdout.decode().splitlines()
-    assert got == cli("decode", "captures/misbehaving.pcapng", "--format", "jsonl").stdout.decode().splitlines()[:len(got)]
+    whole = cli("decode", "captures/misbehaving.pcapng", "--format", "jsonl").stdout.decode().splitlines()
+    assert got == whole[:len(got)]
 
 
 def test_a_live_export_is_read_by_the_mcap_readers_and_decodes(tmp_path, cli):
@@ -318,7 +320,7 @@ def test_record_mcap_bad_output_is_one_error_line(cli, tmp_path, extra, says):
     assert says in line
 
 
-def test_a_long_export_shows_progress_on_a_terminal_only(long_capture, tmp_path, cli):
+def test_a_long_export_shows_progress_on_a_terminal_only(long_capture, tmp_path, cli):  # noqa: F811 (the fixture imported above)
     out = tmp_path / "long.mcap"
     code, _, err = _stderr_on_a_terminal("export", str(long_capture), "--mcap", str(out))
     assert code == 0, err
@@ -380,7 +382,7 @@ def test_every_message_is_valid_against_its_channels_json_schema(exported, name)
     path, _ = exported[name]
     validators = {}
     with open(path, "rb") as f:
-        for schema, channel, message in make_reader(f, validate_crcs=True).iter_messages():
+        for schema, _channel, message in make_reader(f, validate_crcs=True).iter_messages():
             v = validators.get(schema.id)
             if v is None:
                 doc = json.loads(schema.data)

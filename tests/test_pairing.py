@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+from itertools import pairwise
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -451,7 +452,7 @@ def _reads(chunks, cuts):
     times = [c.t_ns - (len(c.data) - 1 - i) * CHAR for c in chunks for i in range(len(c.data))]
     data = b"".join(c.data for c in chunks)
     bounds = [0, *sorted(set(cuts)), len(data)]
-    return [Chunk(times[b - 1], data[a:b]) for a, b in zip(bounds, bounds[1:]) if b > a]
+    return [Chunk(times[b - 1], data[a:b]) for a, b in pairwise(bounds) if b > a]
 
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])

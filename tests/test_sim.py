@@ -14,6 +14,7 @@ import sys
 import threading
 import time
 from contextlib import contextmanager
+from itertools import pairwise
 from pathlib import Path
 
 import pytest
@@ -333,7 +334,7 @@ def test_a_separate_pyserial_program_gets_its_answers_and_the_sniffer_sees_both_
     ]
     with sniffing(sim.sniffer) as sniffer:
         answers = drive(sim.master, steps)
-        expected = b"".join(c + a for (c, _, _), (a, _) in zip(steps, answers))
+        expected = b"".join(c + a for (c, _, _), (a, _) in zip(steps, answers, strict=True))
         seen = sniffer.wait_for(len(expected))
     pong, before, none, moving, none2, soft_start, after, still = answers
     assert answer(pong[0]).name == "ping" and answer(pong[0]).servo == 1
@@ -346,7 +347,7 @@ def test_a_separate_pyserial_program_gets_its_answers_and_the_sniffer_sees_both_
     s = answer(still[0]).fields
     assert s["status"] == 0 and s["position"] == 781 and s["turns"] == 0
     # Every answer within 100 ms, and not faster than the line: command + response bytes at 10 bits each.
-    for (c, n, _), (a, ms) in zip(steps, answers):
+    for (c, n, _), (a, ms) in zip(steps, answers, strict=True):
         if n:
             assert ms is not None and (len(c) + len(a)) * CHAR_115200 / 1e6 <= ms < 100
     assert seen == expected
@@ -456,8 +457,8 @@ def test_scripted_polling_master(tmp_path):
     assert len(commands) >= 20 and abs(len(commands) - len(responses)) <= 1
     assert {d.name for d in commands} == {"data_monitor", "read_position"}
     ids = [d.servo for d in commands]
-    assert all(b == (a + 1) % 3 for a, b in zip(ids, ids[1:]))
-    for c, r in zip(decoded, decoded[1:]):
+    assert all(b == (a + 1) % 3 for a, b in pairwise(ids))
+    for c, r in pairwise(decoded):
         if c.frame.kind == "command":
             assert r.frame.kind == "response" and (c.name, c.servo) == (r.name, r.servo)
 

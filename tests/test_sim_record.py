@@ -1,6 +1,7 @@
 """The whole live path: a pyserial master drives `sim`, `record` on the sniffer pty keeps every byte."""
 import json
 import signal
+from itertools import pairwise
 
 from analyzer.sources import open_capture
 
@@ -29,10 +30,10 @@ def test_record_on_the_sniffer_captures_what_the_master_and_servos_said(tmp_path
     assert answer(monitor).name == "data_monitor" and answer(monitor).fields["status"] & 1  # still moving
     assert answer(after).fields["position"] == 450
 
-    wire = b"".join(c + a for (c, _, _), (a, _) in zip(steps, answers))
+    wire = b"".join(c + a for (c, _, _), (a, _) in zip(steps, answers, strict=True))
     chunks = list(open_capture(str(out)).chunks)
     assert b"".join(c.data for c in chunks) == wire
-    assert all(a.t_ns <= b.t_ns for a, b in zip(chunks, chunks[1:]))  # the host clock may stamp two reads alike
+    assert all(a.t_ns <= b.t_ns for a, b in pairwise(chunks))  # the host clock may stamp two reads alike
 
     records = [json.loads(x) for x in cli("decode", str(out), "--format", "jsonl").stdout.splitlines()]
     frames = [r for r in records if r["type"] == "frame"]

@@ -3,6 +3,7 @@ import json
 import random
 import statistics
 from collections import Counter
+from itertools import pairwise
 
 import pytest
 
@@ -40,7 +41,7 @@ def assert_distribution(summary: dict, values: list[float], abs_s: float) -> Non
         assert summary[key] == pytest.approx(expect[key], abs=abs_s), key
     bins = summary["histogram"]
     assert bins[0]["count"] and bins[-1]["count"]
-    assert all(a["to_s"] == b["from_s"] for a, b in zip(bins, bins[1:]))
+    assert all(a["to_s"] == b["from_s"] for a, b in pairwise(bins))
     assert [b["count"] for b in bins] == [
         sum((b["from_s"] is None or v >= b["from_s"]) and (b["to_s"] is None or v < b["to_s"]) for v in values)
         for b in bins]
@@ -57,7 +58,7 @@ def independent(records: list[dict], baud: int = BAUD) -> dict:
         "per_servo": Counter((r["servo"], r["dir"]) for r in frames),
         "findings": Counter((r["rule"], r["severity"]) for r in records if r["type"] == "finding"),
         "latency": [r["latency_s"] for r in frames if r["request_in"] is not None and r["latency_s"] is not None],
-        "interval": [b["t"] - a["t"] for a, b in zip(commands, commands[1:]) if a["t"] is not None],
+        "interval": [b["t"] - a["t"] for a, b in pairwise(commands) if a["t"] is not None],
         "bytes": byte_count,
         "load": None,
     }

@@ -162,6 +162,6 @@ def test_a_saleae_export_gives_its_own_rate_unless_baud_is_given(cli):
     lat_115 = [json.loads(x)["latency_s"] for x in cli("decode", "captures/logic2.csv", "--format", "jsonl", "--baud",
                                                        "115200").stdout.split(b"\n")
                if x and json.loads(x).get("dir") == "response"]
-    assert all(a - b > 0 for a, b in zip(lat, lat_115) if a is not None and b is not None)
+    assert all(a - b > 0 for a, b in zip(lat, lat_115, strict=True) if a is not None and b is not None)
     # Any other capture keeps the default.
     assert json.loads(cli("stats", "captures/polling.pcapng", "--format", "json").stdout)["baud"] == 115200

@@ -7,6 +7,7 @@ import re
 import shutil
 import subprocess
 import sys
+from itertools import pairwise
 
 import pytest
 
@@ -60,7 +61,7 @@ def test_t_formats(cli):
     rel = [time_column(ln) for ln in lines(cli("decode", POLLING, "-t", "r"))]
     assert rel == [f"{(t - ts[0]) / 1e6:.6f}" for t in ts]
     delta = [time_column(ln) for ln in lines(cli("decode", POLLING, "-t", "d"))]
-    assert delta == [f"{(t - p) / 1e6:.6f}" for t, p in zip(ts, [ts[0], *ts])]
+    assert delta == [f"{(t - p) / 1e6:.6f}" for p, t in pairwise([ts[0], *ts])]
     # Absolute: the local time of day; here in UTC.
     env = {**os.environ, "TZ": "UTC"}
     out = subprocess.run([sys.executable, "-m", "analyzer", "decode", POLLING, "-t", "a", "-c", "2"], cwd=ROOT,
@@ -82,7 +83,7 @@ def test_fields_are_the_filters_values(cli):
     out = lines(cli("decode", NOISY, "-T", "fields", "-e", "n", "-e", "cmd", "-e", "position_deg",
                     "-e", "checksum_ok", "-e", "junk", "-e", "fields.servo_id", "-E", "separator=;"))
     assert len(out) == len(recs)
-    for line, r in zip(out, recs):
+    for line, r in zip(out, recs, strict=True):
         n, cmd, pos, ok, junk, servo = line.split(";")
         assert int(n) == r["n"]
         assert cmd == (r.get("cmd") or "")
@@ -124,7 +125,7 @@ def test_w_writes_what_the_filter_keeps(cli, tmp_path):
     # One packet per record: the same bytes, at the record's last byte.
     chunks = list(open_capture(str(out)).chunks)
     assert [c.data.hex() for c in chunks] == [r["raw"] for r in kept]
-    assert all(abs(c.t_ns - r["t_end"] * 1e9) < 1000 for r, c in zip(kept, chunks))
+    assert all(abs(c.t_ns - r["t_end"] * 1e9) < 1000 for r, c in zip(kept, chunks, strict=True))
 
 
 def test_w_reads_back_with_the_same_analysis(cli, tmp_path):
@@ -160,7 +161,7 @@ def test_w_file_as_tshark_reads_it(cli, tmp_path):
             by_n.setdefault(current, []).append(f"{r['severity']} {r['rule']}: {r['message']}")
         else:
             current = r["n"]
-    for row, r in zip(rows, recs):
+    for row, r in zip(rows, recs, strict=True):
         assert row[1] == ",".join(by_n.get(r["n"], []))  # tshark joins a packet's comments with commas
         direction = {"command": "0x00000002", "response": "0x00000001"}.get(r.get("dir"), "")
         assert row[2] == direction

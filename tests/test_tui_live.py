@@ -92,7 +92,7 @@ class Tmux:
         shell = (f"unset COLUMNS LINES; while [ \"$(stty size)\" != '{height} {width}' ]; do sleep 0.05; done; "
                  f"cd {ROOT} && {sys.executable} -m analyzer {command}; echo EXIT $?; sleep 30")
         new = ["tmux", "new-session", "-d", "-s", self.name, "-x", str(width), "-y", str(height), shell]
-        for attempt in range(3):  # a server still exiting after the last session refuses the first try
+        for _attempt in range(3):  # a server still exiting after the last session refuses the first try
             if subprocess.run(new, capture_output=True).returncode == 0:
                 break
             time.sleep(0.2)

@@ -4,16 +4,22 @@ from __future__ import annotations
 import argparse
 import math
 from collections.abc import Callable
+from typing import overload
 
 from analyzer.options import MS
 
 
+@overload
+def number(what: str, parse: Callable[[str], int], *, negative_ok: bool = False) -> Callable[[str], int]: ...
+@overload
+def number(what: str, parse: Callable[[str], float] = float, *, negative_ok: bool = False,
+           scale: float = 1) -> Callable[[str], float]: ...
 def number(what: str, parse: Callable[[str], float] = float, *, negative_ok: bool = False,
            scale: float = 1) -> Callable[[str], float]:
     """A converter for argparse: `what` names the expected value in its error; zero and below are
     refused unless `negative_ok` allows zero; the result is multiplied by `scale` (and rounded)."""
 
-    def convert(text: str):
+    def convert(text: str) -> float:
         try:
             value = parse(text)
         except ValueError:

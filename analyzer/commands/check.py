@@ -5,7 +5,7 @@ import argparse
 import sys
 
 from analyzer.output.report import SINKS, CheckReport
-from analyzer.pipeline import char_ns
+from analyzer.options import char_ns
 from analyzer.rules import SEVERITIES
 
 from .common import add_analysis_args, add_capture_args, consume, open_events, port_lost
@@ -14,7 +14,7 @@ from .common import add_analysis_args, add_capture_args, consume, open_events, p
 EXIT_PASS, EXIT_FAIL, EXIT_BAD_INPUT = 0, 1, 2
 
 
-def add_subparser(subparsers) -> None:
+def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
         "check",
         help="check a capture against the protocol's rules: exit 1 on findings",
@@ -39,7 +39,7 @@ def add_subparser(subparsers) -> None:
     p.set_defaults(func=_do_check)
 
 
-def _do_check(args) -> int:
+def _do_check(args: argparse.Namespace) -> int:
     warnings: list[str] = []
     capture, stream = open_events(args, warnings)
     report = CheckReport(args.capture, capture.timing, args.fail_on, dict(args.rule), char_ns(args.baud),

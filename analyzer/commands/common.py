@@ -6,7 +6,7 @@ import difflib
 import os
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Generator, Iterator
 from typing import TextIO
 
 from analyzer.errors import UsageError
@@ -68,7 +68,7 @@ def add_analysis_args(p: argparse.ArgumentParser) -> None:
                    "--rule resp.missing=error (repeatable)")
 
 
-def options(args) -> Options:
+def options(args: argparse.Namespace) -> Options:
     if args.interval_min > args.interval_max:
         raise UsageError("--interval-min is more than --interval-max")
     if args.interval_max > args.burst_gap:
@@ -78,7 +78,7 @@ def options(args) -> Options:
                    read_jitter_ns=args.read_jitter, levels=dict(args.rule), baud=args.baud)
 
 
-def open_chain(args, warnings: list[str]) -> Chain:
+def open_chain(args: argparse.Namespace, warnings: list[str]) -> Chain:
     """The capture opened, and the pass of the pipeline over it."""
     if args.baud == "auto":
         args.baud = auto_baud(args.capture)
@@ -92,7 +92,8 @@ def open_chain(args, warnings: list[str]) -> Chain:
     return Chain(capture, options(args), warnings.append)
 
 
-def open_events(args, warnings: list[str], limit: int | None = None) -> tuple[Capture, Iterator[Event]]:
+def open_events(args: argparse.Namespace, warnings: list[str],
+                limit: int | None = None) -> tuple[Capture, Generator[Event, None, None]]:
     """The capture, and its analysed events. A live port ends as `capture.live.lost` says.
 
     With `limit`, the capture is taken to end after that many records: what they still
@@ -112,7 +113,7 @@ def _first(chain: Chain, limit: int) -> Iterator[Event]:
             return
 
 
-def ended(chain: Chain, args, events: Iterator[Event]) -> Iterator[Event]:
+def ended(chain: Chain, args: argparse.Namespace, events: Iterator[Event]) -> Generator[Event, None, None]:
     """`events`, then what the pass left: the baud a change left, a read error."""
     yield from events
     args.baud = chain.options.baud  # as a baud change left it
@@ -175,16 +176,16 @@ def _rule_level(text: str) -> tuple[str, str]:
 def consume(stream: Iterator[Event], add: Callable[[Event], None], verb: str, warnings: list[str],
             progress: bool = True) -> None:
     """Feed every event to `add`, with a progress line on a terminal and warnings as they come."""
-    progress = Progress(verb, on=progress)
+    shown = Progress(verb, on=progress)
     try:
         for ev in stream:
             add(ev)
-            progress.tick()
+            shown.tick()
             if warnings:
-                progress.clear()
+                shown.clear()
                 print_warnings(warnings)
     finally:
-        progress.clear()
+        shown.clear()
         print_warnings(warnings)
 
 
@@ -194,7 +195,7 @@ class Progress:
     EVERY = 1024  # look at the clock once per this many records: cheap on the hot path
     PERIOD_S = 0.5
 
-    def __init__(self, verb: str, stream: TextIO | None = None, on: bool = True):
+    def __init__(self, verb: str, stream: TextIO | None = None, on: bool = True) -> None:
         self.stream = stream or sys.stderr
         self.on = on and self.stream.isatty()
         self.verb = verb

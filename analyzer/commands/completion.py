@@ -12,7 +12,7 @@ import re
 import sys
 
 
-def add_subparser(subparsers) -> None:
+def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
         "completion",
         help="print a shell completion script (bash or zsh)",
@@ -26,7 +26,7 @@ def add_subparser(subparsers) -> None:
     p.set_defaults(func=_do_completion)
 
 
-def _do_completion(args) -> int:
+def _do_completion(args: argparse.Namespace) -> int:
     from analyzer.cli import build_parser  # the root parser, with every subcommand registered
 
     sys.stdout.write(SCRIPTS[args.shell](build_parser()))
@@ -74,7 +74,7 @@ def bash(parser: argparse.ArgumentParser) -> str:
                 action = 'COMPREPLY=($(compgen -f -- "$cur"))' if _is_path(a) else "COMPREPLY=()"
             values.append(f"                {'|'.join(a.option_strings)}) {action}; return ;;")
         positional = [a for a in sub._actions if not a.option_strings and a.choices]
-        words = " ".join(map(str, positional[0].choices)) if positional else ""
+        words = " ".join(map(str, positional[0].choices or ())) if positional else ""
         cases.append(f"""        {name})
             case "$prev" in
 {chr(10).join(values) if values else '                --) ;;'}

@@ -6,10 +6,12 @@ import os
 import stat
 import sys
 from collections import Counter
+from collections.abc import Callable
 from itertools import islice
+from typing import IO, Any, Protocol, TextIO
 
 from analyzer.errors import UsageError
-from analyzer.filters import FilterError, compile_filter
+from analyzer.filters import FilterError, Predicate, compile_filter
 from analyzer.model import Decoded, Event
 from analyzer.output import fields
 from analyzer.output.fields import FieldsSink
@@ -24,10 +26,17 @@ from .argtypes import positive_int
 from .common import add_analysis_args, add_capture_args, cannot_write, consume, open_events, port_lost, same_file
 
 FILTER_FILE_MAX = 1_000_000  # characters of a -Y @FILE: a filter is a line or a few, /dev/zero is endless
-SINKS = {"text": TextSink, "jsonl": JsonlSink, "json": JsonSink, "csv": CsvSink, "fields": FieldsSink}
 
 
-def add_subparser(subparsers) -> None:
+class Sink(Protocol):
+    def write(self, ev: Event) -> None: ...
+    def close(self) -> None: ...
+
+
+SINKS: dict[str, Callable[..., Sink]] = {"text": TextSink, "jsonl": JsonlSink, "json": JsonSink, "csv": CsvSink, "fields": FieldsSink}
+
+
+def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
         "decode",
         help="decode a capture: one line a frame",
@@ -74,7 +83,7 @@ def add_subparser(subparsers) -> None:
     p.set_defaults(func=_do_decode)
 
 
-def display_filter(text: str | None):
+def display_filter(text: str | None) -> Predicate | None:
     """The compiled -Y filter, or None; `@FILE` reads the filter from FILE (# comments allowed)."""
     if text is None:
         return None
@@ -96,7 +105,7 @@ def display_filter(text: str | None):
         raise UsageError(f"bad filter {e}") from None
 
 
-def _columns(args) -> dict:
+def _columns(args: argparse.Namespace) -> dict[str, Any]:
     if args.format != "fields":
         if args.columns or args.field_options:
             raise UsageError("-e and -E need -T fields")
@@ -114,14 +123,14 @@ def _columns(args) -> dict:
         raise UsageError(str(e)) from None
 
 
-def use_color(choice: str, out) -> bool:
+def use_color(choice: str, out: TextIO) -> bool:
     """--color: always and never as said; auto only on a terminal, and not when NO_COLOR is set."""
     if choice != "auto":
         return choice == "always"
     return not os.environ.get("NO_COLOR") and out.isatty()
 
 
-def _sink(args, out, columns: dict):
+def _sink(args: argparse.Namespace, out: TextIO, columns: dict[str, Any]) -> Sink:
     if args.format == "fields":
         return FieldsSink(out, args.columns, **columns)
     if args.format != "text":
@@ -130,7 +139,7 @@ def _sink(args, out, columns: dict):
     return sink(out, verbose=args.verbose, hex=args.hex, time_format=args.time_format)
 
 
-def _writer(path: str, warn, interfaces: tuple[str, ...] | None = None) -> FrameWriter:
+def _writer(path: str, warn: Callable[[str], None], interfaces: tuple[str, ...] | None = None) -> FrameWriter:
     try:
         return FrameWriter(sys.stdout.buffer if path == "-" else open(path, "wb"), interfaces or ("servoshark",),
                            warn=warn)
@@ -138,14 +147,14 @@ def _writer(path: str, warn, interfaces: tuple[str, ...] | None = None) -> Frame
         raise cannot_write(path, e) from None
 
 
-def _regular(f) -> bool:
+def _regular(f: IO[Any]) -> bool:
     try:
         return stat.S_ISREG(os.fstat(f.fileno()).st_mode)
     except (OSError, ValueError, AttributeError):
         return False
 
 
-def _do_decode(args) -> int:
+def _do_decode(args: argparse.Namespace) -> int:
     if args.read_file is not None:
         if args.capture is not None:
             raise UsageError(f"two captures: {args.capture} and -r {args.read_file}")
@@ -175,7 +184,7 @@ def _do_decode(args) -> int:
     sink = _sink(args, out, columns) if printing else None
     live = capture.live
     streaming = live is not None or endless
-    counts = Counter()
+    counts: Counter[str] = Counter()
     passed = getattr(sink, "passed", None)  # the text listing keeps tshark's clock across hidden records
 
     def write(ev: Event) -> None:

@@ -10,14 +10,16 @@ import threading
 from analyzer.sim.master import ScriptedMaster
 
 from .argtypes import interval_ns
-from .sim import MS, add_bus_args, check, on_signals, run_until_stopped, running_bus, summary
+from analyzer.options import MS
+
+from .sim import add_bus_args, check, on_signals, run_until_stopped, running_bus, summary
 
 SCENARIO = "motion+polling"
 VIEWS = ("auto", "tui", "decode", "none")
 VIEW_OPEN_S = 0.5  # the scripted master waits this long for the view to open the sniffer pty
 
 
-def add_subparser(subparsers) -> None:
+def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
         "demo",
         help="virtual bus + scripted master + live view",
@@ -48,13 +50,13 @@ def _tui_available() -> bool:
         return False
 
 
-def _view(args) -> str:
+def _view(args: argparse.Namespace) -> str:
     if args.view != "auto":
-        return args.view
+        return str(args.view)
     return "tui" if _tui_available() and sys.stdout.isatty() else "decode"
 
 
-def _do_demo(args) -> int:
+def _do_demo(args: argparse.Namespace) -> int:
     extra = list(args.view_args)
     if extra[:1] == ["--"]:
         extra = extra[1:]
@@ -80,7 +82,7 @@ def _do_demo(args) -> int:
 class _Signals:
     """SIGINT or SIGTERM: stop the demo; while the view runs, end it the way Ctrl-C does."""
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.stop = threading.Event()
         self.viewing = False
 
@@ -90,7 +92,7 @@ class _Signals:
             raise KeyboardInterrupt
 
 
-def _show(view: str, sniffer: str, args, extra: list[str], signals: _Signals) -> int:
+def _show(view: str, sniffer: str, args: argparse.Namespace, extra: list[str], signals: _Signals) -> int:
     """Run the view in this thread until it ends, Ctrl-C, SIGTERM or --duration."""
     from analyzer.cli import main
 

@@ -19,7 +19,7 @@ _UNITS_NS = {"": MS, "ms": MS, "us": 1_000, "s": 1_000_000_000}
 _OTHER_NAMES = ("checksum_ok", "truncated", "malformed", "content", "raw")
 
 
-def add_subparser(subparsers) -> None:
+def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
         "diff",
         help="compare two captures transaction by transaction: exit 1 when they differ",
@@ -63,7 +63,7 @@ def _duration_ns(text: str) -> int:
     return round(float(m[1]) * _UNITS_NS[m[2]])
 
 
-def _do_diff(args) -> int:
+def _do_diff(args: argparse.Namespace) -> int:
     if args.golden == "-" and args.new == "-":
         raise UsageError("only one of GOLDEN and NEW can be standard input")
     ignore = Ignore(args.ignore)

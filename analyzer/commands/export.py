@@ -6,17 +6,24 @@ import json
 import sys
 import time
 from collections.abc import Callable
+from typing import TYPE_CHECKING, Any, BinaryIO, ParamSpec, TypeVar
 
 from analyzer.errors import UsageError
-from analyzer.output.mcap import LIVE_FLUSH_NS, McapSink, metadata, run, schema_of
+from analyzer.model import Event
+from analyzer.output.mcap import LIVE_FLUSH_NS, McapSink, Publish, metadata, run, schema_of
 from analyzer.output.pcapng import FrameWriter
 
 from .common import add_analysis_args, add_capture_args, cannot_write, consume, ended, open_chain, port_lost, same_file
 
+if TYPE_CHECKING:
+    from foxglove.websocket import WebSocketServer
+
 WS_PORT = 8765  # Foxglove's default
+P = ParamSpec("P")
+R = TypeVar("R")
 
 
-def add_subparser(subparsers) -> None:
+def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
         "export",
         help="export a capture to MCAP (Foxglove) or pcapng (Wireshark), or serve a live port to Foxglove",
@@ -42,7 +49,7 @@ def add_subparser(subparsers) -> None:
     p.set_defaults(func=_do_export)
 
 
-def _do_export(args) -> int:
+def _do_export(args: argparse.Namespace) -> int:
     if not (args.mcap or args.pcapng or args.foxglove_ws):
         raise UsageError("nothing to export to: give --mcap OUT, --pcapng OUT or --foxglove-ws")
     if args.mcap == "-" and args.pcapng == "-":
@@ -63,7 +70,7 @@ def _do_export(args) -> int:
         capture.close()
         raise UsageError("--foxglove-ws serves a live port; open a file in Foxglove as an MCAP (--mcap OUT)")
     closers: list[Callable[[], None]] = []
-    sinks = []
+    sinks: list[Publish] = []
     try:
         if args.mcap:
             mcap = _guarded(args.mcap, McapSink)(
@@ -86,7 +93,7 @@ def _do_export(args) -> int:
         capture.close()
         raise
 
-    def add(ev) -> None:
+    def add(ev: Event) -> None:
         if pcapng is not None:
             write_frame(ev)
 
@@ -107,7 +114,7 @@ def tcp_port(text: str) -> int:
     return int(text)
 
 
-def _open(path: str):
+def _open(path: str) -> BinaryIO:
     if path == "-":
         return sys.stdout.buffer
     try:
@@ -116,31 +123,31 @@ def _open(path: str):
         raise cannot_write(path, e) from None
 
 
-def _guarded(path: str, write: Callable) -> Callable:
+def _guarded(path: str, write: Callable[P, R]) -> Callable[P, R]:
     """`write`, whose OSError (a full disk) is the one error line about `path`."""
-    def call(*args):
+    def call(*args: P.args, **kwargs: P.kwargs) -> R:
         try:
-            return write(*args)
+            return write(*args, **kwargs)
         except OSError as e:
             raise cannot_write(path, e) from None
     return call
 
 
-def _server(port: int):
+def _server(port: int) -> Callable[[], tuple[WebSocketServer, Publish]]:
     """A function that starts foxglove-sdk's WebSocket server: (server, sink)."""
     try:
         import foxglove
     except ImportError:
         raise UsageError("--foxglove-ws needs the foxglove extra: pip install 'servoshark[foxglove]'") from None
 
-    def start():
+    def start() -> tuple[WebSocketServer, Publish]:
         try:
             server = foxglove.start_server(name="servoshark", host="127.0.0.1", port=port)
         except RuntimeError as e:  # the port is taken
             raise UsageError(f"--foxglove-ws: cannot serve on port {port}: {e}") from None
         channels: dict[str, foxglove.Channel] = {}
 
-        def sink(topic: str, log_time: int, message: dict) -> None:
+        def sink(topic: str, log_time: int, message: dict[str, Any]) -> None:
             channel = channels.get(topic)
             if channel is None:
                 schema = schema_of(topic)

@@ -4,7 +4,7 @@ from __future__ import annotations
 import argparse
 
 
-def add_subparser(subparsers) -> None:
+def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
         "ports",
         help="list serial ports",
@@ -16,7 +16,7 @@ def add_subparser(subparsers) -> None:
     p.set_defaults(func=_do_ports)
 
 
-def _do_ports(args) -> int:
+def _do_ports(args: argparse.Namespace) -> int:
     from serial.tools import list_ports
 
     ports = sorted(list_ports.comports(), key=lambda port: port.device)

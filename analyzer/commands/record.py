@@ -5,7 +5,8 @@ import argparse
 import os
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from typing import Any
 from pathlib import Path
 
 from analyzer.errors import UsageError
@@ -22,7 +23,7 @@ from .argtypes import baud, megabytes, positive_int, seconds
 from .common import auto_baud, port_lost
 
 
-def add_subparser(subparsers) -> None:
+def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
         "record",
         help="record a live port to pcapng, losslessly",
@@ -51,7 +52,7 @@ def add_subparser(subparsers) -> None:
     p.set_defaults(func=_do_record)
 
 
-def _do_record(args) -> int:
+def _do_record(args: argparse.Namespace) -> int:
     if len(args.ports) > 2:
         raise UsageError("record takes one port, or two for a tap with separate master and servo lines")
     if args.ring is not None and args.max_size is None:
@@ -75,7 +76,10 @@ def _do_record(args) -> int:
         if sys.stdout.isatty():
             raise UsageError("-o - would write pcapng to the terminal; pipe it (servoshark record PORT -o - | "
                              "servoshark decode -) or give a file")
-    warn = lambda m: print(f"servoshark: warning: {m}", file=sys.stderr)  # noqa: E731
+
+    def warn(message: str) -> None:
+        print(f"servoshark: warning: {message}", file=sys.stderr)
+
     rate = auto_baud(args.ports[0]) if args.baud == "auto" else args.baud
     try:
         live = LiveCapture(args.ports, rate, warn)
@@ -121,7 +125,8 @@ def _do_record(args) -> int:
 class McapRecording:
     """`record --mcap`: the recorded chunks through the whole pipeline into an MCAP, as `export` writes it."""
 
-    def __init__(self, path: str, ports: list[str], live: LiveCapture, baud: int, warn):
+    def __init__(self, path: str, ports: list[str], live: LiveCapture, baud: int,
+                 warn: Callable[[str], None]) -> None:
         self.path = path
         self.name = ", ".join(ports)
         self.live, self.baud, self.warn = live, baud, warn
@@ -133,7 +138,7 @@ class McapRecording:
         for ev in run(Chain(capture, Options(baud=self.baud), self.warn), [self.write]):
             yield ev.item
 
-    def write(self, topic: str, log_time: int, message: dict) -> None:
+    def write(self, topic: str, log_time: int, message: dict[str, Any]) -> None:
         try:
             self.sink(topic, log_time, message)
         except OSError as e:

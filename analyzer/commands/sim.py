@@ -10,14 +10,14 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
 from analyzer.errors import UsageError
 from analyzer.options import MS
 from analyzer.pipeline import DEFAULT_BAUD
 from analyzer.sim.bus import Bus
-from analyzer.sim.faults import parse_faults
+from analyzer.sim.faults import FaultSpec, parse_faults
 from analyzer.sim.master import ScriptedMaster
 from analyzer.sim.ptys import Link, LinkError, check_link
 from analyzer.sim.scenarios import SCENARIOS
@@ -28,7 +28,7 @@ from .argtypes import interval_ns, positive_int, seconds
 DEFAULT_SERVOS = "0,1,2"
 
 
-def add_subparser(subparsers) -> None:
+def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
         "sim",
         help="virtual bus: simulated servos behind pseudo-terminals",
@@ -75,7 +75,7 @@ def add_bus_args(p: argparse.ArgumentParser) -> None:
 
 
 @contextmanager
-def running_bus(args) -> Iterator[Bus]:
+def running_bus(args: argparse.Namespace) -> Iterator[Bus]:
     """A started bus with its links made and its paths printed; all undone on the way out."""
     for path in (args.link_master, args.link_sniffer):
         if path:
@@ -117,7 +117,7 @@ def running_bus(args) -> Iterator[Bus]:
 
 
 @contextmanager
-def on_signals(handler) -> Iterator[None]:
+def on_signals(handler: Callable[[], None]) -> Iterator[None]:
     """Call `handler` on SIGINT and SIGTERM (from the main thread), and restore the old handlers after."""
     previous = {}
     if threading.current_thread() is threading.main_thread():
@@ -162,7 +162,7 @@ def summary(bus: Bus, master: ScriptedMaster | None) -> None:
         print(f"servoshark: {master.summary()}", file=sys.stderr)
 
 
-def _do_sim(args) -> int:
+def _do_sim(args: argparse.Namespace) -> int:
     stop = threading.Event()
     # Handlers first: a SIGTERM right after the paths are printed still ends the run cleanly.
     with on_signals(stop.set), running_bus(args) as bus:
@@ -199,14 +199,14 @@ def _servo_ids(text: str) -> list[int]:
     return ids
 
 
-def _faults(text: str):
+def _faults(text: str) -> FaultSpec:
     try:
         return parse_faults(text)
     except ValueError as e:
         raise argparse.ArgumentTypeError(str(e)) from None
 
 
-def _fault_text(spec) -> str:
+def _fault_text(spec: FaultSpec) -> str:
     parts = []
     if spec.drop:
         parts.append(f"drop={spec.drop:g}")

@@ -5,14 +5,14 @@ import argparse
 import sys
 
 from analyzer.output.stats import Stats, write_json, write_text
-from analyzer.pipeline import char_ns
+from analyzer.options import char_ns
 
 from .common import add_analysis_args, add_capture_args, consume, open_events, port_lost
 
 SINKS = {"text": write_text, "json": write_json}
 
 
-def add_subparser(subparsers) -> None:
+def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
         "stats",
         help="statistics of a capture: counts, latency and interval histograms, bus load",
@@ -30,7 +30,7 @@ def add_subparser(subparsers) -> None:
     p.set_defaults(func=_do_stats)
 
 
-def _do_stats(args) -> int:
+def _do_stats(args: argparse.Namespace) -> int:
     warnings: list[str] = []
     capture, stream = open_events(args, warnings)
     stats = Stats(char_ns(args.baud))

@@ -11,7 +11,7 @@ from analyzer.errors import UsageError
 from .common import add_analysis_args, add_capture_args, open_events, options, print_warnings
 
 
-def add_subparser(subparsers) -> None:
+def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
         "view",
         help="the TUI: frame list, field tree, hex, filters, servos, findings, stats",
@@ -31,7 +31,7 @@ def add_subparser(subparsers) -> None:
     p.set_defaults(func=_do_view)
 
 
-def _do_view(args) -> int:
+def _do_view(args: argparse.Namespace) -> int:
     from analyzer.tui.app import ViewApp  # Textual loads only for the view
 
     if not sys.stdout.isatty():

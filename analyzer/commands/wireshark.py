@@ -22,7 +22,7 @@ def personal_plugins() -> Path:
     return Path.home() / ".local" / "lib" / "wireshark" / "plugins"
 
 
-def add_subparser(subparsers) -> None:
+def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
         "wireshark",
         help="the Wireshark dissector, generated from servoshark's own",
@@ -43,7 +43,7 @@ def add_subparser(subparsers) -> None:
     show.set_defaults(func=_do_print)
 
 
-def _do_install(args) -> int:
+def _do_install(args: argparse.Namespace) -> int:
     from analyzer.output.lua import generate
 
     folder = args.dir if args.dir is not None else personal_plugins()
@@ -57,7 +57,7 @@ def _do_install(args) -> int:
     return 0
 
 
-def _do_print(args) -> int:
+def _do_print(args: argparse.Namespace) -> int:
     from analyzer.output.lua import generate
 
     sys.stdout.write(generate())

@@ -21,7 +21,7 @@ from __future__ import annotations
 import base64
 import json
 from collections.abc import Callable, Iterator
-from typing import BinaryIO
+from typing import TYPE_CHECKING, Any, BinaryIO
 
 from mcap.writer import CompressionType, IndexType, Writer
 
@@ -31,6 +31,10 @@ from analyzer.output.records import record
 from analyzer.state import BusState, Servo
 from dissectors.fields import FIELDS
 from dissectors.units import STATUS_BITS
+
+if TYPE_CHECKING:
+    from analyzer.options import Options
+    from analyzer.pipeline import Chain
 
 RAW, FRAMES, FINDINGS, STATS = "/bus/raw", "/bus/frames", "/bus/findings", "/bus/stats"
 METADATA = "servoshark"  # the name of the metadata record
@@ -42,7 +46,7 @@ _NUMBER = {"type": ["number", "null"]}
 _INT = {"type": ["integer", "null"]}
 
 
-def _schema(title: str, description: str, properties: dict) -> dict:
+def _schema(title: str, description: str, properties: dict[str, Any]) -> dict[str, Any]:
     return {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": title,
             "description": description, "type": "object", "properties": properties}
 
@@ -50,11 +54,11 @@ def _schema(title: str, description: str, properties: dict) -> dict:
 _JSON_TYPES = {int: "integer", float: "number", bool: "boolean", str: "string", list: "array"}
 
 
-def _field_schemas() -> tuple[dict, dict]:
+def _field_schemas() -> tuple[dict[str, Any], dict[str, Any]]:
     """The `fields` and `units` of a record, each described from the field table (dissectors/fields.py):
     the same names, titles, units and named values as the text view, the filters and the Lua dissector."""
-    fields: dict = {}
-    units: dict = {}
+    fields: dict[str, Any] = {}
+    units: dict[str, Any] = {}
     for f in FIELDS.values():
         text = f.title + (f" ({f.unit})" if f.unit else "") + (f": {f.description}" if f.description else "")
         fields[f.name] = {"description": text}
@@ -121,7 +125,7 @@ LOG_SCHEMA = {
 }
 
 
-def schema_of(topic: str) -> dict:
+def schema_of(topic: str) -> dict[str, Any]:
     if topic.startswith("/servo/"):
         return STATE_SCHEMA
     return {RAW: RAW_SCHEMA, FRAMES: RECORD_SCHEMA, FINDINGS: LOG_SCHEMA, STATS: STATS_SCHEMA}[topic]
@@ -142,14 +146,15 @@ def metadata(source: str, fmt: str, timing: str, baud: int) -> dict[str, str]:
     }
 
 
-Message = tuple[str, int, dict]  # topic, log_time, the JSON object
+Message = tuple[str, int, dict[str, Any]]  # topic, log_time, the JSON object
+Publish = Callable[[str, int, dict[str, Any]], None]  # where a message goes: a file, a server
 _encode = json.JSONEncoder(separators=(",", ":")).encode  # one encoder: json.dumps builds one per call
 
 
 class Channels:
     """The messages of every channel, from one pass of `pipeline.Chain`."""
 
-    def __init__(self, source: str, timed: bool, options):
+    def __init__(self, source: str, timed: bool, options: Options) -> None:
         self.source = source
         self.timed = timed
         self.options = options  # its baud follows the bus's: bus load is measured at the rate of the moment
@@ -178,6 +183,8 @@ class Channels:
             if self._window is not None:
                 out.append(self._window.message(self._end_ns, final=True))
             return out
+        t_ns: int | None
+        t_end: int | None
         if isinstance(item, Tick):
             t_ns = t_end = item.t_ns
         else:
@@ -197,7 +204,8 @@ class Channels:
         if self._window is not None:
             self._window.add(len(f.raw), frame=True, error=f.checksum_ok is not True)
         # A response is what tells of a servo: a command only says what it was asked.
-        if f.kind == RESPONSE and f.checksum_ok is True and (s := state.servos.get(item.servo)) is not None:
+        if (f.kind == RESPONSE and f.checksum_ok is True and item.servo is not None
+                and (s := state.servos.get(item.servo)) is not None):
             out.append((servo_topic(s.servo_id), self._time(f.t_ns, f.n), _state(s, f.n)))
         return out
 
@@ -249,7 +257,7 @@ class _Window:
             "bus_load_pct": 100 * self.bytes * self.char_ns / span}
 
 
-def _state(s: Servo, n: int) -> dict:
+def _state(s: Servo, n: int) -> dict[str, Any]:
     return {
         "servo_id": s.servo_id, "frame": n, "online": s.online, "position_deg": s.position_deg,
         "turns": s.turns, "voltage_v": s.voltage_v,
@@ -261,7 +269,7 @@ def _state(s: Servo, n: int) -> dict:
     }
 
 
-def run(chain, sinks: list[Callable[[str, int, dict], None]]) -> Iterator[Event]:
+def run(chain: Chain, sinks: list[Publish]) -> Iterator[Event]:
     """One pass of `chain`, every message to every sink; yields the events, for progress."""
     capture = chain.capture
     channels = Channels(capture.name, capture.timing != "none", chain.options)
@@ -283,7 +291,7 @@ def run(chain, sinks: list[Callable[[str, int, dict], None]]) -> Iterator[Event]
             yield ev
 
 
-def _send(sinks, message: Message) -> None:
+def _send(sinks: list[Publish], message: Message) -> None:
     for sink in sinks:
         sink(*message)
 
@@ -296,7 +304,8 @@ class McapSink:
     def __init__(self, stream: BinaryIO, meta: dict[str, str], flush_ns: int | None = None,
                  clock: Callable[[], int] | None = None):
         self._out = _Through(stream)
-        self._writer = Writer(self._out, chunk_size=self.CHUNK_SIZE, compression=CompressionType.ZSTD,
+        self._writer = Writer(self._out,  # type: ignore[arg-type]  # it only writes and tells, as _Through does
+                              chunk_size=self.CHUNK_SIZE, compression=CompressionType.ZSTD,
                               index_types=IndexType.ALL, use_statistics=True, use_summary_offsets=True)
         self._writer.start(profile="", library=f"servoshark {__version__}")
         self._writer.add_metadata(METADATA, meta)
@@ -304,10 +313,10 @@ class McapSink:
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
         self._sequence = 0
-        self._flush_ns, self._clock = flush_ns, clock
-        self._next_flush = clock() + flush_ns if clock and flush_ns else None
+        self._flush_ns, self._clock = flush_ns or 0, clock or (lambda: 0)
+        self._next_flush = clock() + flush_ns if clock and flush_ns else None  # None: no flush until close
 
-    def __call__(self, topic: str, log_time: int, message: dict) -> None:
+    def __call__(self, topic: str, log_time: int, message: dict[str, Any]) -> None:
         channel = self._channels.get(topic)
         if channel is None:
             channel = self._channels[topic] = self._channel(topic)

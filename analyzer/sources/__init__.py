@@ -16,9 +16,12 @@ from dataclasses import dataclass, field
 from decimal import ROUND_HALF_EVEN, Context, Decimal, InvalidOperation, localcontext
 from pathlib import Path
 from types import ModuleType
-from typing import BinaryIO
+from typing import TYPE_CHECKING, BinaryIO
 
 from analyzer.model import Chunk
+
+if TYPE_CHECKING:
+    from _typeshed import WriteableBuffer
 
 
 class CaptureError(Exception):
@@ -142,7 +145,8 @@ def open_capture(path: str, *, warn: Callable[[str], None] = _ignore, baud: int 
         file: BinaryIO = sys.stdin.buffer
     else:
         try:
-            file = FollowedFile(path, duration_s) if follow else open(path, "rb")
+            # A FollowedFile is a raw stream, not a BinaryIO: the readers only read, readinto and close it.
+            file = FollowedFile(path, duration_s) if follow else open(path, "rb")  # type: ignore[assignment]
         except OSError as e:
             raise CaptureError(f"{label}: {_os_reason(e)}") from None
     try:
@@ -214,14 +218,15 @@ class _Prefixed(io.RawIOBase):
     def readable(self) -> bool:
         return True
 
-    def readinto(self, buffer) -> int:
+    def readinto(self, buffer: WriteableBuffer) -> int:
+        out = memoryview(buffer).cast("B")
         if self._head:
-            n = min(len(buffer), len(self._head))
-            buffer[:n] = self._head[:n]
+            n = min(len(out), len(self._head))
+            out[:n] = self._head[:n]
             self._head = self._head[n:]
             return n
-        data = self._read1(len(buffer))
-        buffer[: len(data)] = data
+        data = self._read1(len(out))
+        out[: len(data)] = data
         return len(data)
 
     def close(self) -> None:

@@ -12,7 +12,7 @@ from collections.abc import Callable
 import serial
 
 from analyzer.framing import Splitter
-from analyzer.model import Frame
+from analyzer.model import Frame, Junk
 from analyzer.options import char_ns
 from dissectors.units import BAUD_CODES
 
@@ -36,7 +36,7 @@ class _Score:
     def flush(self) -> None:
         self._count(self._splitter.flush())
 
-    def _count(self, out: list) -> None:
+    def _count(self, out: list[Frame | Junk]) -> None:
         self.good += sum(1 for r in out if isinstance(r, Frame) and r.checksum_ok)
         self.junk += sum(len(r.raw) for r in out if not isinstance(r, Frame))
 

@@ -10,8 +10,12 @@ from __future__ import annotations
 import io
 import threading
 import time
+from typing import TYPE_CHECKING
 
 from analyzer.sources.serial_port import _first_interrupt_stops
+
+if TYPE_CHECKING:
+    from _typeshed import WriteableBuffer
 
 POLL_S = 0.1  # how often the end of the file is looked at again
 
@@ -31,7 +35,7 @@ class FollowedFile(io.RawIOBase):
         """End the following: a read waiting for more returns what there is (the TUI's quit)."""
         self._stopped.set()
 
-    def readinto(self, buffer) -> int:
+    def readinto(self, buffer: WriteableBuffer) -> int:
         while True:
             n = self._file.readinto(buffer)
             if n:

@@ -19,7 +19,7 @@ from typing import BinaryIO
 import lz4.frame
 import zstandard
 from mcap.exceptions import EndOfFile, McapError
-from mcap.records import Channel, Message, Metadata
+from mcap.records import Channel, McapRecord, Message, Metadata
 from mcap.records import Chunk as McapChunk
 from mcap.stream_reader import StreamReader, breakup_chunk
 from zstandard import ZstdError
@@ -66,7 +66,8 @@ def _metadata(head: bytes) -> dict[str, str]:
 
 
 def read(stream: BinaryIO, warn: Callable[[str], None], name: str = "-") -> Iterator[Chunk]:
-    reader = StreamReader(_Whole(stream), emit_chunks=True, validate_crcs=True, record_size_limit=RECORD_LIMIT)
+    reader = StreamReader(_Whole(stream),  # type: ignore[arg-type]  # it only calls read(n), which _Whole has
+                          emit_chunks=True, validate_crcs=True, record_size_limit=RECORD_LIMIT)
     return _chunks(_records(reader.records), warn, name)
 
 
@@ -76,7 +77,7 @@ RECORD_LIMIT = 64 * 1024 * 1024
 _PIECE = 1024 * 1024
 
 
-def _records(records: Iterator) -> Iterator:
+def _records(records: Iterator[McapRecord]) -> Iterator[McapRecord]:
     """The records, a chunk's unpacked in its place (with its CRC checked), once its size is believable."""
     for rec in records:
         if not isinstance(rec, McapChunk):
@@ -120,7 +121,7 @@ class _Whole:
         return data
 
 
-def _chunks(records: Iterator, warn: Callable[[str], None], name: str) -> Iterator[Chunk]:
+def _chunks(records: Iterator[McapRecord], warn: Callable[[str], None], name: str) -> Iterator[Chunk]:
     raw: int | None = None
     count = 0
     try:

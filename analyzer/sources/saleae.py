@@ -102,7 +102,7 @@ def _columns(header: bytes) -> dict[str, int] | None:
         row = next(csv.reader([text]), [])
     except csv.Error:
         return None
-    columns = {}
+    columns: dict[str, int] = {}
     for i, cell in enumerate(row):
         columns.setdefault(cell.strip().lower(), i)
     return columns if all(c in columns for c in _REQUIRED) else None

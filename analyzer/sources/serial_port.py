@@ -16,8 +16,10 @@ import signal
 import stat
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Generator, Iterator
 from pathlib import Path
+from types import FrameType
+from typing import Any
 
 import serial
 
@@ -74,7 +76,7 @@ def _is_tty_by_sysfs(rdev: int) -> bool | None:
         return None
 
 
-def open_port(url: str, baud: int, warn: Callable[[str], None]) -> serial.SerialBase:
+def open_port(url: str, baud: int, warn: Callable[[str], None]) -> serial.Serial:
     """Open `url` for reading only: no flow control, DTR and RTS low, nothing written."""
     try:
         port = serial.serial_for_url(url, do_not_open=True)
@@ -130,7 +132,7 @@ class LiveCapture:
         self.urls = urls
         self.baud = baud
         self.warn = warn
-        self.ports: list[serial.SerialBase] = []
+        self.ports: list[serial.Serial] = []
         try:
             for u in urls:
                 self.ports.append(open_port(u, baud, warn))
@@ -138,7 +140,7 @@ class LiveCapture:
             for port in self.ports:  # the ones already open would leak
                 port.close()
             raise
-        self._q: queue.Queue = queue.Queue()
+        self._q: queue.Queue[Chunk | PortError] = queue.Queue()
         self._stop = threading.Event()
         self._threads = [threading.Thread(target=self._read, args=(i,), daemon=True, name=f"read {u}")
                          for i, u in enumerate(urls)]
@@ -164,7 +166,7 @@ class LiveCapture:
         for port in self.ports:
             port.baudrate = baud
 
-    def chunks(self, duration_s: float | None = None) -> Iterator[Chunk]:
+    def chunks(self, duration_s: float | None = None) -> Generator[Chunk, None, None]:
         """Chunks until `duration_s`, Ctrl-C, a lost port, or close(); idle ticks as empty chunks.
 
         With several ports, in the order of their stamps: each port's thread stamps its reads,
@@ -173,7 +175,7 @@ class LiveCapture:
         arrivals = self._arrivals(duration_s)
         return _in_time_order(arrivals, HOLD_NS) if len(self.ports) > 1 else arrivals
 
-    def _arrivals(self, duration_s: float | None) -> Iterator[Chunk]:
+    def _arrivals(self, duration_s: float | None) -> Generator[Chunk, None, None]:
         for t in self._threads:
             t.start()
         end = None if duration_s is None else time.monotonic() + duration_s
@@ -216,11 +218,12 @@ class LiveCapture:
                 pass
 
 
-def _in_time_order(chunks: Iterator[Chunk], hold_ns: int) -> Iterator[Chunk]:
+def _in_time_order(chunks: Iterator[Chunk], hold_ns: int) -> Generator[Chunk, None, None]:
     """`chunks` sorted by time, each held until nothing stamped before it can still come (hold_ns)."""
     held: list[tuple[int, int, Chunk]] = []
-    newest = None
+    newest: int | None = None
     for seq, chunk in enumerate(chunks):
+        assert chunk.t_ns is not None  # every read of a port is stamped
         if chunk.data:
             heapq.heappush(held, (chunk.t_ns, seq, chunk))
         newest = chunk.t_ns if newest is None else max(newest, chunk.t_ns)
@@ -238,19 +241,19 @@ class _first_interrupt_stops:
 
     def __init__(self, stop: threading.Event):
         self.stop = stop
-        self.saved: dict[int, object] = {}
+        self.saved: dict[int, Callable[[int, FrameType | None], Any] | int | signal.Handlers | None] = {}
 
-    def _handle(self, signum, frame) -> None:
+    def _handle(self, signum: int, frame: FrameType | None) -> None:
         if self.stop.is_set():
             raise KeyboardInterrupt
         self.stop.set()
 
-    def __enter__(self):
+    def __enter__(self) -> _first_interrupt_stops:
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
                 self.saved[sig] = signal.signal(sig, self._handle)
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         for sig, handler in self.saved.items():
             signal.signal(sig, handler)
