@@ -33,7 +33,8 @@ class Sink(Protocol):
     def close(self) -> None: ...
 
 
-SINKS: dict[str, Callable[..., Sink]] = {"text": TextSink, "jsonl": JsonlSink, "json": JsonSink, "csv": CsvSink, "fields": FieldsSink}
+SINKS: dict[str, Callable[..., Sink]] = {"text": TextSink, "jsonl": JsonlSink, "json": JsonSink, "csv": CsvSink,
+                                         "fields": FieldsSink}
 
 
 def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:

@@ -7,11 +7,10 @@ import importlib.util
 import sys
 import threading
 
+from analyzer.options import MS
 from analyzer.sim.master import ScriptedMaster
 
 from .argtypes import interval_ns
-from analyzer.options import MS
-
 from .sim import add_bus_args, check, on_signals, run_until_stopped, running_bus, summary
 
 SCENARIO = "motion+polling"

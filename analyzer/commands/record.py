@@ -6,8 +6,8 @@ import os
 import sys
 import time
 from collections.abc import Callable, Iterator
-from typing import Any
 from pathlib import Path
+from typing import Any
 
 from analyzer.errors import UsageError
 from analyzer.model import Chunk, Decoded, Junk, Tick

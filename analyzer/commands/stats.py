@@ -4,8 +4,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from analyzer.output.stats import Stats, write_json, write_text
 from analyzer.options import char_ns
+from analyzer.output.stats import Stats, write_json, write_text
 
 from .common import add_analysis_args, add_capture_args, consume, open_events, port_lost
 
