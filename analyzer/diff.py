@@ -30,6 +30,7 @@ from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from difflib import SequenceMatcher
 from itertools import pairwise
+from typing import Any
 
 from dissectors.fields import FIELDS, Field
 
@@ -165,7 +166,7 @@ def _junk_key(reason: str, raw: bytes, ignore: Ignore) -> tuple:
     return "junk", None, reason, None, () if ignore("raw") else (("raw", raw.hex()),)
 
 
-def _flatten(prefix: str, values: dict, out: dict) -> None:
+def _flatten(prefix: str, values: dict[str, Any], out: dict[str, Any]) -> None:
     for name, value in values.items():
         if isinstance(value, list) and value and isinstance(value[0], dict):  # sync records
             for i, rec in enumerate(value):
@@ -506,7 +507,7 @@ _FIELD_OF_UNIT = {f.name + f.quantity.suffix: f.name for f in FIELDS.values() if
 _DATA_VALUE_UNITS = ("value_v", "value_c", "value_deg")
 
 
-def value_text(name: str, value: object, values: dict) -> tuple[str, str]:
+def value_text(name: str, value: object, values: dict[str, Any]) -> tuple[str, str]:
     """(name, value) as decode shows them: `position_deg` -60.2 as (`position`, `-60.2°`), `current` 60 as
     `60mA`; `values` are the frame's fields and units side by side."""
     prefix, _, base = name.rpartition(".")
@@ -590,7 +591,7 @@ def write_text(report: Report, out) -> None:
                   f"{c['changed']} changed, {c['missing']} missing, {c['added']} added\n")
 
 
-def _json_difference(d: Difference) -> dict:
+def _json_difference(d: Difference) -> dict[str, Any]:
     out = {"kind": d.kind, "golden": d.golden, "new": d.new, "transaction": d.what}
     if d.kind == "changed":
         out["changes"] = [{"name": c.name, "golden": c.golden, "new": c.new, **({"message": c.note} if c.note else {})}

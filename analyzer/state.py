@@ -6,6 +6,7 @@ clock. Follows a change of servo id (data_id 34) and of baud rate (data_id 36).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 from analyzer.model import COMMAND, Decoded
 from dissectors.ids import Cmd, DataId, StopMode
@@ -98,7 +99,7 @@ class BusState:
             elif cmd == _WRITE_DATA and "value" in f:
                 self._config(s, f["data_id"], f["value"], d.units)
 
-    def _config(self, s: Servo, data_id: int, value: int, units: dict) -> None:
+    def _config(self, s: Servo, data_id: int, value: int, units: dict[str, Any]) -> None:
         s.config[data_id] = value
         if data_id == DataId.RESPONSE_SWITCH:
             s.answers_optional = value == 1
@@ -131,7 +132,7 @@ class BusState:
         elif d.frame.cmd_id == _READ_DATA and "value" in f:
             self._read(s, f["data_id"], f["value"], u)
 
-    def _read(self, s: Servo, data_id: int, value: int, units: dict) -> None:
+    def _read(self, s: Servo, data_id: int, value: int, units: dict[str, Any]) -> None:
         # The value's units are derive's (`value_v`, `value_c`, `status_flags`), as for the data monitor.
         if data_id == DataId.VOLTAGE:
             s.voltage_v = units.get("value_v")

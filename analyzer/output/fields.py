@@ -51,7 +51,7 @@ def _epoch(t_ns: int | None) -> str | None:
     return f"{sign}{t_ns // 10**9}.{t_ns % 10**9:09d}"
 
 
-def _item_time(ev: Event, end: bool):
+def _item_time(ev: Event, end: bool) -> str | None:
     item = ev.item
     rec = item.frame if isinstance(item, Decoded) else item
     return _epoch(rec.t_end_ns if end else rec.t_ns)
@@ -72,7 +72,7 @@ def _column(name: str) -> Column:
     return lambda r, ev: get(r)
 
 
-def _text(value) -> str:
+def _text(value: object) -> str:
     if value is MISSING or value is None:
         return ""
     if isinstance(value, bool):
@@ -84,9 +84,9 @@ def _text(value) -> str:
     return str(value)
 
 
-def options(pairs: list[str]) -> dict:
+def options(pairs: list[str]) -> dict[str, Any]:
     """tshark's -E name=value options that apply here: separator, header (y|n), quote (d|s|n). ValueError if bad."""
-    out: dict = {}
+    out: dict[str, Any] = {}
     for pair in pairs:
         name, sep, value = pair.partition("=")
         if not sep or name not in ("separator", "header", "quote"):

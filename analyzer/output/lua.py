@@ -20,10 +20,13 @@ off by it) is decided at the first packet of the second pass, so give tshark `-2
 """
 from __future__ import annotations
 
+from typing import Any
+
 from analyzer import __version__
 from analyzer.framing import MAX_FRAME, MAX_JUNK, UNKNOWN_MAX_LENGTH
 from analyzer.rules import RULES
 from dissectors import REGISTRY
+from dissectors.common import Spec
 from dissectors.fields import (
     ADC_RANGE,
     BITS_KEY,
@@ -57,7 +60,7 @@ _CHECKS = {"_value_width": "data_width", "_sync_check": "sync_length"}
 _RECORD_KEYS = frozenset(ENVELOPE) | {"cmd"}
 
 
-def _lua(value) -> str:
+def _lua(value: object) -> str:
     """A Python value as a Lua literal."""
     if value is None:
         return "nil"
@@ -83,15 +86,15 @@ def filter_name(name: str) -> str:
     return f"{PROTOCOL}.fields.{name}" if name in _RECORD_KEYS else f"{PROTOCOL}.{name}"
 
 
-def _field(f: Field) -> dict:
+def _field(f: Field) -> dict[str, Any]:
     """What the Lua side needs of a field: its conversion to units."""
-    out: dict = {"title": f.title}
+    out: dict[str, Any] = {"title": f.title}
     if f.quantity is not None:
         out.update(key=f.unit_key, divisor=f.quantity.divisor, symbol=f.quantity.symbol, fmt=f.quantity.fmt)
     elif f.unit:
         out["unit"] = f.unit
     if f.name_key is not None:
-        out.update(name_key=f.name_key, values={int(k): v for k, v in f.values.items()}, unknown=f.unknown,
+        out.update(name_key=f.name_key, values={int(k): v for k, v in (f.values or {}).items()}, unknown=f.unknown,
                    mask=f.mask)
     if f.flag is not None:
         out.update(flag=f.flag[0], flag_bit=f.flag[1])
@@ -100,15 +103,15 @@ def _field(f: Field) -> dict:
     return out
 
 
-def _slots(slots: tuple[Slot, ...], spec) -> list:
+def _slots(slots: tuple[Slot, ...], spec: Spec) -> list[dict[str, Any]]:
     return [{"name": s.name, "key": filter_name(s.name)[len(PROTOCOL) + 1:], "size": s.size, "signed": s.signed,
              "bytes": spec.field(s.name).type == "bytes",
              "records": None if s.records is None else {int(k): _slots(v, spec) for k, v in s.records.items()}}
             for s in slots]
 
 
-def _specs() -> dict:
-    out: dict = {0x12: {}, 0x05: {}}
+def _specs() -> dict[int, dict[int, dict[str, Any]]]:
+    out: dict[int, dict[int, dict[str, Any]]] = {0x12: {}, 0x05: {}}
     for (kind, cmd_id), spec in sorted(REGISTRY.items()):
         check = None
         if spec.check is not None:
@@ -172,7 +175,7 @@ def _unit_titles() -> dict[str, str]:
     """Display names of the units keys, from the fields that give them."""
     out = {"no_data": "No data (the vendor's marker)", BITS_KEY: "Status flag"}
     for f in (*FIELDS.values(), *WHEEL_MODE_FIELDS.values(), *DATA_VALUES.values()):
-        if f.quantity is not None:
+        if f.quantity is not None and f.unit_key is not None:
             out.setdefault(f.unit_key, f"{f.title} ({f.quantity.symbol})")
         if f.flag is not None:
             out.setdefault(f.flag[0], f.flag[0].capitalize())

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import xml.etree.ElementTree as ET
+from collections.abc import Iterable
 from typing import TextIO
 
 from analyzer.analysis import active_rules
@@ -43,7 +44,7 @@ class Tally:
 
 class CheckReport:
     def __init__(self, capture: str, timing: str, fail_on: str, levels: dict[str, str], char_ns: int, *,
-                 keep_findings: bool, min_severity: str = SEVERITIES[0]):
+                 keep_findings: bool, min_severity: str = SEVERITIES[0]) -> None:
         self.capture = capture
         self.timing = timing
         self.fail_on = fail_on
@@ -159,7 +160,7 @@ def write_json(report: CheckReport, out: TextIO) -> None:
     for key, value in head.items():
         out.write(f"  {_member(key, value)},\n")
     out.write('  "findings": [')
-    for i, f in enumerate(report.findings):
+    for i, f in enumerate(report.findings or ()):  # kept: the JSON and JUnit sinks ask for them
         out.write(("\n    " if i == 0 else ",\n    ") + json.dumps(
             {"rule": f.rule, "severity": f.severity, "frames": list(f.frames), "message": f.message,
              "section": f.section}))
@@ -177,7 +178,7 @@ def write_junit(report: CheckReport, out: TextIO) -> None:
     """One testcase per active rule. A rule with findings at or above fail-on has one failure, of the most
     severe of them, whose text lists them all, one a line; findings below fail-on go to its system-out."""
     by_rule: dict[str, list[Finding]] = {}
-    for f in report.findings:
+    for f in report.findings or ():
         by_rule.setdefault(f.rule, []).append(f)
     not_run = set(report.not_run)
     properties = [("capture", report.capture), ("timing", report.timing), ("fail_on", report.fail_on)]
@@ -203,7 +204,7 @@ def write_junit(report: CheckReport, out: TextIO) -> None:
                               "skipped": len(not_run)}, out)
 
 
-def junit_suite(name: str, properties) -> ET.Element:
+def junit_suite(name: str, properties: Iterable[tuple[str, str]]) -> ET.Element:
     """A testsuite named `name` with its (name, value) properties, for the testcases to go in."""
     suite = ET.Element("testsuite", name=name)
     props = ET.SubElement(suite, "properties")
@@ -221,7 +222,7 @@ def junit_failure(case: ET.Element, kind: str, first: str, count: int, noun: str
 
 def write_junit_suite(suite: ET.Element, counts: dict[str, int], out: TextIO) -> None:
     """The suite inside a testsuites of its name, both with the counts, as an XML document."""
-    suites = ET.Element("testsuites", name=suite.get("name"))
+    suites = ET.Element("testsuites", name=suite.get("name", ""))
     suites.append(suite)
     for element in (suites, suite):
         for key, value in counts.items():

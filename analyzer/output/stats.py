@@ -10,7 +10,7 @@ import json
 from array import array
 from bisect import bisect_right
 from collections import Counter
-from typing import TextIO
+from typing import Any, TextIO
 
 from analyzer.model import COMMAND, NONE, Decoded, Event, Junk
 from analyzer.rules import RULES
@@ -64,7 +64,7 @@ class Distribution:
     def add(self, value_ns: int) -> None:
         self.values.append(value_ns)
 
-    def summary(self) -> dict | None:
+    def summary(self) -> dict[str, Any] | None:
         if not self.values:
             return None
         v = sorted(self.values)
@@ -80,7 +80,7 @@ def percentile(sorted_values: list[int], p: float) -> float:
     return sorted_values[lo] + (sorted_values[hi] - sorted_values[lo]) * (pos - lo)
 
 
-def histogram(sorted_values: list[int]) -> list[dict]:
+def histogram(sorted_values: list[int]) -> list[dict[str, Any]]:
     """Counts per bucket of EDGES, from the first non-empty bucket to the last; open-ended at both ends."""
     # Bucket i holds EDGES[i-1] <= v < EDGES[i]; 0 is below the first edge, len(EDGES) at or above the last.
     counts = Counter(bisect_right(EDGES, v) for v in sorted_values)
@@ -96,7 +96,7 @@ def _s(ns: int | None) -> float | None:
 class Stats:
     """Everything `stats` reports, counted one event at a time."""
 
-    def __init__(self, char_ns: int):
+    def __init__(self, char_ns: int) -> None:
         self.extent = Extent(char_ns)
         self.per_command: Counter[tuple[int | None, str, str]] = Counter()  # (cmd_id, name, kind)
         self.per_servo: Counter[tuple[int | None, str]] = Counter()  # (servo, kind)
@@ -111,8 +111,8 @@ class Stats:
     def add(self, ev: Event) -> None:
         item = ev.item
         self.extent.add(item)
-        for f in ev.findings:
-            self.per_rule[(f.rule, f.severity)] += 1
+        for x in ev.findings:
+            self.per_rule[(x.rule, x.severity)] += 1
         if not isinstance(item, Decoded):
             return
         f = item.frame
@@ -129,7 +129,7 @@ class Stats:
             elif f.t_ns is not None and self._commands > 1:
                 self.interval_unmeasured += 1
 
-    def document(self, capture: str, timing: str, baud: int) -> dict:
+    def document(self, capture: str, timing: str, baud: int) -> dict[str, Any]:
         """The numbers, as `stats --format json` prints them."""
         e = self.extent
         duration = e.duration_ns
@@ -156,17 +156,17 @@ class Stats:
         }
 
 
-def _cmd_order(key: tuple[int | None, str]) -> tuple:
+def _cmd_order(key: tuple[int | None, str]) -> tuple[bool, int, str]:
     cid, name = key
     return (cid is None, cid or 0, name)
 
 
 # -- rendering --------------------------------------------------------------
-def write_json(doc: dict, out: TextIO) -> None:
+def write_json(doc: dict[str, Any], out: TextIO) -> None:
     out.write(json.dumps(doc, indent=2) + "\n")
 
 
-def write_text(doc: dict, out: TextIO) -> None:
+def write_text(doc: dict[str, Any], out: TextIO) -> None:
     timed = doc["timing"] != NONE
     lines = [f"{doc['capture']}: {plural(doc['frames'], 'frame')}, {plural(doc['junk_bytes'], 'junk byte')}, "
              f"{plural(doc['bytes'], 'byte')}, "
@@ -203,7 +203,7 @@ def _servo(servo: int | None) -> str:
     return "255 (broadcast)" if servo == 0xFF else str(servo)
 
 
-def _table(head: tuple[str, ...], rows: list[tuple]) -> list[str]:
+def _table(head: tuple[str, ...], rows: list[tuple[object, ...]]) -> list[str]:
     """Left-aligned text columns, numbers right-aligned."""
     cells = [head, *(tuple(map(str, r)) for r in rows)]
     widths = [max(len(row[i]) for row in cells) for i in range(len(head))]
@@ -213,7 +213,7 @@ def _table(head: tuple[str, ...], rows: list[tuple]) -> list[str]:
             for row in cells]
 
 
-def _distribution(summary: dict | None, timed: bool) -> list[str]:
+def _distribution(summary: dict[str, Any] | None, timed: bool) -> list[str]:
     if summary is None:
         return ["  " + ("none measured" if timed else "no times")]
     lines = [f"  count {summary['count']}  min {_ms(summary['min_s'])}  median {_ms(summary['median_s'])}  "

@@ -2,6 +2,9 @@
 field tree (-V) and the hex with field boundaries (-x). Shared by text and TUI."""
 from __future__ import annotations
 
+from collections.abc import Mapping
+from typing import Any
+
 from analyzer.model import Decoded, Junk
 from dissectors import header_length
 from dissectors.fields import ENVELOPE, FIELDS, Field, value_field
@@ -13,7 +16,7 @@ def plural(n: int, word: str) -> str:
     return f"{n} {word}{'' if n == 1 else 's'}"
 
 
-def field_value(f: Field, value, units: dict) -> str:
+def field_value(f: Field, value: Any, units: dict[str, Any]) -> str:
     """A raw value as its field's metadata shows it: converted, named, or with its unit."""
     q = f.quantity
     if q is not None:
@@ -29,7 +32,7 @@ def field_value(f: Field, value, units: dict) -> str:
     return f"{value}{f.unit}"
 
 
-def data_value(fields: dict, units: dict) -> str:
+def data_value(fields: dict[str, Any], units: dict[str, Any]) -> str:
     f = value_field(fields["data_id"])
     value = fields["value"]
     if f.name_key == "baud":
@@ -41,7 +44,7 @@ def data_value(fields: dict, units: dict) -> str:
     return field_value(f, value, units)
 
 
-def _fields(fields: dict, units: dict, table=FIELDS) -> str:
+def _fields(fields: dict[str, Any], units: dict[str, Any], table: Mapping[str, Field] = FIELDS) -> str:
     if units.get("no_data"):
         # ERRATA: the vendor SDK's "no data" marker, not a position.
         fields = {k: v for k, v in fields.items() if k not in ("position", "turns")}
@@ -79,10 +82,10 @@ def summary(item: Decoded | Junk) -> str:
 
 
 def _command_name(cmd_id: int) -> str:
-    return ENVELOPE["cmd_id"].named(cmd_id)
+    return str(ENVELOPE["cmd_id"].named(cmd_id))  # every command id has a name, or its hex
 
 
-def _table(d: Decoded) -> dict:
+def _table(d: Decoded) -> Mapping[str, Field]:
     """The layout's own meanings of its fields' names, over FIELDS."""
     return d.spec.fields or FIELDS if d.spec is not None else FIELDS
 
@@ -149,7 +152,8 @@ def tree(d: Decoded) -> list[str]:
     return lines
 
 
-def _tree_fields(fields: dict, units: dict, indent: str, table=FIELDS) -> list[str]:
+def _tree_fields(fields: dict[str, Any], units: dict[str, Any], indent: str,
+                 table: Mapping[str, Field] = FIELDS) -> list[str]:
     lines = []
     for name, value in fields.items():
         if name == "records" and isinstance(value, list):

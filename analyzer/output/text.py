@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import time
-from typing import TextIO
+from typing import Any, Protocol, TextIO
 
 from analyzer.model import Decoded, Event
 from dissectors import basic, modes, position, syncasync, vendor
@@ -29,6 +29,12 @@ def pairing(ev: Event) -> str:
     return ""
 
 
+class Writable(Protocol):
+    """Where the listing goes: a text stream, or one that colours it."""
+
+    def write(self, text: str, /) -> object: ...
+
+
 class TextSink:
     """`n  time  delta  dir  servo  command  summary  [marks]`.
 
@@ -37,7 +43,8 @@ class TextSink:
     sink of the records it is not given.
     """
 
-    def __init__(self, out: TextIO, *, verbose: bool = False, hex: bool = False, time_format: str | None = None):
+    def __init__(self, out: Writable, *, verbose: bool = False, hex: bool = False,
+                 time_format: str | None = None) -> None:
         self.out = out
         self.verbose = verbose
         self.hex = hex
@@ -56,7 +63,7 @@ class TextSink:
 
     def _times(self, t: int | None) -> tuple[str, str]:
         if self.time_format is not None:
-            return self._time(t), ""  # one column; the space before the empty delta pads it
+            return self._time(t, self.time_format), ""  # one column; the space before the empty delta pads it
         if t is None:
             return f"{'-':>11}", f"{'-':>10}"
         rel, delta = self._clock(t)
@@ -70,9 +77,8 @@ class TextSink:
         self.prev = t
         return t - self.first, t - prev
 
-    def _time(self, t: int | None) -> str:
+    def _time(self, t: int | None, fmt: str) -> str:
         """tshark's -t: r relative, a absolute (local time of day), d delta, e epoch."""
-        fmt = self.time_format
         if t is None:
             return f"{'-':>{_WIDTH[fmt]}}"
         rel, delta = self._clock(t)
@@ -138,7 +144,7 @@ _ERROR_COLOR = "31"
 class ColorTextSink(TextSink):
     """The listing with each record's lines coloured: its command's family, red for an error."""
 
-    def __init__(self, out: TextIO, **kw):
+    def __init__(self, out: TextIO, **kw: Any) -> None:
         self._painter = _Painter(out)
         super().__init__(self._painter, **kw)
 
@@ -158,7 +164,7 @@ def color_of(ev: Event) -> str | None:
 class _Painter:
     """A text stream that wraps every line it is given in an SGR colour."""
 
-    def __init__(self, out: TextIO):
+    def __init__(self, out: TextIO) -> None:
         self.out = out
         self.code: str | None = None
 
@@ -169,5 +175,5 @@ class _Painter:
         lines = text.split("\n")
         self.out.write("\n".join(f"\x1b[{self.code}m{ln}\x1b[0m" if ln else ln for ln in lines))
 
-    def __getattr__(self, name: str):
+    def __getattr__(self, name: str) -> Any:
         return getattr(self.out, name)

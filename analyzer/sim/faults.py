@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import random
 import re
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 _UNITS = {"s": 1_000_000_000, "ms": 1_000_000, "us": 1_000, "ns": 1}
 _TIME = re.compile(r"^([0-9]*\.?[0-9]+)\s*(s|ms|us|ns)?$")
@@ -45,7 +45,7 @@ def _probability(name: str, text: str) -> float:
 
 def parse_faults(text: str) -> FaultSpec:
     """`drop=0.05,corrupt=0.01,delay=20ms` -> FaultSpec; ValueError with a one-line reason."""
-    values: dict = {}
+    values: dict[str, Any] = {}
     seen: set[str] = set()
     for item in filter(None, (part.strip() for part in text.split(","))):
         name, sep, value = item.partition("=")

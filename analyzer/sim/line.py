@@ -25,6 +25,7 @@ import random
 from collections import deque
 from collections.abc import Iterable, Sequence
 from itertools import count
+from typing import Any
 
 from analyzer.framing import Splitter
 from analyzer.model import COMMAND, Frame, Junk
@@ -167,7 +168,7 @@ class Line:
             t = self._free_ns + self._turnaround_ns()
 
 
-def _record_order(fields: dict) -> dict[int, int]:
+def _record_order(fields: dict[str, Any]) -> dict[int, int]:
     """servo id -> the index of its first record in a sync command."""
     order: dict[int, int] = {}
     for i, record in enumerate(fields.get("records") or ()):

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import random
 from collections.abc import Iterator, Sequence
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 from dissectors import BY_NAME, DataId, StopMode, build
 from dissectors.syncasync import SYNC_LENGTHS
@@ -35,7 +35,7 @@ def command(name: str, **fields) -> bytes:
     return build("command", name, **fields)
 
 
-def sync(inner: str, records: list[dict]) -> bytes:
+def sync(inner: str, records: list[dict[str, Any]]) -> bytes:
     cmd = BY_NAME[inner]
     return build("command", "sync", cmd=cmd, length=SYNC_LENGTHS[cmd], count=len(records), records=records)
 

@@ -50,6 +50,7 @@ import math
 import random
 from collections.abc import Callable
 from functools import partial
+from typing import Any
 
 from analyzer.state import BROADCAST, DAMPING, HOLDING, MOVES, RELEASED, STOP_STATES
 from dissectors import REGISTRY, Cmd, DataId, build
@@ -87,10 +88,10 @@ class SimServo:
         self._damping_mw = 0
         self._power_mw = 0  # execution power asked for by the last move or stop (0: the limit)
         self.armed = False  # an async write was seen, activate not yet
-        self.buffered: tuple[int, dict] | None = None  # the stored move
+        self.buffered: tuple[int, dict[str, Any]] | None = None  # the stored move
         self.error = False  # status bit 1
         self._t_ns = t_ns
-        self._handlers: dict[int, Callable[[dict, int], object]] = {
+        self._handlers: dict[int, Callable[[dict[str, Any], int], object]] = {
             Cmd.PING: self._ping,
             Cmd.READ_DATA: self._read_data,
             Cmd.WRITE_DATA: self._write_data,
@@ -156,7 +157,7 @@ class SimServo:
         return min(power, limit) if power else limit
 
     # -- commands --------------------------------------------------------
-    def handle(self, cmd_id: int, fields: dict, t_ns: int) -> list[bytes]:
+    def handle(self, cmd_id: int, fields: dict[str, Any], t_ns: int) -> list[bytes]:
         """The response frames for a command whose last byte was on the wire at t_ns."""
         t = self._advance(t_ns)
         if cmd_id == Cmd.ASYNC_WRITE:
@@ -183,17 +184,17 @@ class SimServo:
             return [build("response", cmd_id, servo_id=sid, data_id=fields["data_id"], result=int(ok))]
         return [build("response", cmd_id, servo_id=sid, result=int(ok))]
 
-    def _ping(self, f: dict, t: int) -> dict:
+    def _ping(self, f: dict[str, Any], t: int) -> dict[str, Any]:
         return {"servo_id": self.servo_id}
 
-    def _read_position(self, f: dict, t: int) -> dict:
+    def _read_position(self, f: dict[str, Any], t: int) -> dict[str, Any]:
         return {"servo_id": self.servo_id, "position": single_turn(round(self.position(t)))}
 
-    def _read_multi_turn(self, f: dict, t: int) -> dict:
+    def _read_multi_turn(self, f: dict[str, Any], t: int) -> dict[str, Any]:
         p = round(self.position(t))
         return {"servo_id": self.servo_id, "position": p, "turns": int(p / TURN)}
 
-    def _data_monitor(self, f: dict, t: int) -> dict:
+    def _data_monitor(self, f: dict[str, Any], t: int) -> dict[str, Any]:
         r = self.readings(t)
         p = round(self.position(t))
         return {"servo_id": self.servo_id, "voltage": r.voltage, "current": r.current, "power": r.power,
@@ -206,23 +207,23 @@ class SimServo:
             return (r.voltage, r.current, r.power, r.temperature, self.status(t_ns, r))[data_id - DataId.VOLTAGE]
         return self.config.read(data_id)
 
-    def _read_data(self, f: dict, t: int) -> dict | None:
+    def _read_data(self, f: dict[str, Any], t: int) -> dict[str, Any] | None:
         value = self.read(f["data_id"], t)
         if value is None:
             return None
         return {"servo_id": self.servo_id, "data_id": f["data_id"], "value": value}
 
-    def _write_data(self, f: dict, t: int) -> bool:
+    def _write_data(self, f: dict[str, Any], t: int) -> bool:
         value = f.get("value")
         return isinstance(value, int) and self.config.write(f["data_id"], value)
 
-    def _move(self, cmd_id: int, f: dict, t: int) -> bool:
+    def _move(self, cmd_id: int, f: dict[str, Any], t: int) -> bool:
         if self.armed and self.buffered is None:
             self.buffered = (cmd_id, dict(f))  # section 19: stored until activate
             return True
         return self.start_move(cmd_id, f, t)
 
-    def start_move(self, cmd_id: int, f: dict, t: int) -> bool:
+    def start_move(self, cmd_id: int, f: dict[str, Any], t: int) -> bool:
         target = f["position"]
         single = cmd_id in SINGLE_TURN
         if abs(target) > (SINGLE_TURN_LIMIT if single else MULTI_TURN_LIMIT):
@@ -244,7 +245,7 @@ class SimServo:
         self._advance(t)  # a move of time 0 is over at once
         return True
 
-    def _stop(self, f: dict, t: int) -> bool:
+    def _stop(self, f: dict[str, Any], t: int) -> bool:
         state = STOP_STATES.get(f["mode"])
         if state is None:
             return False
@@ -254,7 +255,7 @@ class SimServo:
         self._damping_mw = self._power_limit(f["power"]) if state == DAMPING else 0
         return True
 
-    def _damping(self, f: dict, t: int) -> bool:
+    def _damping(self, f: dict[str, Any], t: int) -> bool:
         # Section 16: only in the released or damping state.
         if self.state == HOLDING or self.moving(t):
             return False
@@ -262,37 +263,37 @@ class SimServo:
         self._damping_mw = self._power_limit(f["power"])
         return True
 
-    def _set_origin(self, f: dict, t: int) -> bool:
+    def _set_origin(self, f: dict[str, Any], t: int) -> bool:
         # Section 17: only when released; the current position becomes 0.
         if self.state != RELEASED:
             return False
         self._position = 0.0
         return True
 
-    def _wheel_mode(self, f: dict, t: int) -> bool:
+    def _wheel_mode(self, f: dict[str, Any], t: int) -> bool:
         self._freeze(t)  # out of position control; the wheel's turning is not modelled
         self.state = HOLDING
         return True
 
-    def _reset_user_data(self, f: dict, t: int) -> bool:
+    def _reset_user_data(self, f: dict[str, Any], t: int) -> bool:
         self._user_data = bytes(USER_DATA_SIZE)
         return True
 
-    def _read_user_data(self, f: dict, t: int) -> dict:
+    def _read_user_data(self, f: dict[str, Any], t: int) -> dict[str, Any]:
         return {"servo_id": self.servo_id, "data": self._user_data.hex()}
 
-    def _write_user_data(self, f: dict, t: int) -> bool:
+    def _write_user_data(self, f: dict[str, Any], t: int) -> bool:
         self._user_data = bytes.fromhex(f["data"]) if isinstance(f["data"], str) else bytes(f["data"])
         return True
 
-    def _reset_loop(self, f: dict, t: int) -> bool:
+    def _reset_loop(self, f: dict[str, Any], t: int) -> bool:
         # Section 15: only when released; 489.9 deg reads 129.9 deg afterwards.
         if self.state != RELEASED:
             return False
         self._position = math.fmod(self._position, TURN)
         return True
 
-    def _activate(self, f: dict, t: int) -> None:
+    def _activate(self, f: dict[str, Any], t: int) -> None:
         action = f.get("action")
         if action not in (0, 1):
             return  # not an action of section 20: the buffer stays as it is
@@ -300,7 +301,7 @@ class SimServo:
         if action == 0 and stored is not None:
             self.error = not self.start_move(stored[0], stored[1], t)
 
-    def _sync(self, f: dict, t: int) -> list[bytes]:
+    def _sync(self, f: dict[str, Any], t: int) -> list[bytes]:
         inner = f.get("cmd")
         if inner not in SYNC_INNER:
             return []

@@ -10,7 +10,7 @@ from array import array
 from bisect import bisect_left
 from collections.abc import Callable
 from datetime import datetime
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 from analyzer.index import FINDINGS, FrameIndex
 from analyzer.model import Decoded, Event
@@ -104,7 +104,7 @@ def has_finding(index: FrameIndex) -> Callable[[int], bool]:
     return lambda i: bool(flags[i] & FINDINGS)
 
 
-def run_filter(index: FrameIndex, keep: Callable[[dict], bool], shown: Shown, stop: threading.Event,
+def run_filter(index: FrameIndex, keep: Callable[[dict[str, Any]], bool], shown: Shown, stop: threading.Event,
                progress: Callable[[], None], period_s: float = 0.1) -> None:
     """Fill `shown.matches` with the analysed records `keep` selects, telling `progress` as it goes.
 
