@@ -310,7 +310,7 @@ def _tokenize(text: str) -> list[_Token]:
     pos = 0
     while pos < len(text):
         m = _TOKEN.match(text, pos)
-        assert m is not None  # the "bad" alternative matches any character
+        assert m is not None and m.lastgroup is not None  # the "bad" alternative matches any character
         kind, column = m.lastgroup, pos + 1
         if kind == "string":
             value, pos = _scan_string(text, pos)
@@ -447,7 +447,7 @@ def _tables() -> tuple[dict[str, Kind | None], dict[str, Kind | None], dict[str,
     elements: dict[str, set[type]] = defaultdict(set)
     variants = [{}, *({"data_id": d} for d in DATA_IDS), {"position": NO_DATA_POSITION, "turns": 0}]
     for spec in REGISTRY.values():
-        sample = {}
+        sample: dict[str, Any] = {}
         for name, value_types in layout_fields(spec):
             types["fields"][name] |= value_types
             sample.update((name, _SAMPLE[t]) for t in value_types)
@@ -527,7 +527,7 @@ def _check(name: str, kind: Kind, lit: _Literal, named: bool = True) -> None:
 
 def _ranked(kind: Kind, rel: str, lit: _Literal) -> list[_Literal]:
     """The names that `rel` holds for against `lit`, by their rank: `>= warning` is {warning, error}."""
-    order = list(kind.names)
+    order = list(kind.names or ())
     want = order.index(lit.value)
     return [lit._replace(value=v, text=v) for i, v in enumerate(order) if _RELATIONS[rel](i, want)]
 

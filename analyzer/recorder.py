@@ -13,7 +13,7 @@ import sys
 import time
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
-from typing import TextIO
+from typing import BinaryIO, TextIO
 
 from .model import EDGE_JUNK, Chunk, Decoded, Junk, Tick
 from .pipeline import decode
@@ -34,15 +34,15 @@ class RingFiles:
     interface named after it, carrying channels 1 and 2 (see PcapngWriter).
     """
 
-    def __init__(self, path: Path, interfaces: list[str], max_bytes: int | None, keep: int | None):
+    def __init__(self, path: Path, interfaces: list[str], max_bytes: int | None, keep: int | None) -> None:
         self.path = path
         self.interfaces = interfaces
         self.max_bytes = max_bytes
         self.keep = keep
         self.files: list[Path] = []  # the ones still on disk, oldest first
         self.opened = 0
-        self.stream = None
-        self.writer: PcapngWriter | None = None
+        self.stream: BinaryIO  # the open file's, from _open
+        self.writer: PcapngWriter | None = None  # None once closed
         self.current = path  # the file being written, for an error message
         self.to_stdout = str(path) == "-"  # a pipe to a live reader: each read goes out as it comes
         self.last_ns: int | None = None  # the latest time seen, reads and idle ticks alike
@@ -75,23 +75,28 @@ class RingFiles:
         if self.last_ns is not None:
             writer.end(self.last_ns)
 
+    def _open_writer(self) -> PcapngWriter:
+        if self.writer is None:
+            raise WriteError(f"{self.current}: written after it was closed")
+        return self.writer
+
     def write(self, chunk: Chunk) -> None:
         try:
             if self.max_bytes is not None and self.stream.tell() >= self.max_bytes:
-                self.writer, writer = None, self.writer
+                self.writer, writer = None, self._open_writer()
                 self.seen(chunk.t_ns)
                 self._end(writer)
                 writer.close()
                 self._open()
-            self.writer.write(chunk)
+            self._open_writer().write(chunk)
             if self.to_stdout:
-                self.writer.flush()
+                self._open_writer().flush()
         except OSError as e:
             raise self._error(e) from None
 
     def flush(self) -> None:
         try:
-            self.writer.flush()
+            self._open_writer().flush()
         except OSError as e:
             raise self._error(e) from None
 
@@ -116,9 +121,9 @@ class RingFiles:
 class Status:
     """bytes, frames, errors and rate on one stderr line, redrawn in place; silent when not a terminal."""
 
-    def __init__(self, out: TextIO | None = None):
+    def __init__(self, out: TextIO | None = None) -> None:
         self.out = out or sys.stderr  # looked up when made: stderr may have been replaced since import
-        self.on = out.isatty()
+        self.on = self.out.isatty()
         self.start = time.monotonic_ns()
         self.next = 0
 
@@ -169,6 +174,7 @@ def record(chunks: Iterable[Chunk], files: RingFiles, baud: int, status: Status,
             yield chunk
 
     failed = None
+    records: Iterable[Decoded | Junk | Tick]
     try:
         if items is None:
             records = decode(written(), baud=baud, on_baud=None if follow is None else lambda rate, d: follow(rate))

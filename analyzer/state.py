@@ -93,7 +93,8 @@ class BusState:
                 else:
                     s.motion = HOLDING
             elif cmd == _STOP:
-                s.motion = STOP_STATES.get(f.get("mode"), s.motion)
+                if (mode := f.get("mode")) in STOP_STATES:
+                    s.motion = STOP_STATES[mode]
             elif cmd == _DAMPING:
                 s.motion = DAMPING
             elif cmd == _WRITE_DATA and "value" in f:

@@ -7,15 +7,15 @@ character time at the given baud; the servo answers after a short turnaround.
 from __future__ import annotations
 
 import random
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 
 from dissectors import build
 
 from .model import Chunk
-from .pipeline import char_ns
+from .options import char_ns
 
 
-def polling(servos=(0, 1, 2), cycles: int = 10, *, interval_ns: int = 7_000_000, baud: int = 115200,
+def polling(servos: Iterable[int] = (0, 1, 2), cycles: int = 10, *, interval_ns: int = 7_000_000, baud: int = 115200,
             turnaround_ns: int = 400_000, seed: int = 1, start_ns: int = 1_700_000_000_000_000_000,
             ) -> Iterator[Chunk]:
     """Round-robin data monitor and read position, one command every `interval_ns`.
