@@ -7,7 +7,9 @@ import os
 import threading
 import time
 from array import array
+from enum import Enum
 from pathlib import Path
+from typing import Final, Literal
 
 from textual import on, work
 from textual.app import App, ComposeResult
@@ -16,7 +18,7 @@ from textual.containers import Vertical
 from textual.screen import ModalScreen
 from textual.widgets import Footer, Input, Static, TabbedContent, TabPane
 
-from analyzer.filters import compile_filter
+from analyzer.filters import Predicate, compile_filter
 from analyzer.index import Builder, FrameIndex
 from analyzer.model import ESTIMATED
 from analyzer.options import Options
@@ -37,7 +39,13 @@ from .status import Rates, StatusBar
 
 REFRESH_S = 0.1  # status and live list: at least 10 times a second
 DETAIL_S = 0.5  # while following a live bus, the detail of the newest frame at most this often
-_NOTHING = object()
+
+
+class _Nothing(Enum):
+    DUE = 0
+
+
+_NOTHING: Final = _Nothing.DUE  # no record waits for the detail (None is a record: the cursor on none)
 
 
 class WriteScreen(ModalScreen[str | None]):
@@ -66,7 +74,7 @@ class WriteScreen(ModalScreen[str | None]):
         self.dismiss(None)
 
 
-class ViewApp(App):
+class ViewApp(App[None]):
     TITLE = "servoshark"
     HELP_TITLE = "Everywhere"
     BINDINGS = [
@@ -87,7 +95,7 @@ class ViewApp(App):
     """
 
     def __init__(self, capture: Capture, *, options: Options | None = None, warnings: list[str] | None = None,
-                 clock: bool = True):
+                 clock: bool = True) -> None:
         super().__init__()
         self.capture = capture
         self.options = options or Options(baud=capture.baud or DEFAULT_BAUD)  # a capture's own rate
@@ -108,7 +116,7 @@ class ViewApp(App):
         self._shown_analysed: int | None = None  # the selected record, if shown before its analysis came
         self.started = time.monotonic()
         self._tab_shown = 0.0
-        self._due: object = _NOTHING  # a record to show in the detail at the next tick
+        self._due: int | None | Literal[_Nothing.DUE] = _NOTHING  # a record to show in the detail at the next tick
         self._detail_at = 0.0
         self.first_paint_s: float | None = None
         self.indexed_s: float | None = None
@@ -153,7 +161,10 @@ class ViewApp(App):
     def index_worker(self) -> None:
         # A live port's frames show within 50 ms; a file's batches come 4 times a second,
         # so the screen takes little from the indexing (Toolong's batch time).
-        self.builder.run(on_batch=lambda: self.post_message(Indexed()), period_s=0.05 if self.growing else 0.25)
+        def indexed() -> None:
+            self.post_message(Indexed())
+
+        self.builder.run(on_batch=indexed, period_s=0.05 if self.growing else 0.25)
 
     def on_indexed(self, _: Indexed) -> None:
         fl = self.frame_list
@@ -164,7 +175,8 @@ class ViewApp(App):
         if self.index.done and self.indexed_s is None:
             self.indexed_s = time.monotonic() - self.started
             # A read error, or a port that went away: what came before it is kept and shown.
-            self.error = self.builder.error or (self.capture.live.lost if self.live else None)
+            live = self.capture.live
+            self.error = self.builder.error or (live.lost if live is not None else None)
             self._refresh_tab()
         if self._shown_analysed is not None and self._shown_analysed < self.index.analysed:
             self._show_detail(self._shown_analysed)
@@ -220,6 +232,8 @@ class ViewApp(App):
 
     def _progress(self) -> str:
         stream = getattr(self.capture, "_stream", None)
+        if stream is None:
+            return "..."
         try:
             done, size = stream.tell(), os.fstat(stream.fileno()).st_size
         except (AttributeError, OSError, ValueError):
@@ -259,7 +273,7 @@ class ViewApp(App):
         self.apply_filter(message.text, message.keep)
         self.frame_list.focus()
 
-    def apply_filter(self, text: str, keep) -> None:
+    def apply_filter(self, text: str, keep: Predicate | None) -> None:
         self._filter_stop.set()
         self._filter_stop = threading.Event()
         self._generation += 1
@@ -276,7 +290,7 @@ class ViewApp(App):
         self._status()
 
     @work(thread=True, exit_on_error=False, name="filter")
-    def filter_worker(self, keep, shown: Shown, stop: threading.Event, generation: int) -> None:
+    def filter_worker(self, keep: Predicate, shown: Shown, stop: threading.Event, generation: int) -> None:
         run_filter(self.index, keep, shown, stop, lambda: self.post_message(Filtered(generation, shown.seen)))
 
     def on_filtered(self, message: Filtered) -> None:

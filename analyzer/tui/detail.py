@@ -2,16 +2,20 @@
 findings) and its bytes, with the bytes of the field under the tree's cursor highlighted."""
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 from rich.text import Text
 from textual import on
 from textual.app import ComposeResult
 from textual.containers import Horizontal
 from textual.widgets import Static, Tree
+from textual.widgets.tree import TreeNode
 
 from analyzer.model import Decoded, Event
 from analyzer.output.summary import spans, tree
 from analyzer.output.text import _analysis_tree
 
+Span = tuple[int, int] | None  # the bytes of the frame a node of the tree is about
 # The tree's labels for the frame's parts, by the names `spans` gives them.
 _PART = {"Header": "header", "Command ID": "cmd_id", "Length": "length", "Checksum": "checksum"}
 WIDTH = 16  # bytes a hex row
@@ -43,13 +47,13 @@ class Detail(Horizontal):
     """
 
     def compose(self) -> ComposeResult:
-        t: Tree[tuple[int, int] | None] = Tree("no frame", id="fields")
+        t: Tree[Span] = Tree("no frame", id="fields")
         t.show_root = True
         yield t
         yield HexPane(id="hex")
 
     def show(self, ev: Event | None) -> None:
-        t = self.query_one(Tree)
+        t: Tree[Span] = self.query_one(Tree)
         hexpane = self.query_one(HexPane)
         t.clear()
         if ev is None:
@@ -86,11 +90,11 @@ class Detail(Horizontal):
         self._raw = raw
 
     @on(Tree.NodeHighlighted)
-    def _highlight(self, event: Tree.NodeHighlighted) -> None:
+    def _highlight(self, event: Tree.NodeHighlighted[Span]) -> None:
         self.query_one(HexPane).show(getattr(self, "_raw", b""), event.node.data)
 
 
-def _walk(node):
+def _walk(node: TreeNode[Span]) -> Iterator[TreeNode[Span]]:
     yield node
     for child in node.children:
         yield from _walk(child)

@@ -1,13 +1,15 @@
 """The filter bar (`/`): the `decode -Y` language, its errors shown at their column, "N of M match"."""
 from __future__ import annotations
 
+from typing import Any
+
 from textual.app import ComposeResult
 from textual.binding import Binding
 from textual.containers import Vertical
 from textual.message import Message
 from textual.widgets import Input, Static
 
-from analyzer.filters import FilterError, compile_filter
+from analyzer.filters import FilterError, Predicate, compile_filter
 from dissectors import field_names
 
 HINT = "Enter applies the filter (empty: show all), Esc goes back to the list"
@@ -26,7 +28,7 @@ class FilterBar(Vertical):
     class Applied(Message):
         """A filter to apply (`keep` is None: show everything)."""
 
-        def __init__(self, text: str, keep) -> None:
+        def __init__(self, text: str, keep: Predicate | None) -> None:
             super().__init__()
             self.text = text
             self.keep = keep
@@ -34,7 +36,7 @@ class FilterBar(Vertical):
     class Left(Message):
         """Focus goes back to the list."""
 
-    def __init__(self, **kw):
+    def __init__(self, **kw: Any) -> None:
         super().__init__(**kw)
         self._names = field_names()
         self._said: tuple[str, bool] = ("", False)

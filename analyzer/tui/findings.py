@@ -1,11 +1,14 @@
 """The Findings tab: findings grouped by rule, with counts and document sections; Enter jumps to the frame."""
 from __future__ import annotations
 
+from typing import Any
+
 from rich.text import Text
 from textual.binding import Binding
 from textual.widgets import Tree
 
 from analyzer.index import FrameIndex
+from analyzer.model import Finding
 from analyzer.rules import RULES
 
 from .messages import Jump
@@ -13,12 +16,12 @@ from .messages import Jump
 SHOWN = 500  # findings listed per rule (the count is of all)
 
 
-class FindingsTree(Tree):
+class FindingsTree(Tree[str | int]):  # a rule's node holds its id, a finding's its frame index
     HELP_TITLE = "Findings tab"
     BINDINGS = [Binding("enter", "select_cursor", "Open a rule / go to the finding's frame")]
     DEFAULT_CSS = "FindingsTree { height: 1fr; }"
 
-    def __init__(self, **kw):
+    def __init__(self, **kw: Any) -> None:
         super().__init__("Findings", **kw)
         self.show_root = False
         self.shown = 0  # findings in the tree
@@ -28,9 +31,9 @@ class FindingsTree(Tree):
         opened = {n.data for n in self.root.children if n.is_expanded}
         line = self.cursor_line
         self.shown = len(index.findings)
-        by_rule: dict[str, list] = {}
-        for found in list(index.findings.values()):
-            for f in found:
+        by_rule: dict[str, list[Finding]] = {}
+        for in_frame in list(index.findings.values()):
+            for f in in_frame:
                 by_rule.setdefault(f.rule, []).append(f)
         self.clear()
         order = list(RULES)
@@ -49,7 +52,7 @@ class FindingsTree(Tree):
             self.root.add_leaf("no findings" + ("" if index.done else " yet"))
         self.cursor_line = max(0, line)  # first on the first rule: Enter opens it, on a finding jumps to its frame
 
-    def on_tree_node_selected(self, event: Tree.NodeSelected) -> None:
+    def on_tree_node_selected(self, event: Tree.NodeSelected[str | int]) -> None:
         if isinstance(event.node.data, int):
             event.stop()
             self.post_message(Jump(event.node.data))

@@ -5,6 +5,8 @@ the rows on screen from the index (its LRU keeps their text, ours their strips).
 """
 from __future__ import annotations
 
+from typing import Any, cast
+
 from rich.segment import Segment
 from rich.style import Style
 from textual import events
@@ -18,11 +20,13 @@ from textual.strip import Strip
 from analyzer.index import FrameIndex
 
 from .messages import RecordSelected
-from .rows import TIME_MODES, Shown, format_time, has_finding, render
+from .rows import TIME_MODES, Row, Shown, format_time, has_finding, render
 
 # `decode --color`'s SGR colours (text.color_of) as styles; junk and unknown commands have none.
-SGR_STYLE = {"31": Style(color="red", bold=True), "32": Style(color="green"), "33": Style(color="yellow"),
-             "34": Style(color="blue"), "35": Style(color="magenta"), "36": Style(color="cyan")}
+# By a line's SGR colour code; None (no colour) is not in it, so it is PLAIN.
+SGR_STYLE: dict[str | None, Style] = {
+    "31": Style(color="red", bold=True), "32": Style(color="green"), "33": Style(color="yellow"),
+    "34": Style(color="blue"), "35": Style(color="magenta"), "36": Style(color="cyan")}
 PLAIN = Style(color="bright_black")
 LEVEL_STYLE = {"error": Style(color="red", bold=True), "warning": Style(color="yellow"), "info": Style(color="blue")}
 MARK = {"error": "✖", "warning": "▲", "info": "·", "": " "}
@@ -53,11 +57,11 @@ class FrameList(ScrollView, can_focus=True):
     follow: reactive[bool] = reactive(True, repaint=False)
     time_mode: reactive[str] = reactive("relative")
 
-    def __init__(self, index: FrameIndex, **kw):
+    def __init__(self, index: FrameIndex, **kw: Any) -> None:
         super().__init__(**kw)
         self.index = index
         self.shown = Shown(index)
-        self._strips: LRUCache[tuple, Strip] = LRUCache(1024)
+        self._strips: LRUCache[tuple[int, str, str, bool], Strip] = LRUCache(1024)
         self.partner: int | None = None  # the record paired with the selected one
         self.painted = False  # set by the first render of a row: the first paint
         self._announced: int | None = None  # the record last told as selected
@@ -135,7 +139,7 @@ class FrameList(ScrollView, can_focus=True):
         return strip.crop_extend(scroll_x, scroll_x + width, CURSOR if state == "cursor" else None)
 
     def _line(self, i: int, state: str) -> Strip:
-        row = self.index.row(i, render)
+        row = cast(Row, self.index.row(i, render))  # the index caches what `render` made
         level = LEVEL_STYLE.get(row.level)
         base = SGR_STYLE.get(row.color, PLAIN)
         t = format_time(self.index, i, self.time_mode)

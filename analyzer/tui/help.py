@@ -1,9 +1,12 @@
 """`?`: every key of the app and its widgets, with what it does."""
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 from textual.app import ComposeResult
 from textual.binding import Binding
 from textual.containers import VerticalScroll
+from textual.dom import DOMNode
 from textual.screen import ModalScreen
 from textual.widgets import Static
 
@@ -11,7 +14,7 @@ KEY_NAMES = {"slash": "/", "question_mark": "?", "escape": "Esc", "pageup": "PgU
              "home": "Home", "end": "End", "enter": "Enter", "up": "Up", "down": "Down"}
 
 
-def bindings_text(owners) -> str:
+def bindings_text(owners: Iterable[type[DOMNode]]) -> str:
     lines = []
     for owner in owners:
         title = getattr(owner, "HELP_TITLE", owner.__name__)
@@ -24,7 +27,7 @@ def bindings_text(owners) -> str:
     return "\n".join(lines)
 
 
-class HelpScreen(ModalScreen):
+class HelpScreen(ModalScreen[None]):
     BINDINGS = [Binding("escape,q,question_mark", "app.pop_screen", "Close the help")]
     DEFAULT_CSS = """
     HelpScreen { align: center middle; }

@@ -65,7 +65,7 @@ def format_time(index: FrameIndex, i: int, mode: str) -> str:
 class Shown:
     """The records the list shows: all of them, or the filter's matches (positions in the list)."""
 
-    def __init__(self, index: FrameIndex, matches: array | None = None):
+    def __init__(self, index: FrameIndex, matches: array[int] | None = None) -> None:
         self.index = index
         self.matches = matches
         self.seen = 0  # records the filter has looked at, published after `matches` grew
@@ -105,12 +105,14 @@ def has_finding(index: FrameIndex) -> Callable[[int], bool]:
 
 
 def run_filter(index: FrameIndex, keep: Callable[[dict[str, Any]], bool], shown: Shown, stop: threading.Event,
-               progress: Callable[[], None], period_s: float = 0.1) -> None:
+               progress: Callable[[], object], period_s: float = 0.1) -> None:
     """Fill `shown.matches` with the analysed records `keep` selects, telling `progress` as it goes.
 
     Follows the index as it grows and ends when it is done and all seen, or on `stop`.
     """
     matches, i, last = shown.matches, 0, time.monotonic()
+    if matches is None:
+        raise ValueError("run_filter needs a Shown of matches to fill")
     while not stop.is_set():
         done = index.done
         upto = index.analysed

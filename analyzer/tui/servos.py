@@ -77,11 +77,11 @@ def _t(index: FrameIndex, t_ns: int | None) -> str:
     return "-" if t_ns is None or t0 is None else f"{(t_ns - t0) / 1e9:.3f} s"
 
 
-def _v(value, fmt: str) -> str:
+def _v(value: object, fmt: str) -> str:
     return "-" if value is None else fmt.format(value)
 
 
-class ServosTable(DataTable):
+class ServosTable(DataTable[str]):
     HELP_TITLE = "Servos tab"
     BINDINGS = [Binding("enter", "filter_servo", "Filter the list to this servo")]
 
@@ -105,8 +105,8 @@ class ServosTable(DataTable):
             online = s.online
             if sid in missing and not answered_after(index, upto, sid, missing[sid]):
                 online = False  # its last fixed answer did not come (analysis marks it missing)
-            online = {True: "online", False: "offline", None: "?"}[online]
-            self.add_row(str(sid), online, _v(s.position_deg, "{:.1f}°"), _v(s.voltage_v, "{:.3f} V"),
+            said = {True: "online", False: "offline", None: "?"}[online]
+            self.add_row(str(sid), said, _v(s.position_deg, "{:.1f}°"), _v(s.voltage_v, "{:.3f} V"),
                          _v(s.current_ma, "{} mA"), _v(s.temperature_c, "{:.1f} °C"),
                          ",".join(s.status_flags) or "ok", _t(index, s.last_seen_ns), str(frames), str(errors),
                          sparkline(pos), sparkline(cur), key=str(sid))
@@ -116,4 +116,5 @@ class ServosTable(DataTable):
     def action_filter_servo(self) -> None:
         if self.row_count:
             key = self.coordinate_to_cell_key(self.cursor_coordinate).row_key.value
-            self.post_message(self.Chosen(int(key)))
+            if key is not None:  # every row is added with its servo id as key
+                self.post_message(self.Chosen(int(key)))

@@ -4,6 +4,7 @@ from __future__ import annotations
 import io
 import threading
 
+from textual.app import ComposeResult
 from textual.containers import VerticalScroll
 from textual.widgets import Static
 
@@ -33,7 +34,7 @@ class LiveStats:
 class StatsView(VerticalScroll):
     DEFAULT_CSS = "StatsView { height: 1fr; padding: 0 1; }"
 
-    def compose(self):
+    def compose(self) -> ComposeResult:
         yield Static("", id="stats-text")
 
     def show(self, text: str) -> None:
