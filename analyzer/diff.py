@@ -30,11 +30,11 @@ from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from difflib import SequenceMatcher
 from itertools import pairwise
-from typing import Any
+from typing import Any, TextIO
 
 from dissectors.fields import FIELDS, Field
 
-from .model import COMMAND, Chunk, Decoded, Event, Junk
+from .model import COMMAND, Chunk, Decoded, Event, Finding, Junk
 from .output.report import junit_failure, junit_suite, write_junit_suite
 from .output.summary import data_value, field_value, marks, summary
 from .pipeline import decode
@@ -49,6 +49,12 @@ _DATA_COMMANDS = frozenset(("read_data", "write_data"))  # whose values are thos
 WINDOW = 2000  # transactions of each capture aligned at once (difflib is quadratic in the worst case)
 _NONE = -(2**63)  # "no value" in an array of times
 
+# (dir, cmd_id, cmd, servo, ((name, value), ...)): a frame's key
+FrameKey = tuple[str, int | None, str, int | None, tuple[tuple[str, object], ...]]
+Key = tuple[FrameKey, tuple[FrameKey, ...]]  # a transaction: its first frame's key and its answers'
+Label = tuple[str, int | None, str, int | None, str | None]  # dir, cmd_id, cmd, servo, data_name
+Findings = tuple[tuple[str, str], ...]  # (rule, message), sorted
+
 
 class Side:
     """One capture's transactions, as columns (see the module's docstring)."""
@@ -58,8 +64,8 @@ class Side:
         self.ignore = ignore or Ignore()
         self.key = array("q")  # hash of the key
         self.label = array("q")  # index into labels
-        self.labels: list[tuple] = []  # (dir, cmd_id, cmd, servo, data_name) of a first frame
-        self._label_ids: dict[tuple, int] = {}
+        self.labels: list[Label] = []  # of each first frame
+        self._label_ids: dict[Label, int] = {}
         self.n = array("q")
         self.interval = array("q")
         self.gap = array("q")  # the longest pause inside any of its frames
@@ -68,16 +74,17 @@ class Side:
         self.latency = array("q")
         self.raw = bytearray()
         self.frame_end = array("q", [0])  # transaction i's frames: frame_end[i + first_answer[i]] and on
-        self.findings: list[tuple[tuple[str, str], ...]] = []
-        self._findings: dict[tuple, tuple] = {(): ()}
+        self.findings: list[Findings] = []
+        self._findings: dict[Findings, Findings] = {(): ()}
 
     def __len__(self) -> int:
         return len(self.key)
 
-    def add(self, key: tuple, raws: list[bytes], n: int, interval: int | None, answers: list[tuple[int, int | None]],
-            findings: tuple[tuple[str, str], ...], gap: int = 0) -> None:
+    def add(self, key: Key, raws: list[bytes], n: int, interval: int | None, answers: list[tuple[int, int | None]],
+            findings: Findings, gap: int = 0) -> None:
         self.key.append(hash(key))
-        head = key[0][:4] + (_data_name(key[0]),)
+        first = key[0]
+        head: Label = (*first[:4], _data_name(first))
         label = self._label_ids.get(head)
         if label is None:
             label = self._label_ids[head] = len(self.labels)
@@ -95,7 +102,7 @@ class Side:
             self.frame_end.append(len(self.raw))
         self.findings.append(self._findings.setdefault(findings, findings))
 
-    def what(self, i: int) -> tuple:
+    def what(self, i: int) -> Label:
         """(dir, cmd_id, cmd, servo, data_name) of its first frame: what it is, whatever its values."""
         return self.labels[self.label[i]]
 
@@ -104,11 +111,11 @@ class Side:
         ends = self.frame_end[first : first + 2 + self.first_answer[i + 1] - self.first_answer[i]]
         return [bytes(self.raw[a:b]) for a, b in pairwise(ends)]
 
-    def get(self, i: int) -> tuple:
+    def get(self, i: int) -> Key:
         """The transaction's key, from its bytes dissected again."""
         if self.what(i)[0] == "junk":
             return _junk_key(self.what(i)[2], self._raws(i)[0], self.ignore), ()
-        head, *answers = (frame_key(d, self.ignore) for d in self.dissected(i))
+        head, *answers = (frame_key(_dissected(raw), self.ignore) for raw in self._raws(i))
         return head, tuple(answers)
 
     def dissected(self, i: int) -> list[Decoded | Junk]:
@@ -134,11 +141,13 @@ class Side:
 
 def _dissected(raw: bytes) -> Decoded:
     [d] = decode([Chunk(None, raw)])  # one frame's bytes alone split into that frame again
+    if not isinstance(d, Decoded):
+        raise ValueError(f"not one frame: {raw.hex(' ')}")
     return d
 
 
 # -- transactions from events --------------------------------------------
-def frame_key(d: Decoded, ignore: Ignore) -> tuple:
+def frame_key(d: Decoded, ignore: Ignore) -> FrameKey:
     """(dir, cmd_id, cmd, servo, ((name, value), ...)): fields, units and status, flattened, minus ignored names."""
     f = d.frame
     items: dict[str, object] = {}
@@ -155,14 +164,14 @@ def frame_key(d: Decoded, ignore: Ignore) -> tuple:
         if not ignore(k) and not (value_ignored and (k == "value" or k.startswith("value_"))))
 
 
-def _data_name(frame: tuple) -> str | None:
+def _data_name(frame: FrameKey) -> str | None:
     """The data_id's name in a read_data or write_data frame's key, else None."""
     if frame[2] not in _DATA_COMMANDS:
         return None
-    return next((v for k, v in frame[4] if k == "data_name"), None)
+    return next((v for k, v in frame[4] if k == "data_name" and isinstance(v, str)), None)
 
 
-def _junk_key(reason: str, raw: bytes, ignore: Ignore) -> tuple:
+def _junk_key(reason: str, raw: bytes, ignore: Ignore) -> FrameKey:
     return "junk", None, reason, None, () if ignore("raw") else (("raw", raw.hex()),)
 
 
@@ -190,14 +199,14 @@ class Ignore:
 
 @dataclass
 class _Open:
-    head: tuple
+    head: FrameKey
     n: int
     interval: int | None
     waiting: set[int]
     answers: list[tuple[int, int | None]] = field(default_factory=list)
-    answer_keys: list[tuple] = field(default_factory=list)
+    answer_keys: list[FrameKey] = field(default_factory=list)
     raws: list[bytes] = field(default_factory=list)
-    findings: list = field(default_factory=list)
+    findings: list[Finding] = field(default_factory=list)
     gap: int = 0
 
 
@@ -365,8 +374,8 @@ class _Walk:
         self.tolerance = tolerance_ns
         self.timing = timing
         self.out: list[Difference] = []
-        self.prev = (None, None)  # the last command seen in each capture
-        self.last_pair = (None, None)  # the last pair of commands matched
+        self.prev: tuple[int | None, int | None] = (None, None)  # the last command seen in each capture
+        self.last_pair: tuple[int | None, int | None] = (None, None)  # the last pair of commands matched
 
     def replaced(self, a0: int, a1: int, b0: int, b1: int) -> None:
         """Between two equal runs: the same command to the same servo is a change, the rest missing or added."""
@@ -422,7 +431,7 @@ class _Walk:
             changes.append(Change(name, round(ta / 1e6, 3), round(tb / 1e6, 3),
                                   text=f"{name.removesuffix('_ms')} {ta / 1e6:.3f} ms -> {tb / 1e6:.3f} ms"))
 
-    def _findings(self, fa: tuple, fb: tuple, moved: dict[str, bool]) -> list[Change]:
+    def _findings(self, fa: Findings, fb: Findings, moved: dict[str, bool]) -> list[Change]:
         """Findings that appeared or cleared; a timing one only when the time it is about moved."""
         if fa == fb:
             return []
@@ -430,7 +439,7 @@ class _Walk:
         def kept(rule: str) -> bool:
             if rule not in TIME_RULES:
                 return True
-            return self.timing and moved.get(_MEASURE.get(rule), True)
+            return self.timing and moved.get(_MEASURE.get(rule, ""), True)
 
         ca = Counter(r for r, _ in fa if kept(r))
         cb = Counter(r for r, _ in fb if kept(r))
@@ -438,7 +447,7 @@ class _Walk:
         return out + [Change("finding", None, r, dict(fb)[r]) for r in sorted(cb - ca)]
 
 
-def _field_changes(ka: tuple, kb: tuple) -> list[Change]:
+def _field_changes(ka: Key, kb: Key) -> list[Change]:
     (ha, answers_a), (hb, answers_b) = ka, kb
     changes = _frame_changes("", ha, hb)
     if len(answers_a) != len(answers_b):
@@ -453,7 +462,7 @@ def _answer(x: int, count: int) -> str:
     return "answer." if count == 1 else f"answer[{x + 1}]."
 
 
-def _frame_changes(prefix: str, fa: tuple, fb: tuple) -> list[Change]:
+def _frame_changes(prefix: str, fa: FrameKey, fb: FrameKey) -> list[Change]:
     """The names whose values differ; a field is shown by its unit when it has one (position as position_deg)."""
     out = []
     for name, (ga, gb) in zip(("dir", "cmd_id", "cmd", "servo"), zip(fa[:4], fb[:4], strict=True), strict=True):
@@ -475,7 +484,7 @@ def _in_units(names: list[str]) -> list[str]:
     return [k for k in names if not any(u.startswith(k + "_") for u in names)]
 
 
-def describe(what: tuple) -> str:
+def describe(what: Label) -> str:
     """(dir, cmd_id, cmd, servo, data_name) in words: `read_position servo 1`, `read_data temperature servo 1`."""
     kind, _cmd_id, name, servo, data = what
     if kind == "junk":
@@ -567,7 +576,7 @@ def _width(side: Side) -> int:
     return 2 * len(str(last)) + 1
 
 
-def write_text(report: Report, out) -> None:
+def write_text(report: Report, out: TextIO) -> None:
     """A header, then each difference as it is found, then the verdict."""
     r = report.result
     lines = [f"golden {report.golden}: {r.golden_transactions} transactions, timing {report.golden_side.timing}",
@@ -602,7 +611,7 @@ def _json_difference(d: Difference) -> dict[str, Any]:
     return out
 
 
-def write_json(report: Report, out) -> None:
+def write_json(report: Report, out: TextIO) -> None:
     """One difference a line, written as it goes."""
     r = report.result
     head = {
@@ -621,7 +630,7 @@ def write_json(report: Report, out) -> None:
     out.write(f'  "counts": {json.dumps(r.counts)},\n  "result": "{"equal" if r.equal else "differ"}"\n}}\n')
 
 
-def write_junit(report: Report, out) -> None:
+def write_junit(report: Report, out: TextIO) -> None:
     """One testcase per kind of transaction (command and servo) in either capture; one failure in each that
     differs, listing its differences, as check has one per rule."""
     r = report.result
@@ -633,16 +642,16 @@ def write_junit(report: Report, out) -> None:
         whats.setdefault(d.what, []).append(d)
     suite = junit_suite("servoshark diff", (("golden", report.golden), ("new", report.new), ("timing", r.timing)))
     failed = 0
-    for what, diffs in whats.items():
-        case = ET.SubElement(suite, "testcase", classname="servoshark.diff", name=what)
+    for name, diffs in whats.items():
+        case = ET.SubElement(suite, "testcase", classname="servoshark.diff", name=name)
         if not diffs:
             continue
         heads = [f"{d.kind} golden {_frames(d.golden)}, new {_frames(d.new)}" for d in diffs]
-        text = "".join(f"{head}: {what}\n" + "".join(f"    {line}\n" for line in
+        text = "".join(f"{head}: {name}\n" + "".join(f"    {line}\n" for line in
                                                     (_lines(d) if d.kind == "changed" else [d.detail, *_lines(d)]))
                        for head, d in zip(heads, diffs, strict=True))
         kinds = {d.kind for d in diffs}
-        junit_failure(case, kinds.pop() if len(kinds) == 1 else "differ", f"{heads[0]}: {what}", len(diffs),
+        junit_failure(case, kinds.pop() if len(kinds) == 1 else "differ", f"{heads[0]}: {name}", len(diffs),
                       "difference", text)
         failed += 1
     write_junit_suite(suite, {"tests": len(whats), "failures": failed, "errors": 0, "skipped": 0}, out)

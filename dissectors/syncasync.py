@@ -25,7 +25,7 @@ SYNC_INNER = {
     Cmd.MULTI_TURN_SPEED: MULTI_TURN_SPEED,
     Cmd.DATA_MONITOR: DATA_MONITOR,
 }
-SYNC_LENGTHS = {cmd: st.sizeof() for cmd, st in SYNC_INNER.items()}
+SYNC_LENGTHS: dict[int, int] = {cmd: st.sizeof() for cmd, st in SYNC_INNER.items()}
 # The longest sync: 254 servos of the longest record, and cmd, d, n. A longer
 # claimed length is a false header, not worth waiting 64 KiB for.
 SYNC_MAX_LENGTH = 254 * max(SYNC_LENGTHS.values()) + 3

@@ -10,7 +10,7 @@ from dissectors.units import DATA_IDS
 
 # Factory values. Where neither the document nor the vendor's SDKs give one
 # (stall power limit, vendor-only switches), a plausible value is used.
-DEFAULTS = {
+DEFAULTS: dict[int, int] = {
     DataId.RESPONSE_SWITCH: 0,  # response switch: no optional responses (section 3.2)
     DataId.CONTROL_MODE: 0,  # control mode (vendor-only)
     DataId.BAUD_RATE: 5,  # baud code 5 = 115200
@@ -51,11 +51,11 @@ def value_range(data_id: int) -> tuple[int, int]:
 class ConfigTable:
     """data_id -> value for the writable ids (33..53), plus the fixed identity ids 6-8."""
 
-    def __init__(self, servo_id: int, **overrides: int):
+    def __init__(self, servo_id: int, **overrides: int) -> None:
         self.values: dict[int, int] = {**DEFAULTS, DataId.SERVO_ID: servo_id}
         for name, value in overrides.items():
             self.values[_by_name(name)] = value
-        self.identity = {DataId.MODEL: MODEL, DataId.FIRMWARE_VERSION: FIRMWARE,
+        self.identity: dict[int, int] = {DataId.MODEL: MODEL, DataId.FIRMWARE_VERSION: FIRMWARE,
                          DataId.SERIAL_NUMBER: SERIAL_BASE + servo_id}
 
     def __getitem__(self, data_id: int) -> int:

@@ -29,7 +29,7 @@ from typing import Any
 
 from analyzer.framing import Splitter
 from analyzer.model import COMMAND, Frame, Junk
-from analyzer.pipeline import char_ns
+from analyzer.options import char_ns
 from dissectors import UNKNOWN, Cmd, dissect
 
 from .faults import Faults
@@ -43,7 +43,7 @@ class Outbox:
 
     def __init__(self, char: int):
         self.char_ns = char
-        self._segments: deque[list] = deque()  # [start_ns, data, bytes released]
+        self._segments: deque[list[Any]] = deque()  # [start_ns, data, bytes released]
 
     def add(self, start_ns: int, data: bytes) -> None:
         self._segments.append([start_ns, data, 0])
@@ -67,6 +67,8 @@ class Outbox:
         """When the next byte is due, or None when there is nothing to send."""
         if not self._segments:
             return None
+        start: int
+        done: int
         start, _, done = self._segments[0]
         return start + (done + 1) * self.char_ns
 
@@ -134,8 +136,9 @@ class Line:
 
     def _dispatch(self, items: Iterable[Frame | Junk]) -> None:
         for item in items:
-            if isinstance(item, Junk) or item.kind != COMMAND or item.checksum_ok is not True or item.truncated:
-                continue  # a servo acts only on a whole command with a good checksum
+            if (isinstance(item, Junk) or item.kind != COMMAND or item.checksum_ok is not True or item.truncated
+                    or item.cmd_id is None or item.t_end_ns is None):
+                continue  # a servo acts only on a whole command with a good checksum (the line stamps each)
             d = dissect(item)
             if d.name == UNKNOWN or d.malformed:
                 continue

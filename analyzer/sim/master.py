@@ -75,7 +75,7 @@ class ScriptedMaster:
             if not self._stop.is_set():
                 self.error = e
 
-    def run(self, port) -> None:
+    def run(self, port: serial.Serial) -> None:
         stop = self._stop
         if self.start_delay_s:
             stop.wait(self.start_delay_s)
@@ -93,7 +93,7 @@ class ScriptedMaster:
                 self._send(port, next(self._filler))
             stop.wait(max(0, end - time.monotonic_ns()) / 1e9)
 
-    def _send(self, port, action: Send) -> None:
+    def _send(self, port: serial.Serial, action: Send) -> None:
         wait = self._last_ns + self.interval_ns - time.monotonic_ns()
         if wait > 0:
             self._stop.wait(wait / 1e9)

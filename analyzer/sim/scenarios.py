@@ -31,7 +31,7 @@ class Wait(NamedTuple):
     ms: float
 
 
-def command(name: str, **fields) -> bytes:
+def command(name: str, **fields: Any) -> bytes:
     return build("command", name, **fields)
 
 

@@ -175,7 +175,7 @@ class SimServo:
             return []
         if REGISTRY[("command", cmd_id)].response == "fixed":
             answer = handler(fields, t) if target == sid else None
-            return [] if answer is None else [build("response", cmd_id, answer)]
+            return [build("response", cmd_id, answer)] if isinstance(answer, dict) else []
         ok = bool(handler(fields, t))
         self.error = not ok
         if target == BROADCAST or not self.answers:

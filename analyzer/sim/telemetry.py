@@ -15,6 +15,8 @@ from typing import NamedTuple
 
 from analyzer.state import DAMPING, HOLDING, RELEASED
 
+from .config import ConfigTable
+
 NTC_B = 3435  # ERRATA "Units": B = 3435, 25 C reference, 12-bit ADC
 NTC_T0 = 298.15
 SUPPLY_MV = 7800
@@ -62,7 +64,7 @@ class Telemetry:
             self._t_ns = t_ns
 
     def sample(self, state: str, speed: float, damping_mw: int, power_limit_mw: int,
-               config) -> Readings:
+               config: ConfigTable) -> Readings:
         """Readings now, for a servo in `state` going at `speed` (0.1 deg/s, 0 when still)."""
         gauss = self._rng.gauss
         if speed:
