@@ -6,6 +6,7 @@ clock. Follows a change of servo id (data_id 34) and of baud rate (data_id 36).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 from analyzer.model import COMMAND, Decoded
 from dissectors.ids import Cmd, DataId, StopMode
@@ -92,13 +93,14 @@ class BusState:
                 else:
                     s.motion = HOLDING
             elif cmd == _STOP:
-                s.motion = STOP_STATES.get(f.get("mode"), s.motion)
+                if (mode := f.get("mode")) in STOP_STATES:
+                    s.motion = STOP_STATES[mode]
             elif cmd == _DAMPING:
                 s.motion = DAMPING
             elif cmd == _WRITE_DATA and "value" in f:
                 self._config(s, f["data_id"], f["value"], d.units)
 
-    def _config(self, s: Servo, data_id: int, value: int, units: dict) -> None:
+    def _config(self, s: Servo, data_id: int, value: int, units: dict[str, Any]) -> None:
         s.config[data_id] = value
         if data_id == DataId.RESPONSE_SWITCH:
             s.answers_optional = value == 1
@@ -131,7 +133,7 @@ class BusState:
         elif d.frame.cmd_id == _READ_DATA and "value" in f:
             self._read(s, f["data_id"], f["value"], u)
 
-    def _read(self, s: Servo, data_id: int, value: int, units: dict) -> None:
+    def _read(self, s: Servo, data_id: int, value: int, units: dict[str, Any]) -> None:
         # The value's units are derive's (`value_v`, `value_c`, `status_flags`), as for the data monitor.
         if data_id == DataId.VOLTAGE:
             s.voltage_v = units.get("value_v")

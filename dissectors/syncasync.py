@@ -1,11 +1,19 @@
 """Synchronous instruction, asynchronous write and activate (sections 18-20; ERRATA 9-11)."""
+from typing import Any
+
 from construct import Array, FixedSized, GreedyBytes, Struct, Switch, this
 
 from .common import pair, u8
 from .ids import Cmd
 from .modes import DATA_MONITOR
-from .position import (MULTI_TURN_BASIC, MULTI_TURN_SPEED, MULTI_TURN_TIME, SINGLE_TURN_BASIC,
-                       SINGLE_TURN_SPEED, SINGLE_TURN_TIME)
+from .position import (
+    MULTI_TURN_BASIC,
+    MULTI_TURN_SPEED,
+    MULTI_TURN_TIME,
+    SINGLE_TURN_BASIC,
+    SINGLE_TURN_SPEED,
+    SINGLE_TURN_TIME,
+)
 
 # 18.3 with ERRATA 10: inner command -> its per-servo record layout and length d.
 SYNC_INNER = {
@@ -17,7 +25,7 @@ SYNC_INNER = {
     Cmd.MULTI_TURN_SPEED: MULTI_TURN_SPEED,
     Cmd.DATA_MONITOR: DATA_MONITOR,
 }
-SYNC_LENGTHS = {cmd: st.sizeof() for cmd, st in SYNC_INNER.items()}
+SYNC_LENGTHS: dict[int, int] = {cmd: st.sizeof() for cmd, st in SYNC_INNER.items()}
 # The longest sync: 254 servos of the longest record, and cmd, d, n. A longer
 # claimed length is a false header, not worth waiting 64 KiB for.
 SYNC_MAX_LENGTH = 254 * max(SYNC_LENGTHS.values()) + 3
@@ -34,7 +42,7 @@ SYNC = Struct(
 )
 
 
-def _sync_check(fields: dict, length: int) -> str | None:
+def _sync_check(fields: dict[str, Any], length: int) -> str | None:
     expected = fields["length"] * fields["count"] + 3
     return None if length == expected else f"length {length}, expected d*n+3 = {expected}"
 

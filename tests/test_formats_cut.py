@@ -22,14 +22,15 @@ from pathlib import Path
 from typing import NamedTuple
 
 import pytest
-from conftest import ROOT
-from test_pcapng_blocks import block_ends, every_block_file
 
 from analyzer.model import Chunk, Decoded, Junk, Tick
 from analyzer.options import Options
 from analyzer.output.mcap import McapSink, metadata, run
 from analyzer.pipeline import Chain
 from analyzer.sources import CaptureError, open_capture
+
+from conftest import ROOT
+from test_pcapng_blocks import block_ends, every_block_file
 
 CAPTURES = ROOT / "captures"
 FLIPS = 50  # damaged variants of each file
@@ -125,7 +126,7 @@ class Case(NamedTuple):
 
 
 def _inside(ends: list[int], start: int = 0) -> list[int]:
-    return sorted({(a + b) // 2 for a, b in zip([start, *ends], ends) if b - a > 1})
+    return sorted({(a + b) // 2 for a, b in zip([start, *ends], ends, strict=False) if b - a > 1})
 
 
 def _lines(data: bytes) -> list[int]:
@@ -304,7 +305,7 @@ def _run_cli(paths: list[Path], at_once: int = 4) -> list[tuple[int, bytes, byte
 def test_command_line_on_cut_and_damaged_files(tmp_path):
     samples = _cli_samples(tmp_path)
     refused = 0
-    for (path, expected), (code, out, err) in zip(samples, _run_cli([path for path, _ in samples])):
+    for (path, expected), (code, out, err) in zip(samples, _run_cli([path for path, _ in samples]), strict=True):
         lines = err.decode().splitlines()
         assert "Traceback" not in err.decode(), (path.name, err)
         assert all(line.startswith(("servoshark: warning: ", "servoshark: error: ")) for line in lines), lines

@@ -198,7 +198,8 @@ def test_tshark_reads_the_every_block_file_alike(tmp_path):
     path = tmp_path / "every.pcapng"
     path.write_bytes(data)
     chunks, _, _ = read(path)
-    ours = [(p.frame_len, len(c.data), epoch(c.t_ns), c.data) for p, c in zip(want, chunks) if p.frame_len is not None]
+    ours = [(p.frame_len, len(c.data), epoch(c.t_ns), c.data)
+            for p, c in zip(want, chunks, strict=True) if p.frame_len is not None]
     theirs = tshark_packets(path)
     # tshark reads the other link type's packet too (as Ethernet), which the reader skips
     assert [row for row in theirs if row[:3] != (14, 14, "0.000001000")] == ours
@@ -284,7 +285,7 @@ def test_cut_at_and_inside_every_block_of_the_every_block_file_gives_the_packets
     bounds = block_ends(data)
     assert bounds[-1] == len(data)
     # every block boundary, and a byte after it, before the next one and in its middle
-    cuts = sorted({c for a, b in zip([28, *bounds], bounds) for c in (a, a + 1, (a + b) // 2, b - 1)})
+    cuts = sorted({c for a, b in zip([28, *bounds], bounds, strict=False) for c in (a, a + 1, (a + b) // 2, b - 1)})
     for cut in cuts:
         path.write_bytes(data[:cut])
         chunks, warnings, _ = read(path)

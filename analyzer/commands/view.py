@@ -7,10 +7,11 @@ import os
 import sys
 
 from analyzer.errors import UsageError
+
 from .common import add_analysis_args, add_capture_args, open_events, options, print_warnings
 
 
-def add_subparser(subparsers) -> None:
+def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
         "view",
         help="the TUI: frame list, field tree, hex, filters, servos, findings, stats",
@@ -19,7 +20,8 @@ def add_subparser(subparsers) -> None:
         "for the servos, the findings and the statistics. The list shows the first frames\n"
         "at once and grows while the rest is read; a live port is followed as it goes.\n"
         "Press ? for every key.",
-        epilog="examples:\n  servoshark view captures/misbehaving.pcapng\n  servoshark view /dev/ttyUSB0 --baud 1000000\n"
+        epilog="examples:\n  servoshark view captures/misbehaving.pcapng\n"
+        "  servoshark view /dev/ttyUSB0 --baud 1000000\n"
         "  servoshark view --follow bus.pcapng   # a capture that record is still writing\n"
         "  servoshark demo          # the view on a virtual bus",
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -29,7 +31,7 @@ def add_subparser(subparsers) -> None:
     p.set_defaults(func=_do_view)
 
 
-def _do_view(args) -> int:
+def _do_view(args: argparse.Namespace) -> int:
     from analyzer.tui.app import ViewApp  # Textual loads only for the view
 
     if not sys.stdout.isatty():

@@ -2,9 +2,13 @@
 field tree (-V) and the hex with field boundaries (-x). Shared by text and TUI."""
 from __future__ import annotations
 
+from collections.abc import Mapping
+from typing import Any
+
 from analyzer.model import Decoded, Junk
 from dissectors import header_length
-from dissectors.fields import ENVELOPE, FIELDS, Field, spans as layout_spans, value_field
+from dissectors.fields import ENVELOPE, FIELDS, Field, value_field
+from dissectors.fields import spans as layout_spans
 
 
 def plural(n: int, word: str) -> str:
@@ -12,7 +16,7 @@ def plural(n: int, word: str) -> str:
     return f"{n} {word}{'' if n == 1 else 's'}"
 
 
-def field_value(f: Field, value, units: dict) -> str:
+def field_value(f: Field, value: Any, units: dict[str, Any]) -> str:
     """A raw value as its field's metadata shows it: converted, named, or with its unit."""
     q = f.quantity
     if q is not None:
@@ -28,7 +32,7 @@ def field_value(f: Field, value, units: dict) -> str:
     return f"{value}{f.unit}"
 
 
-def data_value(fields: dict, units: dict) -> str:
+def data_value(fields: dict[str, Any], units: dict[str, Any]) -> str:
     f = value_field(fields["data_id"])
     value = fields["value"]
     if f.name_key == "baud":
@@ -40,7 +44,7 @@ def data_value(fields: dict, units: dict) -> str:
     return field_value(f, value, units)
 
 
-def _fields(fields: dict, units: dict, table=FIELDS) -> str:
+def _fields(fields: dict[str, Any], units: dict[str, Any], table: Mapping[str, Field] = FIELDS) -> str:
     if units.get("no_data"):
         # ERRATA: the vendor SDK's "no data" marker, not a position.
         fields = {k: v for k, v in fields.items() if k not in ("position", "turns")}
@@ -72,16 +76,16 @@ def summary(item: Decoded | Junk) -> str:
     count = f" x{fields['count']}" if "count" in fields else ""
     recs = "; ".join(
         f"[{r.get('servo_id', '?')}] {_fields(r, u)}".rstrip() if isinstance(r, dict) else f"[?] {r}"
-        for r, u in zip(fields.get("records", ()), units.get("records", ()))
+        for r, u in zip(fields.get("records", ()), units.get("records", ()), strict=False)
     )
     return f"{inner}{count}: {recs}" if recs else f"{inner}{count}"
 
 
 def _command_name(cmd_id: int) -> str:
-    return ENVELOPE["cmd_id"].named(cmd_id)
+    return str(ENVELOPE["cmd_id"].named(cmd_id))  # every command id has a name, or its hex
 
 
-def _table(d: Decoded) -> dict:
+def _table(d: Decoded) -> Mapping[str, Field]:
     """The layout's own meanings of its fields' names, over FIELDS."""
     return d.spec.fields or FIELDS if d.spec is not None else FIELDS
 
@@ -148,11 +152,12 @@ def tree(d: Decoded) -> list[str]:
     return lines
 
 
-def _tree_fields(fields: dict, units: dict, indent: str, table=FIELDS) -> list[str]:
+def _tree_fields(fields: dict[str, Any], units: dict[str, Any], indent: str,
+                 table: Mapping[str, Field] = FIELDS) -> list[str]:
     lines = []
     for name, value in fields.items():
         if name == "records" and isinstance(value, list):
-            for i, (rec, u) in enumerate(zip(value, units.get("records", [{}] * len(value)))):
+            for i, (rec, u) in enumerate(zip(value, units.get("records", [{}] * len(value)), strict=False)):
                 lines.append(f"{indent}Record {i + 1}:")
                 lines += _tree_fields(rec, u, indent + "    ") if isinstance(rec, dict) else [
                     f"{indent}    {rec}"]

@@ -16,12 +16,12 @@ import struct
 from collections.abc import Callable, Iterator
 from typing import BinaryIO
 
+import lz4.frame
+import zstandard
 from mcap.exceptions import EndOfFile, McapError
 from mcap.records import Channel, McapRecord, Message, Metadata
 from mcap.records import Chunk as McapChunk
 from mcap.stream_reader import StreamReader, breakup_chunk
-import lz4.frame
-import zstandard
 from zstandard import ZstdError
 
 from analyzer.model import ESTIMATED, EXACT, NONE, Chunk
@@ -68,7 +68,8 @@ def _metadata(head: bytes) -> dict[str, str]:
 
 def read(stream: BinaryIO, warn: Callable[[str], None], name: str = "-") -> Iterator[Chunk]:
     whole = _Whole(stream)
-    reader = StreamReader(whole, emit_chunks=True, validate_crcs=True, record_size_limit=RECORD_LIMIT)
+    reader = StreamReader(whole,  # type: ignore[arg-type]  # it only calls read(n), which _Whole has
+                          emit_chunks=True, validate_crcs=True, record_size_limit=RECORD_LIMIT)
     return _chunks(_records(reader.records, whole), whole, warn, name)
 
 

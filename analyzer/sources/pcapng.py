@@ -281,7 +281,8 @@ class _Blocks:
 
     def offset_of(self, first: int, i: int) -> int:
         """Where packet i of the run taken at `first` starts."""
-        return self.base + epb_scan(self.buf, first - self.base, self.order == ">", i)[1]
+        end: int = epb_scan(self.buf, first - self.base, self.order == ">", i)[1]
+        return self.base + end
 
     def skip_to(self, offset: int) -> None:
         """Go back to the block at `offset`, inside the run just taken."""
@@ -324,7 +325,8 @@ def _packet(order: str, btype: int, body: bytes, interfaces: list[_Interface], o
             warn: Callable[[str], None], name: str) -> Chunk | None:
     if btype == _SPB:  # interface 0, no time
         if not interfaces:
-            raise _Skip(f"simple packet at byte {offset} comes before any interface block; skipped", once="simple packet")
+            raise _Skip(f"simple packet at byte {offset} comes before any interface block; skipped",
+                        once="simple packet")
         iface_id, high, low = 0, None, None
         (original,) = struct.unpack_from(order + "I", body)
         # The block says only the packet's original length: what it holds is that, cut to the
