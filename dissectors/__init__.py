@@ -77,7 +77,7 @@ def parse_content(spec: Spec, content: bytes) -> tuple[dict, str | None]:
             return dict(zip(names, st.unpack(content))), None
         return _prefix(spec, content), f"length {n}, expected {st.size}"
     try:
-        fields = _plain(spec.compiled.parse(content, length=n))
+        fields = _plain(spec.parser().parse(content, length=n))
     except (ConstructError, ValueError, KeyError, struct.error) as e:
         return _prefix(spec, content), f"content does not parse: {type(e).__name__}"
     if spec.lengths is not None and n not in spec.lengths:

@@ -85,13 +85,19 @@ class Spec:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "flat", _flat(self.struct) if isinstance(self.struct, Struct) else None)
-        object.__setattr__(self, "compiled", self.struct.compile())
         object.__setattr__(self, "slots", slots(self.struct))
         if self.fields is not None:
             object.__setattr__(self, "units", deriver(self.fields))
         if not self.max_length:
             longest = max(self.lengths) if self.lengths else (0xFFFF if self.extended else 0xFE)
             object.__setattr__(self, "max_length", longest)
+
+    def parser(self) -> Construct:
+        """construct's compiled parser, made on first use: compiling every layout cost a
+        fifth of a second at each start, and the flat layouts (most frames) never need it."""
+        if self.compiled is None:
+            object.__setattr__(self, "compiled", self.struct.compile())
+        return self.compiled
 
     def field(self, name: str) -> Field:
         """The metadata of one of its fields."""

@@ -9,6 +9,7 @@ and the Wireshark Lua dissector is generated from it. Pure data: no IO.
 from __future__ import annotations
 
 import builtins
+import functools
 import math
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
@@ -94,6 +95,7 @@ NO_DATA_POSITION = -235929599  # 0xF1F00001 as i32
 NTC_B, NTC_T0_K, ADC_RANGE = 3435, 298.15, 4096
 
 
+@functools.lru_cache(maxsize=ADC_RANGE)  # a data monitor in every other frame: the log is worth keeping
 def temperature_c(adc: int) -> float | None:
     """NTC divider, B = 3435, 25 C reference, 12-bit ADC (ERRATA "Units")."""
     if not 0 < adc < ADC_RANGE:
