@@ -289,7 +289,7 @@ def test_flat_path_agrees_with_construct(key, data):
         return {k: v for k, v in container.items() if not k.startswith("_")}
 
     assert fields(spec.struct.parse(content)) == fast
-    assert fields(spec.compiled.parse(content)) == fast
+    assert fields(spec.parser().parse(content)) == fast
     assert parse_content(spec, content) == (fast, None)
     assert spec.struct.build(fast) == content
 
