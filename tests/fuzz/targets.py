@@ -19,6 +19,7 @@ from functools import cache
 from pathlib import Path
 from types import SimpleNamespace
 
+from analyzer import core as scans
 from analyzer.analysis import analyze
 from analyzer.filters import FilterError, compile_filter
 from analyzer.framing import Splitter
@@ -27,7 +28,7 @@ from analyzer.output.records import body, record
 from analyzer.output.summary import hexdump, summary, tree
 from analyzer.pipeline import decode
 from analyzer.sources import MAX_NS, MIN_NS, CaptureError, open_capture
-from dissectors import dissect, field_names
+from dissectors import REGISTRY, dissect, field_names
 from dissectors.common import envelope
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -188,6 +189,55 @@ def _records() -> tuple[dict, ...]:
     return tuple(found[:: max(1, len(found) // 40)])
 
 
+@cache
+def taken_table() -> bytes:
+    """The lengths the splitter takes at once, as core.frame_ends reads them: [row][cmd_id][length]
+    nonzero for each length a known, non-extended command (row 0) or response (row 1) may have."""
+    table = bytearray(scans.TAKEN_SIZE)
+    for (kind, cmd_id), spec in REGISTRY.items():
+        if spec.extended:
+            continue
+        row = 0 if kind == COMMAND else 1
+        for length in spec.lengths if spec.lengths is not None else range(spec.max_length + 1):
+            if length <= 0xFF:
+                table[row * 65536 + cmd_id * 256 + length] = 1
+    return bytes(table)
+
+
+def core_args(data: bytes) -> tuple[bytes, int, bool, int]:
+    """(bytes scanned, pos, big_endian, limit) of a `core` input: byte 0's bit 0 is the byte
+    order, byte 1 picks pos, byte 2 is the limit, the rest is scanned (tests/fuzz/core_fuzz.c
+    reads its inputs the same way, so the two share a corpus)."""
+    if len(data) < 3:
+        return data, 0, False, 0
+    rest = data[3:]
+    return rest, data[1] % (len(rest) + 1), bool(data[0] & 1), data[2]
+
+
+def core(data: bytes) -> None:
+    """The compiled scans (analyzer._core) against their Python twins: the same results from
+    frame_ends, epb_scan and checksum; and the results hold what they promise. Without the
+    extension built, the twins alone. The compiled side under AddressSanitizer: core_fuzz.c."""
+    buf, pos, big, limit = core_args(data)
+    taken = taken_table()
+    ends = scans.py_frame_ends(buf, pos, taken)
+    packets, stop = scans.py_epb_scan(buf, pos, big, limit)
+    total = scans.py_checksum(buf)
+    if scans.compiled is not None:
+        assert scans.compiled.frame_ends(buf, pos, taken) == ends, "frame_ends differs"
+        assert scans.compiled.frame_ends(bytearray(buf), pos, taken) == ends, "frame_ends differs on a bytearray"
+        assert scans.compiled.epb_scan(buf, pos, big, limit) == (packets, stop), "epb_scan differs"
+        assert scans.compiled.checksum(buf) == total, "checksum differs"
+    h = pos
+    for end in ends:
+        assert buf[h : h + 2] in (b"\x12\x4c", b"\x05\x1c") and end == h + 5 + buf[h + 3] <= len(buf)
+        assert scans.py_checksum(buf[h : end - 1]) == buf[end - 1]
+        h = end
+    assert len(packets) <= limit and pos <= stop <= len(buf)
+    assert (stop - pos) % 4 == 0 and (not packets or stop - pos >= 32 * len(packets))
+    assert total == sum(buf) % 256
+
+
 TARGETS: dict[str, Callable[[bytes], None]] = {
     "splitter": splitter,
     "dissectors": dissectors,
@@ -197,6 +247,7 @@ TARGETS: dict[str, Callable[[bytes], None]] = {
     "reader_saleae": _reader(".csv"),
     "reader_mcap": _reader(".mcap"),
     "filters": filters,
+    "core": core,
 }
 
 # Tokens the mutators splice in: magic bytes, headers, and the words of each grammar.
@@ -215,6 +266,8 @@ TOKENS: dict[str, list[bytes]] = {
     "reader_mcap": [b"\x89MCAP0\r\n", b"\x01", b"\x02", b"\x03", b"\x04", b"\x05", b"\x06", b"\x0c",
                     b"\xff\xff\xff\xff\xff\xff\xff\xff", b"\x00\x00\x00\x00\x00\x00\x00\x00", b"/bus/raw",
                     b"servoshark", b"zstd", b"lz4", b'{"t_ns":', b'"data":"', b"null", b"json", b"timing"],
+    "core": [b"\x12\x4c", b"\x05\x1c", b"\x06\x00\x00\x00", b"\x00\x00\x00\x06", b"\x20\x00\x00\x00",
+             b"\x00\x00\x00\x20", b"\xff\xff\xff\xff", b"\x00\x00\x00\x00", b"\x01", b"\xff"],
     "filters": [b"&&", b"||", b"!", b"==", b"!=", b"<=", b">=", b"contains", b"in", b"{", b"}", b"..", b"(",
                 b")", b'"', b"\\", b"0x", b"e9", b"-", b".", b"fields.", b"units.", b"servo", b"cmd", b"raw",
                 b"findings", b"position_deg", b"status_flags", b"true", b"not", b"and", b"or", b"junk"],
