@@ -160,6 +160,28 @@ release_data:
     return ends;
 }
 
+/* (interface id, timestamp, packet data): built by hand, as Py_BuildValue is twice as slow here. */
+static PyObject *ss_packet_tuple(const ss_packet *p, const void *buf)
+{
+    PyObject *t = PyTuple_New(3), *item;
+
+    if (t == NULL)
+        return NULL;
+    if ((item = PyLong_FromUnsignedLong(p->iface)) == NULL)
+        goto fail;
+    PyTuple_SET_ITEM(t, 0, item);
+    if ((item = PyLong_FromUnsignedLongLong(p->ts)) == NULL)
+        goto fail;
+    PyTuple_SET_ITEM(t, 1, item);
+    if ((item = PyBytes_FromStringAndSize((const char *)buf + p->data, (Py_ssize_t)p->captured)) == NULL)
+        goto fail;
+    PyTuple_SET_ITEM(t, 2, item);
+    return t;
+fail:
+    Py_DECREF(t);  /* the items not set are NULL, which a tuple's dealloc skips */
+    return NULL;
+}
+
 static PyObject *epb_scan(PyObject *module, PyObject *const *args, Py_ssize_t nargs)
 {
     Py_buffer buf;
@@ -192,9 +214,7 @@ static PyObject *epb_scan(PyObject *module, PyObject *const *args, Py_ssize_t na
         goto release_limit;
     at = (size_t)pos;
     while (taken < limit && (length = ss_epb_next(buf.buf, (size_t)buf.len, at, big, &p)) != 0) {
-        packet = Py_BuildValue("(kKy#)", (unsigned long)p.iface, (unsigned long long)p.ts,
-                               (const char *)buf.buf + p.data, (Py_ssize_t)p.captured);
-        if (packet == NULL || PyList_Append(packets, packet) < 0) {
+        if ((packet = ss_packet_tuple(&p, buf.buf)) == NULL || PyList_Append(packets, packet) < 0) {
             Py_XDECREF(packet);
             goto release_packets;
         }
