@@ -12,6 +12,7 @@ import struct
 import subprocess
 import sys
 from functools import cache
+from types import SimpleNamespace
 
 import pytest
 from hypothesis import HealthCheck, example, given, settings
@@ -47,6 +48,14 @@ def _compiled():
 
 @pytest.fixture(scope="module")
 def c():
+    return _compiled()
+
+
+@pytest.fixture(scope="module", params=["python", "compiled"])
+def scans(request):
+    """Each path in turn: the twins always, the extension where it was built."""
+    if request.param == "python":
+        return SimpleNamespace(frame_ends=core.py_frame_ends, epb_scan=core.py_epb_scan, checksum=core.py_checksum)
     return _compiled()
 
 
@@ -137,13 +146,13 @@ def test_frame_ends_twins_agree(c, case):
 
 @SETTINGS
 @given(st.lists(st.one_of(st.sampled_from(_real_frames()), _built), min_size=1, max_size=40))
-def test_frame_ends_takes_what_the_splitter_takes(frames):
+def test_frame_ends_takes_what_the_splitter_takes(scans, frames):
     """Good frames only: the ends are the splitter's, up to the first frame the table leaves to
     the careful path (an extended length, an unknown command, a length it may not have)."""
     data = b"".join(frames)
     sp = Splitter()
     splitter_ends = [item.offset + len(item.raw) for item in sp.feed(data) + sp.flush()]
-    ends = core.frame_ends(data, 0, TAKEN)
+    ends = scans.frame_ends(data, 0, TAKEN)
     assert ends == splitter_ends[: len(ends)]
     if len(ends) < len(frames):
         nxt = frames[len(ends)]
@@ -153,7 +162,7 @@ def test_frame_ends_takes_what_the_splitter_takes(frames):
         assert ends[-1] == len(data)
 
 
-def test_frame_ends_table_is_the_registrys():
+def test_frame_ends_table_is_the_registrys(scans):
     """Every known non-extended command and response is taken at its lengths; nothing else is."""
     for (kind, cmd_id), spec in REGISTRY.items():
         row = 0 if kind == COMMAND else 65536
@@ -161,7 +170,7 @@ def test_frame_ends_table_is_the_registrys():
         for length in range(256):
             frame = envelope(kind, cmd_id, bytes(length))
             want = [len(frame)] if not spec.extended and length in lengths else []
-            assert core.frame_ends(frame, 0, TAKEN) == want, (kind, spec.name, length)
+            assert scans.frame_ends(frame, 0, TAKEN) == want, (kind, spec.name, length)
             assert bool(TAKEN[row + cmd_id * 256 + length]) == bool(want)
 
 
@@ -186,9 +195,8 @@ FRAME_CASES = [
 
 
 @pytest.mark.parametrize("name,data,pos,ends", FRAME_CASES, ids=[case[0] for case in FRAME_CASES])
-def test_frame_ends_stops(c, name, data, pos, ends):
-    assert core.py_frame_ends(data, pos, TAKEN) == ends
-    assert c.frame_ends(data, pos, TAKEN) == ends
+def test_frame_ends_stops(scans, name, data, pos, ends):
+    assert scans.frame_ends(data, pos, TAKEN) == ends
 
 
 # -- epb_scan ------------------------------------------------------------------------------
@@ -259,18 +267,18 @@ def test_epb_scan_twins_agree(c, case):
 
 @SETTINGS
 @given(st.lists(_packet, max_size=20), st.booleans(), st.booleans(), st.integers(0, 25))
-def test_epb_scan_reads_what_was_written(packets, end, big, limit):
+def test_epb_scan_reads_what_was_written(scans, packets, end, big, limit):
     """A whole file: every packet in order, with its interface, time and bytes, up to the
     statistics blocks at the end (another type: the reader's) or the limit."""
     data, start, stop = _written(packets, end, big)
-    got, at = core.epb_scan(data, start, big, 10**6)
+    got, at = scans.epb_scan(data, start, big, 10**6)
     assert got == [(iface, ticks, raw) for iface, ticks, raw, _, _ in packets]
     assert at == stop
-    some, at = core.epb_scan(data, start, big, limit)
+    some, at = scans.epb_scan(data, start, big, limit)
     assert some == got[:limit] and (at == stop) == (limit >= len(got))
 
 
-def test_epb_scan_agrees_with_the_reader(tmp_path):
+def test_epb_scan_agrees_with_the_reader(scans, tmp_path):
     """The packets of a recording as the pcapng reader yields them (ns resolution, one interface)."""
     chunks = list(polling((0, 1, 2), 20))
     path = tmp_path / "polling.pcapng"
@@ -281,7 +289,7 @@ def test_epb_scan_agrees_with_the_reader(tmp_path):
     data = path.read_bytes()
     with open_capture(str(path)) as capture:
         read = [(ch.channel, ch.t_ns, ch.data) for ch in capture.chunks]
-    assert core.epb_scan(data, start, False, 10**6) == (read, len(data))
+    assert scans.epb_scan(data, start, False, 10**6) == (read, len(data))
     assert read == [(0, ch.t_ns, ch.data) for ch in chunks]
 
 
@@ -313,27 +321,24 @@ EPB_CASES = [
 
 
 @pytest.mark.parametrize("name,tail", EPB_CASES, ids=[case[0] for case in EPB_CASES])
-def test_epb_scan_stops(c, name, tail):
+def test_epb_scan_stops(scans, name, tail):
     """Where a block is not a plain EPB, the scan stops before it, on both paths."""
     data = GOOD + tail
     want = ([(1, 2 << 32 | 3, b"\x12\x4c\x01\x02")], len(GOOD))
-    assert core.py_epb_scan(data, 0, False, 9) == want
-    assert c.epb_scan(data, 0, False, 9) == want
+    assert scans.epb_scan(data, 0, False, 9) == want
 
 
-def test_epb_scan_takes_a_block_of_16_mib(c):
+def test_epb_scan_takes_a_block_of_16_mib(scans):
     big = _epb([0, 0, 0, (16 << 20) - 32, 0], bytes((16 << 20) - 32))
     assert len(big) == 16 << 20
-    for scan in (core.py_epb_scan, c.epb_scan):
-        packets, at = scan(big + GOOD, 0, False, 9)
-        assert [len(p[2]) for p in packets] == [(16 << 20) - 32, 4] and at == len(big) + len(GOOD)
+    packets, at = scans.epb_scan(big + GOOD, 0, False, 9)
+    assert [len(p[2]) for p in packets] == [(16 << 20) - 32, 4] and at == len(big) + len(GOOD)
 
 
-def test_epb_scan_big_endian(c):
+def test_epb_scan_big_endian(scans):
     data = _epb([7, 1, 2, 3, 3], b"xyz", big=True)
-    for scan in (core.py_epb_scan, c.epb_scan):
-        assert scan(data, 0, True, 1) == ([(7, 1 << 32 | 2, b"xyz")], len(data))
-        assert scan(data, 0, False, 1) == ([], 0)
+    assert scans.epb_scan(data, 0, True, 1) == ([(7, 1 << 32 | 2, b"xyz")], len(data))
+    assert scans.epb_scan(data, 0, False, 1) == ([], 0)
 
 
 # -- arguments, checksum -------------------------------------------------------------------
@@ -365,8 +370,8 @@ def test_arguments(c, fn, args):
 
 @SETTINGS
 @given(st.binary(max_size=2000))
-def test_checksum(c, data):
-    assert c.checksum(data) == core.py_checksum(data) == sum(data) % 256 == c.checksum(bytearray(data))
+def test_checksum(scans, data):
+    assert scans.checksum(data) == sum(data) % 256 == scans.checksum(bytearray(data))
 
 
 # -- the corpus, the install, --version ----------------------------------------------------
@@ -380,12 +385,16 @@ def test_corpus_is_small():
 
 
 @pytest.mark.parametrize("path", CORPUS, ids=[p.name for p in CORPUS])
-def test_corpus_replays(c, path):
-    assert core.compiled is c or os.environ.get("SERVOSHARK_PURE")
+def test_corpus_replays(path):
+    """Through both paths, compared (the twins alone where the extension was not built)."""
     from fuzz import targets
 
     saved = targets.scans.compiled
-    targets.scans.compiled = c  # the comparison even where SERVOSHARK_PURE chose the twins
+    try:
+        compiled = importlib.import_module("analyzer._core")
+    except ImportError:
+        compiled = None
+    targets.scans.compiled = compiled  # the comparison even where SERVOSHARK_PURE chose the twins
     try:
         core_target(path.read_bytes())
     finally:
