@@ -15,7 +15,7 @@ import os
 import sys
 
 from . import __version__
-from .core import BACKEND
+from .core import IN_USE as CORE_IN_USE
 from .errors import UsageError
 
 SUBCOMMANDS = ("decode", "check", "stats", "view", "diff", "export", "record", "sim", "demo", "ports",
@@ -103,8 +103,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Protocol analyzer and bus sniffer for the UART/RS485 bus-servo protocol "
         "(commands 12 4C, responses 05 1C).",
     )
-    parser.add_argument("--version", action="version",
-                        version=f"servoshark {__version__} ({'compiled' if BACKEND == 'compiled' else 'pure-Python'} core)")
+    parser.add_argument("--version", action="version", version=f"servoshark {__version__} ({CORE_IN_USE})")
     parser.add_argument("--debug", action="store_true", help=DEBUG_HELP)
     subparsers = parser.add_subparsers(title="commands", metavar="COMMAND", dest="command", parser_class=_Parser)
     parser.commands = subparsers

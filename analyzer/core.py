@@ -99,3 +99,4 @@ if compiled is not None:
 else:
     BACKEND = "python"
     frame_ends, epb_scan, checksum = py_frame_ends, py_epb_scan, py_checksum
+IN_USE = "compiled core" if compiled is not None else "pure-Python core"  # for --version

@@ -97,9 +97,11 @@ def _bad_frames() -> tuple[bytes, ...]:
     return tuple(dict.fromkeys(f.raw for f in _golden_frames() if not f.checksum_ok or f.truncated))
 
 
-_built = st.builds(
-    lambda kind, servo: build(kind, "read_position", servo_id=servo, **({"position": servo * 7} if kind == RESPONSE else {})),
-    st.sampled_from((COMMAND, RESPONSE)), st.integers(0, 255))
+def _read_position(kind: str, servo: int) -> bytes:
+    return build(kind, "read_position", servo_id=servo, **({"position": servo * 7} if kind == RESPONSE else {}))
+
+
+_built = st.builds(_read_position, st.sampled_from((COMMAND, RESPONSE)), st.integers(0, 255))
 # Any command id and content, with a good checksum: lengths the table takes and ones it does not.
 _enveloped = st.builds(envelope, st.sampled_from((COMMAND, RESPONSE)), st.integers(0, 255), st.binary(max_size=40))
 _frame = st.one_of(st.sampled_from(_real_frames()), _built, _enveloped)
