@@ -160,7 +160,8 @@ release_data:
     return ends;
 }
 
-/* (interface id, timestamp, packet data): built by hand: Py_BuildValue parsing its format for each packet costs a third of the scan. */
+/* (interface id, timestamp, packet data), built by hand: Py_BuildValue, parsing its format for
+ * each packet, cost a third of the scan. */
 static PyObject *ss_packet_tuple(const ss_packet *p, const void *buf)
 {
     PyObject *t = PyTuple_New(3), *item;
