@@ -17,7 +17,11 @@ from __future__ import annotations
 
 import os
 import struct
+from collections.abc import Callable
 from operator import index
+from types import ModuleType
+
+Bytes = bytes | bytearray | memoryview
 
 TAKEN_SIZE = 2 * 65536  # [row][cmd_id][length]: row 0 commands (12 4C), row 1 responses (05 1C)
 EPB = 6
@@ -27,7 +31,7 @@ _EPB_HEAD = {False: struct.Struct("<6I"), True: struct.Struct(">6I")}  # type, l
 _WORD = {False: struct.Struct("<I"), True: struct.Struct(">I")}
 
 
-def py_frame_ends(data, pos, taken, /) -> list[int]:
+def py_frame_ends(data: Bytes, pos: int, taken: Bytes, /) -> list[int]:
     """The end offsets of the consecutive fast-path frames from data[pos] on (none: [])."""
     pos = index(pos)
     n = len(data)
@@ -54,7 +58,7 @@ def py_frame_ends(data, pos, taken, /) -> list[int]:
     return ends
 
 
-def py_epb_scan(buf, pos, big_endian, limit, /) -> tuple[list[tuple[int, int, bytes]], int]:
+def py_epb_scan(buf: Bytes, pos: int, big_endian: bool, limit: int, /) -> tuple[list[tuple[int, int, bytes]], int]:
     """Up to `limit` consecutive Enhanced Packet Blocks from buf[pos] on: ([(interface id,
     timestamp, packet data)], the offset of the first block not taken)."""
     pos, limit = index(pos), index(limit)
@@ -65,7 +69,7 @@ def py_epb_scan(buf, pos, big_endian, limit, /) -> tuple[list[tuple[int, int, by
         raise ValueError(f"limit {limit} is negative")
     big = bool(big_endian)
     head, word = _EPB_HEAD[big], _WORD[big]
-    packets = []
+    packets: list[tuple[int, int, bytes]] = []
     # A block that starts less than 32 bytes from the end cannot be a whole EPB.
     while len(packets) < limit and pos + _EPB_MIN <= n:
         btype, length, iface, high, low, captured = head.unpack_from(buf, pos)
@@ -77,22 +81,27 @@ def py_epb_scan(buf, pos, big_endian, limit, /) -> tuple[list[tuple[int, int, by
     return packets, pos
 
 
-def py_checksum(data, /) -> int:
+def py_checksum(data: Bytes, /) -> int:
     """sum(data) % 256."""
-    return sum(data) & 0xFF
+    total: int = sum(data)
+    return total & 0xFF
 
 
-def _compiled():
+def _compiled() -> ModuleType | None:
     if os.environ.get("SERVOSHARK_PURE", "") not in ("", "0"):
         return None
     try:
-        from analyzer import _core
+        from analyzer import _core  # type: ignore[attr-defined]  # the optional extension
     except ImportError:
         return None
-    return _core
+    module: ModuleType = _core
+    return module
 
 
 compiled = _compiled()  # the extension module in use, or None
+frame_ends: Callable[[Bytes, int, Bytes], list[int]]
+epb_scan: Callable[[Bytes, int, bool, int], tuple[list[tuple[int, int, bytes]], int]]
+checksum: Callable[[Bytes], int]
 if compiled is not None:
     BACKEND = "compiled"
     frame_ends, epb_scan, checksum = compiled.frame_ends, compiled.epb_scan, compiled.checksum

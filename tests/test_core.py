@@ -15,6 +15,8 @@ from functools import cache
 from types import SimpleNamespace
 
 import pytest
+from fuzz.targets import core as core_target
+from fuzz.targets import corpus, taken_table
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
@@ -28,8 +30,6 @@ from dissectors import REGISTRY, build
 from dissectors.common import envelope
 
 from conftest import ROOT
-from fuzz.targets import core as core_target
-from fuzz.targets import corpus, taken_table
 
 TAKEN = taken_table()
 NOT_BUILT = "analyzer._core is not built (no C compiler at install): the Python twins alone are tested"

@@ -53,7 +53,7 @@ _EPB_FLAGS = 2
 EPB_INBOUND, EPB_OUTBOUND = 1, 2  # epb_flags bits 0-1: the packet's direction
 _MAX_BLOCK = 16 * 1024 * 1024  # Wireshark's own limit; a longer length is corruption
 _NS = 1_000_000_000
-_RUN = 4096  # EPBs taken at once
+_RUN = 1024  # EPBs taken at once
 
 
 def sniff(head: bytes) -> bool:
