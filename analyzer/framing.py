@@ -207,14 +207,13 @@ class Splitter:
                 return
             h = m.start()
             self._skip_to(h)
-            # Fast path: a complete, believable frame with a good checksum.
-            if h + 4 <= len(buf):
-                length = buf[h + 3]
-                end = h + 5 + length
-                if end <= len(buf) and length in _TAKEN[buf[h]][buf[h + 2]] \
-                        and sum(buf[h : end - 1]) & 0xFF == buf[end - 1]:
-                    self._frame(h, end, buf[h + 2], length, True)
-                    continue
+            # Fast path: complete, believable frames with good checksums, as many as follow.
+            ends = frame_ends(buf, h, TAKEN)
+            if ends:
+                for end in ends:
+                    self._frame(h, end, buf[h + 2], buf[h + 3], True)
+                    h = end
+                continue
             if not self._at_header(h, final):
                 return
 

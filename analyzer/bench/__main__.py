@@ -1,0 +1,3 @@
+from analyzer.bench import main
+
+raise SystemExit(main())
