@@ -22,6 +22,8 @@ STOP_STATES = {StopMode.RELEASE: RELEASED, StopMode.HOLD: HOLDING, StopMode.DAMP
 _ASYNC_WRITE, _ASYNC_ACTIVATE, _WRITE_DATA, _SYNC, _STOP, _DAMPING, _DATA_MONITOR, _READ_DATA = (
     Cmd.ASYNC_WRITE, Cmd.ASYNC_ACTIVATE, Cmd.WRITE_DATA, Cmd.SYNC, Cmd.STOP, Cmd.DAMPING, Cmd.DATA_MONITOR,
     Cmd.READ_DATA)
+# The commands whose effect on a servo `_command` follows; any other only makes its servo known.
+_CHANGES = MOVES | {_SYNC, _STOP, _DAMPING, _WRITE_DATA}
 
 
 @dataclass
@@ -85,6 +87,12 @@ class BusState:
             return
         if cmd == _WRITE_DATA and d.servo == BROADCAST and f.get("data_id") == DataId.SERVO_ID:
             return  # every servo to one id: no state to follow (param.servo_id says so)
+        if cmd not in _CHANGES:
+            # A read or a ping: it changes nothing, but the servo it addresses is known from now on.
+            sid = d.servo
+            if sid is not None and sid != BROADCAST and sid not in self.servos:
+                self.servos[sid] = Servo(sid)
+            return
         for sid in self.targets(d):
             s = self.servo(sid)
             if cmd in MOVES or (cmd == _SYNC and f.get("cmd") in MOVES):

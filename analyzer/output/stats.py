@@ -12,7 +12,7 @@ from bisect import bisect_right
 from collections import Counter
 from typing import Any, TextIO
 
-from analyzer.model import COMMAND, NONE, Decoded, Event, Junk
+from analyzer.model import COMMAND, NONE, Decoded, Event, Frame, Junk
 from analyzer.rules import RULES
 
 from .summary import plural
@@ -33,19 +33,21 @@ class Extent:
         self.last_ns: int | None = None
 
     def add(self, item: Decoded | Junk) -> None:
-        rec = item.frame if isinstance(item, Decoded) else item
         if isinstance(item, Decoded):
+            rec: Frame | Junk = item.frame
             self.frames += 1
         else:
+            rec = item
             self.junk_bytes += len(item.raw)
         self.bytes += len(rec.raw)
         # A record may have one time and not the other (a run of junk over untimed and timed reads).
-        first = rec.t_ns if rec.t_ns is not None else rec.t_end_ns
-        last = rec.t_end_ns if rec.t_end_ns is not None else rec.t_ns
-        if first is not None:
-            self.first_ns = first if self.first_ns is None else min(self.first_ns, first)
-        if last is not None:
-            self.last_ns = last if self.last_ns is None else max(self.last_ns, last)
+        t, t_end = rec.t_ns, rec.t_end_ns
+        first = t if t is not None else t_end
+        last = t_end if t_end is not None else t
+        if first is not None and (self.first_ns is None or first < self.first_ns):
+            self.first_ns = first
+        if last is not None and (self.last_ns is None or last > self.last_ns):
+            self.last_ns = last
 
     @property
     def duration_ns(self) -> int | None:
