@@ -210,9 +210,7 @@ class Splitter:
             # Fast path: complete, believable frames with good checksums, as many as follow.
             ends = frame_ends(buf, h, TAKEN)
             if ends:
-                for end in ends:
-                    self._frame(h, end, buf[h + 2], buf[h + 3], True)
-                    h = end
+                self._frames(h, ends)
                 continue
             if not self._at_header(h, final):
                 return
@@ -356,6 +354,31 @@ class Splitter:
                   self._measured(first, fs, fe), self._measured(last, fs, fe), at_end)
         )
         self._pos = end
+
+    def _frames(self, h: int, ends: list[int]) -> None:
+        """`_frame` for a run of good frames from h: those inside one chunk (no gaps, one stamp)
+        without looking their chunk up again for each."""
+        if self._junk is not None:
+            self._emit_junk(h, before_frame=True)
+        buf, base, out, numbers = self._buf, self._base, self._out, self._numbers
+        cends = self._ends
+        k = bisect_right(cends, base + h)
+        inside = cends[k] - base  # the chunk of h ends before this
+        channel = self.channel
+        for end in ends:
+            if h >= inside:  # the run went on into a later chunk
+                k = bisect_right(cends, base + h)
+                inside = cends[k] - base
+            if end > inside:  # across two chunks: their stamps may show a pause inside it
+                self._frame(h, end, buf[h + 2], buf[h + 3], True)
+                h = end
+                continue
+            fs, fe = base + h, base + end
+            measured = self._measured(k, fs, fe)
+            out.append(Frame(next(numbers), self._time(h, k), self._time(end - 1, k), bytes(buf[h:end]),
+                             _KIND[buf[h]], buf[h + 2], buf[h + 3], True, channel, False, 0, fs, measured, measured,
+                             False))
+            h = self._pos = end
 
     def _measured(self, k: int, start: int, end: int) -> bool:
         """Are the times of chunk k's bytes in the frame [start, end) measured? They are placed a
