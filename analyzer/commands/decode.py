@@ -189,8 +189,12 @@ def _do_decode(args: argparse.Namespace) -> int:
     passed = getattr(sink, "passed", None)  # the text listing keeps tshark's clock across hidden records
 
     def write(ev: Event) -> None:
-        counts["frames" if isinstance(ev.item, Decoded) else "junk"] += 1
-        counts["findings"] += len(ev.findings)
+        if isinstance(ev.item, Decoded):
+            counts["frames"] += 1
+        else:
+            counts["junk"] += 1
+        if ev.findings:
+            counts["findings"] += len(ev.findings)
         if keep is None or keep(filter_record(ev)):
             counts["shown"] += 1
             if writer is not None:
@@ -201,6 +205,8 @@ def _do_decode(args: argparse.Namespace) -> int:
             if sink is not None:
                 sink.write(ev)
             if streaming:
+                if isinstance(sink, JsonlSink):
+                    sink.flush()
                 out.flush()  # live: each frame as it comes, even into a pipe
                 if writer is not None:
                     writer.flush()

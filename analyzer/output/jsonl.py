@@ -81,14 +81,29 @@ def lines(ev: Event) -> list[str]:
 
 
 class JsonlSink:
+    """Lines written BATCH records at a time (one write per record cost a tenth of a decode);
+    `flush` writes what is held, for a live capture's every record, and `close` the rest."""
+
+    BATCH = 256
+
     def __init__(self, out: TextIO):
         self.out = out
+        self._held: list[str] = []
 
     def write(self, ev: Event) -> None:
-        self.out.write("\n".join(lines(ev)) + "\n")
+        held = self._held
+        held.extend(lines(ev))
+        if len(held) >= self.BATCH:
+            self.flush()
+
+    def flush(self) -> None:
+        if self._held:
+            text = "\n".join(self._held) + "\n"
+            self._held.clear()
+            self.out.write(text)
 
     def close(self) -> None:
-        pass
+        self.flush()
 
 
 class JsonSink:
