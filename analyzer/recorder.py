@@ -5,7 +5,8 @@ so a crash or a kill leaves a file that decodes up to the last second. With a
 size limit it rotates like tshark's ring buffer: FILE_00001_YYYYmmddHHMMSS.pcapng,
 keeping the last N files. To "-" (standard output) every read is flushed as it
 comes, for a reader at the other end of a pipe. A file that cannot be written (a full disk, a rotation
-that cannot create its file) ends the recording; what was written stays.
+that cannot create its file) ends the recording; what was written stays, cut back to its last
+whole block (output.whole), so that it is still a valid pcapng.
 """
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ from pathlib import Path
 from typing import TextIO
 
 from .model import EDGE_JUNK, Chunk, Decoded, Junk, Tick
+from .output.whole import WholeWrites
 from .pipeline import decode
 from .sources.pcapng import PcapngWriter
 
@@ -57,7 +59,7 @@ class RingFiles:
     def _open(self) -> None:
         self.opened += 1
         name = self.current = self._name()
-        self.stream = sys.stdout.buffer if self.to_stdout else open(name, "wb")
+        self.stream = sys.stdout.buffer if self.to_stdout else WholeWrites(str(name))
         self.writer = PcapngWriter(self.stream, self.interfaces)
         self.files.append(name)
         if self.keep is not None:
@@ -101,8 +103,10 @@ class RingFiles:
         if writer is None:
             return
         try:
-            self._end(writer)
-            writer.flush() if self.to_stdout else writer.close()  # standard output stays open for the CLI
+            try:
+                self._end(writer)
+            finally:
+                writer.flush() if self.to_stdout else writer.close()  # standard output stays open for the CLI
         except OSError as e:
             raise self._error(e) from None
 

@@ -13,6 +13,7 @@ from analyzer.model import Chunk, Decoded, Junk, Tick
 from analyzer.options import Options
 from analyzer.output.mcap import LIVE_FLUSH_NS, McapSink, metadata, run
 from analyzer.output.summary import plural
+from analyzer.output.whole import WholeWrites
 from analyzer.pipeline import DEFAULT_BAUD, Chain
 from analyzer.recorder import RingFiles, Status, WriteError, record
 from analyzer.sources import Capture, serial_port
@@ -28,7 +29,8 @@ def add_subparser(subparsers) -> None:
         help="record a live port to pcapng, losslessly",
         description="Record one serial port (or two, for a tap with separate master and servo lines)\n"
         "to pcapng: one packet per read, ns timestamps, the port as the interface. The file\n"
-        "is flushed every second, so a crash leaves a file that decodes; Ctrl-C closes it.",
+        "is flushed every second, so a crash leaves a file that decodes; Ctrl-C closes it. A full\n"
+        "disk, or a port that goes away, ends the recording (exit 1): what came is kept, in whole blocks.",
         epilog="examples:\n  servoshark record /dev/ttyUSB0 -o bus.pcapng\n"
         "  servoshark record /dev/ttyUSB0 --baud auto --duration 60 -o bus.pcapng\n"
         "  servoshark record /dev/ttyUSB0 /dev/ttyUSB1 -o tap.pcapng\n"
@@ -125,7 +127,7 @@ class McapRecording:
         self.name = ", ".join(ports)
         self.live, self.baud, self.warn = live, baud, warn
         meta = metadata(self.name, serial_port.NAME, serial_port.TIMING, baud)
-        self.sink = McapSink(open(path, "wb"), meta, LIVE_FLUSH_NS, time.monotonic_ns)
+        self.sink = McapSink(WholeWrites(path), meta, LIVE_FLUSH_NS, time.monotonic_ns)
 
     def items(self, chunks: Iterator[Chunk]) -> Iterator[Decoded | Junk | Tick]:
         capture = Capture(self.name, serial_port.NAME, serial_port.TIMING, chunks, live=self.live)
