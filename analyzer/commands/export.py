@@ -2,14 +2,22 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import signal
 import sys
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from types import FrameType
+from typing import Any
 
 from analyzer.errors import UsageError
+from analyzer.model import Chunk
 from analyzer.output.mcap import LIVE_FLUSH_NS, McapSink, metadata, run, schema_of
 from analyzer.output.pcapng import FrameWriter
+from analyzer.output.summary import plural
+from analyzer.output.whole import WholeWrites
 
 from .common import (add_analysis_args, add_capture_args, cannot_write, consume, ended, open_chain, port_lost,
                      same_file)
@@ -25,7 +33,10 @@ def add_subparser(subparsers) -> None:
         "--mcap: JSON channels for Foxglove (/bus/frames, /bus/raw, /servo/<id>/state, /bus/findings,\n"
         "/bus/stats); servoshark reads it back. --pcapng: one packet per frame and junk run,\n"
         "direction in epb_flags, findings as packet comments. --foxglove-ws: the MCAP's channels\n"
-        "served live on localhost over Foxglove's WebSocket protocol (pip install 'servoshark[foxglove]').",
+        "served live on localhost over Foxglove's WebSocket protocol (pip install 'servoshark[foxglove]').\n"
+        "A live port is exported until Ctrl-C or --duration, and flushed every second. Ctrl-C on a\n"
+        "file ends the reading where it is: the files are finished with what was read, exit 130.\n"
+        "A full disk ends the export (exit 2), its files cut back to their last whole block or record.",
         epilog="examples:\n  servoshark export captures/polling.pcapng --mcap polling.mcap\n"
         "  servoshark export bus.pcapng --pcapng frames.pcapng --mcap run.mcap\n"
         "  servoshark export /dev/ttyUSB0 --mcap live.mcap --duration 60\n"
@@ -77,6 +88,8 @@ def _do_export(args) -> int:
             pcapng = FrameWriter(_open(args.pcapng), capture.interfaces or (capture.name,))
             write_frame = _guarded(args.pcapng, pcapng.write)
             closers.append(_guarded(args.pcapng, pcapng.close if args.pcapng != "-" else pcapng.flush))
+            if live:  # each message is a moment to look at the clock: /bus/stats comes every second
+                sinks.append(_every(LIVE_FLUSH_NS, _guarded(args.pcapng, pcapng.flush)))
         if serve is not None:
             server, sink = serve()
             sinks.append(sink)
@@ -86,20 +99,108 @@ def _do_export(args) -> int:
     except BaseException:
         capture.close()
         raise
+    records = 0
 
     def add(ev) -> None:
+        nonlocal records
+        records += 1
         if pcapng is not None:
             write_frame(ev)
 
+    # A live port and a followed file end at Ctrl-C by themselves; a file is read until it.
+    stopped = None if live or capture.followed is not None else _UntilInterrupted(capture.chunks)
+    if stopped is not None:
+        capture.chunks = iter(stopped)
     events = ended(chain, args, run(chain, sinks))
-    try:
-        consume(events, add, "exported", warnings, progress=not live)
-    finally:
-        events.close()
-        capture.close()
-        for close in closers:
-            close()
+    with stopped or contextlib.nullcontext():
+        try:
+            consume(events, add, "exported", warnings, progress=not live)
+        finally:
+            events.close()
+            capture.close()
+            _close_all(closers)
+    files = " and ".join(out for out in (args.mcap, args.pcapng) if out not in (None, "-"))
+    if stopped is not None and stopped.cut:
+        print(f"servoshark: interrupted: wrote {files or 'standard output'}, complete, with the first "
+              f"{plural(records, 'record')}", file=sys.stderr)
+        return 130
+    if live and files:  # the end of a live export is Ctrl-C, --duration or a lost port: say what it kept
+        print(f"servoshark: wrote {files}: {plural(records, 'record')}", file=sys.stderr)
     return 1 if port_lost(capture.live, "everything received before it is written") else 0
+
+
+def _close_all(closers: list[Callable[[], None]]) -> None:
+    """Every file is finished, even after another failed to be; then the first failure is said."""
+    failed = None
+    for close in closers:
+        try:
+            close()
+        except UsageError as e:
+            failed = failed or e
+    if failed is not None:
+        raise failed
+
+
+def _every(period_ns: int, action: Callable[[], None]) -> Callable[..., None]:
+    """A sink that does `action` when `period_ns` has passed since it last did."""
+    due = time.monotonic_ns() + period_ns
+
+    def sink(*_message: object) -> None:
+        nonlocal due
+        if (now := time.monotonic_ns()) >= due:
+            action()
+            due = now + period_ns
+    return sink
+
+
+class _Stop(BaseException):
+    """Ctrl-C while the capture was being read (a BaseException: readers let it through)."""
+
+
+class _UntilInterrupted:
+    """A capture file's chunks until its end or the first Ctrl-C (or SIGTERM): what was read by
+    then is exported and the files finished, a second Ctrl-C as usual. The signal cuts the read
+    under way, which may wait on a pipe; anywhere else it only says to read no more, so a writer
+    is never stopped half way through a block or a chunk."""
+
+    def __init__(self, chunks: Iterator[Chunk]):
+        self._chunks = chunks
+        self._reading = False
+        self._asked = False
+        self.cut = False  # the reading ended at the signal, before the capture's end
+        self._saved: dict[int, Any] = {}
+
+    def __iter__(self) -> Iterator[Chunk]:
+        try:
+            while not self._asked:
+                self._reading = True
+                try:
+                    chunk = next(self._chunks)
+                except StopIteration:
+                    return
+                finally:
+                    self._reading = False
+                yield chunk
+        except _Stop:
+            pass
+        self.cut = True
+
+    def _handle(self, signum: int, frame: FrameType | None) -> None:
+        if self._asked:
+            raise KeyboardInterrupt
+        self._asked = True
+        if self._reading:
+            raise _Stop
+
+    def __enter__(self) -> _UntilInterrupted:
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._saved[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, handler in self._saved.items():
+            signal.signal(sig, handler)
 
 
 def tcp_port(text: str) -> int:
@@ -112,7 +213,7 @@ def _open(path: str):
     if path == "-":
         return sys.stdout.buffer
     try:
-        return open(path, "wb")
+        return WholeWrites(path)  # a full disk leaves whole blocks and records
     except OSError as e:
         raise cannot_write(path, e) from None
 
