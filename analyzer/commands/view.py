@@ -2,12 +2,18 @@
 from __future__ import annotations
 
 import argparse
+import asyncio
 import io
 import os
+import signal
 import sys
+from typing import TYPE_CHECKING
 
 from analyzer.errors import UsageError
 from .common import add_analysis_args, add_capture_args, open_events, options, print_warnings
+
+if TYPE_CHECKING:
+    from analyzer.tui.app import ViewApp
 
 
 def add_subparser(subparsers) -> None:
@@ -42,7 +48,7 @@ def _do_view(args) -> int:
     capture, _ = open_events(args, warnings)
     app = ViewApp(capture, options=options(args), warnings=warnings)
     try:
-        app.run()
+        asyncio.run(_run(app))
     finally:
         app.stop()
     print_warnings(warnings)
@@ -50,6 +56,26 @@ def _do_view(args) -> int:
         print(f"servoshark: error: {app.error}; everything before it was shown", file=sys.stderr)
         return 1
     return 0
+
+
+async def _run(app: ViewApp) -> None:
+    """The app until q, or until Ctrl-C or SIGTERM comes as a signal (from outside: in the view,
+    Ctrl-C is a key). The first quits as q does, a second is as usual."""
+    loop = asyncio.get_running_loop()
+    signals = (signal.SIGINT, signal.SIGTERM)
+
+    def quit_() -> None:
+        for sig in signals:
+            loop.remove_signal_handler(sig)
+        app.exit()
+
+    for sig in signals:
+        loop.add_signal_handler(sig, quit_)
+    try:
+        await app.run_async()
+    finally:
+        for sig in signals:
+            loop.remove_signal_handler(sig)
 
 
 def _keys_from_terminal() -> None:

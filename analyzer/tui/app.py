@@ -176,7 +176,8 @@ class ViewApp(App):
             self.builder.shown.set()  # the indexing goes on at full speed
 
     def _tick(self) -> None:
-        if self.live and self.filter_text == "":
+        # A followed file too: its last batch is posted only when more comes, which may be never.
+        if self.growing and self.filter_text == "":
             self.frame_list.grow()
         if self._due is not _NOTHING and time.monotonic() - self._detail_at >= DETAIL_S:
             self._show_detail(self._due)
