@@ -6,7 +6,7 @@ and the splitter makes one or two per frame on the hot path.
 """
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 if TYPE_CHECKING:
     from dissectors import Spec
@@ -104,8 +104,8 @@ class Decoded(NamedTuple):
     frame: Frame
     name: str  # stable snake_case command name, "unknown" when not in the registry
     servo: int | None  # addressed or answering servo; None for sync, async, unknown
-    fields: dict  # raw wire values under the document's field names
-    units: dict  # engineering units derived beside them
+    fields: dict[str, Any]  # raw wire values under the document's field names
+    units: dict[str, Any]  # engineering units derived beside them
     documented: bool = True
     malformed: str | None = None  # why the content does not fit its layout
     spec: Spec | None = None  # its dissector's Spec; None for an unknown command

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import struct
 from collections.abc import Iterator
+from typing import Any, cast
 
 from construct import ConstructError, Container, FormatField, ListContainer, Renamed
 
@@ -31,7 +32,7 @@ def lookup(kind: str, cmd_id: int) -> Spec | None:
     return REGISTRY.get((kind, cmd_id))
 
 
-def _plain(value):
+def _plain(value: Any) -> Any:
     """construct's containers as plain JSON-ready values; bytes as lowercase hex."""
     if isinstance(value, Container):
         return {k: _plain(v) for k, v in value.items() if not k.startswith("_")}
@@ -42,9 +43,10 @@ def _plain(value):
     return value
 
 
-def _prefix(spec: Spec, content: bytes) -> dict:
+def _prefix(spec: Spec, content: bytes) -> dict[str, Any]:
     """The leading fixed-size integer fields of a layout that fit in a short or long content."""
-    fields, offset = {}, 0
+    fields: dict[str, Any] = {}
+    offset = 0
     for sc in getattr(spec.struct, "subcons", ()):
         inner = sc.subcon if isinstance(sc, Renamed) else None
         if not isinstance(inner, FormatField):
@@ -57,7 +59,7 @@ def _prefix(spec: Spec, content: bytes) -> dict:
     return fields
 
 
-def _wire(value):
+def _wire(value: Any) -> Any:
     """The inverse of `_plain`: lowercase hex back to bytes, inside dicts and lists too."""
     if isinstance(value, dict):
         return {k: _wire(v) for k, v in value.items()}
@@ -68,13 +70,13 @@ def _wire(value):
     return value
 
 
-def parse_content(spec: Spec, content: bytes) -> tuple[dict, str | None]:
+def parse_content(spec: Spec, content: bytes) -> tuple[dict[str, Any], str | None]:
     """(fields, malformed reason or None) for `content` under `spec`."""
     n = len(content)
     if spec.flat is not None:
         st, names = spec.flat
         if n == st.size:
-            return dict(zip(names, st.unpack(content))), None
+            return dict(zip(names, st.unpack(content), strict=True)), None
         return _prefix(spec, content), f"length {n}, expected {st.size}"
     try:
         fields = _plain(spec.parser().parse(content, length=n))
@@ -87,7 +89,11 @@ def parse_content(spec: Spec, content: bytes) -> tuple[dict, str | None]:
     return fields, None
 
 
-def _dissect(kind: str, cmd_id: int, content: bytes):
+# name, servo, fields, units, documented, malformed, spec: a Decoded after its frame
+_Dissection = tuple[str, int | None, dict[str, Any], dict[str, Any], bool, str | None, Spec | None]
+
+
+def _dissect(kind: str, cmd_id: int, content: bytes) -> _Dissection:
     spec = REGISTRY.get((kind, cmd_id))
     if spec is None:
         return UNKNOWN, None, {}, {}, False, "unknown command", None
@@ -98,21 +104,21 @@ def _dissect(kind: str, cmd_id: int, content: bytes):
 
 # raw frame -> dissection. A polling master sends the same frames over and over;
 # the cached dicts are shared, so consumers must not change them.
-_cache: dict[bytes, tuple] = {}
+_cache: dict[bytes, _Dissection] = {}
 _CACHE_SIZE = 8192
 
 
 def dissect(frame: Frame) -> Decoded:
     if frame.truncated:
         # Cut short, its header may be noise: it is named by its cmd_id, but no fields are read into it.
-        spec = REGISTRY.get((frame.kind, frame.cmd_id))
+        spec = None if frame.cmd_id is None else REGISTRY.get((frame.kind, frame.cmd_id))
         name, documented = (UNKNOWN, True) if spec is None else (spec.name, spec.documented)
         return Decoded(frame, name, None, {}, {}, documented, "truncated", spec)
     hit = _cache.get(frame.raw)
     if hit is None:
         if len(_cache) >= _CACHE_SIZE:
             _cache.clear()
-        hit = _cache[frame.raw] = _dissect(frame.kind, frame.cmd_id, frame.content)
+        hit = _cache[frame.raw] = _dissect(frame.kind, cast(int, frame.cmd_id), frame.content)  # whole frames have one
     return Decoded(frame, *hit)
 
 
@@ -127,7 +133,7 @@ def header_length(frame: Frame) -> int:
     return 4
 
 
-def build(kind: str, cmd: int | str, fields: dict | None = None, /, **kw) -> bytes:
+def build(kind: str, cmd: int | str, fields: dict[str, Any] | None = None, /, **kw: Any) -> bytes:
     """A whole frame for `cmd` (id or name) from its fields: the inverse of `dissect`."""
     cmd_id = BY_NAME[cmd] if isinstance(cmd, str) else cmd
     spec = REGISTRY[(kind, cmd_id)]

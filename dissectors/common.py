@@ -7,9 +7,9 @@ followed by the real length as u16 little endian (ERRATA "Beyond the document").
 from __future__ import annotations
 
 import struct
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from collections.abc import Mapping
-from typing import Callable
+from typing import Any
 
 from construct import Construct, FormatField, Int8ul, Int16sl, Int16ul, Int32sl, Int32ul, Renamed, Struct
 
@@ -72,13 +72,13 @@ class Spec:
     extended: bool = False  # may use the FF lo hi length form
     max_length: int = 0  # longest content the splitter believes
     # content length for building, from the fields (for layouts whose size is not fixed)
-    content_length: Callable[[dict], int] | None = field(default=None, compare=False)
+    content_length: Callable[[dict[str, Any]], int] | None = field(default=None, compare=False)
     # a layout-specific consistency check of parsed fields and content length -> reason or None
-    check: Callable[[dict, int], str | None] | None = field(default=None, compare=False)
+    check: Callable[[dict[str, Any], int], str | None] | None = field(default=None, compare=False)
     # what its fields mean where this layout gives a name its own meaning (fields.py), over FIELDS
     fields: Mapping[str, Field] | None = field(default=None, compare=False)
     # engineering units for parsed fields, from the field table
-    units: Callable[[dict], dict] = field(default=derive, compare=False)
+    units: Callable[[dict[str, Any]], dict[str, Any]] = field(default=derive, compare=False)
     flat: tuple[struct.Struct, tuple[str, ...]] | None = field(default=None, compare=False)
     compiled: Construct | None = field(default=None, compare=False)
     slots: tuple[Slot, ...] = field(default=(), compare=False)  # the layout's fields on the wire
@@ -123,7 +123,7 @@ def pair(
     documented: bool = True,
     request_lengths: frozenset[int] | None = None,
     response_lengths: frozenset[int] | None = None,
-    **extra,
+    **extra: Any,
 ) -> list[Spec]:
     """The command Spec of `cmd_id` and, when it has one, its response Spec.
 
