@@ -72,7 +72,7 @@ _KIND = {0x12: COMMAND, 0x05: RESPONSE}
 MAX_FRAME = 6 + max(longest for longest, _, _ in _LIMITS.values()) + 1  # header, extended length, content, checksum
 # The same limits as flat tables for the fast path: [header byte][cmd_id] -> the lengths
 # taken at once; empty for unknown commands and extended forms, which take the careful path.
-_TAKEN = {b: [frozenset()] * 256 for b in (0x12, 0x05)}
+_TAKEN: dict[int, list[frozenset[int]]] = {b: [frozenset()] * 256 for b in (0x12, 0x05)}
 for (_b, _cmd), (_longest, _lengths, _ext) in _LIMITS.items():
     if not _ext:
         _TAKEN[_b][_cmd] = _lengths if _lengths is not None else frozenset(range(_longest + 1))

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import csv
 import json
-from typing import TextIO
+from typing import Any, TextIO
 
 from analyzer.model import Decoded, Event
 from dissectors import Spec
@@ -33,6 +33,7 @@ _JSON = {None: "null", True: "true", False: "false"}
 def _layout(spec: Spec) -> tuple[str, str]:
     got = _layouts.get(spec)
     if got is None:
+        assert spec.flat is not None  # only flat layouts are filled in; once per layout
         head = _dumps({"dir": spec.kind, "cmd_id": spec.cmd_id, "cmd": spec.name})[1:-1]
         row = ", ".join(f"{_dumps(name)}: %d" for name in spec.flat[1])
         got = _layouts[spec] = (head, "{" + row + "}")
@@ -112,7 +113,7 @@ CSV_COLUMNS = ("n", "type", "t", "t_end", "channel", "dir", "cmd_id", "cmd", "se
                "checksum_ok", "raw", "request_in", "response_in", "latency_s", "findings", "info")
 
 
-def _cell(value) -> str | int | float:
+def _cell(value: str | int | float | bool | list[Any] | None) -> str | int | float:
     """A JSON value as a CSV cell: null empty, booleans as JSON spells them, lists space-separated."""
     if value is None:
         return ""

@@ -4,6 +4,8 @@ Key order is part of the contract (golden files diff it); see README "JSON lines
 """
 from __future__ import annotations
 
+from typing import Any
+
 from analyzer.model import Decoded, Event, Finding, Junk
 
 
@@ -11,7 +13,7 @@ def seconds(t_ns: int | None) -> float | None:
     return None if t_ns is None else t_ns / 1e9
 
 
-def body(d: Decoded) -> dict:
+def body(d: Decoded) -> dict[str, Any]:
     """Everything about a frame that follows from its bytes alone."""
     f = d.frame
     return {
@@ -30,7 +32,7 @@ def body(d: Decoded) -> dict:
     }
 
 
-def analysis(ev: Event) -> dict:
+def analysis(ev: Event) -> dict[str, Any]:
     """What pairing and the rules added: the same keys on every frame."""
     return {
         "request_in": ev.request_in,
@@ -40,7 +42,7 @@ def analysis(ev: Event) -> dict:
     }
 
 
-def junk_record(j: Junk) -> dict:
+def junk_record(j: Junk) -> dict[str, Any]:
     return {
         "type": "junk",
         "n": j.n,
@@ -53,7 +55,7 @@ def junk_record(j: Junk) -> dict:
     }
 
 
-def record(ev: Event) -> dict:
+def record(ev: Event) -> dict[str, Any]:
     item = ev.item
     if isinstance(item, Junk):
         return {**junk_record(item), "findings": [f.rule for f in ev.findings]}
@@ -66,13 +68,13 @@ def record(ev: Event) -> dict:
 SEVERITY = "finding.severity"
 
 
-def filter_record(ev: Event) -> dict:
+def filter_record(ev: Event) -> dict[str, Any]:
     """`record(ev)` for the display filter: with its findings' severities, as --rule left them."""
     rec = record(ev)
     rec[SEVERITY] = [f.severity for f in ev.findings]
     return rec
 
 
-def finding_record(f: Finding) -> dict:
+def finding_record(f: Finding) -> dict[str, Any]:
     return {"type": "finding", "rule": f.rule, "severity": f.severity, "frames": list(f.frames),
             "message": f.message, "section": f.section}
