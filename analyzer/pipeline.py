@@ -24,8 +24,8 @@ DEFAULT_BAUD = 115200
 class BaudWatch:
     """Sees a servo acknowledge a new baud rate in the decoded frames."""
 
-    def __init__(self):
-        self.asked: dict[int, int] = {}  # servo -> the rate it was asked to take
+    def __init__(self) -> None:
+        self.asked: dict[int | None, int] = {}  # servo -> the rate it was asked to take
 
     def rate(self, d: Decoded) -> int | None:
         """The rate to follow when `d` is the acknowledgement, else None."""
@@ -80,11 +80,12 @@ class LineLoad:
     def percent(self, baud: int) -> float | None:
         """% of the line at `baud` the bytes needed, or None when it cannot be told."""
         first, last = self.first, self.last
-        if first is None or last is first:
+        if first is None or last is None or last is first:
             return None
         # A stamp is the time of its read's last byte (of its first, with `start`): the bytes
         # after the first stamp are on the wire between the two stamps.
         after = self.bytes - (len(last.data) if last.start else len(first.data))
+        assert last.t_ns is not None and first.t_ns is not None  # only timed reads are counted
         span = last.t_ns - first.t_ns
         if span <= 0 or after <= 0:
             return None
@@ -94,7 +95,9 @@ class LineLoad:
         pct = self.percent(baud)
         if pct is None or pct <= 100:
             return None
-        span_ns = self.last.t_ns - self.first.t_ns
+        first, last = self.first, self.last  # timed, as percent() found
+        assert first is not None and last is not None and first.t_ns is not None and last.t_ns is not None
+        span_ns = last.t_ns - first.t_ns
         if pct * span_ns <= 100 * (span_ns + self.SLACK_NS):
             return None  # a burst that buffering explains
         span = span_ns / 1e9
