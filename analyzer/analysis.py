@@ -156,7 +156,7 @@ class Analyzer:
         x = self._unanswered
         x.commands_seen = self.pairer.commands
         for e in closed:
-            x.event, x.d, x.unanswered = e.command, e.command.item, [e]
+            x.event, x.d, x.unanswered = e.command, e.request, [e]
             self._run(self._for(UNANSWERED, None, False, 0), x, e.command)
             if e.fixed and not ended_early(x, e):
                 self.state.mark_missing(e.servo)

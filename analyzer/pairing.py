@@ -28,7 +28,7 @@ it is None, never 0.
 """
 from __future__ import annotations
 
-from dissectors import Cmd, lookup
+from dissectors import REGISTRY, Cmd, lookup
 
 from .model import Decoded, Event
 from .state import BROADCAST, BusState
@@ -40,13 +40,14 @@ ECHO_DATA_ID = frozenset((Cmd.READ_DATA, Cmd.WRITE_DATA))
 
 
 class Expectation:
-    __slots__ = ("command", "cmd_id", "servo", "fixed", "deadline_ns", "seq", "group", "index", "record",
+    __slots__ = ("command", "request", "cmd_id", "servo", "fixed", "deadline_ns", "seq", "group", "index", "record",
                  "switch_on", "owed_by", "after", "closed_by", "answered")
 
-    def __init__(self, command: Event, cmd_id: int, servo: int, fixed: bool, deadline_ns: int | None,
+    def __init__(self, command: Event, request: Decoded, cmd_id: int, servo: int, fixed: bool, deadline_ns: int | None,
                  seq: int, group: list[Expectation] | None, index: int, record: int = 0,
                  switch_on: bool | None = None):
         self.command = command
+        self.request = request  # the command's frame, decoded (command.item)
         self.cmd_id = cmd_id
         self.servo = servo
         self.fixed = fixed  # a fixed response (section 2): always due
@@ -63,7 +64,7 @@ class Expectation:
 
     @property
     def name(self) -> str:
-        return lookup("command", self.cmd_id).name
+        return REGISTRY[("command", self.cmd_id)].name
 
 
 def owed(state: BusState, e: Expectation) -> bool:
@@ -167,14 +168,14 @@ class Pairer:
             group: list[Expectation] = []
             for i, sid in enumerate(self.state.targets(d)):
                 if sid != BROADCAST:
-                    group.append(Expectation(ev, inner.cmd_id, sid, inner.response == "fixed", deadline,
+                    group.append(Expectation(ev, d, inner.cmd_id, sid, inner.response == "fixed", deadline,
                                              self.commands, group, i, self.records, self._switch(sid)))
             new = group
         elif spec is None or spec.response == "none" or d.servo is None:
             return []
         else:
-            new = [Expectation(ev, f.cmd_id, d.servo, spec.response == "fixed", deadline, self.commands, None, 0,
-                               self.records, self._switch(d.servo))]
+            new = [Expectation(ev, d, spec.cmd_id, d.servo, spec.response == "fixed", deadline, self.commands, None,
+                               0, self.records, self._switch(d.servo))]
         ev.response_in = []
         ev.waiting += len(new)
         self.open += new
@@ -187,9 +188,9 @@ class Pairer:
         reported for yet, the expectations it closed: a servo answers in order, so its questions
         older than the one answered get no answer)."""
         f = d.frame
-        for i, e in enumerate(self.open):
+        for i, e in enumerate(self.open):  # noqa: B007 (the index of the one found, after the break)
             if e.cmd_id == f.cmd_id and e.servo == d.servo and (
-                    f.cmd_id not in ECHO_DATA_ID or d.fields.get("data_id") == e.command.item.fields.get("data_id")):
+                    f.cmd_id not in ECHO_DATA_ID or d.fields.get("data_id") == e.request.fields.get("data_id")):
                 break
         else:
             return None, [], None, []
@@ -198,9 +199,11 @@ class Pairer:
         cmd = e.command
         cmd.waiting -= 1
         ahead = [x for x in e.group[e.index + 1:] if x.answered] if e.group else []
-        cmd.response_in.append(f.n)
+        responses = cmd.response_in
+        assert responses is not None  # opened with the expectation
+        responses.append(f.n)
         ev.request_in = cmd.n
-        c = cmd.item.frame
+        c = e.request.frame
         if f.t_ns is not None and c.t_end_ns is not None and not (
                 self.estimated and not (c.end_measured and f.start_measured)):
             silence = f.t_ns - self.char_ns - c.t_end_ns

@@ -507,7 +507,7 @@ def _collision(x: FrameFacts) -> Result:
 
 
 def _ago(x: FrameFacts, e: Expectation) -> str:
-    a, b = cast(Decoded, e.command.item).frame, x.d.frame  # an expectation's command is a frame
+    a, b = e.request.frame, x.d.frame
     if x.quality == ESTIMATED and not (a.end_measured and b.start_measured):
         return "in one serial read with it, so no time measured"
     assert b.t_ns is not None and a.t_end_ns is not None  # only found with times
