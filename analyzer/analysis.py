@@ -4,22 +4,43 @@ For each record, in order: expire the responses whose timeout has passed
 (or that have waited too many records, for captures without times),
 pair (a command opens expectations, a response closes one), measure timing,
 run the rules that apply to it against the bus state as it was, then update
-the state. A frame cut short gets only the rules about being cut. A command is held back until no response can still come, so its
-`response_in` is complete when it is written; the records after it wait with
-it, so the output stays in capture order.
+the state. A frame cut short gets only the rules about being cut. A command
+is held back until no response can still come, so its `response_in` is
+complete when it is written; the records after it wait with it, so the
+output stays in capture order.
 """
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Sequence
 
 from dissectors import Cmd
 
-from .model import COMMAND, ESTIMATED, Decoded, Event, Finding, Junk, Tick
+from .model import COMMAND, ESTIMATED, Decoded, Event, Finding, Frame, Junk, Tick
 from .options import Options
 from .pairing import Expectation, Pairer
-from .rules import (AHEAD, ARMED, COLLIDED, FAST, FRAME, IS_SYNC, JUNK, LATE, RESPONSE, RULES, SEVERITIES, SLOW,
-                    TO_BROADCAST, TRUNCATED, UNANSWERED, UNPAIRED, Facts, Rule, ended_early)
+from .rules import (
+    AHEAD,
+    ARMED,
+    COLLIDED,
+    FAST,
+    FRAME,
+    IS_SYNC,
+    JUNK,
+    LATE,
+    RESPONSE,
+    RULES,
+    SEVERITIES,
+    SLOW,
+    TO_BROADCAST,
+    TRUNCATED,
+    UNANSWERED,
+    UNPAIRED,
+    Facts,
+    Pair,
+    Rule,
+    ended_early,
+)
 from .state import BROADCAST, BusState
 
 SYNC = Cmd.SYNC  # looked up once: an enum member's look-up costs about 70 ns
@@ -33,9 +54,9 @@ class Analyzer:
         self.pairer = Pairer(self.state, timeout_ns=self.options.timeout_ns, char_ns=self.options.char_ns,
                              estimated=estimated)
         self._estimated = estimated  # times from serial reads: see timing's "measured"
-        self._prev_command: Event | None = None
+        self._prev_command: Frame | None = None
         self.rules = active_rules(self.options)
-        self._tables: dict[tuple[str, int | None, bool], list[Rule]] = {}
+        self._tables: dict[tuple[str, int | None, bool, int], list[Rule]] = {}
         self._queue: deque[Event] = deque()
         # One Facts for records and one for unanswered expectations, refilled each time:
         # building one per record cost more than most of the rules.
@@ -55,8 +76,13 @@ class Analyzer:
             return self._drain()
         ev = Event(item)
         self._queue.append(ev)
-        junk = type(item) is Junk
-        rec = item if junk else item.frame
+        if type(item) is Junk:
+            junk: Junk | None = item
+            d: Decoded | None = None
+            rec: Junk | Frame = item
+        else:
+            junk, d = None, item
+            rec = f = item.frame  # f: bound for frames only, used after junk has returned
         t = rec.t_ns
         pairer.records += 1
         open_ = pairer.open
@@ -81,12 +107,11 @@ class Analyzer:
         x.event, x.paired, x.meanwhile, x.prev_command, x.interval_ns = ev, None, None, None, None
         x.collided = x.ahead = ()
         x.timed, x.commands_seen = t is not None, pairer.commands
-        if junk:
-            x.junk, x.d = item, None
+        if d is None:
+            x.junk, x.d = junk, None
             self._run(self._for(JUNK, None, False, 0), x, ev)
             return self._drain()
-        f = rec
-        x.d, x.junk = item, None
+        x.d, x.junk = d, None
         if f.truncated:
             # Cut short: its header may be noise, so no meaning is read into it (no pairing,
             # timing, state or parameter rules), only that it was cut.
@@ -95,10 +120,9 @@ class Analyzer:
         o = self.options
         signals = ARMED if self.state.async_armed else 0
         if f.kind == COMMAND:
-            prev, self._prev_command = self._prev_command, ev
-            if prev is not None:
-                x.prev_command = prev
-                a = prev.item.frame
+            a, self._prev_command = self._prev_command, f
+            if a is not None:
+                x.prev_command = a
                 if t is not None and a.t_ns is not None and not (
                         self._estimated and not (a.start_measured and f.start_measured)):
                     interval = x.interval_ns = ev.interval_ns = t - a.t_ns
@@ -106,18 +130,18 @@ class Analyzer:
                         signals |= FAST
                     if interval > o.interval_max_ns:
                         signals |= SLOW
-            closed, x.collided = pairer.command(ev, item)
+            closed, x.collided = pairer.command(ev, d)
             if closed:
                 self._closed(closed)
             if x.collided:
                 signals |= COLLIDED
-            if item.servo == BROADCAST:
+            if d.servo == BROADCAST:
                 signals |= TO_BROADCAST
             if f.cmd_id == SYNC:
                 signals |= IS_SYNC
         else:
             if f.checksum_ok:
-                x.paired, x.ahead, x.meanwhile, closed = pairer.response(ev, item)
+                x.paired, x.ahead, x.meanwhile, closed = pairer.response(ev, d)
                 if closed:
                     self._closed(closed)
                 if x.ahead:
@@ -129,9 +153,9 @@ class Analyzer:
                     signals |= LATE
             if x.paired is None:
                 signals |= UNPAIRED
-        clean = f.checksum_ok is True and not (f.gap_ns or item.malformed) and item.documented
+        clean = f.checksum_ok is True and not (f.gap_ns or d.malformed) and d.documented
         self._run(self._for(f.kind, f.cmd_id, not clean, signals), x, ev)
-        self.state.update(item)
+        self.state.update(d)
         return self._drain()
 
     def flush(self) -> list[Event]:
@@ -202,7 +226,7 @@ class Analyzer:
         return out
 
 
-def _normal(result, n: int) -> Iterable[tuple[tuple[int, ...], str]]:
+def _normal(result: str | Pair | Sequence[str | Pair], n: int) -> Iterable[Pair]:
     """A check's result as (frames, message) pairs: a message, a pair, or a list of either."""
     if isinstance(result, str):
         return [((n,), result)]

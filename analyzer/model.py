@@ -2,11 +2,12 @@
 
 Times are integer nanoseconds, or None when the capture has no time. Records
 are immutable NamedTuples: a frozen dataclass costs about 1 us more to create,
-and the splitter makes one or two per frame on the hot path.
+and the splitter makes one or two per frame on the hot path. They are final, so a
+`type(x) is Junk` test (cheaper than isinstance) narrows for the type checker both ways.
 """
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple, final
 
 if TYPE_CHECKING:
     from dissectors import Spec
@@ -18,6 +19,7 @@ RESPONSE = "response"  # header 05 1C, servo to master
 EXACT, ESTIMATED, NONE = "exact", "estimated", "none"
 
 
+@final
 class Chunk(NamedTuple):
     """Bytes as a source delivered them.
 
@@ -32,12 +34,14 @@ class Chunk(NamedTuple):
     start: bool = False
 
 
+@final
 class Tick(NamedTuple):
     """Time passing on an idle live port: lets analysis give up on a response."""
 
     t_ns: int
 
 
+@final
 class Frame(NamedTuple):
     """One packet cut from the stream. `n` counts from 1 over frames and junk."""
 
@@ -76,6 +80,7 @@ JUNK_REASONS = (NOISE, FALSE_HEADER, CAPTURE_START, CAPTURE_END)
 EDGE_JUNK = frozenset((CAPTURE_START, CAPTURE_END))  # the capture's edges, not the bus's fault
 
 
+@final
 class Junk(NamedTuple):
     """Bytes that belong to no frame; numbered in the same sequence as frames."""
 
@@ -98,6 +103,7 @@ class Finding(NamedTuple):
     section: str = ""
 
 
+@final
 class Decoded(NamedTuple):
     """A frame with what its dissector made of it."""
 

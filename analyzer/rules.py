@@ -45,7 +45,7 @@ class Facts:
     junk: Junk | None = None
     timed: bool = False  # the capture has times
     quality: str = "none"  # how good they are: exact, estimated, none
-    prev_command: Event | None = None
+    prev_command: Frame | None = None  # the previous command's frame
     interval_ns: int | None = None
     paired: Expectation | None = None
     meanwhile: Event | None = None  # a command sent after the one this response answers
