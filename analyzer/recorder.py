@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import BinaryIO, TextIO
 
 from .model import EDGE_JUNK, Chunk, Decoded, Junk, Tick
-from .output.whole import WholeWrites
+from .output.whole import open_whole
 from .pipeline import decode
 from .sources.pcapng import PcapngWriter
 
@@ -59,7 +59,7 @@ class RingFiles:
     def _open(self) -> None:
         self.opened += 1
         name = self.current = self._name()
-        self.stream = sys.stdout.buffer if self.to_stdout else WholeWrites(str(name))
+        self.stream = sys.stdout.buffer if self.to_stdout else open_whole(str(name))
         self.writer = PcapngWriter(self.stream, self.interfaces)
         self.files.append(name)
         if self.keep is not None:

@@ -159,7 +159,7 @@ def _tshark(path: Path, lua: Path, repeat: int) -> Run:
     return best(["tshark", "-X", f"lua_script:{lua}", "-r", str(path), "-T", "fields", *fields], repeat)
 
 
-def _view(path: str) -> dict[str, float]:
+def _view(path: str) -> dict[str, float | None]:
     """Open `path` in the TUI, headless, and time it (this process is the view's alone)."""
     from analyzer.sources import open_capture
     from analyzer.tui.app import ViewApp

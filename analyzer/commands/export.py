@@ -17,7 +17,7 @@ from analyzer.model import Chunk, Event
 from analyzer.output.mcap import LIVE_FLUSH_NS, McapSink, Publish, metadata, run, schema_of
 from analyzer.output.pcapng import FrameWriter
 from analyzer.output.summary import plural
-from analyzer.output.whole import WholeWrites
+from analyzer.output.whole import open_whole
 
 from .common import add_analysis_args, add_capture_args, cannot_write, consume, ended, open_chain, port_lost, same_file
 
@@ -217,7 +217,7 @@ def _open(path: str) -> BinaryIO:
     if path == "-":
         return sys.stdout.buffer
     try:
-        return WholeWrites(path)  # a full disk leaves whole blocks and records
+        return open_whole(path)  # a full disk leaves whole blocks and records
     except OSError as e:
         raise cannot_write(path, e) from None
 

@@ -14,7 +14,7 @@ from analyzer.model import Chunk, Decoded, Junk, Tick
 from analyzer.options import Options
 from analyzer.output.mcap import LIVE_FLUSH_NS, McapSink, metadata, run
 from analyzer.output.summary import plural
-from analyzer.output.whole import WholeWrites
+from analyzer.output.whole import open_whole
 from analyzer.pipeline import DEFAULT_BAUD, Chain
 from analyzer.recorder import RingFiles, Status, WriteError, record
 from analyzer.sources import Capture, serial_port
@@ -133,7 +133,7 @@ class McapRecording:
         self.name = ", ".join(ports)
         self.live, self.baud, self.warn = live, baud, warn
         meta = metadata(self.name, serial_port.NAME, serial_port.TIMING, baud)
-        self.sink = McapSink(WholeWrites(path), meta, LIVE_FLUSH_NS, time.monotonic_ns)
+        self.sink = McapSink(open_whole(path), meta, LIVE_FLUSH_NS, time.monotonic_ns)
 
     def items(self, chunks: Iterator[Chunk]) -> Iterator[Decoded | Junk | Tick]:
         capture = Capture(self.name, serial_port.NAME, serial_port.TIMING, chunks, live=self.live)

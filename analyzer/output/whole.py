@@ -9,6 +9,7 @@ before it says why it failed, and writes nothing after that.
 from __future__ import annotations
 
 import bisect
+from typing import BinaryIO, cast
 
 BUFFER = 64 * 1024  # writes are gathered up to this, then go to the OS in one call
 
@@ -74,3 +75,9 @@ class WholeWrites:
         self._size += done
         self._pending.clear()
         self._ends.clear()
+
+
+def open_whole(path: str) -> BinaryIO:
+    """A WholeWrites on `path`, typed as the binary file the writers take: it has what they call
+    (write, flush, tell, close), and the writers need no other kind of file."""
+    return cast(BinaryIO, WholeWrites(path))
