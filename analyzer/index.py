@@ -24,6 +24,7 @@ import time
 from array import array
 from collections import OrderedDict
 from collections.abc import Callable, Iterable, Iterator
+from typing import Any
 
 from dissectors import dissect
 
@@ -74,7 +75,7 @@ class FrameIndex:
         self.done = False  # the capture has ended and everything is analysed
         self._state = BusState()
         self._checkpoints: list[BusState] = []  # state before record k * CHECKPOINT + 1
-        self._rows: OrderedDict[int, tuple] = OrderedDict()
+        self._rows: OrderedDict[int, tuple[Any, ...]] = OrderedDict()
         self._rows_lock = threading.Lock()
 
     def __len__(self) -> int:
@@ -95,6 +96,7 @@ class FrameIndex:
     def add(self, item: Decoded | Junk) -> None:
         """Append a record from `decode`, in order."""
         i = self.count
+        rec: Frame | Junk
         if isinstance(item, Decoded):
             rec, kind = item.frame, _KIND[item.frame.kind]
         else:
@@ -193,7 +195,7 @@ class FrameIndex:
         ok = True if flags & CHECKSUM_OK else False if flags & CHECKSUM_BAD else None
         return dissect(Frame(n, self.t_ns(i), self.t_end_ns(i), raw, KINDS[kind],
                              None if cmd_id == _NONE else cmd_id, None if length == _NONE else length, ok,
-                             self.channel[i], bool(flags & TRUNCATED), self._odd.get(("gap", n), 0),
+                             self.channel[i], bool(flags & TRUNCATED), self._odd.get(("gap", n)) or 0,
                              self.offset[i], not flags & START_GUESSED, not flags & END_GUESSED,
                              bool(flags & AT_END)))
 
@@ -214,7 +216,7 @@ class FrameIndex:
         ev.findings = list(self.findings.get(n, ()))
         return ev
 
-    def row(self, i: int, render: Callable[[Event], tuple]) -> tuple:
+    def row(self, i: int, render: Callable[[Event], tuple[Any, ...]]) -> tuple[Any, ...]:
         """`render(event(i))`, cached (an LRU of ROWS) once record i is analysed."""
         with self._rows_lock:
             hit = self._rows.get(i)
@@ -235,7 +237,9 @@ class FrameIndex:
         state = copy.deepcopy(self._checkpoints[k])
         for j in range(k * CHECKPOINT, min(i + 1, self.count)):
             if self.kind[j] < JUNK_KINDS:
-                state.update(self.item(j))
+                d = self.item(j)
+                assert isinstance(d, Decoded)  # kind says so
+                state.update(d)
         return state
 
     def nbytes(self) -> int:
