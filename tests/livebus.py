@@ -2,12 +2,15 @@
 from __future__ import annotations
 
 import os
+import random
 import signal
 import subprocess
 import sys
 import time
 import tty
 from contextlib import contextmanager
+
+from dissectors import build
 
 from conftest import ROOT
 
@@ -87,3 +90,16 @@ def stop(proc: subprocess.Popen, sig: int = signal.SIGINT, timeout: float = 10) 
     if proc.poll() is None:
         proc.send_signal(sig)
     return proc.communicate(timeout=timeout)
+
+
+def traffic(n: int, seed: int = 7) -> bytes:
+    """A master polling three servos, with a little line noise."""
+    rng = random.Random(seed)
+    out = b""
+    for i in range(n):
+        sid = i % 3
+        out += build("command", "read_position", servo_id=sid)
+        out += build("response", "read_position", servo_id=sid, position=rng.randint(-1800, 1800))
+        if i % 7 == 3:
+            out += bytes(rng.randrange(256) for _ in range(3))
+    return out

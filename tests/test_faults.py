@@ -26,26 +26,14 @@ from mcap.reader import NonSeekingReader, make_reader
 from analyzer.sources import open_capture
 from analyzer.sources.pcapng import PcapngWriter
 from analyzer.synth import polling
-from dissectors import build
 
 from conftest import ROOT
-from livebus import Pty, pty, start, stop, wait_for_open
+from livebus import Pty, pty, start, stop, traffic, wait_for_open
 
 WAIT_S = 30  # the longest a condition is waited for: a shared, noisy machine
 TSHARK = shutil.which("tshark")
 
 
-def traffic(n: int, seed: int = 7) -> bytes:
-    """A master polling three servos, with a little line noise."""
-    rng = random.Random(seed)
-    out = b""
-    for i in range(n):
-        sid = i % 3
-        out += build("command", "read_position", servo_id=sid)
-        out += build("response", "read_position", servo_id=sid, position=rng.randint(-1800, 1800))
-        if i % 7 == 3:
-            out += bytes(rng.randrange(256) for _ in range(3))
-    return out
 
 
 def until(test, what: str, timeout: float = WAIT_S):

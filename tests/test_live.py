@@ -14,20 +14,7 @@ from analyzer.sources import open_capture, serial_port
 from analyzer.sources.autobaud import _Score, score
 from dissectors import build
 
-from livebus import Pty, pty, start, stop, wait_for_open
-
-
-def traffic(n: int, seed: int = 7) -> bytes:
-    """A master polling three servos, with a little line noise."""
-    rng = random.Random(seed)
-    out = b""
-    for i in range(n):
-        sid = i % 3
-        out += build("command", "read_position", servo_id=sid)
-        out += build("response", "read_position", servo_id=sid, position=rng.randint(-1800, 1800))
-        if i % 7 == 3:
-            out += bytes(rng.randrange(256) for _ in range(3))
-    return out
+from livebus import Pty, pty, start, stop, traffic, wait_for_open
 
 
 def recorded(path) -> list[Chunk]:
