@@ -1,6 +1,7 @@
 """Request/response pairing, like Wireshark's "Response in" / "Request in" / "Time".
 
-A command opens expectations: one for its servo, or one per record of a sync
+Open expectations are kept in the order they opened (what expires is at the front)
+and by (servo, cmd_id) (what an answer looks up). A command opens expectations: one for its servo, or one per record of a sync
 command (the servos answer in record order, section 18.4); a broadcast (0xFF),
 a damaged command and the commands without a response open none. A response
 takes the oldest open expectation with its cmd_id and servo id; in a sync
@@ -88,7 +89,9 @@ class Pairer:
         self.max_commands = max_commands
         self.max_records = max_records  # more than the longest sync data monitor's responses
         self.estimated = estimated  # times from serial reads: bytes of one read have no silence measured
-        self.open: list[Expectation] = []
+        self.open: list[Expectation] = []  # in the order they opened: the front is the oldest
+        # The same by (servo, cmd_id), each list in that order: what an answer looks up.
+        self.keyed: dict[tuple[int, int], list[Expectation]] = {}
         self.commands = 0
         self.records = 0
         self.last_command: Event | None = None
@@ -179,6 +182,14 @@ class Pairer:
         ev.response_in = []
         ev.waiting += len(new)
         self.open += new
+        keyed = self.keyed
+        for e in new:
+            key = (e.servo, e.cmd_id)
+            same = keyed.get(key)
+            if same is None:
+                keyed[key] = [e]
+            else:
+                same.append(e)
         return new
 
     def response(self, ev: Event, d: Decoded
@@ -188,17 +199,29 @@ class Pairer:
         reported for yet, the expectations it closed: a servo answers in order, so its questions
         older than the one answered get no answer)."""
         f = d.frame
-        for i, e in enumerate(self.open):  # noqa: B007 (the index of the one found, after the break)
-            if e.cmd_id == f.cmd_id and e.servo == d.servo and (
-                    f.cmd_id not in ECHO_DATA_ID or d.fields.get("data_id") == e.request.fields.get("data_id")):
-                break
-        else:
+        servo, cmd_id = d.servo, f.cmd_id
+        if servo is None or cmd_id is None:
             return None, [], None, []
-        del self.open[i]
+        key = (servo, cmd_id)
+        same = self.keyed.get(key)
+        if same is None:
+            return None, [], None, []
+        if cmd_id in ECHO_DATA_ID:
+            data_id = d.fields.get("data_id")
+            found = next((e for e in same if e.request.fields.get("data_id") == data_id), None)
+            if found is None:
+                return None, [], None, []
+            e = found
+        else:
+            e = same[0]
+        same.remove(e)
+        if not same:
+            del self.keyed[key]
+        self.open.remove(e)
         e.answered = True
         cmd = e.command
         cmd.waiting -= 1
-        ahead = [x for x in e.group[e.index + 1:] if x.answered] if e.group else []
+        ahead = [x for x in e.group[e.index + 1:] if x.answered] if e.group is not None else []
         responses = cmd.response_in
         assert responses is not None  # opened with the expectation
         responses.append(f.n)
@@ -214,7 +237,7 @@ class Pairer:
             self.state.servo(e.servo).answers_optional = True
         last = self.last_command
         meanwhile = last if last is not cmd and last is not None and last not in e.owed_by else None
-        older = [x for x in self.open if x.servo == e.servo and x.seq < e.seq]
+        older = [x for x in self.open if x.servo == e.servo and x.seq < e.seq] if self.open else []
         for x in older:
             x.closed_by = SUPERSEDED
         if older:
@@ -249,5 +272,11 @@ class Pairer:
         else:
             gone = set(map(id, closed))
             self.open = [e for e in self.open if id(e) not in gone]
+        keyed = self.keyed
         for e in closed:
             e.command.waiting -= 1
+            key = (e.servo, e.cmd_id)
+            same = keyed[key]
+            same.remove(e)
+            if not same:
+                del keyed[key]
