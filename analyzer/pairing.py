@@ -1,8 +1,9 @@
 """Request/response pairing, like Wireshark's "Response in" / "Request in" / "Time".
 
 Open expectations are kept in the order they opened (what expires is at the front)
-and by (servo, cmd_id) (what an answer looks up). A command opens expectations: one for its servo, or one per record of a sync
-command (the servos answer in record order, section 18.4); a broadcast (0xFF),
+and by (servo, cmd_id) (what an answer looks up). A command opens expectations:
+one for its servo, or one per record of a sync command (the servos answer in
+record order, section 18.4); a broadcast (0xFF),
 a damaged command and the commands without a response open none. A response
 takes the oldest open expectation with its cmd_id and servo id; in a sync
 group, one that comes after a later record's servo has answered is out of
