@@ -184,17 +184,32 @@ def _line(name: str, frames_n: int, r: Run, ref: float | None = None) -> str:
     return f"  {name:44} {r.cpu_s:7.2f} s CPU {fps:>10,.0f} frames/s {r.rss_mib:6.0f} MiB{ratio}"
 
 
+def _count(least: int) -> Callable[[str], int]:
+    def parse(text: str) -> int:
+        try:
+            n = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
+        if n < least:
+            raise argparse.ArgumentTypeError(f"at least {least}: {n}")
+        return n
+    return parse
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m analyzer.bench", description=__doc__.splitlines()[0])
-    ap.add_argument("--frames", type=int, default=200_000, help="frames in the main capture (default 200000)")
-    ap.add_argument("--big-frames", type=int, default=10_000_000,
+    ap.add_argument("--frames", type=_count(2), default=200_000, help="frames in the main capture (default 200000)")
+    ap.add_argument("--big-frames", type=_count(0), default=10_000_000,
                     help="frames in the capture decode and check stream once, for memory (default 10000000; 0: none)")
-    ap.add_argument("--view-frames", type=int, default=1_000_000,
+    ap.add_argument("--view-frames", type=_count(0), default=1_000_000,
                     help="frames in the capture the TUI indexes (default 1000000; 0: none)")
-    ap.add_argument("--repeat", type=int, default=3, help="runs of each measurement; the best is reported (default 3)")
+    ap.add_argument("--repeat", type=_count(1), default=3,
+                    help="runs of each measurement; the best is reported (default 3)")
     ap.add_argument("--dir", type=Path, help="where the generated captures go (default: a temporary folder)")
     ap.add_argument("--view", metavar="PCAPNG", help=argparse.SUPPRESS)  # the child: measure the TUI on it
     args = ap.parse_args(argv)
+    if args.dir is not None and args.dir.exists() and not args.dir.is_dir():
+        ap.error(f"--dir: not a folder: {args.dir}")
     if args.view:
         print(json.dumps(_view(args.view)))
         return 0
