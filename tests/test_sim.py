@@ -24,6 +24,7 @@ from analyzer.model import Frame
 from analyzer.sim.faults import FaultSpec, Faults, parse_faults
 from analyzer.sim.line import Line
 from analyzer.sim.servo import SimServo
+from analyzer.sources import open_capture
 from dissectors import build, dissect
 
 from conftest import ROOT
@@ -460,6 +461,31 @@ def test_scripted_polling_master(tmp_path):
     for c, r in zip(decoded, decoded[1:]):
         if c.frame.kind == "command":
             assert r.frame.kind == "response" and (c.name, c.servo) == (r.name, r.servo)
+
+
+def test_two_sniffers_carry_the_same_bytes_and_the_wire_log_has_them_at_the_bus_times(tmp_path):
+    log = tmp_path / "wire.pcapng"
+    ping = cmd("ping", servo_id=1)
+    with servoshark_sim(tmp_path, "--servos", "1", "--sniffers", "2", "--wire-log", str(log)) as s:
+        with sniffing(s.sniffer) as one, sniffing(s.info["sniffer 2"]) as two:
+            (pong, _), = drive(s.master, [(ping, 6, 0)])
+            seen = one.wait_for(12), two.wait_for(12)
+        s.proc.send_signal(signal.SIGTERM)
+        assert s.proc.wait(timeout=5) == 0
+    assert seen == (ping + pong, ping + pong) and len(pong) == 6
+    chunks = list(open_capture(str(log)).chunks)
+    assert [c.data for c in chunks] == [ping, pong]
+    # Each run is stamped when its last byte is sent: the answer's first byte follows the
+    # command's last after the servo's turnaround, 0.3-1 ms, by the bus's clock, not the host's.
+    char = round(10e9 / 115200)
+    assert 300_000 <= chunks[1].t_ns - len(pong) * char - chunks[0].t_ns <= 1_000_000
+
+
+def test_a_wire_log_on_a_full_disk_is_an_error_line(cli):
+    result = cli("sim", "--wire-log", "/dev/full", "--master", "polling", "--duration", "1")
+    err = result.stderr.decode()
+    assert result.returncode == 2 and "Traceback" not in err, err
+    assert err.splitlines()[-1] == "servoshark: error: /dev/full: cannot write: No space left on device"
 
 
 def test_demo_runs_the_bus_the_scripted_master_and_stops_by_itself(tmp_path):

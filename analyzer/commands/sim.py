@@ -16,7 +16,7 @@ from contextlib import contextmanager
 from analyzer.errors import UsageError
 from analyzer.options import MS
 from analyzer.pipeline import DEFAULT_BAUD
-from analyzer.sim.bus import Bus
+from analyzer.sim.bus import Bus, WireLogError, sniffer_name
 from analyzer.sim.faults import parse_faults
 from analyzer.sim.master import ScriptedMaster
 from analyzer.sim.ptys import Link, LinkError, check_link
@@ -24,6 +24,7 @@ from analyzer.sim.scenarios import SCENARIOS
 from analyzer.sim.servo import SimServo
 
 from .argtypes import interval_ns, positive_int, seconds
+from .common import cannot_write
 
 DEFAULT_SERVOS = "0,1,2"
 
@@ -72,6 +73,12 @@ def add_bus_args(p: argparse.ArgumentParser) -> None:
                    "(e.g. drop=0.05,corrupt=0.01,delay=20ms)")
     p.add_argument("--seed", type=int, default=None, help="seed for faults, turnaround and sensor noise")
     p.add_argument("--duration", type=seconds, metavar="S", help="stop by itself after S seconds")
+    p.add_argument("--sniffers", type=positive_int, default=1, metavar="N",
+                   help="sniffer ptys, each carrying every byte of the bus, like adapters side by side "
+                   "(e.g. record on one, a live check on the other; default 1)")
+    p.add_argument("--wire-log", metavar="FILE",
+                   help="also write every byte put on the bus to FILE, a pcapng with the bus's own times: "
+                   "what a lossless recording of a sniffer holds")
 
 
 @contextmanager
@@ -88,9 +95,17 @@ def running_bus(args) -> Iterator[Bus]:
     seed = args.seed
     servos = [SimServo(i, seed=None if seed is None else seed * 1000 + i) for i in args.servos]
     links: list[Link] = []
+    wire_log = None
+    if args.wire_log:
+        try:
+            wire_log = open(args.wire_log, "wb")
+        except OSError as e:
+            raise cannot_write(args.wire_log, e) from None
     try:
-        bus = Bus(servos, baud=args.baud, faults=args.fault, seed=seed)
+        bus = Bus(servos, baud=args.baud, faults=args.fault, seed=seed, sniffers=args.sniffers, wire_log=wire_log)
     except OSError as e:
+        if wire_log is not None:
+            wire_log.close()
         raise UsageError(f"cannot make a pseudo-terminal: {e.strerror or e}") from None
     try:
         for path, pty in ((args.link_master, bus.master), (args.link_sniffer, bus.sniffer)):
@@ -100,7 +115,8 @@ def running_bus(args) -> Iterator[Bus]:
                 except LinkError as e:
                     raise UsageError(str(e)) from None
         bus.start()
-        lines = [f"master: {bus.master.path}", f"sniffer: {bus.sniffer.path}"]
+        lines = [f"master: {bus.master.path}"]
+        lines += [f"{sniffer_name(i)}: {pty.path}" for i, pty in enumerate(bus.sniffers)]
         if args.link_master:
             lines.append(f"master link: {args.link_master}")
         if args.link_sniffer:
@@ -113,6 +129,11 @@ def running_bus(args) -> Iterator[Bus]:
         bus.close()
         for link in links:
             link.remove()
+        if wire_log is not None:
+            try:
+                wire_log.close()
+            except OSError as e:
+                raise cannot_write(args.wire_log, e) from None
 
 
 @contextmanager
@@ -142,6 +163,8 @@ def run_until_stopped(stop: threading.Event, duration: float | None, bus: Bus,
 
 
 def check(bus: Bus, master: ScriptedMaster | None) -> None:
+    if isinstance(bus.error, WireLogError):
+        raise UsageError(str(bus.error))
     if bus.error is not None:
         raise bus.error
     if master is not None and master.error is not None:

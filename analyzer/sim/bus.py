@@ -4,7 +4,13 @@
   opens its path, writes commands and reads the servos' responses;
 - sniffer pty: a passive reader (`servoshark record`, `decode`, the TUI) sees
   every byte of the bus, both directions, in bus order, at the line's pace.
-  Anything written into it is read and thrown away.
+  Anything written into it is read and thrown away. More than one (`sniffers`)
+  are like adapters side by side on one bus: each carries every byte.
+
+A wire log (`wire_log`, a binary file) is a pcapng of every byte put on the
+bus, whether a sniffer's reader took it or not, each run stamped with the bus's
+own time of its last byte (wall-clock ns, as a recording is): what a lossless
+recording of a sniffer holds, with the times the wire had.
 
 One thread moves bytes between the ptys and the Line: it waits on the master
 side with select(), reads what the client wrote, and writes what is due.
@@ -24,6 +30,9 @@ import select
 import threading
 import time
 from collections.abc import Callable, Sequence
+from typing import BinaryIO
+
+from analyzer.sources.pcapng import PcapngWriter
 
 from .faults import Faults, FaultSpec
 from .line import Line
@@ -34,21 +43,34 @@ MAX_WAIT_S = 0.02  # wake up at least this often to see a stop request
 HANGUP_PAUSE_NS = 10_000_000  # after EIO (no program has the slave open), look again this much later
 
 
+class WireLogError(Exception):
+    """The wire log cannot be written (a full disk, an I/O error); str() is one line for the user."""
+
+
 class Bus:
     def __init__(self, servos: Sequence[SimServo], *, baud: int = 115200, faults: FaultSpec | None = None,
-                 seed: int | None = None, clock: Callable[[], int] = time.monotonic_ns):
+                 seed: int | None = None, clock: Callable[[], int] = time.monotonic_ns, sniffers: int = 1,
+                 wire_log: BinaryIO | None = None):
         rng = random.Random(seed)
+        self._wire_log = None if wire_log is None else PcapngWriter(wire_log, ("bus",))
+        self._wire_log_name = getattr(wire_log, "name", "the wire log")
+        self._wall_ns = time.time_ns() - clock()  # the bus clock to the wall clock
         self.line = Line(servos, baud=baud, rng=random.Random(rng.getrandbits(64)),
-                         faults=Faults(faults, random.Random(rng.getrandbits(64))) if faults else None)
+                         faults=Faults(faults, random.Random(rng.getrandbits(64))) if faults else None,
+                         on_wire=None if wire_log is None else self._log_wire)
         self.baud = baud
         self._clock = clock
         self.master = Pty(baud)
+        self.sniffers: list[Pty] = []
         try:
-            self.sniffer = Pty(baud)
+            for _ in range(sniffers):
+                self.sniffers.append(Pty(baud))
         except BaseException:
-            self.master.close()
+            for pty in (self.master, *self.sniffers):
+                pty.close()
             raise
-        self.dropped = {"master": 0, "sniffer": 0}  # bytes no reader took
+        self.sniffer = self.sniffers[0]
+        self.dropped = {"master": 0, **{sniffer_name(i): 0 for i in range(sniffers)}}  # bytes no reader took
         self.error: BaseException | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -71,8 +93,8 @@ class Bus:
 
     def close(self) -> None:
         self.stop()
-        self.master.close()
-        self.sniffer.close()
+        for pty in (self.master, *self.sniffers):
+            pty.close()
 
     def __enter__(self) -> Bus:
         return self
@@ -89,26 +111,37 @@ class Bus:
 
     def _loop(self) -> None:
         line, clock = self.line, self._clock
-        master_fd, sniffer_fd = self.master.master_fd, self.sniffer.master_fd
+        master_fd = self.master.master_fd
+        sniffers = [(pty.master_fd, sniffer_name(i)) for i, pty in enumerate(self.sniffers)]
         while not self._stop.is_set():
             now = clock()
             due = [t for t in (line.next_event_ns(), line.next_byte_ns()) if t is not None]
             timeout = MAX_WAIT_S
             if due:
                 timeout = min(timeout, max(0.0, (min(due) - now) / 1e9))
-            fds = [fd for fd in (master_fd, sniffer_fd) if self._hangup.get(fd, 0) <= now]
+            fds = [fd for fd in (master_fd, *(fd for fd, _ in sniffers)) if self._hangup.get(fd, 0) <= now]
             readable, _, _ = select.select(fds, [], [], timeout)
             if master_fd in readable:
                 data = self._read(master_fd)
                 if data:
                     line.from_master(data, clock())
-            if sniffer_fd in readable:
-                self._read(sniffer_fd)  # the sniffer is receive-only
+            for fd, _ in sniffers:
+                if fd in readable:
+                    self._read(fd)  # a sniffer is receive-only
             to_master, to_sniffer = line.tick(clock())
             if to_master:
                 self._write(master_fd, to_master, "master")
             if to_sniffer:
-                self._write(sniffer_fd, to_sniffer, "sniffer")
+                for fd, name in sniffers:
+                    self._write(fd, to_sniffer, name)
+
+    def _log_wire(self, start_ns: int, data: bytes) -> None:
+        # Stamped as a reader stamps a read: when its last byte is in.
+        if self._wire_log is not None:
+            try:
+                self._wire_log.packet(0, self._wall_ns + start_ns + len(data) * self.line.char_ns, data)
+            except OSError as e:
+                raise WireLogError(f"{self._wire_log_name}: cannot write: {e.strerror or e}") from None
 
     def _read(self, fd: int) -> bytes:
         chunks = []
@@ -138,3 +171,8 @@ class Bus:
                 raise
             n = 0
         self.dropped[name] += len(data) - n
+
+
+def sniffer_name(i: int) -> str:
+    """The i-th sniffer pty's name (from 0) in the banner and the summary: sniffer, sniffer 2, ..."""
+    return "sniffer" if i == 0 else f"sniffer {i + 1}"

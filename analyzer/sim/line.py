@@ -14,6 +14,9 @@ Every byte of the wire is released to the sniffer's outbox, and every
 response byte to the master's, at the time its last bit is sent, never
 earlier: a reader sees the line's pace.
 
+`on_wire(start_ns, data)`, when given, is told every run of bytes put on the
+wire, in wire order, with the time its first bit goes out: a log of the wire.
+
 A pause of 20 characters (at least 2 ms) after the master's last byte ends
 whatever frame the servos were still waiting for, as a servo's receive
 timeout would, so noise cannot hold the bus up.
@@ -23,7 +26,7 @@ from __future__ import annotations
 import heapq
 import random
 from collections import deque
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from itertools import count
 
 from analyzer.framing import Splitter
@@ -72,8 +75,10 @@ class Outbox:
 
 class Line:
     def __init__(self, servos: Sequence[SimServo], *, baud: int = 115200, faults: Faults | None = None,
-                 rng: random.Random | None = None, turnaround_ns: tuple[int, int] = TURNAROUND_NS):
+                 rng: random.Random | None = None, turnaround_ns: tuple[int, int] = TURNAROUND_NS,
+                 on_wire: Callable[[int, bytes], object] | None = None):
         self.servos = list(servos)
+        self.on_wire = on_wire
         self.baud = baud
         self.char_ns = char_ns(baud)
         self.faults = faults
@@ -124,6 +129,8 @@ class Line:
     # -- inside ------------------------------------------------------------
     def _put(self, start: int, data: bytes, *, response: bool) -> None:
         self._free_ns = start + len(data) * self.char_ns
+        if self.on_wire is not None:
+            self.on_wire(start, data)
         self.to_sniffer.add(start, data)
         if response:
             self.to_master.add(start, data)
