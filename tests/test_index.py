@@ -142,6 +142,7 @@ def test_records_cost_under_64_bytes_each_beyond_their_bytes_by_tracemalloc():
     assert per_record < 64
 
 
+@pytest.mark.slow  # the same bound as the tracemalloc test above, at full scale in a process of its own
 def test_a_million_frames_cost_under_64_bytes_each_beyond_their_bytes_in_rss():
     """In a fresh process: the resident memory a million records add, less their bytes."""
     script = _FILL + """

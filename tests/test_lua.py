@@ -200,7 +200,8 @@ def _cut(data: bytes, seed: int, linktype: int | None = None) -> bytes:
 
 
 @needs_tshark
-@pytest.mark.parametrize("seed", [1, 2, 3])
+# One random cut per capture in the default run; the other two with -m slow.
+@pytest.mark.parametrize("seed", [1, pytest.param(2, marks=pytest.mark.slow), pytest.param(3, marks=pytest.mark.slow)])
 @pytest.mark.parametrize("source", ["noisy.bin", "misbehaving.pcapng", "compliant.pcapng"])
 def test_frames_cut_across_blocks_are_reassembled(plugin, source, seed, tmp_path):
     path = tmp_path / "cut.pcapng"

@@ -318,6 +318,7 @@ def test_record_mcap_bad_output_is_one_error_line(cli, tmp_path, extra, says):
     assert says in line
 
 
+@pytest.mark.slow  # two exports of 60,000 frames; check's progress (the same Progress) is in the default run
 def test_a_long_export_shows_progress_on_a_terminal_only(long_capture, tmp_path, cli):
     out = tmp_path / "long.mcap"
     code, _, err = _stderr_on_a_terminal("export", str(long_capture), "--mcap", str(out))
