@@ -1,10 +1,13 @@
 """Real pseudo-terminals for the live tests: a pty whose far end the test drives."""
 from __future__ import annotations
 
+import fcntl
 import os
 import signal
+import struct
 import subprocess
 import sys
+import termios
 import time
 import tty
 from contextlib import contextmanager
@@ -29,6 +32,16 @@ class Pty:
             while time.perf_counter() < start + i * char_s:
                 pass
             os.write(self.master, bytes((b,)))
+
+    def wait_read(self, timeout: float = 10) -> None:
+        """Until the program under test has read every byte written so far (none left in the pty).
+
+        The count is of bytes the line discipline holds; a byte the kernel has not handed on to it
+        yet is not counted, so a caller that needs the read done leaves a few ms more."""
+        end = time.monotonic() + timeout
+        while struct.unpack("i", fcntl.ioctl(self.slave, termios.FIONREAD, b"\0" * 4))[0]:
+            assert time.monotonic() < end, "the program never read what was written"
+            time.sleep(0.001)
 
     def pending(self) -> bytes:
         """Whatever the program under test wrote towards the bus."""

@@ -195,10 +195,14 @@ def test_two_ports_are_two_interfaces(tmp_path, cli):
         wait_for_open(proc, master_line.path)
         wait_for_open(proc, servo_line.path)
         for sid in range(3):
+            # Each line's bytes are read (and stamped) before the other line sends, so the two
+            # reader threads' stamps keep the order of the exchange on a busy machine too.
             master_line.send_paced(build("command", "ping", servo_id=sid))
-            time.sleep(0.002)
+            master_line.wait_read()
+            time.sleep(0.02)
             servo_line.send_paced(build("response", "ping", servo_id=sid))
-            time.sleep(0.006)
+            servo_line.wait_read()
+            time.sleep(0.02)
         time.sleep(0.2)
         stop(proc)
     chunks = recorded(out)

@@ -165,6 +165,7 @@ def test_fault_specs():
 DRIVER = r"""
 import json, sys, time, serial
 port, baud, steps = sys.argv[1], int(sys.argv[2]), json.loads(sys.argv[3])
+LIMIT_S = 5
 out = []
 with serial.Serial(port, baud, timeout=0) as s:
     for hexcmd, expect, pause_ms in steps:
@@ -172,7 +173,9 @@ with serial.Serial(port, baud, timeout=0) as s:
         t0, t0_ns = time.monotonic(), time.monotonic_ns()
         s.write(bytes.fromhex(hexcmd))
         got, done_at = b"", None
-        while time.monotonic() - t0 < 0.1:
+        # An answer is waited for until it is whole (a busy machine may hold the bus up);
+        # a step that expects none listens 100 ms.
+        while time.monotonic() - t0 < (LIMIT_S if expect else 0.1):
             n = s.in_waiting
             if n:
                 got += s.read(n)
@@ -187,7 +190,8 @@ print(json.dumps(out))
 
 
 def drive(port: str, steps, baud: int = 115200, times: list | None = None) -> list[tuple[bytes, float | None]]:
-    """Run `steps` (command, expected answer length or 0 to just listen 100 ms, pause ms) from a child process.
+    """Run `steps` (command, expected answer length or 0 to just listen 100 ms, pause ms) from a child process;
+    an expected answer is waited for until it is whole, up to 5 s.
 
     Returns (answer, ms from the write to its last byte) per step; `times` gets each write's monotonic ns.
     """

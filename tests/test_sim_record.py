@@ -40,9 +40,12 @@ def test_record_on_the_sniffer_captures_what_the_master_and_servos_said(tmp_path
         ("command", "ping"), ("response", "ping"), ("command", "read_position"), ("response", "read_position"),
         ("command", "single_turn_time"), ("command", "data_monitor"), ("response", "data_monitor"),
         ("command", "read_position"), ("response", "read_position")]
-    # Read times carry the host's scheduling: on a loaded machine a read can be stamped
-    # milliseconds late, so only "measured, positive and within the timeout" is certain.
-    assert all(f["latency_s"] is None or 0 < f["latency_s"] < 0.1 for f in frames), [f["latency_s"] for f in frames]
+    # Read times carry the host's scheduling: on a loaded machine a read can be stamped many
+    # milliseconds late, so no number is certain, only that each answer is paired with its
+    # command and, where its latency could be measured, comes after it.
+    responses = [f for f in frames if f["dir"] == "response"]
+    assert all(f["request_in"] == f["n"] - 1 for f in responses), [(f["n"], f["request_in"]) for f in responses]
+    assert all(f["latency_s"] is None or f["latency_s"] > 0 for f in responses), [f["latency_s"] for f in responses]
     assert cli("check", str(out)).returncode == 0
 
 

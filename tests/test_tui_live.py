@@ -113,12 +113,16 @@ class Tmux:
         subprocess.run(["tmux", "send-keys", "-t", self.name, *keys], check=True)
 
     def wait_for(self, text: str, timeout: float = 20.0) -> str:
+        return self.wait_until(lambda screen: text in screen, f"{text!r} never appeared", timeout)
+
+    def wait_until(self, test, what: str, timeout: float = 20.0) -> str:
+        """The first screen `test` holds for: the status line and the list may be painted apart."""
         end = time.monotonic() + timeout
         while True:
             screen = self.screen()
-            if text in screen:
+            if test(screen):
                 return screen
-            assert time.monotonic() < end, f"{text!r} never appeared on ({self.size()}):\n{screen}"
+            assert time.monotonic() < end, f"{what} on ({self.size()}):\n{screen}"
             time.sleep(0.1)
 
     def pids(self) -> list[int]:
@@ -149,9 +153,11 @@ def test_view_in_a_terminal_filters_with_slash_and_quits_with_q():
         t.keys("/")
         t.wait_for("Enter applies the filter")
         t.keys("findings contains resp.missing", "Enter")
-        screen = t.wait_for("1 of 62 match")
-        rows = [line for line in screen.splitlines() if line[:7].strip().isdigit()]
-        assert len(rows) == 1 and rows[0].split()[0] == "42" and "[resp.missing]" in rows[0]
+        t.wait_for("1 of 62 match")
+        rows = lambda screen: [line for line in screen.splitlines() if line[:7].strip().isdigit()]  # noqa: E731
+        screen = t.wait_until(lambda screen: len(rows(screen)) == 1, "the list never showed the one match")
+        row, = rows(screen)
+        assert row.split()[0] == "42" and "[resp.missing]" in row
         t.wait_for("Frame 42:")  # its detail, once the list has told it
         t.quit()
     finally:
