@@ -46,7 +46,7 @@ def samples(index: FrameIndex, upto: int, servo: int) -> tuple[list[float], list
 def silent(index: FrameIndex, upto: int) -> dict[int, int]:
     """Servo -> the last record up to `upto` whose fixed answer never came (resp.missing)."""
     out: dict[int, int] = {}
-    for n, found in list(index.findings.items()):
+    for n, found in index.findings.copy().items():  # copied in one step: the index thread adds to it
         if n - 1 <= upto and any(f.rule == "resp.missing" for f in found) and index.servo[n - 1] >= 0:
             out[index.servo[n - 1]] = n - 1
     return out
