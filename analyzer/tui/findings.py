@@ -30,10 +30,10 @@ class FindingsTree(Tree[str | int]):  # a rule's node holds its id, a finding's 
         """All findings so far; rules open before stay open, the cursor stays on its line."""
         opened = {n.data for n in self.root.children if n.is_expanded}
         line = self.cursor_line
-        found = index.findings.copy()  # one step under the GIL: the index thread adds to it meanwhile
-        self.shown = len(found)
+        frames = index.findings.copy()  # one step under the GIL: the index thread adds to it meanwhile
+        self.shown = len(frames)
         by_rule: dict[str, list[Finding]] = {}
-        for in_frame in found.values():
+        for in_frame in frames.values():
             for f in in_frame:
                 by_rule.setdefault(f.rule, []).append(f)
         self.clear()
