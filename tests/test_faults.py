@@ -227,18 +227,24 @@ def test_a_full_disk_ends_the_recording_and_leaves_a_valid_pcapng(tmp_path):
         (disk / "other").write_bytes(b"\0" * 32 * 1024)  # half the disk taken already
         out = disk / "bus.pcapng"
         data = traffic(4000)  # about 57 kB: more than there is room for
-        with pty() as p:
-            proc = start("record", p.path, "-o", str(out))
-            try:
-                wait_for_open(proc, p.path)
-                flood(p, proc, data)
-                _, err = proc.communicate(timeout=WAIT_S)
-            finally:
-                stop(proc, signal.SIGKILL)
+        proc, err = record_until_it_stops(start, out, data)
         assert proc.returncode == 1, err
         assert err.decode().splitlines() == [f"servoshark: error: {out}: cannot write: No space left on device"]
         kept = assert_a_valid_cut_recording(out, data)
         assert len(kept) > 16_000  # it was the disk that ended it, not the data
+
+
+def record_until_it_stops(launch, out, data: bytes) -> tuple[subprocess.Popen, bytes]:
+    """`record` of a pty into `out` (started by `launch(*args)`), flooded with `data` until it ends."""
+    with pty() as p:
+        proc = launch("record", p.path, "-o", str(out))
+        try:
+            wait_for_open(proc, p.path)
+            flood(p, proc, data)
+            _, err = proc.communicate(timeout=WAIT_S)
+        finally:
+            stop(proc, signal.SIGKILL)
+    return proc, err
 
 
 def limited(max_bytes: int):
@@ -259,14 +265,7 @@ def test_a_file_size_limit_ends_the_recording_and_leaves_a_valid_pcapng(tmp_path
     out = tmp_path / "bus.pcapng"
     data = traffic(3000)
     limit = 20_000
-    with pty() as p:
-        proc = start_limited(limit, "record", p.path, "-o", str(out))
-        try:
-            wait_for_open(proc, p.path)
-            flood(p, proc, data)
-            _, err = proc.communicate(timeout=WAIT_S)
-        finally:
-            stop(proc, signal.SIGKILL)
+    proc, err = record_until_it_stops(lambda *args: start_limited(limit, *args), out, data)
     assert proc.returncode == 1, err
     assert err.decode().splitlines() == [f"servoshark: error: {out}: cannot write: File too large"]
     assert limit // 2 < out.stat().st_size <= limit
