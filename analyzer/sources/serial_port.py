@@ -194,7 +194,12 @@ class LiveCapture:
                         break
                     self.bytes += len(item.data)
                     yield item
-                # What was read before the stop is kept.
+                # What was read before the stop is kept: a reader may be in a read that has taken bytes
+                # from the port, so each finishes it (and queues them) before the queue is emptied.
+                self._stop.set()
+                for t in self._threads:
+                    if t.is_alive() and t is not threading.current_thread():
+                        t.join(timeout=1)
                 while True:
                     try:
                         item = self._q.get_nowait()
