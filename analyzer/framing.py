@@ -55,7 +55,7 @@ from itertools import count
 
 from dissectors import REGISTRY
 
-from .core import frame_ends
+from .core import TAKEN_SIZE, frame_ends
 from .model import CAPTURE_END, CAPTURE_START, COMMAND, FALSE_HEADER, NOISE, RESPONSE, Chunk, Frame, Junk, Tick
 
 HEADER = re.compile(b"\x12\x4c|\x05\x1c")
@@ -70,19 +70,13 @@ _LIMITS = {
 }
 _KIND = {0x12: COMMAND, 0x05: RESPONSE}
 MAX_FRAME = 6 + max(longest for longest, _, _ in _LIMITS.values()) + 1  # header, extended length, content, checksum
-# The same limits as flat tables for the fast path: [header byte][cmd_id] -> the lengths
-# taken at once; empty for unknown commands and extended forms, which take the careful path.
-_TAKEN: dict[int, list[frozenset[int]]] = {b: [frozenset()] * 256 for b in (0x12, 0x05)}
+# The lengths taken at once, as one table for core.frame_ends: row (0 command, 1 response) * 65536
+# + cmd_id * 256 + length; zero for unknown commands and extended forms, which take the careful path.
+_taken = bytearray(TAKEN_SIZE)
 for (_b, _cmd), (_longest, _lengths, _ext) in _LIMITS.items():
     if not _ext:
-        _TAKEN[_b][_cmd] = _lengths if _lengths is not None else frozenset(range(_longest + 1))
-
-# The same as one table of bytes for `frame_ends`: row (0 command, 1 response) * 65536 + cmd_id * 256 + length.
-_taken = bytearray(2 * 65536)
-for _row, _b in enumerate((0x12, 0x05)):
-    for _cmd, _ok in enumerate(_TAKEN[_b]):
-        for _length in _ok:
-            _taken[_row * 65536 + _cmd * 256 + _length] = 1
+        for _length in _lengths if _lengths is not None else range(_longest + 1):
+            _taken[(0 if _b == 0x12 else 65536) + _cmd * 256 + _length] = 1
 TAKEN = bytes(_taken)
 
 # Outcomes of looking at a header.

@@ -22,13 +22,13 @@ from types import SimpleNamespace
 from analyzer import core as scans
 from analyzer.analysis import analyze
 from analyzer.filters import FilterError, compile_filter
-from analyzer.framing import Splitter
+from analyzer.framing import TAKEN, Splitter
 from analyzer.model import COMMAND, RESPONSE, Chunk, Frame, Junk
 from analyzer.output.records import body, record
 from analyzer.output.summary import hexdump, summary, tree
 from analyzer.pipeline import decode
 from analyzer.sources import MAX_NS, MIN_NS, CaptureError, open_capture
-from dissectors import REGISTRY, dissect, field_names
+from dissectors import dissect, field_names
 from dissectors.common import envelope
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -191,17 +191,8 @@ def _records() -> tuple[dict, ...]:
 
 @cache
 def taken_table() -> bytes:
-    """The lengths the splitter takes at once, as core.frame_ends reads them: [row][cmd_id][length]
-    nonzero for each length a known, non-extended command (row 0) or response (row 1) may have."""
-    table = bytearray(scans.TAKEN_SIZE)
-    for (kind, cmd_id), spec in REGISTRY.items():
-        if spec.extended:
-            continue
-        row = 0 if kind == COMMAND else 1
-        for length in spec.lengths if spec.lengths is not None else range(spec.max_length + 1):
-            if length <= 0xFF:
-                table[row * 65536 + cmd_id * 256 + length] = 1
-    return bytes(table)
+    """The lengths the splitter takes at once, as core.frame_ends reads them (framing.TAKEN)."""
+    return TAKEN
 
 
 def core_args(data: bytes) -> tuple[bytes, int, bool, int]:
