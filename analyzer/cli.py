@@ -146,6 +146,7 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     except BrokenPipeError:
         # The reader (head, less) went away: not an error of ours.
+        _drop_stdout()  # what is still buffered for it goes nowhere, not into an error at exit
         sys.stderr.close()
         return 0
     except Exception as e:  # a bug: still one line, unless --debug

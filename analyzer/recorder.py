@@ -16,6 +16,7 @@ from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import BinaryIO, TextIO
 
+from .files import cannot_write
 from .model import EDGE_JUNK, Chunk, Decoded, Junk, Tick
 from .output.whole import open_whole
 from .pipeline import decode
@@ -116,10 +117,7 @@ class RingFiles:
             raise self._error(e) from None
 
     def _error(self, e: OSError) -> Exception:
-        if self.to_stdout and isinstance(e, BrokenPipeError):
-            return e  # the reader went away (`| decode - -c 5`): the CLI ends quietly, as for `| head`
-        name = "standard output" if self.to_stdout else self.current
-        return WriteError(f"{name}: cannot write: {e.strerror or e}")
+        return cannot_write(str(self.current), e, WriteError)  # standard output's is "-"
 
 
 class Status:

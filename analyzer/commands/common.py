@@ -3,13 +3,13 @@ from __future__ import annotations
 
 import argparse
 import difflib
-import os
 import sys
 import time
 from collections.abc import Callable, Generator, Iterator
 from typing import TextIO
 
 from analyzer.errors import UsageError
+from analyzer.files import check_stdout
 from analyzer.model import Event, Tick
 from analyzer.options import Options
 from analyzer.pipeline import DEFAULT_BAUD, Chain
@@ -88,6 +88,11 @@ def open_chain(args: argparse.Namespace, warnings: list[str]) -> Chain:
                                duration_s=getattr(args, "duration", None), follow=getattr(args, "follow", False))
     except CaptureError as e:
         raise UsageError(str(e)) from None
+    try:
+        check_stdout([capture.file_id])  # text output too overwrites nothing it reads
+    except UsageError:
+        capture.close()
+        raise
     args.baud = given or capture.baud or DEFAULT_BAUD
     return Chain(capture, options(args), warnings.append)
 
@@ -141,18 +146,6 @@ def port_lost(live: LiveCapture | None, kept: str) -> bool:
         return False
     print(f"servoshark: error: {live.lost}; {kept}", file=sys.stderr)
     return True
-
-
-def cannot_write(path: str, e: OSError) -> UsageError:
-    return UsageError(f"{path}: cannot write: {e.strerror or e}")
-
-
-def same_file(a: str, b: str) -> bool:
-    """Are two paths one file (an output that would overwrite the capture being read)?"""
-    try:
-        return os.path.samefile(a, b)
-    except (OSError, ValueError):  # one of them is not there (yet), or not a path
-        return False
 
 
 def print_warnings(warnings: list[str]) -> None:

@@ -11,6 +11,7 @@ from itertools import islice
 from typing import IO, Any, Protocol, TextIO
 
 from analyzer.errors import UsageError
+from analyzer.files import Output, cannot_write, check_outputs
 from analyzer.filters import FilterError, Predicate, compile_filter
 from analyzer.model import Decoded, Event
 from analyzer.output import fields
@@ -23,7 +24,7 @@ from analyzer.output.text import TIME_FORMATS, ColorTextSink, TextSink
 from dissectors import field_names
 
 from .argtypes import positive_int
-from .common import add_analysis_args, add_capture_args, cannot_write, consume, open_events, port_lost, same_file
+from .common import add_analysis_args, add_capture_args, consume, open_events, port_lost
 
 FILTER_FILE_MAX = 1_000_000  # characters of a -Y @FILE: a filter is a line or a few, /dev/zero is endless
 
@@ -168,14 +169,13 @@ def _do_decode(args: argparse.Namespace) -> int:
         raise UsageError("-w - writes the pcapng to standard output: the records cannot be printed there too")
     keep = display_filter(args.filter)
     columns = _columns(args)
-    if args.write not in (None, "-") and same_file(args.write, args.capture):
-        raise UsageError(f"-w {args.write} is the capture being read: write to another file")
     warnings: list[str] = []
     # -c on a file being written or a pipe: the Nth record ends it, with no wait for what may answer it, which
     # may never come. A live port waits no longer than --timeout: its idle reads tell the time.
     endless = args.follow or (args.capture == "-" and not _regular(sys.stdin))
     capture, stream = open_events(args, warnings, limit=args.count if endless else None)
     try:  # only once the capture opened: a capture that cannot be read leaves the -w file as it was
+        check_outputs([Output("-w", args.write, "pcapng")], [capture.file_id])
         writer = _writer(args.write, warnings.append, capture.interfaces) if args.write is not None else None
     except UsageError:
         capture.close()

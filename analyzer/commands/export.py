@@ -13,13 +13,14 @@ from types import FrameType
 from typing import TYPE_CHECKING, Any, BinaryIO, ParamSpec, TypeVar
 
 from analyzer.errors import UsageError
+from analyzer.files import Output, cannot_write, check_outputs
 from analyzer.model import Chunk, Event
 from analyzer.output.mcap import LIVE_FLUSH_NS, McapSink, Publish, metadata, run, schema_of
 from analyzer.output.pcapng import FrameWriter
 from analyzer.output.summary import plural
 from analyzer.output.whole import open_whole
 
-from .common import add_analysis_args, add_capture_args, cannot_write, consume, ended, open_chain, port_lost, same_file
+from .common import add_analysis_args, add_capture_args, consume, ended, open_chain, port_lost
 
 if TYPE_CHECKING:
     from foxglove.websocket import WebSocketServer
@@ -61,15 +62,8 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
 def _do_export(args: argparse.Namespace) -> int:
     if not (args.mcap or args.pcapng or args.foxglove_ws):
         raise UsageError("nothing to export to: give --mcap OUT, --pcapng OUT or --foxglove-ws")
-    if args.mcap == "-" and args.pcapng == "-":
-        raise UsageError("--mcap - and --pcapng -: only one can go to standard output")
-    if "-" in (args.mcap, args.pcapng) and sys.stdout.isatty():
-        raise UsageError("- would write binary to the terminal; pipe it or give a file")
     if args.port != WS_PORT and not args.foxglove_ws:
         raise UsageError("--port is the --foxglove-ws server's")
-    for out in (args.mcap, args.pcapng):
-        if out not in (None, "-") and same_file(out, args.capture):
-            raise UsageError(f"{out} is the capture being read: write to another file")
     serve = _server(args.port) if args.foxglove_ws else None  # before anything is opened: the extra may be missing
     warnings: list[str] = []
     chain = open_chain(args, warnings)
@@ -81,6 +75,8 @@ def _do_export(args: argparse.Namespace) -> int:
     closers: list[Callable[[], None]] = []
     sinks: list[Publish] = []
     try:
+        check_outputs([Output("--mcap", args.mcap, "MCAP"), Output("--pcapng", args.pcapng, "pcapng")],
+                      [capture.file_id])
         if args.mcap:
             mcap = _guarded(args.mcap, McapSink)(
                 _open(args.mcap), metadata(capture.name, capture.format, capture.timing, args.baud),
@@ -89,7 +85,7 @@ def _do_export(args: argparse.Namespace) -> int:
             closers.append(_guarded(args.mcap, mcap.close))
         pcapng = None
         if args.pcapng:
-            pcapng = FrameWriter(_open(args.pcapng), capture.interfaces or (capture.name,))
+            pcapng = _guarded(args.pcapng, FrameWriter)(_open(args.pcapng), capture.interfaces or (capture.name,))
             write_frame = _guarded(args.pcapng, pcapng.write)
             closers.append(_guarded(args.pcapng, pcapng.close if args.pcapng != "-" else pcapng.flush))
             if live:  # each message is a moment to look at the clock: /bus/stats comes every second
@@ -102,6 +98,8 @@ def _do_export(args: argparse.Namespace) -> int:
                   file=sys.stderr)
     except BaseException:
         capture.close()
+        with contextlib.suppress(UsageError, BrokenPipeError):  # what failed here is the error said
+            _close_all(closers)  # a file opened before it is still finished
         raise
     records = 0
 
@@ -139,7 +137,7 @@ def _close_all(closers: list[Callable[[], None]]) -> None:
     for close in closers:
         try:
             close()
-        except UsageError as e:
+        except (UsageError, BrokenPipeError) as e:  # BrokenPipeError: standard output's reader went away
             failed = failed or e
     if failed is not None:
         raise failed

@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from analyzer.errors import UsageError
+from analyzer.files import Output, cannot_write, check_outputs
 from analyzer.model import Chunk, Decoded, Junk, Tick
 from analyzer.options import Options
 from analyzer.output.mcap import LIVE_FLUSH_NS, McapSink, metadata, run
@@ -50,7 +51,7 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     p.add_argument("--ring", type=positive_int, metavar="N", help="with --max-size: keep only the last N files")
     p.add_argument("--mcap", metavar="OUT",
                    help="also write the recording decoded and analysed to an MCAP file, for Foxglove "
-                   "(as servoshark export --mcap writes it)")
+                   "(as servoshark export --mcap writes it); - for standard output")
     p.set_defaults(func=_do_record)
 
 
@@ -64,20 +65,11 @@ def _do_record(args: argparse.Namespace) -> int:
             raise UsageError(f"{port}: not a serial port (record reads live ports; to decode a file use "
                              "servoshark decode)" if os.path.exists(port) else f"{port}: no such port")
     out = Path(args.output)
-    if out.is_dir():
-        raise UsageError(f"{out}: is a directory")
     if args.mcap is not None and args.max_size is not None:
         raise UsageError("--mcap writes one file: it cannot rotate with --max-size")
-    if args.mcap is not None and Path(args.mcap).is_dir():
-        raise UsageError(f"{args.mcap}: is a directory")
-    if args.mcap is not None and Path(args.mcap).resolve() == out.resolve():
-        raise UsageError(f"--mcap {args.mcap} is the pcapng being written (-o): give another file")
-    if args.output == "-":
-        if args.max_size is not None:
-            raise UsageError("-o - writes one stream to standard output: it cannot rotate (--max-size)")
-        if sys.stdout.isatty():
-            raise UsageError("-o - would write pcapng to the terminal; pipe it (servoshark record PORT -o - | "
-                             "servoshark decode -) or give a file")
+    if args.output == "-" and args.max_size is not None:
+        raise UsageError("-o - writes one stream to standard output: it cannot rotate (--max-size)")
+    check_outputs([Output("-o", args.output, "pcapng"), Output("--mcap", args.mcap, "MCAP")])
 
     def warn(message: str) -> None:
         print(f"servoshark: warning: {message}", file=sys.stderr)
@@ -87,7 +79,7 @@ def _do_record(args: argparse.Namespace) -> int:
         live = LiveCapture(args.ports, rate, warn)
     except PortError as e:
         raise UsageError(str(e)) from None
-    opening = out
+    opening = args.output
     try:
         max_bytes = None if args.max_size is None else round(args.max_size * 1_000_000)
         files = RingFiles(out, args.ports, max_bytes, args.ring)
@@ -95,8 +87,7 @@ def _do_record(args: argparse.Namespace) -> int:
         mcap = None if args.mcap is None else McapRecording(args.mcap, args.ports, live, rate, warn)
     except OSError as e:
         live.close()
-        name = "standard output" if opening is out and args.output == "-" else opening
-        raise UsageError(f"{name}: cannot write: {e.strerror or e}") from None
+        raise cannot_write(opening, e) from None
     chunks = live.chunks(args.duration)
 
     def follow(new: int) -> None:
@@ -133,7 +124,8 @@ class McapRecording:
         self.name = ", ".join(ports)
         self.live, self.baud, self.warn = live, baud, warn
         meta = metadata(self.name, serial_port.NAME, serial_port.TIMING, baud)
-        self.sink = McapSink(open_whole(path), meta, LIVE_FLUSH_NS, time.monotonic_ns)
+        self.sink = McapSink(sys.stdout.buffer if path == "-" else open_whole(path), meta, LIVE_FLUSH_NS,
+                             time.monotonic_ns)
 
     def items(self, chunks: Iterator[Chunk]) -> Iterator[Decoded | Junk | Tick]:
         capture = Capture(self.name, serial_port.NAME, serial_port.TIMING, chunks, live=self.live)
@@ -144,12 +136,18 @@ class McapRecording:
         try:
             self.sink(topic, log_time, message)
         except OSError as e:
-            raise WriteError(f"{self.path}: cannot write: {e.strerror or e}") from None
+            raise self._error(e) from None
 
     def close(self) -> str | None:
         """Finish the file: its last chunk, summary and footer; why that failed, or None."""
         try:
             self.sink.close()
         except OSError as e:
-            return f"{self.path}: cannot write: {e.strerror or e}"
+            error = self._error(e)
+            if isinstance(error, BrokenPipeError):
+                raise error from None
+            return str(error)
         return None
+
+    def _error(self, e: OSError) -> Exception:
+        return cannot_write(self.path, e, WriteError)

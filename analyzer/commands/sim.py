@@ -14,6 +14,7 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
 from analyzer.errors import UsageError
+from analyzer.files import Output, cannot_write, check_outputs
 from analyzer.options import MS
 from analyzer.pipeline import DEFAULT_BAUD
 from analyzer.sim.bus import Bus, WireLogError, sniffer_name
@@ -24,7 +25,6 @@ from analyzer.sim.scenarios import SCENARIOS
 from analyzer.sim.servo import SimServo
 
 from .argtypes import interval_ns, positive_int, seconds
-from .common import cannot_write
 
 DEFAULT_SERVOS = "0,1,2"
 
@@ -84,14 +84,16 @@ def add_bus_args(p: argparse.ArgumentParser) -> None:
 @contextmanager
 def running_bus(args: argparse.Namespace) -> Iterator[Bus]:
     """A started bus with its links made and its paths printed; all undone on the way out."""
+    symlink = "a symlink is made there"
+    check_outputs([Output("--link-master", args.link_master, "symlink", link=True, not_stdout=symlink),
+                   Output("--link-sniffer", args.link_sniffer, "symlink", link=True, not_stdout=symlink),
+                   Output("--wire-log", args.wire_log, "wire log", not_stdout="standard output lists the ptys")])
     for path in (args.link_master, args.link_sniffer):
         if path:
             try:
                 check_link(path)
             except LinkError as e:
                 raise UsageError(str(e)) from None
-    if args.link_master and args.link_sniffer and args.link_master == args.link_sniffer:
-        raise UsageError("--link-master and --link-sniffer are the same path")
     seed = args.seed
     servos = [SimServo(i, seed=None if seed is None else seed * 1000 + i) for i in args.servos]
     links: list[Link] = []

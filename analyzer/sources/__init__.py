@@ -18,6 +18,7 @@ from pathlib import Path
 from types import ModuleType
 from typing import TYPE_CHECKING, BinaryIO
 
+from analyzer.files import FileId, stream_id
 from analyzer.model import Chunk
 
 if TYPE_CHECKING:
@@ -96,6 +97,7 @@ class Capture:
     _stream: BinaryIO | None = field(default=None, repr=False, compare=False)
     live: LiveCapture | None = field(default=None, repr=False, compare=False)  # a serial port
     followed: FollowedFile | None = field(default=None, repr=False, compare=False)  # a file still being written
+    file_id: FileId | None = None  # the file read (standard input's too), that no output may overwrite
 
     def stop(self) -> None:
         """End the reading of a live port or a followed file at once, from any thread: what was
@@ -167,7 +169,7 @@ def open_capture(path: str, *, warn: Callable[[str], None] = _ignore, baud: int 
     # Closing the reader's stream closes the file under it; stdin stays open.
     owned = None if path == "-" else stream
     return Capture(path, module.NAME, timing, _guarded(chunks, owned, label), rate, names, owned,
-                   followed=file if isinstance(file, FollowedFile) else None)
+                   followed=file if isinstance(file, FollowedFile) else None, file_id=stream_id(file))
 
 
 def _pick(head: bytes, path: str, label: str) -> ModuleType:

@@ -31,6 +31,9 @@ class FollowedFile(io.RawIOBase):
     def readable(self) -> bool:
         return True
 
+    def fileno(self) -> int:
+        return self._file.fileno()
+
     def stop(self) -> None:
         """End the following: a read waiting for more returns what there is (the TUI's quit)."""
         self._stopped.set()
