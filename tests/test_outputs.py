@@ -174,3 +174,18 @@ def test_record_dash_twice_is_one_error_line(tmp_path):
     with pty() as port:
         line = one_error_line(run("record", port.path, "-o", "-", "--mcap", "-", cwd=tmp_path))
     assert line == "servoshark: error: -o - and --mcap -: only one can go to standard output"
+
+
+def test_wireshark_install_dir_dash_is_not_a_folder(tmp_path):
+    line = one_error_line(run("wireshark", "install", "--dir", "-", cwd=tmp_path))
+    assert "--dir -" in line and "wireshark print" in line and not (tmp_path / "-").exists()
+
+
+# -- 7: wireshark install --dir FILE ---------------------------------------------------------------
+@pytest.mark.parametrize("under", ["", "sub"])
+def test_wireshark_install_into_a_file_says_not_a_directory(tmp_path, under):
+    file = tmp_path / "plugins"
+    file.write_text("kept")
+    line = one_error_line(run("wireshark", "install", "--dir", str(file / under)))
+    assert line == f"servoshark: error: {file}: not a directory"
+    assert file.read_text() == "kept"

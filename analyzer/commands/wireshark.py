@@ -46,11 +46,16 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
 def _do_install(args: argparse.Namespace) -> int:
     from analyzer.output.lua import generate
 
+    if str(args.dir) == "-":  # "-" is standard output everywhere, never a folder named "-"
+        raise UsageError("--dir -: servoshark wireshark print writes it to standard output")
     folder = args.dir if args.dir is not None else personal_plugins()
     path = folder / FILENAME
     try:
         folder.mkdir(parents=True, exist_ok=True)
         path.write_text(generate(), encoding="utf-8")
+    except (FileExistsError, NotADirectoryError):  # a file where the folder, or a folder above it, should be
+        in_the_way = next(p for p in (folder, *folder.parents) if p.exists())
+        raise UsageError(f"{in_the_way}: not a directory") from None
     except OSError as e:
         raise UsageError(f"{path}: {e.strerror or e}") from None
     print(f"wrote {path}; Wireshark loads it when it next starts (Help > About > Plugins lists it)")
