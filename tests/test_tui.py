@@ -1,11 +1,12 @@
 """The TUI driven by a Pilot, key by key, over the bundled captures."""
 import asyncio
+import os
 
 import pytest
-from textual.widgets import Input, Tree
+from textual.widgets import Input, Static, Tree
 
 from analyzer.sources import open_capture
-from analyzer.tui.app import ViewApp
+from analyzer.tui.app import ConfirmScreen, ViewApp
 from analyzer.tui.detail import HexPane
 from analyzer.tui.findings import FindingsTree
 from analyzer.tui.frame_list import FrameList
@@ -218,6 +219,60 @@ def test_w_writes_the_frames_shown_to_a_pcapng(tmp_path):
     capture = open_capture(str(out))
     assert capture.format == "pcapng" and len(kept) == 11
     assert [c.data for c in capture.chunks] == kept
+
+
+async def write_to(app, pilot, path) -> None:
+    """w, the path, Enter; then wait for a write under way to end."""
+    await pilot.press("w")
+    await pilot.pause()
+    app.screen.query_one("#write-path", Input).value = str(path)
+    await pilot.press("enter")
+    await written(app, pilot)
+
+
+async def written(app, pilot) -> None:
+    for _ in range(50):
+        if all(w.is_finished for w in app.workers if w.name == "write"):
+            break
+        await pilot.pause(0.05)
+    await pilot.pause()
+
+
+def test_w_never_writes_over_the_capture_being_viewed(tmp_path):
+    viewed = tmp_path / "viewed.pcapng"
+    viewed.write_bytes((CAPTURES / "misbehaving.pcapng").read_bytes())
+    os.link(viewed, tmp_path / "other-name.pcapng")
+    said: list[str] = []
+
+    async def script(app, pilot):
+        for path in (viewed, tmp_path / "other-name.pcapng"):
+            await write_to(app, pilot, path)
+            assert not isinstance(app.screen, ConfirmScreen)  # refused, not asked
+        said.extend(n.message for n in app._notifications)
+
+    run(str(viewed), script)
+    assert viewed.read_bytes() == (CAPTURES / "misbehaving.pcapng").read_bytes()
+    assert said == [f"{viewed} is the capture being read: write to another file",
+                    f"{tmp_path / 'other-name.pcapng'} is the capture being read: write to another file"]
+
+
+def test_w_asks_before_writing_over_a_file(tmp_path):
+    out = tmp_path / "there.pcapng"
+    out.write_bytes(b"kept")
+
+    async def script(app, pilot):
+        await write_to(app, pilot, out)
+        assert isinstance(app.screen, ConfirmScreen)
+        assert f"{out} exists: write over it?" in str(app.screen.query_one("#confirm", Static).render())
+        await pilot.press("n")
+        await written(app, pilot)
+        assert out.read_bytes() == b"kept" and not isinstance(app.screen, ConfirmScreen)
+        await write_to(app, pilot, out)
+        await pilot.press("y")
+        await written(app, pilot)
+
+    run("misbehaving.pcapng", script)
+    assert open_capture(str(out)).format == "pcapng"
 
 
 def test_help_lists_every_binding_with_its_description():

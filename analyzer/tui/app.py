@@ -18,6 +18,8 @@ from textual.containers import Vertical
 from textual.screen import ModalScreen
 from textual.widgets import Footer, Input, Static, TabbedContent, TabPane
 
+from analyzer.errors import UsageError
+from analyzer.files import Output, cannot_write, check_outputs
 from analyzer.filters import Predicate, compile_filter
 from analyzer.index import Builder, FrameIndex
 from analyzer.model import ESTIMATED
@@ -72,6 +74,26 @@ class WriteScreen(ModalScreen[str | None]):
 
     def action_cancel(self) -> None:
         self.dismiss(None)
+
+
+class ConfirmScreen(ModalScreen[bool]):
+    """Ask before a file is written over: y writes, n or Esc keeps it."""
+
+    BINDINGS = [Binding("y", "answer(True)", "Write over it"), Binding("n,escape", "answer(False)", "Keep it")]
+    DEFAULT_CSS = """
+    ConfirmScreen { align: center middle; }
+    ConfirmScreen > Static { width: 70; height: auto; border: thick $warning; background: $surface; padding: 1 2; }
+    """
+
+    def __init__(self, question: str):
+        super().__init__()
+        self.question = question
+
+    def compose(self) -> ComposeResult:
+        yield Static(f"{self.question} (y/n)", id="confirm")
+
+    def action_answer(self, yes: bool) -> None:
+        self.dismiss(yes)
 
 
 class ViewApp(App[None]):
@@ -380,8 +402,24 @@ class ViewApp(App[None]):
         default = f"{stem}-{'filtered' if self.filter_text else 'all'}.pcapng"
 
         def chosen(path: str | None) -> None:
-            if path:
-                self.write_worker(path, self.frame_list.shown)
+            if not path:
+                return
+            shown = self.frame_list.shown
+            try:  # as decode -w: never the capture being viewed; "-" is not the terminal the view is on
+                check_outputs([Output("", path, "pcapng", not_stdout="the view is on standard output")],
+                              [self.capture.file_id])
+            except UsageError as e:
+                self.notify(str(e), severity="error")
+                return
+
+            def confirmed(yes: bool | None) -> None:
+                if yes:
+                    self.write_worker(path, shown)
+
+            if os.path.lexists(path):
+                self.push_screen(ConfirmScreen(f"{path} exists: write over it?"), confirmed)
+            else:
+                confirmed(True)
 
         self.push_screen(WriteScreen(default, what), chosen)
 
@@ -397,7 +435,7 @@ class ViewApp(App[None]):
                     w.write(index.event(shown.record(k)))
                 w.close()
         except OSError as e:
-            self.call_from_thread(self.notify, f"cannot write {path}: {e.strerror or e}", severity="error")
+            self.call_from_thread(self.notify, str(cannot_write(path, e)), severity="error")
             return
         self.call_from_thread(self.notify, f"wrote {n:,} frames to {path}")
 
