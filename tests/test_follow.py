@@ -96,6 +96,23 @@ def test_decode_follow_shows_what_is_appended(tmp_path):
     assert all(r["findings"] == [] for r in records)
 
 
+def test_follow_reads_a_file_cut_and_written_again_from_its_start(tmp_path):
+    path = tmp_path / "growing.pcapng"
+    growing_file(path, list(polling(cycles=4))).close()  # 24 frames
+    proc = start("decode", "--follow", str(path), "--format", "jsonl")
+    try:
+        out = Lines(proc.stdout)
+        out.until(24)
+        # The recorder restarts on the same path: a new file, shorter than what was read, of servo 7.
+        growing_file(path, list(polling((7,), cycles=1, start_ns=1_800_000_000_000_000_000))).close()
+        got = out.until(26)
+    finally:
+        _, err = stop(proc)
+    assert proc.returncode == 0, err
+    assert err.decode() == f"servoshark: warning: {path}: file truncated\n"
+    assert [json.loads(x)["servo"] for x in got[24:]] == [7, 7]
+
+
 def test_check_follow_stops_after_duration(tmp_path):
     chunks = list(polling(cycles=2))  # 12 frames
     path = tmp_path / "growing.pcapng"

@@ -148,7 +148,7 @@ def open_capture(path: str, *, warn: Callable[[str], None] = _ignore, baud: int 
     else:
         try:
             # A FollowedFile is a raw stream, not a BinaryIO: the readers only read, readinto and close it.
-            file = FollowedFile(path, duration_s) if follow else open(path, "rb")  # type: ignore[assignment]
+            file = FollowedFile(path, duration_s, warn=warn) if follow else open(path, "rb")  # type: ignore[assignment]
         except OSError as e:
             raise CaptureError(f"{label}: {_os_reason(e)}") from None
     try:
