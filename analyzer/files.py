@@ -99,6 +99,8 @@ def _keys(out: Output, path: str) -> set[object]:
     if out.link:
         return {here}
     fid = file_id(path)
+    if fid is None and os.path.exists(path):  # a pipe, a terminal, /dev/null: nothing in it to overwrite
+        return set()
     return {here, os.path.realpath(path), *([fid] if fid is not None else [])}
 
 

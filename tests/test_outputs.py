@@ -104,6 +104,11 @@ def test_two_outputs_of_one_file_not_there_yet_are_refused(tmp_path):
     assert "is the MCAP being written" in line and not (tmp_path / "new").exists()
 
 
+def test_outputs_that_hold_nothing_may_be_one(tmp_path):
+    result = run("export", str(POLLING), "--mcap", os.devnull, "--pcapng", os.devnull)
+    assert (result.returncode, result.stderr) == (0, b"")
+
+
 def test_an_output_that_is_standard_output_and_a_file_at_once_is_refused(tmp_path):
     out = tmp_path / "out"
     with open(out, "ab") as stdout:
