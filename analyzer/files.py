@@ -36,6 +36,15 @@ def file_id(f: int | str) -> FileId | None:
     return (st.st_dev, st.st_ino) if stat.S_ISREG(st.st_mode) else None
 
 
+def node_id(path: str) -> FileId | None:
+    """The device and inode of whatever `path` names: a serial port's device node too."""
+    try:
+        st = os.stat(path)
+    except (OSError, ValueError):
+        return None
+    return st.st_dev, st.st_ino
+
+
 def stream_id(stream: object) -> FileId | None:
     """file_id of an open stream (standard input or output), if it has a file under it."""
     try:
@@ -45,15 +54,16 @@ def stream_id(stream: object) -> FileId | None:
 
 
 def check_outputs(outputs: Sequence[Output], reading: Sequence[FileId | None] = ()) -> None:
-    """UsageError when an output is a file in `reading` (the captures', Capture.file_id), is the same
-    file as another output, is a directory, or is binary on a terminal."""
+    """UsageError when an output is a file in `reading` (the captures', Capture.file_id; a live port's
+    node), is the same file as another output, is a directory, or is binary on a terminal."""
     written: list[tuple[Output, set[object]]] = []
     for out in outputs:
         if not out.path:  # not asked for
             continue
         _check_one(out, out.path)
         keys = _keys(out, out.path)
-        if any(fid in keys for fid in reading if fid is not None):
+        node = None if out.path == "-" else node_id(out.path)  # a port written to is the bus driven
+        if any(fid in keys or fid == node for fid in reading if fid is not None):
             raise UsageError(f"{_named(out)} is the capture being read: write to another file")
         for other, their in written:
             if keys & their:

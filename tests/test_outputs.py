@@ -79,6 +79,17 @@ def test_an_output_through_a_symlink_to_the_capture_is_refused(capture, tmp_path
     assert capture.read_bytes() == before
 
 
+@pytest.mark.parametrize("command,option", [("record", "-o"), ("record", "--mcap"), ("decode", "-w"),
+                                            ("export", "--pcapng")])
+def test_an_output_is_never_the_port_being_read(tmp_path, command, option):
+    with pty() as port:
+        (tmp_path / "port").symlink_to(port.path)  # by another name, as /dev/serial/by-id/... is
+        extra = ("-o", str(tmp_path / "r.pcapng")) if option == "--mcap" else ()
+        result = run(command, port.path, *extra, option, str(tmp_path / "port"), "--duration", "1")
+        assert "is the capture being read" in one_error_line(result)
+        assert port.pending() == b""  # nothing was written towards the bus
+
+
 # -- 2: two outputs that are one file -------------------------------------------------------------
 @pytest.mark.parametrize("how", ["same-path", "symlink", "hard-link", "dot-dot"])
 def test_two_outputs_of_one_file_are_one_error_line(tmp_path, how):

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from analyzer.errors import UsageError
-from analyzer.files import Output, cannot_write, check_outputs
+from analyzer.files import Output, cannot_write, check_outputs, node_id
 from analyzer.model import Chunk, Decoded, Junk, Tick
 from analyzer.options import Options
 from analyzer.output.mcap import LIVE_FLUSH_NS, McapSink, metadata, run
@@ -69,7 +69,8 @@ def _do_record(args: argparse.Namespace) -> int:
         raise UsageError("--mcap writes one file: it cannot rotate with --max-size")
     if args.output == "-" and args.max_size is not None:
         raise UsageError("-o - writes one stream to standard output: it cannot rotate (--max-size)")
-    check_outputs([Output("-o", args.output, "pcapng"), Output("--mcap", args.mcap, "MCAP")])
+    check_outputs([Output("-o", args.output, "pcapng"), Output("--mcap", args.mcap, "MCAP")],
+                  [node_id(port) for port in args.ports])
 
     def warn(message: str) -> None:
         print(f"servoshark: warning: {message}", file=sys.stderr)

@@ -18,7 +18,7 @@ from pathlib import Path
 from types import ModuleType
 from typing import TYPE_CHECKING, BinaryIO
 
-from analyzer.files import FileId, stream_id
+from analyzer.files import FileId, node_id, stream_id
 from analyzer.model import Chunk
 
 if TYPE_CHECKING:
@@ -139,7 +139,7 @@ def open_capture(path: str, *, warn: Callable[[str], None] = _ignore, baud: int 
         except serial_port.PortError as e:
             raise CaptureError(str(e)) from None
         return Capture(path, serial_port.NAME, serial_port.TIMING, live.chunks(duration_s), interfaces=(path,),
-                       live=live)
+                       live=live, file_id=node_id(path))
     label = "<stdin>" if path == "-" else path
     if path == "-":
         if sys.stdin is None:
