@@ -97,7 +97,7 @@ class Capture:
     _stream: BinaryIO | None = field(default=None, repr=False, compare=False)
     live: LiveCapture | None = field(default=None, repr=False, compare=False)  # a serial port
     followed: FollowedFile | None = field(default=None, repr=False, compare=False)  # a file still being written
-    file_id: FileId | None = None  # the file read (standard input's too), that no output may overwrite
+    file_id: FileId | None = None  # the file read (standard input's too) or the port, which no output may be
 
     def stop(self) -> None:
         """End the reading of a live port or a followed file at once, from any thread: what was
