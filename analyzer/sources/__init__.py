@@ -18,6 +18,7 @@ from pathlib import Path
 from types import ModuleType
 from typing import TYPE_CHECKING, BinaryIO
 
+from analyzer.files import FileId, node_id, stream_id
 from analyzer.model import Chunk
 
 if TYPE_CHECKING:
@@ -96,6 +97,7 @@ class Capture:
     _stream: BinaryIO | None = field(default=None, repr=False, compare=False)
     live: LiveCapture | None = field(default=None, repr=False, compare=False)  # a serial port
     followed: FollowedFile | None = field(default=None, repr=False, compare=False)  # a file still being written
+    file_id: FileId | None = None  # the file read (standard input's too) or the port, which no output may be
 
     def stop(self) -> None:
         """End the reading of a live port or a followed file at once, from any thread: what was
@@ -137,7 +139,7 @@ def open_capture(path: str, *, warn: Callable[[str], None] = _ignore, baud: int 
         except serial_port.PortError as e:
             raise CaptureError(str(e)) from None
         return Capture(path, serial_port.NAME, serial_port.TIMING, live.chunks(duration_s), interfaces=(path,),
-                       live=live)
+                       live=live, file_id=node_id(path))
     label = "<stdin>" if path == "-" else path
     if path == "-":
         if sys.stdin is None:
@@ -146,7 +148,7 @@ def open_capture(path: str, *, warn: Callable[[str], None] = _ignore, baud: int 
     else:
         try:
             # A FollowedFile is a raw stream, not a BinaryIO: the readers only read, readinto and close it.
-            file = FollowedFile(path, duration_s) if follow else open(path, "rb")  # type: ignore[assignment]
+            file = FollowedFile(path, duration_s, warn=warn) if follow else open(path, "rb")  # type: ignore[assignment]
         except OSError as e:
             raise CaptureError(f"{label}: {_os_reason(e)}") from None
     try:
@@ -167,7 +169,7 @@ def open_capture(path: str, *, warn: Callable[[str], None] = _ignore, baud: int 
     # Closing the reader's stream closes the file under it; stdin stays open.
     owned = None if path == "-" else stream
     return Capture(path, module.NAME, timing, _guarded(chunks, owned, label), rate, names, owned,
-                   followed=file if isinstance(file, FollowedFile) else None)
+                   followed=file if isinstance(file, FollowedFile) else None, file_id=stream_id(file))
 
 
 def _pick(head: bytes, path: str, label: str) -> ModuleType:
