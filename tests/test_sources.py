@@ -184,14 +184,6 @@ def test_hex_bad_lines_warned_up_to_ten_then_counted(tmp_path):
         f"{path}: ... and 4 more bad lines"]
 
 
-def test_hex_by_suffix_warns_about_the_first_line(tmp_path):
-    path = tmp_path / "notes.txt"
-    path.write_text("hello world\n")
-    capture, chunks, warnings = read_all(path)
-    assert (capture.format, chunks) == ("hex", [])
-    assert warnings == [f"{path}:1: not a hex byte: 'hello'; line skipped"]
-
-
 OUT_OF_RANGE = "more than 2^63 ns (292 years) from 0"
 
 
@@ -248,23 +240,6 @@ def test_saleae_huge_exponent_through_the_command_line(tmp_path, cli):
     path.write_text(SALEAE_HEADER + "uart,data,0.001,0,0x12\nuart,data,0.0001e999000,0,0x4c\n")
     line = one_error_line(cli("decode", str(path)))
     assert line == f"servoshark: error: {path}:3: bad start_time '0.0001e999000': {OUT_OF_RANGE}"
-
-
-@pytest.mark.parametrize("content", [
-    "12 4c 01 01 00 60\n05 1c 01 01 00 21\n".encode("utf-16"),
-    "0.1 12 4c 01 01 00 60\n".encode("utf-16-le"),
-    "0.1 12 4c 01 01 00 60\n".encode("utf-16-be"),
-], ids=["utf-16", "utf-16-le", "utf-16-be"])
-def test_hex_suffix_on_utf16_text_says_so(tmp_path, content):
-    path = tmp_path / "frames.txt"
-    path.write_bytes(content)
-    capture, chunks, warnings = read_all(path)
-    assert (capture.format, chunks) == ("hex", [])
-    assert warnings == [f"{path}:1: not text (binary, or UTF-16); the rest of the file is skipped"]
-    other = tmp_path / "frames.dat"  # no suffix to force it: not sniffed as hex
-    other.write_bytes(content)
-    with pytest.raises(CaptureError, match="not a capture of any known format"):
-        open_capture(str(other))
 
 
 # Saleae Logic 2 CSV
@@ -852,8 +827,9 @@ def _expected(content: str, suffix: str) -> str:
     if suffix in (".pcapng", ".pcap"):
         return "error: not a pcapng file"
     if content == "text":
-        return {".txt": "hex", ".hex": "hex", ".csv": "error: not a Saleae CSV export",
-                ".bin": "raw", ".raw": "raw"}.get(suffix, _UNKNOWN)
+        # named as hex text, and not one hex byte in it
+        return {".txt": "error: no bytes read", ".hex": "error: no bytes read",
+                ".csv": "error: not a Saleae CSV export", ".bin": "raw", ".raw": "raw"}.get(suffix, _UNKNOWN)
     # binary: raw under any other suffix, a text format's too; with no suffix only when a header shows it
     return "raw" if suffix not in ("", ".dat") or content == "binary" else _UNKNOWN
 
