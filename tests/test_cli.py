@@ -57,12 +57,13 @@ def test_debug_shows_the_traceback(cli):
     assert b"Traceback" in result.stderr
 
 
-def test_empty_capture_is_zero_frames(cli, tmp_path):
+def test_empty_capture_is_zero_frames_and_says_so(cli, tmp_path):
     path = tmp_path / "empty.bin"
     path.write_bytes(b"")
+    said = f"servoshark: warning: {path}: no bytes read\n".encode()
     for fmt in ("text", "jsonl"):
         result = cli("decode", str(path), "--format", fmt)
-        assert result.returncode == 0 and result.stdout == b"" and result.stderr == b""
+        assert result.returncode == 0 and result.stdout == b"" and result.stderr == said
     result = cli("decode", str(path), "--format", "json")
     assert result.returncode == 0 and json.loads(result.stdout) == []
 

@@ -19,7 +19,8 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
         "check",
         help="check a capture against the protocol's rules: exit 1 on findings",
         description="Run the rule catalog over a capture and report what fired, grouped by rule.\n"
-        "Exit 0 when nothing at or above --fail-on was found, 1 when something was, 2 for bad input.\n"
+        "Exit 0 when nothing at or above --fail-on was found, 1 when something was, 2 for bad input\n"
+        "or a capture with no frame in it (a check of nothing is no pass).\n"
         "Timing rules need a capture with times; the report says how good they are.",
         epilog="examples:\n  servoshark check captures/polling.pcapng\n"
         "  servoshark check bus.pcapng --fail-on warning --rule timing.command_interval=off\n"
@@ -41,7 +42,7 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
 
 def _do_check(args: argparse.Namespace) -> int:
     warnings: list[str] = []
-    capture, stream = open_events(args, warnings)
+    capture, stream = open_events(args, warnings, nothing_is_error=True)  # a check of nothing is no pass
     report = CheckReport(args.capture, capture.timing, args.fail_on, dict(args.rule), char_ns(args.baud),
                          keep_findings=args.format != "text", min_severity=args.min_severity)
     consume(stream, report.add, "checked", warnings)

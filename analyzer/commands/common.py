@@ -10,8 +10,9 @@ from collections.abc import Callable, Generator, Iterator
 from typing import TextIO
 
 from analyzer.errors import UsageError
-from analyzer.model import Event, Tick
+from analyzer.model import Event, Junk, Tick
 from analyzer.options import Options
+from analyzer.output.summary import plural
 from analyzer.pipeline import DEFAULT_BAUD, Chain
 from analyzer.rules import RULES, SEVERITIES
 from analyzer.sources import Capture, CaptureError, autobaud, formats, open_capture, serial_port
@@ -92,15 +93,17 @@ def open_chain(args: argparse.Namespace, warnings: list[str]) -> Chain:
     return Chain(capture, options(args), warnings.append)
 
 
-def open_events(args: argparse.Namespace, warnings: list[str],
-                limit: int | None = None) -> tuple[Capture, Generator[Event, None, None]]:
+def open_events(args: argparse.Namespace, warnings: list[str], limit: int | None = None, *,
+                nothing_is_error: bool = False) -> tuple[Capture, Generator[Event, None, None]]:
     """The capture, and its analysed events. A live port ends as `capture.live.lost` says.
 
     With `limit`, the capture is taken to end after that many records: what they still
     wait for (a command's answer) is not waited for, as on a live port it may never come.
+    A capture with no frame in it is warned about, or with `nothing_is_error` an error.
     """
     chain = open_chain(args, warnings)
-    return chain.capture, ended(chain, args, chain.events() if limit is None else _first(chain, limit))
+    events = chain.events() if limit is None else _first(chain, limit)
+    return chain.capture, ended(chain, args, events, nothing_is_error=nothing_is_error)
 
 
 def _first(chain: Chain, limit: int) -> Iterator[Event]:
@@ -113,12 +116,32 @@ def _first(chain: Chain, limit: int) -> Iterator[Event]:
             return
 
 
-def ended(chain: Chain, args: argparse.Namespace, events: Iterator[Event]) -> Generator[Event, None, None]:
-    """`events`, then what the pass left: the baud a change left, a read error."""
-    yield from events
+def ended(chain: Chain, args: argparse.Namespace, events: Iterator[Event], *,
+          nothing_is_error: bool = False) -> Generator[Event, None, None]:
+    """`events`, then what the pass left: the baud a change left, a read error, a capture with no frame."""
+    frames = junk = 0
+    for ev in events:
+        if isinstance(ev.item, Junk):
+            junk += len(ev.item.raw)
+        else:
+            frames += 1
+        yield ev
     args.baud = chain.options.baud  # as a baud change left it
     if chain.error:
         raise UsageError(chain.error)
+    if not frames:
+        nothing = nothing_read(chain.capture.name, junk)
+        if nothing_is_error:
+            raise UsageError(f"{nothing}: there is nothing to check")
+        chain.warn(nothing)
+
+
+def nothing_read(name: str, junk: int) -> str:
+    """What a capture with no frame gave: no bytes at all, or bytes and not one frame in them."""
+    label = "<stdin>" if name == "-" else name
+    if not junk:
+        return f"{label}: no bytes read"
+    return f"{label}: no frame in its {plural(junk, 'byte')} (noise, or not this protocol)"
 
 
 def auto_baud(path: str) -> int:
