@@ -46,7 +46,7 @@ def test_committed_dumps_read_as_the_bytes_dumped(name):
 @pytest.mark.parametrize("command", [
     ["od", "-Ax", "-tx1"], ["od", "-tx1"], ["od", "-Ad", "-tx1"], ["od", "-Ax", "-tx1", "-w8"],
     ["od", "-Ax", "-tx1", "-a"], ["od", "-Ax", "-tx1", "-v"], ["hexdump", "-C"], ["hexdump", "-Cv"],
-    ["xxd"], ["xxd", "-g1"], ["xxd", "-a"], ["xxd", "-c", "32"], ["xxd", "-g4"],
+    ["xxd"], ["xxd", "-g1"], ["xxd", "-a"], ["xxd", "-c", "32"], ["xxd", "-g4"], ["xxd", "-u"], ["xxd", "-p"],
 ], ids=" ".join)
 def test_tool_dumps_read_as_the_bytes_dumped(tmp_path, command):
     if shutil.which(command[0]) is None:
@@ -58,6 +58,28 @@ def test_tool_dumps_read_as_the_bytes_dumped(tmp_path, command):
     capture, chunks, warnings = read_all(dump)
     assert (capture.format, warnings) == ("hex", [])
     assert b"".join(c.data for c in chunks) == ALL_BYTES
+
+
+@pytest.mark.parametrize("command", [
+    ["od", "-Ax", "-tx1", "-j", "5"], ["hexdump", "-C", "-s", "10"], ["xxd", "-s", "7"],
+], ids=" ".join)
+def test_tool_dumps_that_start_past_0(tmp_path, command):
+    if shutil.which(command[0]) is None:
+        pytest.skip(f"{command[0]} is not installed")
+    dump = tmp_path / "bus.dump"
+    dump.write_bytes(subprocess.run([*command, str(DUMPS / "bus.bin")], capture_output=True, check=True).stdout)
+    _, chunks, warnings = read_all(dump)
+    assert warnings == [] and b"".join(c.data for c in chunks) == BUS[int(command[-1]):]
+
+
+def test_star_line_with_no_offsets_is_named(tmp_path):
+    """od -An: no offset to say how many lines a `*` stands for."""
+    path = tmp_path / "no-offsets.txt"
+    path.write_text(" 00 00 00 00\n*\n 12 4c 01 01 00 60\n")
+    _, chunks, warnings = read_all(path)
+    assert chunks == [Chunk(None, bytes(4)), Chunk(None, PING)]
+    assert warnings == [f"{path}:2: a '*' line (lines like the one before) with no offsets to say how many: "
+                        f"dump with od -v, or with offsets; line skipped"]
 
 
 @pytest.mark.skipif(shutil.which("tshark") is None, reason="tshark is not installed")

@@ -105,6 +105,9 @@ class _Reader:
                 for data in self.dump.take(text):
                     yield Chunk(None, data)
             return
+        if text.strip() == "*":
+            raise ValueError("a '*' line (lines like the one before) with no offsets to say how many: "
+                             "dump with od -v, or with offsets")
         log = self.clock.log_line(text)
         if log is None:
             (t_ns, data), channel = _parse(text), 0
