@@ -61,15 +61,17 @@ def test_tool_dumps_read_as_the_bytes_dumped(tmp_path, command):
 
 
 @pytest.mark.parametrize("command", [
-    ["od", "-Ax", "-tx1", "-j", "5"], ["hexdump", "-C", "-s", "10"], ["xxd", "-s", "7"],
+    ["od", "-Ax", "-tx1", "-j", "5"], ["hexdump", "-C", "-s", "10"], ["xxd", "-s", "7"], ["od", "-tx1", "-j", "16"],
 ], ids=" ".join)
 def test_tool_dumps_that_start_past_0(tmp_path, command):
     if shutil.which(command[0]) is None:
         pytest.skip(f"{command[0]} is not installed")
+    source = tmp_path / "bus.bin"
+    source.write_bytes(bytes(64) + BUS)  # od -j 16: its first line is followed by a `*`
     dump = tmp_path / "bus.dump"
-    dump.write_bytes(subprocess.run([*command, str(DUMPS / "bus.bin")], capture_output=True, check=True).stdout)
+    dump.write_bytes(subprocess.run([*command, str(source)], capture_output=True, check=True).stdout)
     _, chunks, warnings = read_all(dump)
-    assert warnings == [] and b"".join(c.data for c in chunks) == BUS[int(command[-1]):]
+    assert warnings == [] and b"".join(c.data for c in chunks) == (bytes(64) + BUS)[int(command[-1]):]
 
 
 def test_star_line_with_no_offsets_is_named(tmp_path):

@@ -119,6 +119,8 @@ def starts_dump(line: str, following: Callable[[], str | None]) -> str | None:
 
 def _next_follows(offset: str, count: int, following: Callable[[], str | None]) -> bool:
     then = following()
+    if then is not None and then.strip() == "*":
+        return True  # lines like this one, up to the offset after it
     after = offset_of(then) if then is not None else None
     return after is not None and follows(offset, count, after[0])
 
