@@ -17,7 +17,7 @@ from analyzer.rules import RULES, SEVERITIES
 from analyzer.sources import Capture, CaptureError, autobaud, formats, open_capture, serial_port
 from analyzer.sources.serial_port import LiveCapture
 
-from .argtypes import baud, interval_ns, ms_to_ns, number, seconds
+from .argtypes import baud, characters, interval_ns, ms_to_ns, seconds
 
 
 def add_capture_args(p: argparse.ArgumentParser, names: tuple[str, ...] = ("capture",), *,
@@ -58,7 +58,7 @@ def add_analysis_args(p: argparse.ArgumentParser) -> None:
                    help="a pause longer than this ends a burst (default 50 ms)")
     g.add_argument("--latency-max", type=ms_to_ns, default="10", metavar="MS",
                    help="responses slower than this are reported (default 10 ms)")
-    g.add_argument("--gap-chars", type=number("a number of characters", negative_ok=True), default="3",
+    g.add_argument("--gap-chars", type=characters, default="3",
                    metavar="N", help="a pause inside a frame longer than N character times is reported (default 3)")
     g.add_argument("--read-jitter", type=ms_to_ns, default="5", metavar="MS",
                    help="with times from serial reads, a pause inside a frame must also be longer than "

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import argparse
 import difflib
-import re
 import sys
 
 from analyzer.diff import WRITERS, Builder, Ignore, Report, Side, compare
@@ -11,10 +10,10 @@ from analyzer.errors import UsageError
 from analyzer.options import MS
 from dissectors import field_names
 
+from .argtypes import tolerance_ns
 from .common import add_analysis_args, add_capture_args, consume, open_events
 
 EXIT_EQUAL, EXIT_DIFFER = 0, 1  # 2, an error, is the CLI's
-_UNITS_NS = {"": MS, "ms": MS, "us": 1_000, "s": 1_000_000_000}
 # Frame facts a key holds beside the fields and units (see analyzer.diff.frame_key).
 _OTHER_NAMES = ("checksum_ok", "truncated", "malformed", "content", "raw")
 
@@ -37,7 +36,7 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     p.add_argument("--ignore", action="append", default=[], metavar="FIELD", type=_field,
                    help="a field or unit not to compare, e.g. temperature (its units go with it, and the value of a "
                    "read_data or write_data of the data_id of that name; repeatable)")
-    p.add_argument("--time-tolerance", type=_duration_ns, default=MS, metavar="TIME",
+    p.add_argument("--time-tolerance", type=tolerance_ns, default=MS, metavar="TIME",
                    help="intervals and latencies may move this much: 1ms (the default), 500us, 0.002s; "
                    "a bare number is ms")
     p.add_argument("--no-timing", action="store_true",
@@ -54,13 +53,6 @@ def _field(name: str) -> str:
         return name
     near = difflib.get_close_matches(name, [*known, *_OTHER_NAMES], n=1)
     raise argparse.ArgumentTypeError(f"no field {name!r}" + (f"; did you mean {near[0]!r}?" if near else ""))
-
-
-def _duration_ns(text: str) -> int:
-    m = re.fullmatch(r"\s*(\d+(?:\.\d*)?|\.\d+)\s*(ms|us|s|)\s*", text)
-    if not m:
-        raise argparse.ArgumentTypeError(f"not a time such as 1ms, 500us or 0.002s: {text!r}")
-    return round(float(m[1]) * _UNITS_NS[m[2]])
 
 
 def _do_diff(args: argparse.Namespace) -> int:

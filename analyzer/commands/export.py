@@ -19,12 +19,14 @@ from analyzer.output.pcapng import FrameWriter
 from analyzer.output.summary import plural
 from analyzer.output.whole import open_whole
 
+from .argtypes import Whole
 from .common import add_analysis_args, add_capture_args, cannot_write, consume, ended, open_chain, port_lost, same_file
 
 if TYPE_CHECKING:
     from foxglove.websocket import WebSocketServer
 
 WS_PORT = 8765  # Foxglove's default
+tcp_port = Whole("a TCP port", 65535, zero_ok=True)
 P = ParamSpec("P")
 R = TypeVar("R")
 
@@ -205,12 +207,6 @@ class _UntilInterrupted:
     def __exit__(self, *exc: object) -> None:
         for sig, handler in self._saved.items():
             signal.signal(sig, handler)
-
-
-def tcp_port(text: str) -> int:
-    if not text.isdigit() or int(text) > 65535:
-        raise argparse.ArgumentTypeError(f"a TCP port is 0..65535: {text!r}")
-    return int(text)
 
 
 def _open(path: str) -> BinaryIO:

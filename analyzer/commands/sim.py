@@ -14,6 +14,7 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
 from analyzer.errors import UsageError
+from analyzer.numbers import WHOLE, exact
 from analyzer.options import MS
 from analyzer.pipeline import DEFAULT_BAUD
 from analyzer.sim.bus import Bus, WireLogError, sniffer_name
@@ -23,10 +24,11 @@ from analyzer.sim.ptys import Link, LinkError, check_link
 from analyzer.sim.scenarios import SCENARIOS
 from analyzer.sim.servo import SimServo
 
-from .argtypes import interval_ns, positive_int, seconds
+from .argtypes import Whole, interval_ns, rate, seconds, seed
 from .common import cannot_write
 
 DEFAULT_SERVOS = "0,1,2"
+SNIFFERS_MAX = 64  # each is a pty: more would use up the machine's before failing
 
 
 def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -63,7 +65,7 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
 def add_bus_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--servos", type=_servo_ids, default=_servo_ids(DEFAULT_SERVOS), metavar="IDS",
                    help=f"ids of the simulated servos, e.g. 0,1,2 or 0-5 (default {DEFAULT_SERVOS})")
-    p.add_argument("--baud", type=positive_int, default=DEFAULT_BAUD,
+    p.add_argument("--baud", type=rate, default=DEFAULT_BAUD,
                    help=f"line rate the bus paces bytes at, 10 bits a byte (default {DEFAULT_BAUD})")
     p.add_argument("--link-master", metavar="PATH",
                    help="make a symlink PATH to the master pty (a stale symlink is replaced)")
@@ -71,11 +73,11 @@ def add_bus_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fault", type=_faults, metavar="SPEC",
                    help="inject faults into responses: drop=P, corrupt=P (one byte), delay=TIME "
                    "(e.g. drop=0.05,corrupt=0.01,delay=20ms)")
-    p.add_argument("--seed", type=int, default=None, help="seed for faults, turnaround and sensor noise")
+    p.add_argument("--seed", type=seed, default=None, help="seed for faults, turnaround and sensor noise")
     p.add_argument("--duration", type=seconds, metavar="S", help="stop by itself after S seconds")
-    p.add_argument("--sniffers", type=positive_int, default=1, metavar="N",
+    p.add_argument("--sniffers", type=Whole("a number of ptys", SNIFFERS_MAX), default=1, metavar="N",
                    help="sniffer ptys, each carrying every byte of the bus, like adapters side by side "
-                   "(e.g. record on one, a live check on the other; default 1)")
+                   f"(e.g. record on one, a live check on the other; 1 to {SNIFFERS_MAX}, default 1)")
     p.add_argument("--wire-log", metavar="FILE",
                    help="also write every byte put on the bus to FILE, a pcapng with the bus's own times: "
                    "what a lossless recording of a sniffer holds")
@@ -207,14 +209,13 @@ def _servo_ids(text: str) -> list[int]:
     ids: list[int] = []
     for part in filter(None, (p.strip() for p in text.split(","))):
         lo, sep, hi = part.partition("-")
-        try:
-            first = int(lo)
-            last = int(hi) if sep else first
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"not a servo id or range: {part!r} (e.g. 0,1,2 or 0-5)") from None
+        first = exact(lo.strip(), WHOLE)
+        last = exact(hi.strip(), WHOLE) if sep else first
+        if first is None or last is None:
+            raise argparse.ArgumentTypeError(f"not a servo id or range: {part!r} (e.g. 0,1,2 or 0-5)")
         if not (0 <= first <= 254 and 0 <= last <= 254) or last < first:
             raise argparse.ArgumentTypeError(f"servo ids are 0..254 (0xff is broadcast): {part!r}")
-        ids.extend(range(first, last + 1))
+        ids.extend(range(int(first), int(last) + 1))
     if not ids:
         raise argparse.ArgumentTypeError("no servo ids given")
     if len(set(ids)) != len(ids):

@@ -10,11 +10,11 @@ Decisions come from a random source the caller seeds, so a run is repeatable.
 from __future__ import annotations
 
 import random
-import re
 from typing import Any, NamedTuple
 
-_UNITS = {"s": 1_000_000_000, "ms": 1_000_000, "us": 1_000, "ns": 1}
-_TIME = re.compile(r"^([0-9]*\.?[0-9]+)\s*(s|ms|us|ns)?$")
+from analyzer.numbers import TIME_UNITS_NS, exact, time_ns
+
+DELAY_MAX_NS = 60 * TIME_UNITS_NS["s"]  # far past any master's timeout: a longer one is a dropped response
 
 
 class FaultSpec(NamedTuple):
@@ -27,20 +27,21 @@ class FaultSpec(NamedTuple):
 
 
 def parse_time_ns(text: str) -> int:
-    m = _TIME.match(text.strip())
-    if m is None:
+    ns = time_ns(text)
+    if ns is None:
         raise ValueError(f"not a time: {text!r} (e.g. 20ms, 500us, 0.02s)")
-    return round(float(m.group(1)) * _UNITS[m.group(2) or "ms"])
+    if not 0 <= ns <= DELAY_MAX_NS:
+        raise ValueError(f"a delay is 0 to 60s: {text!r}")
+    return round(ns)
 
 
 def _probability(name: str, text: str) -> float:
-    try:
-        p = float(text)
-    except ValueError:
-        raise ValueError(f"{name}: not a probability: {text!r}") from None
-    if not 0.0 <= p <= 1.0:
+    p = exact(text.strip())
+    if p is None:
+        raise ValueError(f"{name}: not a probability: {text!r}")
+    if not 0 <= p <= 1:
         raise ValueError(f"{name}: a probability is between 0 and 1: {text!r}")
-    return p
+    return float(p)
 
 
 def parse_faults(text: str) -> FaultSpec:
