@@ -340,3 +340,62 @@ def test_a_servo_whose_fixed_answer_did_not_come_is_offline_until_it_answers_aga
         assert table.get_row("2")[1] == "online"
 
     run("misbehaving.pcapng", script)
+
+
+def _empty_pcapng(path):
+    from analyzer.sources.pcapng import PcapngWriter
+
+    with open(path, "wb") as f:
+        PcapngWriter(f, ["ttyUSB0"])
+    return str(path)
+
+
+def _n_on_an_empty_list(source: str, filter_text: str | None = None) -> None:
+    async def go():
+        app = ViewApp(open_capture(source), clock=False)
+        try:
+            async with app.run_test(size=SIZE) as pilot:
+                await pilot.pause(0.2)
+                if filter_text:
+                    await filter_by(pilot, filter_text)
+                    await filtered(app, pilot)
+                assert len(app.frame_list.shown) == 0
+                await pilot.press("n", "N", "n")
+                await pilot.pause()
+                assert app.is_running and app.crash is None
+                said = [n.message for n in app._notifications]
+                assert "no further finding" in said and "no finding before this one" in said
+        finally:
+            app.stop()
+
+    asyncio.run(go())
+
+
+def test_n_and_N_on_an_empty_capture_say_there_is_no_finding(tmp_path):
+    _n_on_an_empty_list(_empty_pcapng(tmp_path / "empty.pcapng"))
+
+
+def test_n_and_N_when_the_filter_matches_nothing_say_there_is_no_finding():
+    _n_on_an_empty_list(str(CAPTURES / "misbehaving.pcapng"), "servo == 200")
+
+
+def test_n_and_N_on_a_quiet_live_port_say_there_is_no_finding():
+    from livebus import pty
+
+    with pty() as p:
+        _n_on_an_empty_list(p.path)
+
+
+def test_an_uncaught_exception_ends_the_view_and_is_kept_for_its_one_line():
+    async def go():
+        app = ViewApp(open_capture(str(CAPTURES / "polling.pcapng")), clock=False)
+        with pytest.raises(ZeroDivisionError):  # Pilot raises it again at the end
+            async with app.run_test(size=SIZE) as pilot:
+                app.call_later(lambda: 1 // 0)  # a bug in a handler
+                await pilot.pause(0.2)
+        return app
+
+    app = asyncio.run(go())
+    assert isinstance(app.crash, ZeroDivisionError) and app.return_code == 1
+    assert not app._exit_renderables  # no traceback of Textual's on the terminal: view prints one line
+

@@ -263,3 +263,22 @@ def test_view_follow_shows_what_is_appended_and_quits_at_once(tmp_path):
     finally:
         t.close()
         f.close()
+
+
+@tmux
+def test_n_in_an_empty_view_says_there_is_no_finding_and_q_exits_0(tmp_path):
+    from analyzer.sources.pcapng import PcapngWriter
+
+    path = tmp_path / "empty.pcapng"
+    with open(path, "wb") as f:
+        PcapngWriter(f, ["ttyUSB0"])
+    t = Tmux(f"view {path}")
+    try:
+        t.wait_for("0 records")
+        t.keys("n")
+        t.wait_for("no further finding")
+        screen = t.quit()
+        assert "Traceback" not in screen and "error" not in screen
+    finally:
+        t.close()
+

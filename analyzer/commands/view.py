@@ -53,6 +53,8 @@ def _do_view(args: argparse.Namespace) -> int:
         asyncio.run(_run(app))
     finally:
         app.stop()
+    if app.crash is not None:
+        raise app.crash  # the CLI's one line and status for a bug
     print_warnings(warnings)
     if app.error:
         print(f"servoshark: error: {app.error}; everything before it was shown", file=sys.stderr)

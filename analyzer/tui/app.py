@@ -110,6 +110,7 @@ class ViewApp(App[None]):
         self.builder = Builder(self.index, capture, self.options, warn=self.warnings.append,
                                on_event=self.stats.add)
         self.error: str | None = None  # why the capture stopped early
+        self.crash: Exception | None = None  # a bug in the view, which ended it
         self.filter_text = ""
         self._filter_stop = threading.Event()
         self._generation = 0
@@ -155,6 +156,14 @@ class ViewApp(App[None]):
         self.index_worker()
         self.set_interval(REFRESH_S, self._tick)
         self._status()
+
+    def _handle_exception(self, error: Exception) -> None:
+        """An uncaught exception ends the app as Textual ends it, without its traceback on the
+        terminal: `view` says it in one line and a non-zero status (--debug: the traceback)."""
+        if self.crash is None:
+            self.crash = error
+        super()._handle_exception(error)
+        self._exit_renderables.clear()
 
     # -- indexing --------------------------------------------------------------
     @work(thread=True, exit_on_error=False, name="index")

@@ -90,13 +90,10 @@ class Shown:
         return min(bisect_left(self.matches, i), max(0, len(self.matches) - 1))
 
     def find(self, start: int, step: int, test: Callable[[int], bool]) -> int | None:
-        """The first position from `start` in direction `step` whose record `test` keeps."""
-        k, end = start, (len(self) if step > 0 else -1)
-        while k != end:
-            if test(self.record(k)):
-                return k
-            k += step
-        return None
+        """The first position from `start` in direction `step` whose record `test` keeps.
+        `start` may be past either end (the next of the last row, or an empty list)."""
+        ks = range(max(start, 0), len(self)) if step > 0 else range(min(start, len(self) - 1), -1, -1)
+        return next((k for k in ks if test(self.record(k))), None)
 
 
 def has_finding(index: FrameIndex) -> Callable[[int], bool]:
