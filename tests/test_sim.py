@@ -513,6 +513,7 @@ def test_demo_runs_the_bus_the_scripted_master_and_stops_by_itself(tmp_path):
     (["sim", "--master", "dance"], "invalid choice"),
     (["sim", "--duration", "-1"], "must be more than 0"),
     (["demo", "--view", "3d"], "invalid choice"),
+    (["demo", "--view", "none", "--duration", "1", "--", "-Y", "x"], "--view none shows nothing to take the view"),
 ])
 def test_bad_options_are_one_line_and_exit_2(cli, args, expect):
     result = cli(*args)

@@ -286,6 +286,12 @@ def test_view_without_a_terminal_is_one_error_line(cli):
     assert "view needs a terminal" in line
 
 
+def test_view_Y_with_a_bad_filter_is_one_error_line(cli):
+    from conftest import one_error_line
+
+    assert "bad filter at column 9" in one_error_line(cli("view", "-Y", "servo ==", "captures/polling.pcapng"))
+
+
 def test_G_and_filtering_work_while_the_capture_is_still_being_indexed():
     """The capture's second half is held back until the test lets it go: the index is half built."""
     import threading
@@ -399,3 +405,20 @@ def test_an_uncaught_exception_ends_the_view_and_is_kept_for_its_one_line():
     assert isinstance(app.crash, ZeroDivisionError) and app.return_code == 1
     assert not app._exit_renderables  # no traceback of Textual's on the terminal: view prints one line
 
+
+def test_view_Y_starts_with_the_filter_in_the_bar_and_applied():
+    async def script(app, pilot):
+        await filtered(app, pilot)
+        assert app.filter_bar.input.value == "findings contains resp.missing"
+        assert [app.frame_list.shown.record(k) for k in range(len(app.frame_list.shown))] == [41]
+
+    async def go():
+        from analyzer.filters import compile_filter
+
+        text = "findings contains resp.missing"
+        app = ViewApp(open_capture(str(CAPTURES / "misbehaving.pcapng")), clock=False,
+                      display_filter=(text, compile_filter(text)))
+        async with app.run_test(size=SIZE) as pilot:
+            await script(app, pilot)
+
+    asyncio.run(go())

@@ -282,3 +282,23 @@ def test_n_in_an_empty_view_says_there_is_no_finding_and_q_exits_0(tmp_path):
     finally:
         t.close()
 
+
+@tmux
+def test_view_Y_opens_with_the_filter_applied():
+    t = Tmux("view -Y 'findings contains resp.missing' captures/misbehaving.pcapng")
+    try:
+        t.wait_for("1 of 62 match")
+        t.quit()
+    finally:
+        t.close()
+
+
+@tmux
+def test_demo_passes_the_options_after_the_double_dash_to_the_view():
+    t = Tmux("demo --seed 1 --fault drop=0.05 -- -Y 'finding'")  # the example of demo --help
+    try:
+        screen = t.wait_for(" match")
+        assert "finding" in screen.splitlines()[0]  # the filter bar, at the top
+        t.quit()
+    finally:
+        t.close()

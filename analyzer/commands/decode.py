@@ -85,9 +85,12 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
 
 
 def display_filter(text: str | None) -> Predicate | None:
-    """The compiled -Y filter, or None; `@FILE` reads the filter from FILE (# comments allowed)."""
-    if text is None:
-        return None
+    """The compiled -Y filter, or None."""
+    return None if text is None else compiled_filter(read_filter(text))
+
+
+def read_filter(text: str) -> str:
+    """A -Y filter's text: `@FILE` reads it from FILE (# comments allowed)."""
     if text.startswith("@"):
         path = text[1:]
         try:
@@ -100,6 +103,10 @@ def display_filter(text: str | None) -> Predicate | None:
             raise UsageError(f"-Y {path}: cannot read the filter: {e.strerror or e}") from None
         except UnicodeDecodeError:
             raise UsageError(f"-Y {path}: the filter is not UTF-8 text") from None
+    return text
+
+
+def compiled_filter(text: str) -> Predicate:
     try:
         return compile_filter(text, field_names())
     except FilterError as e:

@@ -7,6 +7,7 @@ import importlib.util
 import sys
 import threading
 
+from analyzer.errors import UsageError
 from analyzer.options import MS
 from analyzer.sim.master import ScriptedMaster
 
@@ -60,6 +61,8 @@ def _do_demo(args: argparse.Namespace) -> int:
     if extra[:1] == ["--"]:
         extra = extra[1:]
     view = _view(args)
+    if view == "none" and extra:
+        raise UsageError(f"--view none shows nothing to take the view options {' '.join(extra)!r}")
     signals = _Signals()
     with on_signals(signals), running_bus(args) as bus:
         master = ScriptedMaster(bus.master.path, SCENARIO, args.servos, baud=args.baud,

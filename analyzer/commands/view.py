@@ -29,10 +29,14 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
         epilog="examples:\n  servoshark view captures/misbehaving.pcapng\n"
         "  servoshark view /dev/ttyUSB0 --baud 1000000\n"
         "  servoshark view --follow bus.pcapng   # a capture that record is still writing\n"
+        "  servoshark view -Y 'finding' captures/misbehaving.pcapng\n"
         "  servoshark demo          # the view on a virtual bus",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     add_capture_args(p, follow_option=True)
+    p.add_argument("-Y", "--filter", metavar="FILTER",
+                   help="display filter to start with, as decode -Y takes it (e.g. 'finding', 'servo == 1'; "
+                   "@FILE reads it from FILE); / changes it")
     add_analysis_args(p)
     p.set_defaults(func=_do_view)
 
@@ -40,6 +44,12 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
 def _do_view(args: argparse.Namespace) -> int:
     from analyzer.tui.app import ViewApp  # Textual loads only for the view
 
+    from .decode import compiled_filter, read_filter
+
+    display_filter = None
+    if args.filter is not None:
+        text = read_filter(args.filter)
+        display_filter = (text, compiled_filter(text))
     if not sys.stdout.isatty():
         raise UsageError("view needs a terminal; 'servoshark decode' writes to a file or pipe")
     if args.capture == "-":
@@ -48,7 +58,7 @@ def _do_view(args: argparse.Namespace) -> int:
     # The capture opened as decode opens it (--baud auto, a capture's own rate); its events
     # are not taken from there: the view's index runs the chain itself, record by record.
     capture, _ = open_events(args, warnings)
-    app = ViewApp(capture, options=options(args), warnings=warnings)
+    app = ViewApp(capture, options=options(args), warnings=warnings, display_filter=display_filter)
     try:
         asyncio.run(_run(app))
     finally:

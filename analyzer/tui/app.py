@@ -95,9 +95,10 @@ class ViewApp(App[None]):
     """
 
     def __init__(self, capture: Capture, *, options: Options | None = None, warnings: list[str] | None = None,
-                 clock: bool = True) -> None:
+                 clock: bool = True, display_filter: tuple[str, Predicate] | None = None) -> None:
         super().__init__()
         self.capture = capture
+        self.display_filter = display_filter  # applied at the start, as if typed in the filter bar
         self.options = options or Options(baud=capture.baud or DEFAULT_BAUD)  # a capture's own rate
         baud = self.baud = self.options.baud
         self.warnings = warnings if warnings is not None else []
@@ -155,6 +156,8 @@ class ViewApp(App[None]):
         fl.focus()
         self.index_worker()
         self.set_interval(REFRESH_S, self._tick)
+        if self.display_filter is not None:
+            self._filter_as_typed(*self.display_filter)
         self._status()
 
     def _handle_exception(self, error: Exception) -> None:
@@ -372,11 +375,14 @@ class ViewApp(App[None]):
     @on(ServosTable.Chosen)
     def _servo_chosen(self, message: ServosTable.Chosen) -> None:
         text = f"servo == {message.servo}"
-        self.filter_bar.input.value = text
-        bar = self.filter_bar
-        self.apply_filter(text, compile_filter(text))
-        bar.status(f"filtering: {text}")
+        self._filter_as_typed(text, compile_filter(text))
         self.action_tab("frames")
+
+    def _filter_as_typed(self, text: str, keep: Predicate) -> None:
+        """A filter from elsewhere (view -Y, a servo chosen): in the bar, and applied."""
+        self.filter_bar.input.value = text
+        self.apply_filter(text, keep)
+        self.filter_bar.status(f"filtering: {text}")
 
     # -- help, write, quit ---------------------------------------------------------
     def action_help(self) -> None:
