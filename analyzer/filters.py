@@ -18,7 +18,8 @@ Grammar (EBNF)::
              | "eq" | "ne" | "lt" | "le" | "gt" | "ge" ;
     set      = "{" , element , { [ "," ] , element } , "}" ;
     element  = value | number , ".." , number ;
-    value    = number | string | "true" | "false" | word ;
+    value    = number | string | "true" | "false" | bytes | word ;
+    bytes    = hexdigit , hexdigit , ":" , hexdigit , hexdigit , { ":" , hexdigit , hexdigit } ;
     number   = [ "-" ] , ( "0x" , hexdigit , { hexdigit }
                          | digit , { digit } , [ "." , digit , { digit } ]
                            , [ ( "e" | "E" ) , [ "+" | "-" ] , digit , { digit } ] ) ;
@@ -60,8 +61,12 @@ Semantics:
   `!=` when the list has elements and none is equal, so an empty list, like a
   missing field, matches no comparison.
 - `contains` is a substring test on strings and a membership test on lists.
-  Against a string an unquoted value is taken as written, so `raw contains
-  0012` matches the hex text; `==` needs a string there (`raw == "0012"`).
+  Against a string an unquoted value is taken as written.
+- `raw` and the fields the field table types `bytes` (`data`) are byte
+  strings, as in Wireshark: a value is hex, `124C01`, `12:4c:01`, `12-4c-01`
+  or `12.4c.01` (quoted or not), in any case, and compares as bytes:
+  `raw == 124C01010161`, `raw contains 4c:01` (at a byte boundary only: `c0`
+  is not in `0c01`). Anything else is an error: `raw contains 1`.
 - `in {...}` is set membership; `a..b` inside a set is an inclusive range.
 - `!` on a comparison or a combination is its plain negation, as in
   Wireshark: `!(servo == 3)` matches junk.
@@ -77,8 +82,9 @@ Semantics:
   Arabic-Indic one), is a word character: `servo == ١` is an error, as any
   word against a number is, never a test that looks like none.
 - Integers are exact in any length of writing (`000...3`, `0x...`), and
-  numbers compare exactly; a number beyond a float's range (about 1.8e308:
-  `1e999`, a 400-digit integer) is an error, never infinity.
+  numbers compare exactly: `n == 1.0000000000000000000000001` is not frame 1
+  (see _number); a number beyond a float's range (about 1.8e308: `1e999`, a
+  400-digit integer) is an error, never infinity.
 
 A FilterError names the column and shows at most EXCERPT characters of the
 filter around it, on one line.
@@ -128,6 +134,8 @@ class Kind:
 
 
 NUMBER, STRING, BOOLEAN = Kind("number", _NUM), Kind("string", _STR), Kind("boolean", _BOOL)
+# Bytes, as a record holds them (lowercase hex), compared as bytes: see _as_bytes.
+BYTES = Kind("byte string", _STR)
 
 
 def _names(noun: str, names: Collection[str], many: bool = False, ordered: bool = False) -> Kind:
@@ -144,7 +152,7 @@ RECORD_KEYS: dict[str, Kind] = {
     "dir": _names("direction", (COMMAND, RESPONSE)),
     "cmd_id": NUMBER,
     "cmd": _names("command name", (*BY_NAME, UNKNOWN)),
-    "servo": NUMBER, "length": NUMBER, "raw": STRING,
+    "servo": NUMBER, "length": NUMBER, "raw": BYTES,
     "checksum_ok": BOOLEAN, "truncated": BOOLEAN, "malformed": STRING, "documented": BOOLEAN,
     "reason": _names("junk reason", JUNK_REASONS),
     "findings": _names("rule id", RULES, many=True),  # the live catalog: rules may be added
@@ -174,6 +182,7 @@ _KEYWORDS = frozenset({"or", "and", "not", "contains", "in", *_WORD_RELATIONS})
 _TOKEN = re.compile(
     r"""
     (?P<space>\s+)
+  | (?P<bytes>[0-9a-fA-F]{2}(?::[0-9a-fA-F]{2})+(?![\w:]))
   | (?P<number>-?(?:0[xX][0-9a-fA-F]+|[0-9]+(?:\.[0-9]+)?(?:[eE][-+]?[0-9]+)?)(?![\w-]|\.\w))
   | (?P<word>\w[\w-]*(?:\.\w[\w-]*)*)
   | (?P<op>&&|\|\||==|!=|<=|>=|\.\.|[<>!(){},])
@@ -183,6 +192,8 @@ _TOKEN = re.compile(
     re.VERBOSE | re.DOTALL,
 )
 _BAD_OPERATORS = {"=": "==", "&": "&&", "|": "||"}
+# A byte string as Wireshark writes one: 124c01, or bytes apart by one of : - . (12:4c:01), any case.
+_BYTE_STRING = re.compile(r"(?:[0-9a-f]{2})+|[0-9a-f]{2}([:.-])[0-9a-f]{2}(?:\1[0-9a-f]{2})*", re.IGNORECASE)
 _FLOAT_DIGITS = len(str(int(sys.float_info.max)))  # a longer integer is beyond every float
 # Each level of parentheses is a few frames of the parser's recursion and of the
 # predicate's; this keeps both far from Python's limit, whoever calls them.
@@ -270,13 +281,30 @@ class _Node:
         return _Node(negated if negated is not None else lambda r: not test(r), test)
 
 
-def _number(text: str, column: int) -> int | float:
-    """The value of a number token; integers exact, anything beyond a float's range refused."""
+def _number(text: str, column: int) -> object:
+    """The value of a number token, exact (an int, a float or a Decimal); anything beyond a float's range refused.
+
+    A whole number is an int (1.0 and 1e23 too); another an equal float when the float prints
+    as written (0.015: so it equals the float a record prints as 0.015), else a Decimal
+    (1.0000000000000000000000001, which no float is), which Python compares exactly with a
+    record's int or float: a record's 1 is not it.
+    """
+    from decimal import Decimal, InvalidOperation
+
     digits = text.lstrip("-").lstrip("0")
+    value: int | float
     if digits[:1] in ("x", "X"):
-        value: int | float = int(text, 16)  # linear in the digits, unlike decimal
+        value = int(text, 16)  # linear in the digits, unlike decimal
     elif any(c in text for c in ".eE"):
-        value = float(text)
+        try:
+            exact = Decimal(text)
+        except InvalidOperation:  # an exponent of 19 digits or more
+            exact = Decimal("Infinity")
+        value = float(exact)  # infinity beyond a float's range
+        if exact == exact.to_integral_value() and math.isfinite(value):
+            value = int(exact)
+        elif math.isfinite(value) and Decimal(repr(value)) != exact:
+            return exact
     elif len(digits) > _FLOAT_DIGITS:
         value = math.inf  # int() would refuse it, and it is out of range anyway
     else:
@@ -360,7 +388,8 @@ def getter(name: str) -> Callable[[Record], Any]:
 
 
 def _types(value: Any) -> frozenset[type]:
-    return _BOOL if type(value) is bool else _NUM if type(value) in _NUM else _STR
+    """What a literal compares with; a number (a Decimal too) with a record's ints and floats."""
+    return _BOOL if type(value) is bool else _STR if type(value) is str else _NUM
 
 
 def _compare(get: Callable[[Record], Any], op: str, lit: _Literal) -> Predicate:
@@ -399,6 +428,34 @@ def _contains(get: Callable[[Record], Any], lit: _Literal) -> Predicate:
         return False
 
     return test
+
+
+def _contains_bytes(get: Callable[[Record], Any], lit: _Literal) -> Predicate:
+    """`contains` on bytes in hex: found at a byte's start, never across a nibble boundary (4c01 is not in 14c015)."""
+    want = lit.value
+
+    def test(r: Record) -> bool:
+        v = get(r)
+        if type(v) is not str:
+            return False
+        at = v.find(want)
+        while at % 2:  # -1, not found, is odd too
+            if at < 0:
+                return False
+            at = v.find(want, at + 1)
+        return True
+
+    return test
+
+
+def _as_bytes(name: str, lit: _Literal) -> _Literal:
+    """A byte string literal (124C01, 12:4c:01, 12-4c-01, 12.4c.01, or any of them quoted) as the
+    lowercase hex a record holds, so that text compares as bytes do."""
+    written = lit.value if type(lit.value) is str else lit.written  # a number token: as written (0012, 12e4)
+    if not _BYTE_STRING.fullmatch(written):
+        raise FilterError(f"{name} is {BYTES}; {_short(lit.written)} is not (e.g. 124c01 or 12:4c:01)", lit.column)
+    hexed = re.sub("[:.-]", "", written).lower()
+    return lit._replace(value=hexed, text=hexed)
 
 
 def _member(get: Callable[[Record], Any], values: list[_Literal], ranges: list[tuple[float, float]]) -> Predicate:
@@ -460,6 +517,8 @@ def _tables() -> tuple[dict[str, Kind | None], dict[str, Kind | None], dict[str,
                 if type(value) is list:
                     elements[name].update(map(type, value))
     fields = {name: _kind_of(t, set()) for name, t in types["fields"].items()}
+    fields.update((name, BYTES) for spec in REGISTRY.values() for name, _ in layout_fields(spec)
+                  if spec.field(name).type == "bytes")
     units = {name: _NAMED_UNITS.get(name) or _kind_of(t, elements[name]) for name, t in types["units"].items()}
     bare: dict[str, Kind | None] = {}
     for name in fields.keys() | units.keys():
@@ -629,6 +688,8 @@ class _Parser:
         if self._at(*_RELATIONS, *_WORD_RELATIONS):
             op = self._advance()
             rel, lit = _WORD_RELATIONS.get(op.text, op.text), self._value(op)
+            if kind is BYTES:
+                lit = _as_bytes(name, lit)
             if kind is None:
                 return _Node(_compare(get, rel, lit))
             # Names in no order (commands) compare as text, a bound need not be one of them.
@@ -639,6 +700,8 @@ class _Parser:
         if self._at("contains"):
             op = self._advance()
             lit = self._value(op)
+            if kind is BYTES:
+                return _Node(_contains_bytes(get, _as_bytes(name, lit)))
             if kind is not None and kind.many:
                 _check(name, kind, lit)
             elif kind is not None and kind.types != _STR:
@@ -671,7 +734,7 @@ class _Parser:
         if tok.kind in ("number", "string"):
             self._advance()
             return _Literal(tok.value, tok.value if tok.kind == "string" else tok.text, tok.column, tok.text)
-        if tok.kind == "word" and tok.text not in _KEYWORDS:
+        if tok.kind == "bytes" or tok.kind == "word" and tok.text not in _KEYWORDS:
             self._advance()
             value = {"true": True, "false": False}.get(tok.text, tok.text)
             return _Literal(value, tok.text, tok.column, tok.text)
@@ -698,6 +761,8 @@ class _Parser:
                     _check(name, kind, lo._replace(written=f"{lo.written}..{hi.written}"))
                 ranges.append((lo.value, hi.value))
             else:
+                if kind is BYTES:
+                    lo = _as_bytes(name, lo)
                 if kind is not None:
                     _check(name, kind, lo)
                 values.append(lo)

@@ -150,7 +150,11 @@ def test_mismatched_kinds_are_false(text: str, expected: set[str]) -> None:
         ("cmd > 5", "cmd is a command name; 5 is not", 7),
         ("cmd in {22}", "cmd is a command name; 22 is not", 9),
         ("cmd in {1..3}", "cmd is a command name; 1..3 is not", 9),
-        ("raw == 0012", "raw is a string; 0012 is not", 8),
+        ("raw == 0x12", "raw is a byte string; 0x12 is not (e.g. 124c01 or 12:4c:01)", 8),
+        ("raw contains 1", "raw is a byte string; 1 is not (e.g. 124c01 or 12:4c:01)", 14),
+        ('raw contains "abc"', 'raw is a byte string; "abc" is not (e.g. 124c01 or 12:4c:01)', 14),
+        ("raw in {00 x}", "raw is a byte string; x is not (e.g. 124c01 or 12:4c:01)", 12),
+        ("data == 0g", "data is a byte string; 0g is not (e.g. 124c01 or 12:4c:01)", 9),
         ("malformed == true", "malformed is a string; true is not", 14),
         ("response_in contains \"7\"", 'response_in is a list of numbers; "7" is not a number', 22),
         ("response_in == x", "response_in is a list of numbers; x is not a number", 16),
@@ -398,7 +402,7 @@ def test_sets_and_ranges(text: str, expected: set[str]) -> None:
         ("raw contains 4c16", {"command"}),
         ("raw contains 0075", {"command"}),
         ("raw contains ff", {"junk"}),
-        ("raw contains FF", set()),
+        ("raw contains FF", {"junk"}),
         ("name contains \"\\\"left\\\"\"", {"response"}),
     ],
 )
@@ -423,8 +427,45 @@ def test_strings(text: str, expected: set[str]) -> None:
 
 
 def test_backslash_escape_is_decoded() -> None:
-    assert compile_filter(r'raw == "a\\b"')({"raw": "a\\b"})
-    assert compile_filter(r'raw == "a\"b"')({"raw": 'a"b'})
+    assert compile_filter(r'malformed == "a\\b"')({"malformed": "a\\b"})
+    assert compile_filter(r'malformed == "a\"b"')({"malformed": 'a"b'})
+
+
+@pytest.mark.parametrize(
+    "text, expected",
+    [
+        # As Wireshark writes bytes: hex of any case, alone or apart by : - or ., quoted or not.
+        ("raw == 124C16010075", {"command"}),
+        ("raw == 124c16010075", {"command"}),
+        ("raw == 12:4c:16:01:00:75", {"command"}),
+        ("raw == 12-4C-16-01-00-75", {"command"}),
+        ("raw == 12.4c.16.01.00.75", {"command"}),
+        ('raw == "12:4C:16:01:00:75"', {"command"}),
+        ("raw eq FF00", {"junk"}),
+        ("raw == 0012", set()),  # digits alone are bytes too, not the number 12
+        ("raw != FF00", {"command", "response"}),
+        ("raw contains 4C16", {"command"}),
+        ("raw contains 4c:16", {"command"}),
+        ("raw contains 00", {"command", "response", "junk"}),
+        ("raw contains 1c16", {"response"}),
+        ("raw in {FF:00 12:4C:16:01:00:75}", {"command", "junk"}),
+        ("raw > 12", {"command", "junk"}),  # bytes order: 12 4c... and ff 00 after 12, 05 1c... before
+        ("raw < 12", {"response"}),
+        # Byte-aligned: never across a nibble boundary.
+        ("raw contains 24c1", set()),  # 1|24c1|6...: inside, from a byte's second digit
+        ("raw contains c160", set()),
+        ("raw contains 0100", {"command"}),
+    ],
+)
+def test_bytes_compare_as_bytes(text: str, expected: set[str]) -> None:
+    assert selected(text) == expected
+
+
+def test_a_bytes_field_of_the_field_table_compares_as_bytes() -> None:
+    user_data = {"type": "frame", "fields": {"data": "0a0b0c"}}
+    for text in ("data == 0A0B0C", "data == 0a:0b:0c", "data contains 0B", "data contains 0b0c"):
+        assert compile_filter(text, field_names())(user_data), text
+    assert not compile_filter("data contains a0b0", field_names())(user_data)
 
 
 def test_predicate_returns_bool() -> None:
@@ -597,6 +638,16 @@ def test_a_filter_nested_too_deeply_is_an_error(text, column):
         ("latency_s < " + "1" * 300, {"response"}),
         ("latency_s > 1e-999", {"response"}),
         ("voltage_v < 1e308", {"response"}),
+        # Past a float's digits, a number is still itself: 3.0000000000000000000000001 is not 3.
+        ("n == 3.0000000000000000000000001", set()),
+        ("n < 3.0000000000000000000000001", {"command", "linked"}),
+        ("n > 2.9999999999999999999999999", {"command", "response", "junk", "linked"}),
+        ("n in {3.0000000000000000000000001, 4}", {"junk"}),
+        ("latency_s > 0.0076999999999999999999999999", {"response"}),
+        ("n == 3.0", {"command", "linked"}),  # a whole number however it is written
+        ("n == 0.3e1", {"command", "linked"}),
+        ("t == 0.0123", {"command"}),  # a float as a record prints it
+        ("servo == 1e23", set()),
     ],
 )
 def test_large_numbers_compare_exactly(text, expected):
@@ -656,6 +707,16 @@ def test_messages_quote_a_short_printable_piece(text, known, message):
 
 # Through the real command line. One argument may hold at most 128 KiB (Linux's MAX_ARG_STRLEN).
 POLLING = "captures/polling.pcapng"
+
+
+@pytest.mark.parametrize("text", ["raw == 124C01010161", "raw == 12:4c:01:01:01:61", "raw contains 4C:01:01:01"])
+def test_cli_finds_a_frame_by_its_bytes_in_any_writing(cli, text):
+    """The ping of frame 1, as Wireshark would be asked for it (the hex of the records is lowercase)."""
+    result = cli("decode", "captures/compliant.pcapng", "-Y", text, "-T", "fields", "-e", "n")
+    assert result.returncode == 0, result.stderr
+    assert result.stdout == cli("decode", "captures/compliant.pcapng", "-Y", "raw == 124c01010161",
+                                "-T", "fields", "-e", "n").stdout
+    assert result.stdout.split()[:1] == [b"1"]
 
 
 @pytest.mark.parametrize("text", ["||".join(["servo==1"] * 10_000), "&&".join(["servo==1"] * 10_000),
