@@ -217,21 +217,49 @@ def test_rule_ids_are_read_as_a_filter_compiles(monkeypatch) -> None:
 
 
 @pytest.mark.parametrize(
-    "text",
+    "text, record",
     [
-        "dir == response", "dir == command", "type == frame || type == junk", "servo in {1..3}",
-        "status_flags contains stall", "findings contains resp.missing", "raw contains 0012", "raw contains ff",
-        "cmd == unknown", "cmd in {ping sync board_power}", 'cmd == "read_position"', "cmd contains monitor",
-        "cmd < e", "cmd >= read", "reason == noise || reason == false_header || reason == capture_start",
-        "malformed == x", "malformed contains 2", "latency_s > 1e-3", "t > 0", "checksum_ok == false",
-        "response_in contains 7", "finding.severity >= warning", "finding.severity in {info error}",
-        "finding.severity contains error", "no_data == true", "baud == 115200", "data_name == baud_rate",
-        "fields.cmd == 22", "fields.length > 3", "data contains 00", "records", "records contains x",
-        "mode_name == hold", "units.status_flags contains overtemperature",
+        ("dir == response", {"dir": "response"}),
+        ("dir == command", {"dir": "command"}),
+        ("type == frame || type == junk", {"type": "junk"}),
+        ("servo in {1..3}", {"servo": 2}),
+        ("status_flags contains stall", {"units": {"status_flags": ["stall"]}}),
+        ("findings contains resp.missing", {"findings": ["resp.missing"]}),
+        ("raw contains 0012", {"raw": "120012"}),
+        ("raw contains ff", {"raw": "00ff"}),
+        ("cmd == unknown", {"cmd": "unknown"}),
+        ("cmd in {ping sync board_power}", {"cmd": "sync"}),
+        ('cmd == "read_position"', {"cmd": "read_position"}),
+        ("cmd contains monitor", {"cmd": "data_monitor"}),
+        ("cmd < e", {"cmd": "damping"}),
+        ("cmd >= read", {"cmd": "stop"}),
+        ("reason == noise || reason == false_header || reason == capture_start", {"reason": "capture_start"}),
+        ("malformed == x", {"malformed": "x"}),
+        ("malformed contains 2", {"malformed": "content of 2 bytes"}),
+        ("latency_s > 1e-3", {"latency_s": 0.002}),
+        ("t > 0", {"t": 0.5}),
+        ("checksum_ok == false", {"checksum_ok": False}),
+        ("response_in contains 7", {"response_in": [5, 7]}),
+        ("finding.severity >= warning", {"finding.severity": ["info", "error"]}),
+        ("finding.severity in {info error}", {"finding.severity": ["info"]}),
+        ("finding.severity contains error", {"finding.severity": ["warning", "error"]}),
+        ("no_data == true", {"units": {"no_data": True}}),
+        ("baud == 115200", {"units": {"baud": 115200}}),
+        ("data_name == baud_rate", {"units": {"data_name": "baud_rate"}}),
+        ("fields.cmd == 22", {"fields": {"cmd": 22}}),
+        ("fields.length > 3", {"fields": {"length": 4}}),
+        ("data contains 00", {"fields": {"data": "0100"}}),
+        ("records", {"units": {"records": [{"servo_id": 1}]}}),
+        ("records contains x", {"units": {"records": ["x"]}}),  # records has no one kind: any value is taken
+        ("mode_name == hold", {"units": {"mode_name": "hold"}}),
+        ("units.status_flags contains overtemperature", {"units": {"status_flags": ["overtemperature"]}}),
     ],
 )
-def test_values_of_the_right_type_are_accepted(text: str) -> None:
-    compile_filter(text, field_names())
+def test_values_of_the_right_type_are_accepted(text: str, record: dict) -> None:
+    """Accepted: compiled with the CLI's names, and selecting a record that holds such a value (and not one without)."""
+    predicate = compile_filter(text, field_names())
+    assert predicate(record) is True
+    assert predicate({}) is False
 
 
 def test_every_field_and_unit_has_a_kind() -> None:
@@ -558,21 +586,27 @@ def test_unknown_fields(text: str, message: str, column: int) -> None:
 
 
 @pytest.mark.parametrize(
-    "text",
+    "text, record",
     [
-        "position > 3",
-        "fields.position > 3",
-        "units.voltage_v > 7",
-        "servo == 1 && cmd == read_position && checksum_ok",
-        "type == frame && n > 1 && t < 1 && t_end < 1 && dir == command && cmd_id == 1",
-        "length > 1 && raw contains 00 && truncated && malformed && documented",
-        "reason == noise || channel == 1 || findings contains resp.missing",
-        "request_in == 1 || response_in contains 1 || latency_s > 0",
-        "frame || junk || command || response || finding",
+        ("position > 3", {"fields": {"position": 4}}),
+        ("fields.position > 3", {"fields": {"position": 4}}),
+        ("units.voltage_v > 7", {"units": {"voltage_v": 7.5}}),
+        ("servo == 1 && cmd == read_position && checksum_ok",
+         {"servo": 1, "cmd": "read_position", "checksum_ok": True}),
+        ("type == frame && n > 1 && t < 1 && t_end < 1 && dir == command && cmd_id == 1",
+         {"type": "frame", "n": 2, "t": 0.5, "t_end": 0.6, "dir": "command", "cmd_id": 1}),
+        ("length > 1 && raw contains 00 && truncated && malformed && documented",
+         {"length": 2, "raw": "0012", "truncated": True, "malformed": "short", "documented": True}),
+        ("reason == noise || channel == 1 || findings contains resp.missing", {"channel": 1}),
+        ("request_in == 1 || response_in contains 1 || latency_s > 0", {"latency_s": 0.001}),
+        ("frame || junk || command || response || finding", {"dir": "response"}),
     ],
 )
-def test_known_names_are_accepted(text: str) -> None:
-    compile_filter(text, KNOWN)
+def test_known_names_are_accepted(text: str, record: dict) -> None:
+    """Accepted with `known_fields`: compiled, and each name read from the record as without them."""
+    predicate = compile_filter(text, KNOWN)
+    assert predicate(record) is True and compile_filter(text)(record) is True
+    assert predicate({}) is False
 
 
 def test_names_are_not_checked_without_known_fields() -> None:
