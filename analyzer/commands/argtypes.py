@@ -54,8 +54,11 @@ class Number:
         return value
 
     def range(self) -> str:
-        top = f"{self.most}{' ' + self.unit if self.unit else ''}{f' ({self.span})' if self.span else ''}"
+        top = f"{self.top()}{f' ({self.span})' if self.span else ''}"
         return f"0 to {top}" if self.zero_ok else f"more than 0 and at most {top}"
+
+    def top(self) -> str:
+        return f"{self.most}{' ' + self.unit if self.unit else ''}"
 
 
 class Whole(Number):
@@ -74,9 +77,8 @@ class Time(Number):
     def parse(self, text: str) -> Decimal | None:
         return time_ns(text)
 
-    def range(self) -> str:
-        top = f"{self.most // TIME_UNITS_NS['s']}s{f' ({self.span})' if self.span else ''}"
-        return f"0 to {top}" if self.zero_ok else f"more than 0 and at most {top}"
+    def top(self) -> str:
+        return f"{self.most // TIME_UNITS_NS['s']}s"
 
 
 positive_int = Whole("a whole number", COUNT_MAX)
@@ -98,4 +100,3 @@ def _shown(text: str, limit: int = 40) -> str:
 def baud(text: str) -> int | str:
     """A line rate, or 'auto' to find it from a live port's traffic."""
     return "auto" if text == "auto" else rate(text)
-
