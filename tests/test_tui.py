@@ -406,6 +406,22 @@ def test_an_uncaught_exception_ends_the_view_and_is_kept_for_its_one_line():
     assert not app._exit_renderables  # no traceback of Textual's on the terminal: view prints one line
 
 
+def test_an_exception_in_a_worker_ends_the_view_too():
+    async def go():
+        app = ViewApp(open_capture(str(CAPTURES / "polling.pcapng")), clock=False)
+        with pytest.raises(Exception):  # noqa: B017 - Pilot raises Textual's WorkerFailed
+            async with app.run_test(size=SIZE) as pilot:
+                app.apply_filter("x", lambda r: 1 // 0)  # a filter worker whose test fails
+                for _ in range(100):
+                    if app.crash is not None:
+                        break
+                    await pilot.pause(0.05)
+        return app
+
+    app = asyncio.run(go())
+    assert isinstance(app.crash, ZeroDivisionError) and app.return_code == 1
+
+
 def test_view_Y_starts_with_the_filter_in_the_bar_and_applied():
     async def script(app, pilot):
         await filtered(app, pilot)

@@ -161,15 +161,19 @@ class ViewApp(App[None]):
         self._status()
 
     def _handle_exception(self, error: Exception) -> None:
-        """An uncaught exception ends the app as Textual ends it, without its traceback on the
-        terminal: `view` says it in one line and a non-zero status (--debug: the traceback)."""
+        """An uncaught exception, in a handler or a worker, ends the app as Textual ends it, without
+        its traceback on the terminal: `view` says it in one line and a non-zero status (--debug:
+        the traceback)."""
+        from textual.worker import WorkerFailed
+
+        cause = error.error if isinstance(error, WorkerFailed) else error
         if self.crash is None:
-            self.crash = error
+            self.crash = cause if isinstance(cause, Exception) else error
         super()._handle_exception(error)
         self._exit_renderables.clear()
 
     # -- indexing --------------------------------------------------------------
-    @work(thread=True, exit_on_error=False, name="index")
+    @work(thread=True, name="index")
     def index_worker(self) -> None:
         # A live port's frames show within 50 ms; a file's batches come 4 times a second,
         # so the screen takes little from the indexing (Toolong's batch time).
@@ -302,7 +306,7 @@ class ViewApp(App[None]):
         self.filter_bar.status("" if keep is None else "filtering...")
         self._status()
 
-    @work(thread=True, exit_on_error=False, name="filter")
+    @work(thread=True, name="filter")
     def filter_worker(self, keep: Predicate, shown: Shown, stop: threading.Event, generation: int) -> None:
         run_filter(self.index, keep, shown, stop, lambda: self.post_message(Filtered(generation, shown.seen)))
 
@@ -400,7 +404,7 @@ class ViewApp(App[None]):
 
         self.push_screen(WriteScreen(default, what), chosen)
 
-    @work(thread=True, exit_on_error=False, name="write")
+    @work(thread=True, name="write")
     def write_worker(self, path: str, shown: Shown) -> None:
         """As `decode -w` writes them: a block per record, its findings as comments."""
         index = self.index
