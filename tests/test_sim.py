@@ -514,6 +514,8 @@ def test_demo_runs_the_bus_the_scripted_master_and_stops_by_itself(tmp_path):
     (["sim", "--duration", "-1"], "must be more than 0"),
     (["demo", "--view", "3d"], "invalid choice"),
     (["demo", "--view", "none", "--duration", "1", "--", "-Y", "x"], "--view none shows nothing to take the view"),
+    (["demo", "--view", "decode", "--duration", "1", "--", "--bogus"], "unrecognized arguments: --bogus"),
+    (["demo", "--view", "decode", "--duration", "1", "--", "-Y", "servo =="], "bad filter at column 9"),
 ])
 def test_bad_options_are_one_line_and_exit_2(cli, args, expect):
     result = cli(*args)

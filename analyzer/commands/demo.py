@@ -63,6 +63,8 @@ def _do_demo(args: argparse.Namespace) -> int:
     view = _view(args)
     if view == "none" and extra:
         raise UsageError(f"--view none shows nothing to take the view options {' '.join(extra)!r}")
+    if view != "none":
+        _check_view_options(_view_argv(view, "SNIFFER", args, extra))
     signals = _Signals()
     with on_signals(signals), running_bus(args) as bus:
         master = ScriptedMaster(bus.master.path, SCENARIO, args.servos, baud=args.baud,
@@ -94,11 +96,24 @@ class _Signals:
             raise KeyboardInterrupt
 
 
+def _view_argv(view: str, sniffer: str, args: argparse.Namespace, extra: list[str]) -> list[str]:
+    return ["view" if view == "tui" else "decode", sniffer, "--baud", str(args.baud), *extra]
+
+
+def _check_view_options(argv: list[str]) -> None:
+    """The options after -- as the view will read them, before the bus starts: a bad one is one error line."""
+    from analyzer.cli import build_parser
+
+    from .decode import display_filter
+
+    display_filter(build_parser().parse_args(argv).filter)
+
+
 def _show(view: str, sniffer: str, args: argparse.Namespace, extra: list[str], signals: _Signals) -> int:
     """Run the view in this thread until it ends, Ctrl-C, SIGTERM or --duration."""
     from analyzer.cli import main
 
-    argv = ["view" if view == "tui" else "decode", sniffer, "--baud", str(args.baud), *extra]
+    argv = _view_argv(view, sniffer, args, extra)
     timer = threading.Timer(args.duration, _thread.interrupt_main) if args.duration else None
     switch = sys.getswitchinterval()
     sys.setswitchinterval(0.0005)  # the bus thread keeps its timing beside a busy view
