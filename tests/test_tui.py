@@ -407,9 +407,11 @@ def test_an_uncaught_exception_ends_the_view_and_is_kept_for_its_one_line():
 
 
 def test_an_exception_in_a_worker_ends_the_view_too():
+    from textual.worker import WorkerFailed
+
     async def go():
         app = ViewApp(open_capture(str(CAPTURES / "polling.pcapng")), clock=False)
-        with pytest.raises(Exception):  # noqa: B017 - Pilot raises Textual's WorkerFailed
+        with pytest.raises(WorkerFailed):  # Pilot raises it again at the end
             async with app.run_test(size=SIZE) as pilot:
                 app.apply_filter("x", lambda r: 1 // 0)  # a filter worker whose test fails
                 for _ in range(100):
