@@ -150,7 +150,11 @@ def test_mismatched_kinds_are_false(text: str, expected: set[str]) -> None:
         ("cmd > 5", "cmd is a command name; 5 is not", 7),
         ("cmd in {22}", "cmd is a command name; 22 is not", 9),
         ("cmd in {1..3}", "cmd is a command name; 1..3 is not", 9),
-        ("raw == 0012", "raw is a string; 0012 is not", 8),
+        ("raw == 0x12", "raw is a byte string; 0x12 is not (e.g. 124c01 or 12:4c:01)", 8),
+        ("raw contains 1", "raw is a byte string; 1 is not (e.g. 124c01 or 12:4c:01)", 14),
+        ('raw contains "abc"', 'raw is a byte string; "abc" is not (e.g. 124c01 or 12:4c:01)', 14),
+        ("raw in {00 x}", "raw is a byte string; x is not (e.g. 124c01 or 12:4c:01)", 12),
+        ("data == 0g", "data is a byte string; 0g is not (e.g. 124c01 or 12:4c:01)", 9),
         ("malformed == true", "malformed is a string; true is not", 14),
         ("response_in contains \"7\"", 'response_in is a list of numbers; "7" is not a number', 22),
         ("response_in == x", "response_in is a list of numbers; x is not a number", 16),
@@ -213,21 +217,49 @@ def test_rule_ids_are_read_as_a_filter_compiles(monkeypatch) -> None:
 
 
 @pytest.mark.parametrize(
-    "text",
+    "text, record",
     [
-        "dir == response", "dir == command", "type == frame || type == junk", "servo in {1..3}",
-        "status_flags contains stall", "findings contains resp.missing", "raw contains 0012", "raw contains ff",
-        "cmd == unknown", "cmd in {ping sync board_power}", 'cmd == "read_position"', "cmd contains monitor",
-        "cmd < e", "cmd >= read", "reason == noise || reason == false_header || reason == capture_start",
-        "malformed == x", "malformed contains 2", "latency_s > 1e-3", "t > 0", "checksum_ok == false",
-        "response_in contains 7", "finding.severity >= warning", "finding.severity in {info error}",
-        "finding.severity contains error", "no_data == true", "baud == 115200", "data_name == baud_rate",
-        "fields.cmd == 22", "fields.length > 3", "data contains 00", "records", "records contains x",
-        "mode_name == hold", "units.status_flags contains overtemperature",
+        ("dir == response", {"dir": "response"}),
+        ("dir == command", {"dir": "command"}),
+        ("type == frame || type == junk", {"type": "junk"}),
+        ("servo in {1..3}", {"servo": 2}),
+        ("status_flags contains stall", {"units": {"status_flags": ["stall"]}}),
+        ("findings contains resp.missing", {"findings": ["resp.missing"]}),
+        ("raw contains 0012", {"raw": "120012"}),
+        ("raw contains ff", {"raw": "00ff"}),
+        ("cmd == unknown", {"cmd": "unknown"}),
+        ("cmd in {ping sync board_power}", {"cmd": "sync"}),
+        ('cmd == "read_position"', {"cmd": "read_position"}),
+        ("cmd contains monitor", {"cmd": "data_monitor"}),
+        ("cmd < e", {"cmd": "damping"}),
+        ("cmd >= read", {"cmd": "stop"}),
+        ("reason == noise || reason == false_header || reason == capture_start", {"reason": "capture_start"}),
+        ("malformed == x", {"malformed": "x"}),
+        ("malformed contains 2", {"malformed": "content of 2 bytes"}),
+        ("latency_s > 1e-3", {"latency_s": 0.002}),
+        ("t > 0", {"t": 0.5}),
+        ("checksum_ok == false", {"checksum_ok": False}),
+        ("response_in contains 7", {"response_in": [5, 7]}),
+        ("finding.severity >= warning", {"finding.severity": ["info", "error"]}),
+        ("finding.severity in {info error}", {"finding.severity": ["info"]}),
+        ("finding.severity contains error", {"finding.severity": ["warning", "error"]}),
+        ("no_data == true", {"units": {"no_data": True}}),
+        ("baud == 115200", {"units": {"baud": 115200}}),
+        ("data_name == baud_rate", {"units": {"data_name": "baud_rate"}}),
+        ("fields.cmd == 22", {"fields": {"cmd": 22}}),
+        ("fields.length > 3", {"fields": {"length": 4}}),
+        ("data contains 00", {"fields": {"data": "0100"}}),
+        ("records", {"units": {"records": [{"servo_id": 1}]}}),
+        ("records contains x", {"units": {"records": ["x"]}}),  # records has no one kind: any value is taken
+        ("mode_name == hold", {"units": {"mode_name": "hold"}}),
+        ("units.status_flags contains overtemperature", {"units": {"status_flags": ["overtemperature"]}}),
     ],
 )
-def test_values_of_the_right_type_are_accepted(text: str) -> None:
-    compile_filter(text, field_names())
+def test_values_of_the_right_type_are_accepted(text: str, record: dict) -> None:
+    """Accepted: compiled with the CLI's names, and selecting a record that holds such a value (and not one without)."""
+    predicate = compile_filter(text, field_names())
+    assert predicate(record) is True
+    assert predicate({}) is False
 
 
 def test_every_field_and_unit_has_a_kind() -> None:
@@ -398,7 +430,7 @@ def test_sets_and_ranges(text: str, expected: set[str]) -> None:
         ("raw contains 4c16", {"command"}),
         ("raw contains 0075", {"command"}),
         ("raw contains ff", {"junk"}),
-        ("raw contains FF", set()),
+        ("raw contains FF", {"junk"}),
         ("name contains \"\\\"left\\\"\"", {"response"}),
     ],
 )
@@ -423,8 +455,45 @@ def test_strings(text: str, expected: set[str]) -> None:
 
 
 def test_backslash_escape_is_decoded() -> None:
-    assert compile_filter(r'raw == "a\\b"')({"raw": "a\\b"})
-    assert compile_filter(r'raw == "a\"b"')({"raw": 'a"b'})
+    assert compile_filter(r'malformed == "a\\b"')({"malformed": "a\\b"})
+    assert compile_filter(r'malformed == "a\"b"')({"malformed": 'a"b'})
+
+
+@pytest.mark.parametrize(
+    "text, expected",
+    [
+        # As Wireshark writes bytes: hex of any case, alone or apart by : - or ., quoted or not.
+        ("raw == 124C16010075", {"command"}),
+        ("raw == 124c16010075", {"command"}),
+        ("raw == 12:4c:16:01:00:75", {"command"}),
+        ("raw == 12-4C-16-01-00-75", {"command"}),
+        ("raw == 12.4c.16.01.00.75", {"command"}),
+        ('raw == "12:4C:16:01:00:75"', {"command"}),
+        ("raw eq FF00", {"junk"}),
+        ("raw == 0012", set()),  # digits alone are bytes too, not the number 12
+        ("raw != FF00", {"command", "response"}),
+        ("raw contains 4C16", {"command"}),
+        ("raw contains 4c:16", {"command"}),
+        ("raw contains 00", {"command", "response", "junk"}),
+        ("raw contains 1c16", {"response"}),
+        ("raw in {FF:00 12:4C:16:01:00:75}", {"command", "junk"}),
+        ("raw > 12", {"command", "junk"}),  # bytes order: 12 4c... and ff 00 after 12, 05 1c... before
+        ("raw < 12", {"response"}),
+        # Byte-aligned: never across a nibble boundary.
+        ("raw contains 24c1", set()),  # 1|24c1|6...: inside, from a byte's second digit
+        ("raw contains c160", set()),
+        ("raw contains 0100", {"command"}),
+    ],
+)
+def test_bytes_compare_as_bytes(text: str, expected: set[str]) -> None:
+    assert selected(text) == expected
+
+
+def test_a_bytes_field_of_the_field_table_compares_as_bytes() -> None:
+    user_data = {"type": "frame", "fields": {"data": "0a0b0c"}}
+    for text in ("data == 0A0B0C", "data == 0a:0b:0c", "data contains 0B", "data contains 0b0c"):
+        assert compile_filter(text, field_names())(user_data), text
+    assert not compile_filter("data contains a0b0", field_names())(user_data)
 
 
 def test_predicate_returns_bool() -> None:
@@ -517,21 +586,27 @@ def test_unknown_fields(text: str, message: str, column: int) -> None:
 
 
 @pytest.mark.parametrize(
-    "text",
+    "text, record",
     [
-        "position > 3",
-        "fields.position > 3",
-        "units.voltage_v > 7",
-        "servo == 1 && cmd == read_position && checksum_ok",
-        "type == frame && n > 1 && t < 1 && t_end < 1 && dir == command && cmd_id == 1",
-        "length > 1 && raw contains 00 && truncated && malformed && documented",
-        "reason == noise || channel == 1 || findings contains resp.missing",
-        "request_in == 1 || response_in contains 1 || latency_s > 0",
-        "frame || junk || command || response || finding",
+        ("position > 3", {"fields": {"position": 4}}),
+        ("fields.position > 3", {"fields": {"position": 4}}),
+        ("units.voltage_v > 7", {"units": {"voltage_v": 7.5}}),
+        ("servo == 1 && cmd == read_position && checksum_ok",
+         {"servo": 1, "cmd": "read_position", "checksum_ok": True}),
+        ("type == frame && n > 1 && t < 1 && t_end < 1 && dir == command && cmd_id == 1",
+         {"type": "frame", "n": 2, "t": 0.5, "t_end": 0.6, "dir": "command", "cmd_id": 1}),
+        ("length > 1 && raw contains 00 && truncated && malformed && documented",
+         {"length": 2, "raw": "0012", "truncated": True, "malformed": "short", "documented": True}),
+        ("reason == noise || channel == 1 || findings contains resp.missing", {"channel": 1}),
+        ("request_in == 1 || response_in contains 1 || latency_s > 0", {"latency_s": 0.001}),
+        ("frame || junk || command || response || finding", {"dir": "response"}),
     ],
 )
-def test_known_names_are_accepted(text: str) -> None:
-    compile_filter(text, KNOWN)
+def test_known_names_are_accepted(text: str, record: dict) -> None:
+    """Accepted with `known_fields`: compiled, and each name read from the record as without them."""
+    predicate = compile_filter(text, KNOWN)
+    assert predicate(record) is True and compile_filter(text)(record) is True
+    assert predicate({}) is False
 
 
 def test_names_are_not_checked_without_known_fields() -> None:
@@ -597,6 +672,16 @@ def test_a_filter_nested_too_deeply_is_an_error(text, column):
         ("latency_s < " + "1" * 300, {"response"}),
         ("latency_s > 1e-999", {"response"}),
         ("voltage_v < 1e308", {"response"}),
+        # Past a float's digits, a number is still itself: 3.0000000000000000000000001 is not 3.
+        ("n == 3.0000000000000000000000001", set()),
+        ("n < 3.0000000000000000000000001", {"command", "linked"}),
+        ("n > 2.9999999999999999999999999", {"command", "response", "junk", "linked"}),
+        ("n in {3.0000000000000000000000001, 4}", {"junk"}),
+        ("latency_s > 0.0076999999999999999999999999", {"response"}),
+        ("n == 3.0", {"command", "linked"}),  # a whole number however it is written
+        ("n == 0.3e1", {"command", "linked"}),
+        ("t == 0.0123", {"command"}),  # a float as a record prints it
+        ("servo == 1e23", set()),
     ],
 )
 def test_large_numbers_compare_exactly(text, expected):
@@ -656,6 +741,16 @@ def test_messages_quote_a_short_printable_piece(text, known, message):
 
 # Through the real command line. One argument may hold at most 128 KiB (Linux's MAX_ARG_STRLEN).
 POLLING = "captures/polling.pcapng"
+
+
+@pytest.mark.parametrize("text", ["raw == 124C01010161", "raw == 12:4c:01:01:01:61", "raw contains 4C:01:01:01"])
+def test_cli_finds_a_frame_by_its_bytes_in_any_writing(cli, text):
+    """The ping of frame 1, as Wireshark would be asked for it (the hex of the records is lowercase)."""
+    result = cli("decode", "captures/compliant.pcapng", "-Y", text, "-T", "fields", "-e", "n")
+    assert result.returncode == 0, result.stderr
+    assert result.stdout == cli("decode", "captures/compliant.pcapng", "-Y", "raw == 124c01010161",
+                                "-T", "fields", "-e", "n").stdout
+    assert result.stdout.split()[:1] == [b"1"]
 
 
 @pytest.mark.parametrize("text", ["||".join(["servo==1"] * 10_000), "&&".join(["servo==1"] * 10_000),

@@ -263,3 +263,42 @@ def test_view_follow_shows_what_is_appended_and_quits_at_once(tmp_path):
     finally:
         t.close()
         f.close()
+
+
+@tmux
+def test_n_in_an_empty_view_says_there_is_no_finding_and_q_exits_0(tmp_path):
+    from analyzer.sources.pcapng import PcapngWriter
+
+    path = tmp_path / "empty.pcapng"
+    with open(path, "wb") as f:
+        PcapngWriter(f, ["ttyUSB0"])
+    t = Tmux(f"view {path}")
+    try:
+        t.wait_for("0 records")
+        t.keys("n")
+        t.wait_for("no further finding")
+        screen = t.quit()
+        assert "Traceback" not in screen and "error" not in screen
+    finally:
+        t.close()
+
+
+@tmux
+def test_view_Y_opens_with_the_filter_applied():
+    t = Tmux("view -Y 'findings contains resp.missing' captures/misbehaving.pcapng")
+    try:
+        t.wait_for("1 of 62 match")
+        t.quit()
+    finally:
+        t.close()
+
+
+@tmux
+def test_demo_passes_the_options_after_the_double_dash_to_the_view():
+    t = Tmux("demo --seed 1 --fault drop=0.05 -- -Y 'finding'")  # the example of demo --help
+    try:
+        screen = t.wait_for(" match")
+        assert "finding" in screen.splitlines()[0]  # the filter bar, at the top
+        t.quit()
+    finally:
+        t.close()

@@ -117,9 +117,10 @@ class ViewApp(App[None]):
     """
 
     def __init__(self, capture: Capture, *, options: Options | None = None, warnings: list[str] | None = None,
-                 clock: bool = True) -> None:
+                 clock: bool = True, display_filter: tuple[str, Predicate] | None = None) -> None:
         super().__init__()
         self.capture = capture
+        self.display_filter = display_filter  # applied at the start, as if typed in the filter bar
         self.options = options or Options(baud=capture.baud or DEFAULT_BAUD)  # a capture's own rate
         baud = self.baud = self.options.baud
         self.warnings = warnings if warnings is not None else []
@@ -132,6 +133,7 @@ class ViewApp(App[None]):
         self.builder = Builder(self.index, capture, self.options, warn=self.warnings.append,
                                on_event=self.stats.add)
         self.error: str | None = None  # why the capture stopped early
+        self.crash: Exception | None = None  # a bug in the view, which ended it
         self.filter_text = ""
         self._filter_stop = threading.Event()
         self._generation = 0
@@ -176,10 +178,24 @@ class ViewApp(App[None]):
         fl.focus()
         self.index_worker()
         self.set_interval(REFRESH_S, self._tick)
+        if self.display_filter is not None:
+            self._filter_as_typed(*self.display_filter)
         self._status()
 
+    def _handle_exception(self, error: Exception) -> None:
+        """An uncaught exception, in a handler or a worker, ends the app as Textual ends it, without
+        its traceback on the terminal: `view` says it in one line and a non-zero status (--debug:
+        the traceback)."""
+        from textual.worker import WorkerFailed
+
+        cause = error.error if isinstance(error, WorkerFailed) else error
+        if self.crash is None:
+            self.crash = cause if isinstance(cause, Exception) else error
+        super()._handle_exception(error)
+        self._exit_renderables.clear()
+
     # -- indexing --------------------------------------------------------------
-    @work(thread=True, exit_on_error=False, name="index")
+    @work(thread=True, name="index")
     def index_worker(self) -> None:
         # A live port's frames show within 50 ms; a file's batches come 4 times a second,
         # so the screen takes little from the indexing (Toolong's batch time).
@@ -312,7 +328,7 @@ class ViewApp(App[None]):
         self.filter_bar.status("" if keep is None else "filtering...")
         self._status()
 
-    @work(thread=True, exit_on_error=False, name="filter")
+    @work(thread=True, name="filter")
     def filter_worker(self, keep: Predicate, shown: Shown, stop: threading.Event, generation: int) -> None:
         run_filter(self.index, keep, shown, stop, lambda: self.post_message(Filtered(generation, shown.seen)))
 
@@ -385,11 +401,14 @@ class ViewApp(App[None]):
     @on(ServosTable.Chosen)
     def _servo_chosen(self, message: ServosTable.Chosen) -> None:
         text = f"servo == {message.servo}"
-        self.filter_bar.input.value = text
-        bar = self.filter_bar
-        self.apply_filter(text, compile_filter(text))
-        bar.status(f"filtering: {text}")
+        self._filter_as_typed(text, compile_filter(text))
         self.action_tab("frames")
+
+    def _filter_as_typed(self, text: str, keep: Predicate) -> None:
+        """A filter from elsewhere (view -Y, a servo chosen): in the bar, and applied."""
+        self.filter_bar.input.value = text
+        self.apply_filter(text, keep)
+        self.filter_bar.status(f"filtering: {text}")
 
     # -- help, write, quit ---------------------------------------------------------
     def action_help(self) -> None:
@@ -423,7 +442,7 @@ class ViewApp(App[None]):
 
         self.push_screen(WriteScreen(default, what), chosen)
 
-    @work(thread=True, exit_on_error=False, name="write")
+    @work(thread=True, name="write")
     def write_worker(self, path: str, shown: Shown) -> None:
         """As `decode -w` writes them: a block per record, its findings as comments."""
         index = self.index
