@@ -45,7 +45,7 @@ def test_committed_dumps_read_as_the_bytes_dumped(name):
 
 @pytest.mark.parametrize("command", [
     ["od", "-Ax", "-tx1"], ["od", "-tx1"], ["od", "-Ad", "-tx1"], ["od", "-Ax", "-tx1", "-w8"],
-    ["od", "-Ax", "-tx1", "-a"], ["od", "-Ax", "-tx1", "-v"], ["hexdump", "-C"], ["hexdump", "-Cv"],
+    ["od", "-Ax", "-tx1", "-a"], ["od", "-Ax", "-tx1", "-v"], ["od", "-Ad", "-tx1z"], ["hexdump", "-C"], ["hexdump", "-Cv"],
     ["xxd"], ["xxd", "-g1"], ["xxd", "-a"], ["xxd", "-c", "32"], ["xxd", "-g4"], ["xxd", "-u"], ["xxd", "-p"],
 ], ids=" ".join)
 def test_tool_dumps_read_as_the_bytes_dumped(tmp_path, command):

@@ -82,8 +82,9 @@ def _groups(tokens: Iterator[str]) -> bytes | None:
 
 
 def _shows(gutter: str, data: bytes) -> bool:
-    """Is `gutter` the ASCII column of `data` (a dot for each byte that does not print; hexdump -C's in bars)?"""
-    if len(gutter) >= 2 and gutter[0] == gutter[-1] == "|":
+    """Is `gutter` the ASCII column of `data` (a dot for each byte that does not print; in bars for
+    hexdump -C, in `>...<` for od -z)?"""
+    if len(gutter) >= 2 and gutter[0] + gutter[-1] in ("||", "><"):
         gutter = gutter[1:-1]
     return bool(data) and "".join(chr(b) if 0x20 <= b < 0x7F else "." for b in data).strip(" ") == gutter.strip(" ")
 
