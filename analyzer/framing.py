@@ -45,13 +45,22 @@ Contract: every input byte ends in exactly one Frame or Junk, in stream order;
 the output does not depend on how the input is cut into chunks (each decision
 waits until the bytes it needs are there, or the capture has ended); junk runs
 are cut at MAX_JUNK bytes so memory stays bounded on a silent wrong-baud line.
+
+The work is linear in the bytes, whole or fed a byte at a time, even where every
+few bytes are a false header claiming the longest length (a device on the bus
+could send that): a header is looked at a few times at most, each look costing
+no more than a frame with a one-byte length (a longer checksum comes from running
+sums, each byte added up once); the search for a good frame inside a candidate
+goes on where the last candidate's stopped; and the candidate the hunt waits at
+is worked out once, not again at every read. `Splitter.steps` counts that work
+(looks, and bytes added up for running sums), so the tests can bound it.
 """
 from __future__ import annotations
 
 import re
 from bisect import bisect_right
 from collections.abc import Callable, Iterable, Iterator
-from itertools import count
+from itertools import accumulate, count
 
 from dissectors import REGISTRY
 
@@ -62,6 +71,8 @@ HEADER = re.compile(b"\x12\x4c|\x05\x1c")
 FIRST_HEADER_BYTES = (0x12, 0x05)
 MAX_JUNK = 4096
 UNKNOWN_MAX_LENGTH = 0xFE
+SHORT_SUM = 4 + 0xFF  # the bytes a checksum covers at most in a frame with a one-byte length
+_LOW_BYTE = (0xFF).__and__
 
 # (kind byte, cmd_id) -> (longest believable length, allowed lengths or None, extended form allowed)
 _LIMITS = {
@@ -81,6 +92,7 @@ TAKEN = bytes(_taken)
 
 # Outcomes of looking at a header.
 NEED, GOOD, SUSPECT, CUT, FALSE = range(5)
+Look = tuple[int, int, int | None, int | None, bool]  # state, end, cmd_id, length, checksum_ok
 
 
 class Splitter:
@@ -106,6 +118,13 @@ class Splitter:
         self._floors: list[int | None] = []
         self._last_t: int | None = None
         self._out: list[Frame | Junk] = []
+        # The hunt's memory, in stream offsets: what it would otherwise work out again.
+        self._held: tuple[int, Look] | None = None  # the candidate waited at, and its look (end in the stream)
+        self._scan = 0  # no header from the current candidate's next byte up to here starts a good frame
+        self._good: int | None = None  # the good frame found there, if the search stopped at one
+        self._sums = bytearray(1)  # running sums, modulo 256, of the stream's bytes from _sums_at on
+        self._sums_at = 0
+        self.steps = 0  # headers looked at and bytes added up for running sums: the hunt's work
 
     # -- input -------------------------------------------------------------
     def feed(self, data: bytes, t_ns: int | None = None, start: bool = False) -> list[Frame | Junk]:
@@ -202,16 +221,34 @@ class Splitter:
             h = m.start()
             self._skip_to(h)
             # Fast path: complete, believable frames with good checksums, as many as follow.
-            ends = frame_ends(buf, h, TAKEN)
-            if ends:
-                self._frames(h, ends)
-                continue
+            # Not at the candidate waited at: its first frame was complete, and not one of them.
+            if self._held is None or self._held[0] != self._base + h:
+                self.steps += 1
+                ends = frame_ends(buf, h, TAKEN)
+                if ends:
+                    self._frames(h, ends)
+                    continue
             if not self._at_header(h, final):
                 return
 
     def _at_header(self, h: int, final: bool) -> bool:
         """Decide the candidate at h; False when more bytes are needed first."""
-        state, end, cmd, length, ok = self._look(h, final)
+        base, held = self._base, self._held
+        if held is not None and held[0] == base + h:
+            state, end, cmd, length, ok = held[1]
+            look = state, end - base, cmd, length, ok
+        else:
+            look = self._look(h, final)
+        if self._decide(h, look, final):
+            return True
+        state, end, cmd, length, ok = look
+        if state != NEED:
+            # Complete, so the same at the next read: kept (in stream offsets, which a trim keeps).
+            self._held = base + h, (state, base + end, cmd, length, ok)
+        return False
+
+    def _decide(self, h: int, look: Look, final: bool) -> bool:
+        state, end, cmd, length, ok = look
         if state == NEED:
             return False
         if state == GOOD:
@@ -243,8 +280,9 @@ class Splitter:
             self._skip_to(h + 1)
         return True
 
-    def _look(self, h: int, final: bool) -> tuple[int, int, int | None, int | None, bool]:
+    def _look(self, h: int, final: bool) -> Look:
         """(state, end, cmd_id, length, checksum_ok) of the candidate at h."""
+        self.steps += 1
         buf = self._buf
         n = len(buf)
         if h + 4 > n:
@@ -263,7 +301,7 @@ class Splitter:
         end = h + head + length + 1
         if end > n:
             return (CUT if final else NEED), end, cmd, length, False
-        ok = (sum(buf[h : end - 1]) & 0xFF) == buf[end - 1]
+        ok = self._checksum(h, end - 1) == buf[end - 1]
         # An unknown cmd_id has no lengths to believe: one in 256 false headers has a good checksum.
         allowed = length in lengths if lengths is not None else length <= longest and (buf[h], cmd) in _LIMITS
         return (GOOD if ok and allowed else SUSPECT), end, cmd, length, ok
@@ -278,19 +316,56 @@ class Splitter:
         longest, lengths, _ = limits
         return length in lengths if lengths is not None else length <= longest
 
+    def _checksum(self, a: int, b: int) -> int:
+        """sum(buf[a:b]) % 256. A short span is added up there and then (no more work than the fast
+        path's, and less overhead); a long one, which only an extended length claims, from the
+        running sums, so that overlapping candidates add each byte up once."""
+        if b - a <= SHORT_SUM:
+            return sum(self._buf[a:b]) & 0xFF
+        base, sums = self._base, self._sums
+        start = self._sums_at - base  # where the sums begin, in _buf
+        top = start + len(sums) - 1  # and how far they reach
+        if not start <= a <= top:
+            start = top = a
+            self._sums_at = base + a
+            sums[:] = b"\0"
+        if b > top:
+            # No later candidate starts before the hunt's position: the sums before it are let go.
+            drop = self._pos - start
+            if drop > 0:
+                del sums[:drop]
+                start += drop
+                self._sums_at += drop
+            sums[-1:] = bytes(map(_LOW_BYTE, accumulate(self._buf[top:b], initial=sums[-1])))
+            self.steps += b - top
+        return (sums[b - start] - sums[a - start]) & 0xFF
+
     def _inner(self, h: int, end: int, final: bool) -> int | None:
-        """The first good frame starting in (h, end): its offset, -1 for none, None to wait."""
-        buf = self._buf
-        pos = h + 1
-        while (m := HEADER.search(buf, pos, end)) is not None:
-            g = m.start()
-            state = self._look(g, final)[0]
-            if state == NEED:
-                return None
-            if state == GOOD:
-                return g
-            pos = g + 1
-        return -1
+        """The first good frame starting in (h, end): its offset, -1 for none, None to wait.
+
+        Candidates only move forward, so the search goes on where the last one stopped: every
+        header before that point (after this candidate) was looked at and starts no good frame.
+        """
+        base = self._base
+        if self._scan <= base + h:
+            self._scan, self._good = base + h + 1, None
+        if self._good is None:
+            buf = self._buf
+            pos = self._scan - base
+            while (m := HEADER.search(buf, pos, end)) is not None:
+                g = m.start()
+                state = self._look(g, final)[0]
+                if state == NEED or state == GOOD:
+                    self._scan = base + g
+                    if state == NEED:
+                        return None
+                    self._good = self._scan
+                    break
+                pos = g + 1
+            else:
+                self._scan = base + max(pos, end - 1)  # a header at end - 1 reaches past the candidate
+        good = self._good
+        return good - base if good is not None and good - base < end - 1 else -1
 
     def _next_is_frame(self, end: int, final: bool) -> bool | None:
         """Does a header (or the end of the capture) follow at `end`? None to wait.

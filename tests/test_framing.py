@@ -8,11 +8,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from analyzer.framing import MAX_JUNK, Splitter, split
+from analyzer.framing import MAX_FRAME, MAX_JUNK, Splitter, split
 from analyzer.model import COMMAND, RESPONSE, Chunk, Frame, Junk
 from dissectors import REGISTRY, build, dissect
 from dissectors.common import checksum, envelope
-from dissectors.syncasync import SYNC_INNER, SYNC_LENGTHS
+from dissectors.syncasync import SYNC_INNER, SYNC_LENGTHS, SYNC_MAX_LENGTH
 from dissectors.units import DATA_IDS
 
 STREAMS = settings(max_examples=250, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -516,6 +516,35 @@ def test_untimed_feeds_agree(case):
     assert feed(data, cuts) == whole
     assert feed(data, range(1, len(data))) == whole
     assert all(r.t_ns is None and r.t_end_ns is None for r in whole)
+
+
+# -- the work is linear in the bytes -------------------------------------------------
+
+# A false header claiming the longest extended length (a sync of 254 records): every candidate
+# spans MAX_FRAME bytes and some 600 other headers.
+LONGEST_CLAIM = b"\x12\x4c\x19\xff" + struct.pack("<H", SYNC_MAX_LENGTH)  # 12 4c 19 ff e5 0e
+# Each byte is added up once for the running sums, and each header (two bytes at least) is looked
+# at no more than three times (by the fast path, as a candidate, inside one), plus two looks a read
+# at most while one is waited for: 1 + 3/2 + 2 at worst.
+STEPS_PER_BYTE = 6
+
+
+def steps_per_byte(data: bytes, cuts=()) -> float:
+    sp = Splitter()
+    start = 0
+    for end in [*cuts, len(data)]:
+        sp.feed(data[start:end])
+        start = end
+    sp.flush()
+    return sp.steps / len(data)
+
+
+@pytest.mark.parametrize("mode", ["whole", "bytes"])
+def test_dense_false_headers_claiming_the_longest_length_take_linear_work(mode):
+    """Each candidate looked again at the 600 headers inside it, adding up 3820 bytes for each: 12 KB
+    took 27 s, and a device sending this could stall a live sniffer."""
+    data = LONGEST_CLAIM * (2 * MAX_FRAME // len(LONGEST_CLAIM))
+    assert steps_per_byte(data, MODES[mode](len(data))) <= STEPS_PER_BYTE
 
 
 # -- byte times ------------------------------------------------------------------
