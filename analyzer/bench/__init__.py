@@ -6,6 +6,9 @@ polling six servos at 1 Mbaud, random field values, one block per frame) and one
 of `--repeat` runs):
 
 - the splitter alone over the capture's bytes in 64 KiB blocks, in MB/s;
+- the splitter's worst case, `--worst-bytes` of false headers each claiming the longest
+  extended length (WORST repeated), fed whole and a byte at a time (a live port), in MB/s,
+  on the compiled core and on the pure-Python path;
 - `servoshark decode --format jsonl` and `servoshark check`, in frames/s, on the compiled
   core and on the pure-Python path (SERVOSHARK_PURE=1);
 - with tshark installed, tshark with servoshark's generated Lua dissector (`servoshark
@@ -44,6 +47,9 @@ INTERVAL_NS = 6_000_000  # a command every 6 ms: inside the document's 5-10 ms, 
 TURNAROUND_NS = 400_000
 FIELDS = ("frame.number", "servoshark.cmd_id", "servoshark.servo_id", "servoshark.position",
           "servoshark.checksum_ok")
+# A false header claiming the longest extended length (a sync of 254 records): repeated, every
+# candidate spans the longest frame and 600 other headers, the splitter's hardest input.
+WORST = bytes.fromhex("124c19ffe50e")
 
 
 # -- the capture ---------------------------------------------------------------------------
@@ -148,6 +154,21 @@ def _split_mb_s(path: Path, repeat: int) -> float:
     return len(data) / 1e6 / t
 
 
+def _split_worst(size: int, repeat: int) -> dict[str, str | float]:
+    """The splitter over `size` bytes of WORST, whole and a byte at a time, in MB/s, on this
+    process's core (the parent runs one child per core)."""
+    from analyzer.framing import split
+    from analyzer.model import Chunk
+
+    data = (WORST * (size // len(WORST) + 1))[:size]
+    feeds = {"whole": [Chunk(None, data)], "bytes": [Chunk(None, data[i : i + 1]) for i in range(size)]}
+
+    def rate(chunks: list[Chunk]) -> float:
+        return size / 1e6 / min(_cpu(lambda: sum(1 for _ in split(chunks))) for _ in range(repeat))
+
+    return {"core": BACKEND, **{mode: rate(chunks) for mode, chunks in feeds.items()}}
+
+
 def _cpu(fn: Callable[[], object]) -> float:
     t0 = time.process_time()
     fn()
@@ -178,6 +199,20 @@ def _view(path: str) -> dict[str, float | None]:
 
 
 # -- the report ------------------------------------------------------------------------------
+def _report_worst(size: int, repeat: int) -> None:
+    """The worst case on each core, each in a child process (the core is chosen at import)."""
+    rates = []
+    for env in ({}, PURE):
+        out = subprocess.run([sys.executable, "-m", "analyzer.bench", "--worst", str(size), "--repeat", str(repeat)],
+                             capture_output=True, text=True, env={**os.environ, **env}, timeout=3600)
+        if out.returncode:
+            print(f"  split, worst case: failed: {out.stderr.strip().splitlines()[-1:]}")
+            return
+        rates.append(json.loads(out.stdout))
+    print(f"  split, worst case ({size:,} bytes of {WORST.hex(' ')} repeated), MB/s: "
+          + "; ".join(f"{r['core']} core {r['whole']:.2f} whole, {r['bytes']:.2f} byte by byte" for r in rates))
+
+
 def _line(name: str, frames_n: int, r: Run, ref: float | None = None) -> str:
     fps = frames_n / r.cpu_s
     ratio = f"  {fps / ref:6.2f}x tshark" if ref else ""
@@ -203,15 +238,22 @@ def main(argv: list[str] | None = None) -> int:
                     help="frames in the capture decode and check stream once, for memory (default 10000000; 0: none)")
     ap.add_argument("--view-frames", type=_count(0), default=1_000_000,
                     help="frames in the capture the TUI indexes (default 1000000; 0: none)")
+    ap.add_argument("--worst-bytes", type=_count(0), default=1_000_000,
+                    help="bytes of the splitter's worst case, split whole and a byte at a time (default 1000000; "
+                         "0: none)")
     ap.add_argument("--repeat", type=_count(1), default=3,
                     help="runs of each measurement; the best is reported (default 3)")
     ap.add_argument("--dir", type=Path, help="where the generated captures go (default: a temporary folder)")
     ap.add_argument("--view", metavar="PCAPNG", help=argparse.SUPPRESS)  # the child: measure the TUI on it
+    ap.add_argument("--worst", type=_count(1), help=argparse.SUPPRESS)  # the child: split that many bytes of WORST
     args = ap.parse_args(argv)
     if args.dir is not None and args.dir.exists() and not args.dir.is_dir():
         ap.error(f"--dir: not a folder: {args.dir}")
     if args.view:
         print(json.dumps(_view(args.view)))
+        return 0
+    if args.worst:
+        print(json.dumps(_split_worst(args.worst, args.repeat)))
         return 0
     if args.dir is not None:
         args.dir.mkdir(parents=True, exist_ok=True)
@@ -236,6 +278,8 @@ def _report(args: argparse.Namespace, folder: Path) -> None:
     print(f"servoshark ({BACKEND} core) on {n:,} frames, {path.stat().st_size / 1e6:.1f} MB pcapng "
           f"(six servos polled at 1 Mbaud); CPU seconds, best of {repeat}")
     print(f"  split, 64 KiB blocks: {_split_mb_s(path, repeat):.1f} MB/s")
+    if args.worst_bytes:
+        _report_worst(args.worst_bytes, repeat)
     tshark = shutil.which("tshark")
     ref = None
     if tshark:
