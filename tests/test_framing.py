@@ -5,7 +5,7 @@ import struct
 from itertools import pairwise
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from analyzer.framing import MAX_FRAME, MAX_JUNK, Splitter, split
@@ -41,8 +41,12 @@ def feed(data: bytes, cuts=(), *, char_ns: int = 0, timed: bool = False, max_jun
     those flags are set unless `reads`.
     """
     out = _feed(data, cuts, char_ns, timed, max_junk)
-    return out if reads else [r._replace(start_measured=True, end_measured=True) if isinstance(r, Frame) else r
-                              for r in out]
+    return out if reads else unread(out)
+
+
+def unread(records: list[Frame | Junk]) -> list[Frame | Junk]:
+    """The records without the flags that depend on the reads."""
+    return [r._replace(start_measured=True, end_measured=True) if isinstance(r, Frame) else r for r in records]
 
 
 def _feed(data, cuts, char_ns, timed, max_junk):
@@ -529,14 +533,16 @@ LONGEST_CLAIM = b"\x12\x4c\x19\xff" + struct.pack("<H", SYNC_MAX_LENGTH)  # 12 4
 STEPS_PER_BYTE = 6
 
 
-def steps_per_byte(data: bytes, cuts=()) -> float:
+def work(data: bytes, cuts=()) -> tuple[list[Frame | Junk], float]:
+    """The records of data fed cut at `cuts` (without the reads' flags), and the splitter's steps per byte."""
     sp = Splitter()
+    out: list[Frame | Junk] = []
     start = 0
     for end in [*cuts, len(data)]:
-        sp.feed(data[start:end])
+        out += sp.feed(data[start:end])
         start = end
-    sp.flush()
-    return sp.steps / len(data)
+    out += sp.flush()
+    return unread(out), sp.steps / len(data)
 
 
 @pytest.mark.parametrize("mode", ["whole", "bytes"])
@@ -544,7 +550,39 @@ def test_dense_false_headers_claiming_the_longest_length_take_linear_work(mode):
     """Each candidate looked again at the 600 headers inside it, adding up 3820 bytes for each: 12 KB
     took 27 s, and a device sending this could stall a live sniffer."""
     data = LONGEST_CLAIM * (2 * MAX_FRAME // len(LONGEST_CLAIM))
-    assert steps_per_byte(data, MODES[mode](len(data))) <= STEPS_PER_BYTE
+    assert work(data, MODES[mode](len(data)))[1] <= STEPS_PER_BYTE
+
+
+# False headers: the longest claim, any extended one, and one-byte lengths of either kind.
+claims = st.one_of(
+    st.just(LONGEST_CLAIM),
+    st.integers(0, SYNC_MAX_LENGTH + 1).map(lambda n: b"\x12\x4c\x19\xff" + struct.pack("<H", n)),
+    false_headers,
+)
+
+
+@st.composite
+def dense_false_headers(draw):
+    """A short unit of false headers, and now and then a frame or junk, repeated: 1 to 3 MAX_FRAME
+    bytes, so that candidates are complete and their searches inside them too."""
+    unit = b"".join(draw(st.lists(st.one_of(claims, claims, valid_frames(), corrupted_frames(), junk),
+                                  min_size=1, max_size=3)))
+    size = draw(st.integers(MAX_FRAME, 3 * MAX_FRAME))
+    return (unit * (size // len(unit) + 1))[:size]
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow,
+                                                                  HealthCheck.data_too_large])
+@given(data=dense_false_headers(), cuts=st.lists(st.integers(1, 3 * MAX_FRAME), max_size=8))
+@example(data=LONGEST_CLAIM * 2000, cuts=[])
+def test_the_hunt_is_linear_in_the_bytes(data, cuts):
+    """Whole, in reads, and a byte at a time (live): work in proportion to the bytes, and the same records."""
+    whole, steps = work(data)
+    assert steps <= STEPS_PER_BYTE
+    for reads in (sorted({c for c in cuts if c < len(data)}), range(1, len(data))):
+        records, steps = work(data, reads)
+        assert steps <= STEPS_PER_BYTE
+        assert records == whole
 
 
 # -- byte times ------------------------------------------------------------------
