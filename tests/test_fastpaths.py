@@ -10,6 +10,7 @@
 """
 from __future__ import annotations
 
+import importlib.util
 import io
 import os
 import random
@@ -22,7 +23,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from analyzer import framing
-from analyzer.model import Chunk, Decoded
+from analyzer.model import Chunk, Frame
 from analyzer.output.jsonl import _dumps, _tail
 from analyzer.output.records import body
 from analyzer.sources import pcapng
@@ -147,27 +148,42 @@ def test_json_templates_give_what_the_encoder_gives(spec, noise, bad_checksum):
     raw = bytearray(envelope(spec.kind, spec.cmd_id, content))
     if bad_checksum:
         raw[-1] ^= 0x55
-    frame = next(r for r in framing.split([Chunk(5, bytes(raw))]) if not isinstance(r, tuple) or True)
-    if isinstance(frame, framing.Frame):
-        d = dissect(frame)
-        assert isinstance(d, Decoded)
-        assert _tail(d) == _dumps(body(d))[1:-1]
+    [frame] = framing.split([Chunk(5, bytes(raw))])
+    assert isinstance(frame, Frame) and frame.checksum_ok is not bad_checksum
+    d = dissect(frame)
+    assert d.malformed is None  # so the template is what writes it, not the encoder it falls back on
+    assert _tail(d) == _dumps(body(d))[1:-1]
 
 
 GOLDEN = ["polling.pcapng", "misbehaving.pcapng", "noisy.bin", "document-examples.txt"]
 
 
+@pytest.fixture(scope="module")
+def core_envs() -> list[dict[str, str]]:
+    """The environments of the compiled core and of the pure-Python path, each checked to be
+    the one it is (else the comparison would be of one core with itself)."""
+    if importlib.util.find_spec("analyzer._core") is None:
+        pytest.skip("the compiled core is not built here")
+    envs = []
+    for pure, core in (("0", "compiled core"), ("1", "pure-Python core")):
+        env = {**os.environ, "SERVOSHARK_PURE": pure}
+        version = subprocess.run([sys.executable, "-m", "analyzer", "--version"], cwd=ROOT, capture_output=True,
+                                 text=True, env=env, check=True, timeout=60).stdout
+        assert version.endswith(f"({core})\n"), version
+        envs.append(env)
+    return envs
+
+
 @pytest.mark.parametrize("command", [["decode", "--format", "jsonl"], ["check", "--format", "json"]])
 @pytest.mark.parametrize("name", GOLDEN)
-def test_both_cores_give_the_same_output(name, command):
+def test_both_cores_give_the_same_output(name, command, core_envs):
     path = ROOT / "captures" / name
     if not path.exists():
         pytest.fail(f"golden capture {name} is missing")
     outs = []
-    for pure in ("0", "1"):
-        env = {**os.environ, "SERVOSHARK_PURE": pure}
+    for env in core_envs:
         p = subprocess.run([sys.executable, "-m", "analyzer", command[0], str(path), *command[1:]],
-                           capture_output=True, env=env, timeout=300)
+                           cwd=ROOT, capture_output=True, env=env, timeout=300)
         assert p.returncode in (0, 1), p.stderr
         outs.append((p.returncode, p.stdout, p.stderr))
     assert outs[0] == outs[1]
