@@ -64,7 +64,7 @@ from itertools import accumulate, count
 
 from dissectors import REGISTRY
 
-from .core import TAKEN_SIZE, frame_ends
+from .core import TAKEN_SIZE, checksum, frame_ends
 from .model import CAPTURE_END, CAPTURE_START, COMMAND, FALSE_HEADER, NOISE, RESPONSE, Chunk, Frame, Junk, Tick
 
 HEADER = re.compile(b"\x12\x4c|\x05\x1c")
@@ -321,7 +321,7 @@ class Splitter:
         path's, and less overhead); a long one, which only an extended length claims, from the
         running sums, so that overlapping candidates add each byte up once."""
         if b - a <= SHORT_SUM:
-            return sum(self._buf[a:b]) & 0xFF
+            return checksum(self._buf[a:b])
         base, sums = self._base, self._sums
         start = self._sums_at - base  # where the sums begin, in _buf
         top = start + len(sums) - 1  # and how far they reach
