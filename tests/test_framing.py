@@ -5,14 +5,14 @@ import struct
 from itertools import pairwise
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
-from analyzer.framing import MAX_JUNK, Splitter, split
+from analyzer.framing import MAX_FRAME, MAX_JUNK, Splitter, split
 from analyzer.model import COMMAND, RESPONSE, Chunk, Frame, Junk
 from dissectors import REGISTRY, build, dissect
 from dissectors.common import checksum, envelope
-from dissectors.syncasync import SYNC_INNER, SYNC_LENGTHS
+from dissectors.syncasync import SYNC_INNER, SYNC_LENGTHS, SYNC_MAX_LENGTH
 from dissectors.units import DATA_IDS
 
 STREAMS = settings(max_examples=250, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -41,8 +41,12 @@ def feed(data: bytes, cuts=(), *, char_ns: int = 0, timed: bool = False, max_jun
     those flags are set unless `reads`.
     """
     out = _feed(data, cuts, char_ns, timed, max_junk)
-    return out if reads else [r._replace(start_measured=True, end_measured=True) if isinstance(r, Frame) else r
-                              for r in out]
+    return out if reads else unread(out)
+
+
+def unread(records: list[Frame | Junk]) -> list[Frame | Junk]:
+    """The records without the flags that depend on the reads."""
+    return [r._replace(start_measured=True, end_measured=True) if isinstance(r, Frame) else r for r in records]
 
 
 def _feed(data, cuts, char_ns, timed, max_junk):
@@ -516,6 +520,69 @@ def test_untimed_feeds_agree(case):
     assert feed(data, cuts) == whole
     assert feed(data, range(1, len(data))) == whole
     assert all(r.t_ns is None and r.t_end_ns is None for r in whole)
+
+
+# -- the work is linear in the bytes -------------------------------------------------
+
+# A false header claiming the longest extended length (a sync of 254 records): every candidate
+# spans MAX_FRAME bytes and some 600 other headers.
+LONGEST_CLAIM = b"\x12\x4c\x19\xff" + struct.pack("<H", SYNC_MAX_LENGTH)  # 12 4c 19 ff e5 0e
+# Each byte is added up once for the running sums, and each header (two bytes at least) is looked
+# at no more than three times (by the fast path, as a candidate, inside one), plus two looks a read
+# at most while one is waited for: 1 + 3/2 + 2 at worst.
+STEPS_PER_BYTE = 6
+
+
+def work(data: bytes, cuts=()) -> tuple[list[Frame | Junk], float]:
+    """The records of data fed cut at `cuts` (without the reads' flags), and the splitter's steps per byte."""
+    sp = Splitter()
+    out: list[Frame | Junk] = []
+    start = 0
+    for end in [*cuts, len(data)]:
+        out += sp.feed(data[start:end])
+        start = end
+    out += sp.flush()
+    return unread(out), sp.steps / len(data)
+
+
+@pytest.mark.parametrize("mode", ["whole", "bytes"])
+def test_dense_false_headers_claiming_the_longest_length_take_linear_work(mode):
+    """Each candidate looked again at the 600 headers inside it, adding up 3820 bytes for each: 12 KB
+    took 27 s, and a device sending this could stall a live sniffer."""
+    data = LONGEST_CLAIM * (2 * MAX_FRAME // len(LONGEST_CLAIM))
+    assert work(data, MODES[mode](len(data)))[1] <= STEPS_PER_BYTE
+
+
+# False headers: the longest claim, any extended one, and one-byte lengths of either kind.
+claims = st.one_of(
+    st.just(LONGEST_CLAIM),
+    st.integers(0, SYNC_MAX_LENGTH + 1).map(lambda n: b"\x12\x4c\x19\xff" + struct.pack("<H", n)),
+    false_headers,
+)
+
+
+@st.composite
+def dense_false_headers(draw):
+    """A short unit of false headers, and now and then a frame or junk, repeated: 1 to 3 MAX_FRAME
+    bytes, so that candidates are complete and their searches inside them too."""
+    unit = b"".join(draw(st.lists(st.one_of(claims, claims, valid_frames(), corrupted_frames(), junk),
+                                  min_size=1, max_size=3)))
+    size = draw(st.integers(MAX_FRAME, 3 * MAX_FRAME))
+    return (unit * (size // len(unit) + 1))[:size]
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow,
+                                                                  HealthCheck.data_too_large])
+@given(data=dense_false_headers(), cuts=st.lists(st.integers(1, 3 * MAX_FRAME), max_size=8))
+@example(data=LONGEST_CLAIM * 2000, cuts=[])
+def test_the_hunt_is_linear_in_the_bytes(data, cuts):
+    """Whole, in reads, and a byte at a time (live): work in proportion to the bytes, and the same records."""
+    whole, steps = work(data)
+    assert steps <= STEPS_PER_BYTE
+    for reads in (sorted({c for c in cuts if c < len(data)}), range(1, len(data))):
+        records, steps = work(data, reads)
+        assert steps <= STEPS_PER_BYTE
+        assert records == whole
 
 
 # -- byte times ------------------------------------------------------------------
