@@ -289,6 +289,36 @@ def test_an_mcap_from_elsewhere_is_one_error_line(cli, tmp_path):
     assert "no /bus/raw channel" in line
 
 
+def test_an_mcap_of_two_raw_channels_reads_the_messages_of_both(cli, exported, tmp_path):
+    """Recordings merged into one file (`mcap merge`): each keeps its own /bus/raw channel."""
+    from mcap.writer import Writer
+    path, _ = exported["polling.pcapng"]
+    raw = topic(path, "/bus/raw")
+    merged = tmp_path / "merged.mcap"
+    with open(merged, "wb") as f:
+        w = Writer(f)
+        w.start()
+        sid = w.register_schema("servoshark.RawChunk", "jsonschema", b"{}")
+        channels = [w.register_channel("/bus/raw", "json", sid) for _ in range(2)]
+        for i, (t, m) in enumerate(raw):  # the reads of one recording, alternately on the two channels
+            w.add_message(channels[i % 2], log_time=t, publish_time=t, data=json.dumps(m).encode())
+        w.finish()
+    got = cli("decode", str(merged), "--format", "jsonl")
+    assert got.returncode == 0, got.stderr
+    assert got.stdout == cli("decode", "captures/polling.pcapng", "--format", "jsonl").stdout
+
+
+def test_an_export_of_a_quiet_bus_reads_back_as_a_capture_of_nothing(cli, tmp_path):
+    quiet, out = tmp_path / "quiet.bin", tmp_path / "quiet.mcap"
+    quiet.write_bytes(b"")
+    assert cli("export", str(quiet), "--mcap", str(out)).returncode == 0
+    for command in ("decode", "check"):
+        back, direct = cli(command, str(out)), cli(command, str(quiet))
+        assert back.returncode == direct.returncode, back.stderr
+        assert back.stderr == direct.stderr.replace(str(quiet).encode(), str(out).encode())
+        assert back.stdout == direct.stdout.replace(str(quiet).encode(), str(out).encode())
+
+
 def test_the_export_does_not_leave_the_work_tree_dirty():
     assert not (ROOT / "OUT").exists() and not os.path.exists(ROOT / "-")
 

@@ -2,6 +2,10 @@
 
 `/bus/raw` holds the chunks exactly as the original source delivered them (time,
 bytes, channel, start flag), so decoding it gives the records the original gave.
+A file may hold several `/bus/raw` channels (recordings merged with `mcap merge`):
+the messages of all of them are read, in file order, which is log_time order in a
+merged file. An export of a quiet bus has no `/bus/raw` channel at all: its
+servoshark metadata record says it is ours, and it is a capture of nothing.
 Read in file order with the streaming reader and CRCs checked, so standard
 input and a file cut off by a killed writer read up to the cut (with a
 warning). The capture's timing quality is in the metadata record at the
@@ -136,13 +140,16 @@ class _Whole:
 
 
 def _chunks(records: Iterator[McapRecord], whole: _Whole, warn: Callable[[str], None], name: str) -> Iterator[Chunk]:
-    raw: int | None = None
+    raw: set[int] = set()  # the ids of every /bus/raw channel
+    ours = False  # the servoshark metadata record was seen
     count = 0
     try:
         for rec in records:
             if isinstance(rec, Channel) and rec.topic == RAW:
-                raw = rec.id
-            elif isinstance(rec, Message) and rec.channel_id == raw:
+                raw.add(rec.id)
+            elif isinstance(rec, Metadata) and rec.name == METADATA:
+                ours = True
+            elif isinstance(rec, Message) and rec.channel_id in raw:
                 chunk = _chunk(rec.data)
                 if chunk is None:
                     raise CaptureError(f"{name}: message {rec.sequence} on {RAW} is not a read "
@@ -155,7 +162,7 @@ def _chunks(records: Iterator[McapRecord], whole: _Whole, warn: Callable[[str], 
     # A bad CRC, a record or a chunk that does not parse or decompress (lz4's errors are RuntimeErrors).
     except (McapError, ValueError, ZstdError, RuntimeError, OverflowError, struct.error) as e:
         raise CaptureError(f"{name}: broken MCAP after {count} reads: {_one_line(e)}") from None
-    if raw is None:
+    if not raw and not ours:
         raise CaptureError(f"{name}: no {RAW} channel: not an MCAP that servoshark wrote")
 
 
