@@ -16,6 +16,7 @@ import pytest
 
 from analyzer.model import Chunk
 from analyzer.sources import open_capture
+from analyzer.sources.pcapng import READ_LINKTYPES
 
 TSHARK = shutil.which("tshark")
 needs_tshark = pytest.mark.skipif(TSHARK is None, reason="tshark is not installed")
@@ -188,7 +189,7 @@ def test_every_block_type_delivers_exactly_the_packet_bytes_and_times(tmp_path):
     assert chunks == [p.chunk for p in want]
     # every byte accounted: the reads hold exactly the captured bytes the blocks say they hold
     assert sum(len(c.data) for c in chunks) == sum(len(p.chunk.data) for p in want) == 117
-    assert warnings == [f"{path}: pcapng interface 0 has link type 1, skipped"]
+    assert warnings == [f"{path}: pcapng interface 0 has link type 1 (ETHERNET), skipped: {READ_LINKTYPES}"]
     assert names == ("master", "servo")  # the first section's, as an export keeps them
 
 

@@ -15,7 +15,7 @@ import pytest
 
 from analyzer.model import ESTIMATED, EXACT, NONE, Chunk
 from analyzer.sources import CaptureError, formats, open_capture
-from analyzer.sources.pcapng import PcapngWriter
+from analyzer.sources.pcapng import READ_LINKTYPES, PcapngWriter
 
 from conftest import ROOT, one_error_line
 
@@ -722,7 +722,24 @@ def test_pcapng_other_link_type_warned_once_and_skipped(tmp_path):
     )
     _, chunks, warnings = read_all(path)
     assert chunks == [Chunk(2_000, PING, 1), Chunk(4_000, PONG, 1)]
-    assert warnings == [f"{path}: pcapng interface 1 has link type 1, skipped"]
+    assert warnings == [f"{path}: pcapng interface 1 has link type 1 (ETHERNET), skipped: {READ_LINKTYPES}"]
+
+
+@pytest.mark.parametrize("linktype, label", [(1, "ETHERNET"), (148, "USER1"), (162, "USER15")])
+def test_a_pcapng_of_no_link_type_read_here_is_one_error_line_naming_it(cli, tmp_path, linktype, label):
+    path = tmp_path / "other.pcapng"
+    path.write_bytes(shb() + idb("<", linktype) + epb("<", 0, 1, PING) + epb("<", 0, 2, PONG))
+    for command in ("decode", "check", "stats"):
+        line = one_error_line(cli(command, str(path)))
+        assert f"interface 0 has link type {linktype} ({label})" in line and "147 (USER0)" in line, line
+
+
+def test_a_pcapng_of_tshark_made_with_another_link_type_is_one_error_line(cli, tmp_path):
+    if shutil.which("editcap") is None:
+        pytest.skip("editcap is not installed")
+    path = tmp_path / "ether.pcapng"
+    subprocess.run(["editcap", "-T", "ether", "captures/polling.pcapng", str(path)], check=True, cwd=ROOT)
+    assert "link type 1 (ETHERNET)" in one_error_line(cli("decode", str(path)))
 
 
 def test_pcapng_pcap_suffix_and_magic_without_suffix(tmp_path):

@@ -41,6 +41,10 @@ TIMING = ESTIMATED  # a packet's time is that of its read; the splitter places t
 LINKTYPE_USER0 = 147
 LINKTYPE_WIRESHARK_UPPER_PDU = 252
 _LINKTYPES = (LINKTYPE_USER0, LINKTYPE_WIRESHARK_UPPER_PDU)
+# Names for a message, after tcpdump's list; USER0 to USER15 are 147 to 162.
+_LINKTYPE_NAMES = {0: "NULL", 1: "ETHERNET", 101: "RAW", 113: "LINUX_SLL", 252: "WIRESHARK_UPPER_PDU",
+                   **{147 + i: f"USER{i}" for i in range(16)}}
+READ_LINKTYPES = "servoshark reads link types 147 (USER0) and 252 (WIRESHARK_UPPER_PDU)"
 
 _SHB, _IDB, _PB, _SPB, _ISB, _EPB = 0x0A0D0D0A, 1, 2, 3, 5, 6
 _PACKETS = (_EPB, _SPB, _PB)  # _PB: the obsolete Packet Block, which old writers still leave
@@ -191,6 +195,8 @@ def _packets(stream: BinaryIO, head: bytes, warn: Callable[[str], None], name: s
                         warn(f"{name}: interface block at byte {offset} comes after packets of interface 0: "
                              f"that stays channel 0, interface i is channel i + 1")
                 elif btype in _PACKETS:
+                    if several is None and count == 0:
+                        _check_linktypes(interfaces, warn, name)
                     chunk = _packet(order, btype, body, interfaces, offset, warn, name)
                 elif btype == _ISB:
                     chunk = _end(order, body, interfaces)
@@ -357,7 +363,7 @@ def _packet(order: str, btype: int, body: bytes, interfaces: list[_Interface], o
     if interface.linktype not in _LINKTYPES:
         if not interface.warned:
             interface.warned = True
-            warn(f"{name}: pcapng interface {iface_id} has link type {interface.linktype}, skipped")
+            warn(f"{name}: {_linktype_of(iface_id, interface.linktype)}, skipped: {READ_LINKTYPES}")
         return None
     if interface.linktype == LINKTYPE_WIRESHARK_UPPER_PDU:
         payload = _upper_pdu_payload(data)
@@ -376,6 +382,27 @@ def _packet(order: str, btype: int, body: bytes, interfaces: list[_Interface], o
             raise _Skip(f"packet at byte {offset} has a time {OUT_OF_RANGE}; skipped, with any more such "
                         f"packets of interface {iface_id}", once=("time", iface_id)) from None
     return Chunk(t_ns, data, iface_id)  # the interface id; _packets makes it the channel
+
+
+def _check_linktypes(interfaces: list[_Interface], warn: Callable[[str], None], name: str) -> None:
+    """At the file's first packet: CaptureError when no interface is on a link type read here
+    (nothing would be read, and no warning alone says why), a warning for each one that is not."""
+    other = [(i, x) for i, x in enumerate(interfaces) if x.linktype is not None and x.linktype not in _LINKTYPES]
+    if not other:
+        return
+    if len(other) == len(interfaces):
+        said = ", ".join(_linktype_of(i, x.linktype) for i, x in other)
+        raise CaptureError(f"{name}: no interface has a link type servoshark reads ({said}): {READ_LINKTYPES}")
+    for i, x in other:
+        if x.warned:
+            continue
+        x.warned = True
+        warn(f"{name}: {_linktype_of(i, x.linktype)}, skipped: {READ_LINKTYPES}")
+
+
+def _linktype_of(iface_id: int, linktype: int | None) -> str:
+    label = _LINKTYPE_NAMES.get(linktype) if linktype is not None else None
+    return f"pcapng interface {iface_id} has link type {linktype}" + (f" ({label})" if label else "")
 
 
 def _end(order: str, body: bytes, interfaces: list[_Interface]) -> Chunk | None:
