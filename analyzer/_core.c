@@ -85,8 +85,8 @@ static size_t ss_epb_next(const uint8_t *b, size_t n, size_t pos, int big, ss_pa
     if (ss_word(b + pos + length - 4, big) != length)
         return 0;
     captured = ss_word(b + pos + 20, big);
-    if (captured > length - SS_EPB_MIN)
-        return 0;
+    if (captured > length - SS_EPB_MIN || ss_word(b + pos + 24, big) > captured)
+        return 0;  /* a packet cut by a snaplen is the reader's careful path's to say */
     out->iface = ss_word(b + pos + 8, big);
     out->ts = (uint64_t)ss_word(b + pos + 12, big) << 32 | ss_word(b + pos + 16, big);
     out->data = pos + SS_EPB_DATA;

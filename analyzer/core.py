@@ -27,7 +27,8 @@ TAKEN_SIZE = 2 * 65536  # [row][cmd_id][length]: row 0 commands (12 4C), row 1 r
 EPB = 6
 MAX_BLOCK = 16 * 1024 * 1024  # the reader's limit; a longer block is corruption, not taken here
 _EPB_MIN = 32  # block type, two lengths, interface, two time words, two packet lengths
-_EPB_HEAD = {False: struct.Struct("<6I"), True: struct.Struct(">6I")}  # type, length, iface, high, low, captured
+# type, length, iface, high, low, captured, original length
+_EPB_HEAD = {False: struct.Struct("<7I"), True: struct.Struct(">7I")}
 _WORD = {False: struct.Struct("<I"), True: struct.Struct(">I")}
 
 
@@ -59,7 +60,7 @@ def py_frame_ends(data: Bytes, pos: int, taken: Bytes, /) -> list[int]:
 
 
 def py_epb_scan(buf: Bytes, pos: int, big_endian: bool, limit: int, /) -> tuple[list[tuple[int, int, bytes]], int]:
-    """Up to `limit` consecutive Enhanced Packet Blocks from buf[pos] on: ([(interface id,
+    """Up to `limit` consecutive whole (not snaplen-cut) Enhanced Packet Blocks from buf[pos] on: ([(interface id,
     timestamp, packet data)], the offset of the first block not taken)."""
     pos, limit = index(pos), index(limit)
     n = len(buf)
@@ -72,9 +73,10 @@ def py_epb_scan(buf: Bytes, pos: int, big_endian: bool, limit: int, /) -> tuple[
     packets: list[tuple[int, int, bytes]] = []
     # A block that starts less than 32 bytes from the end cannot be a whole EPB.
     while len(packets) < limit and pos + _EPB_MIN <= n:
-        btype, length, iface, high, low, captured = head.unpack_from(buf, pos)
+        btype, length, iface, high, low, captured, original = head.unpack_from(buf, pos)
         if btype != EPB or length < _EPB_MIN or length % 4 or length > MAX_BLOCK or length > n - pos \
-                or word.unpack_from(buf, pos + length - 4)[0] != length or captured > length - _EPB_MIN:
+                or word.unpack_from(buf, pos + length - 4)[0] != length or captured > length - _EPB_MIN \
+                or original > captured:  # cut by a snaplen: the reader's careful path says so
             break
         packets.append((iface, high << 32 | low, bytes(buf[pos + 28 : pos + 28 + captured])))
         pos += length

@@ -130,12 +130,12 @@ def every_block_file() -> tuple[bytes, list[Packet]]:
     o = ">"
     out += [shb(o, minor=2), idb(o, (TSRESOL, b"\x03"), (TSOFFSET, struct.pack(o + "q", 1_000)), snaplen=5),
             dsb(o), nrb(o)]
-    for original in range(10):  # a simple packet is cut to the snaplen, padding never read as data
-        data = PING[:min(original, 5)]
+    for original in range(6):  # a simple packet within the snaplen, padding never read as data
+        data = PING[:original]
         out.append(spb(o, original, pad(data)))
         want.append(Packet(Chunk(None, data, 0), original))
-    out.append(epb(o, 0, 42, PING[:5], original=9))  # the capture cut it to the snaplen itself
-    want.append(Packet(Chunk(1_000_042_000_000, PING[:5], 0), 9))
+    out.append(epb(o, 0, 42, PING[:5]))
+    want.append(Packet(Chunk(1_000_042_000_000, PING[:5], 0), 5))
     out.append(custom(o, CUSTOM, b"big"))
     out.append(isb(o, 0, 43, 44))
     want.append(Packet(Chunk(1_000_044_000_000, b"", 0)))
@@ -188,7 +188,7 @@ def test_every_block_type_delivers_exactly_the_packet_bytes_and_times(tmp_path):
     chunks, warnings, names = read(path)
     assert chunks == [p.chunk for p in want]
     # every byte accounted: the reads hold exactly the captured bytes the blocks say they hold
-    assert sum(len(c.data) for c in chunks) == sum(len(p.chunk.data) for p in want) == 117
+    assert sum(len(c.data) for c in chunks) == sum(len(p.chunk.data) for p in want) == 97
     assert warnings == [f"{path}: pcapng interface 0 has link type 1 (ETHERNET), skipped: {READ_LINKTYPES}"]
     assert names == ("master", "servo")  # the first section's, as an export keeps them
 
@@ -207,28 +207,33 @@ def test_tshark_reads_the_every_block_file_alike(tmp_path):
 
 
 @pytest.mark.parametrize("room", ["exact", "to spare"])
-def test_simple_packet_is_its_original_length_cut_to_the_snaplen(tmp_path, room):
-    # The bug this fixes: an SPB whose original length is beyond the snaplen gave padding bytes as data.
-    # One section per byte order and snaplen (0: none). Padding is 0xaa here, not the zeros it
-    # should be, so that no byte of it passes for data; "to spare" leaves more room in the block
-    # than the data needs, which the block's length skips.
+def test_simple_packet_is_its_original_length_within_the_snaplen(tmp_path, room):
+    # The bug this fixes: an SPB gave padding bytes as data. One section per byte order and
+    # snaplen (0: none), with every original length it holds whole. Padding is 0xaa here, not
+    # the zeros it should be, so that no byte of it passes for data; "to spare" leaves more room
+    # in the block than the data needs, which the block's length skips. The last packet is beyond
+    # its snaplen: cut by the capture tool, it ends the reading.
     data = bytes(range(0x10, 0x1A))
     blocks, want = [], []
     for o in "<>":
         for snaplen in (0, 1, 3, 4, 5, 6, 7, 8, 100):
             blocks += [shb(o), idb(o, snaplen=snaplen)]
-            for original in range(11):
-                captured = original if snaplen == 0 else min(original, snaplen)
-                padding = b"\xaa" * (-captured % 4 + (8 if room == "to spare" else 0))
-                blocks.append(spb(o, original, data[:captured] + padding))
-                want.append((original, data[:captured]))
+            for original in range(min(snaplen or 10, 10) + 1):
+                padding = b"\xaa" * (-original % 4 + (8 if room == "to spare" else 0))
+                blocks.append(spb(o, original, data[:original] + padding))
+                want.append((original, data[:original]))
+    cut = len(b"".join(blocks)) + len(shb("<") + idb("<", snaplen=4))
+    blocks += [shb("<"), idb("<", snaplen=4), spb("<", 5, data[:4]), spb("<", 1, pad(data[:1]))]
     path = tmp_path / "spb.pcapng"
     path.write_bytes(b"".join(blocks))
     chunks, warnings, _ = read(path)
-    assert [c.data for c in chunks] == [w for _, w in want] and warnings == []
+    assert [c.data for c in chunks] == [w for _, w in want]
+    assert warnings == [f"{path}: the packet at byte {cut} was cut by the capture tool (its snaplen) to 4 of its "
+                        f"5 bytes: the rest was never recorded, which is no fault of the bus, so the capture is read "
+                        f"only up to it ({len(want)} packets); capture again with no snaplen limit"]
     assert {(c.t_ns, c.channel) for c in chunks} == {(None, 0)}
     if TSHARK is not None and room == "exact":  # tshark 4.0 takes a longer SPB for a broken file
-        assert [(length, cap, raw) for length, cap, _, raw in tshark_packets(path)] == [
+        assert [(length, cap, raw) for length, cap, _, raw in tshark_packets(path)][: len(want)] == [
             (original, len(w), w) for original, w in want]
 
 
@@ -236,7 +241,7 @@ def test_simple_packet_longer_than_its_block_is_skipped_and_reading_goes_on(tmp_
     head = shb("<") + idb("<", snaplen=8)
     bad = spb("<", 7, PING[:4])  # 7 bytes by its lengths, room for 4
     path = tmp_path / "short.pcapng"
-    path.write_bytes(head + bad + spb("<", 9, PING + b"\x00\x00"))
+    path.write_bytes(head + bad + spb("<", 8, PING + b"\x00\x00"))
     chunks, warnings, _ = read(path)
     assert chunks == [Chunk(None, PING + b"\x00\x00", 0)]
     assert warnings == [f"{path}: simple packet at byte {len(head)} holds 7 bytes by its lengths, "

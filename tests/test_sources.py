@@ -832,14 +832,49 @@ def test_pcapng_suffix_on_another_file(tmp_path):
     assert str(info.value) == f"{path}: not a pcapng file"
 
 
-@pytest.mark.parametrize("magic", ["a1b2c3d4", "d4c3b2a1", "a1b23c4d", "4d3cb2a1"])
-def test_classic_pcap_is_refused(tmp_path, magic):
-    for name in ("old.pcap", "old.dat"):
+def classic(order, magic, per_second, records, linktype=147):
+    """A classic pcap: its header, then (seconds, fraction, data, original length or None) records."""
+    out = struct.pack(order + "IHHiIII", magic, 2, 4, 0, 0, 65535, linktype)
+    for seconds, fraction, data, original in records:
+        out += struct.pack(order + "IIII", seconds, fraction, len(data), original or len(data)) + data
+    return out
+
+
+@pytest.mark.parametrize("order", ["<", ">"])
+@pytest.mark.parametrize("magic, per_second", [(0xA1B2C3D4, 10**6), (0xA1B23C4D, 10**9)])
+def test_classic_pcap_is_read_in_either_byte_order_and_resolution(tmp_path, order, magic, per_second):
+    for name in ("old.pcap", "old.dat"):  # by its magic, whatever its name
         path = tmp_path / name
-        path.write_bytes(bytes.fromhex(magic) + bytes(20) + PING)
-        with pytest.raises(CaptureError) as info:
-            open_capture(str(path))
-        assert str(info.value) == f"{path}: classic pcap is not supported; convert with: editcap -F pcapng IN OUT"
+        path.write_bytes(classic(order, magic, per_second, [(3, 5, PING, None), (3, per_second - 1, PONG, None)]))
+        capture, chunks, warnings = read_all(path)
+        assert (capture.format, capture.timing, warnings) == ("pcapng", ESTIMATED, [])
+        scale = 10**9 // per_second
+        assert chunks == [Chunk(3 * 10**9 + 5 * scale, PING), Chunk(4 * 10**9 - scale, PONG)]
+
+
+def test_classic_pcap_of_tshark_decodes_as_its_pcapng(cli, tmp_path):
+    if shutil.which("editcap") is None:
+        pytest.skip("editcap is not installed")
+    path = tmp_path / "ns.pcap"
+    subprocess.run(["editcap", "-F", "nseclibpcap", "captures/polling.pcapng", str(path)], check=True, cwd=ROOT)
+    got = cli("decode", str(path), "--format", "jsonl")
+    assert got.returncode == 0 and got.stderr == b"", got.stderr
+    assert got.stdout == cli("decode", "captures/polling.pcapng", "--format", "jsonl").stdout
+
+
+def test_classic_pcap_of_another_link_type_is_one_error_line(cli, tmp_path):
+    path = tmp_path / "ether.pcap"
+    path.write_bytes(classic("<", 0xA1B2C3D4, 10**6, [(1, 0, PING, None)], linktype=1))
+    line = one_error_line(cli("decode", str(path)))
+    assert line == f"servoshark: error: {path}: the pcap file has link type 1 (ETHERNET): {READ_LINKTYPES}"
+
+
+def test_classic_pcap_cut_off_decodes_up_to_the_cut(tmp_path):
+    path = tmp_path / "cut.pcap"
+    path.write_bytes(classic("<", 0xA1B2C3D4, 10**6, [(1, 0, PING, None), (2, 0, PONG, None)])[:-3])
+    _, chunks, warnings = read_all(path)
+    assert chunks == [Chunk(10**9, PING)]
+    assert warnings == [f"{path}: cut off in the middle of a packet at byte 46; decoded the 1 packet before it"]
 
 
 # registry
@@ -1058,3 +1093,50 @@ def test_text2pcap_output_matches_tshark(tmp_path):
     assert [c.data for c in chunks] == [PING, PONG, b"\x05"]
     assert chunks == expected
     assert warnings == []
+
+
+# packets cut by the capture tool's snaplen
+
+BUS_FAULTS = ("frame.truncated", "resp.collision", "resp.missing", "bus.junk", "frame.checksum")
+
+
+def assert_cut_is_the_tools(result):
+    """A check of a capture cut by its snaplen: a warning that says so, and no bus fault made of the cut."""
+    err, out = result.stderr.decode(), result.stdout.decode()
+    assert result.returncode == 0, err
+    assert "cut by the capture tool (its snaplen)" in err and "Traceback" not in err, err
+    assert not any(rule in out for rule in BUS_FAULTS), out
+
+
+def test_a_committed_capture_cut_by_snaplen_has_no_bus_fault(cli):
+    # tests/fixtures/polling-snaplen10.pcapng is `editcap -s 10 captures/polling.pcapng`
+    assert_cut_is_the_tools(cli("check", "tests/fixtures/polling-snaplen10.pcapng"))
+
+
+@pytest.mark.parametrize("kind", ["pcapng", "pcap"])
+def test_a_capture_cut_by_editcap_snaplen_has_no_bus_fault(cli, tmp_path, kind):
+    if shutil.which("editcap") is None:
+        pytest.skip("editcap is not installed")
+    path = tmp_path / f"snap.{kind}"
+    subprocess.run(["editcap", "-F", kind, "-s", "10", "captures/polling.pcapng", str(path)], check=True, cwd=ROOT)
+    assert_cut_is_the_tools(cli("check", str(path)))
+
+
+def test_a_cut_packet_ends_the_reading_where_it_is(tmp_path):
+    cut = block("<", 6, struct.pack("<IIIII", 0, 0, 3, 4, len(PONG)) + PONG[:4])  # 4 of its 6 bytes
+    path = tmp_path / "cut.pcapng"
+    path.write_bytes(shb() + idb() + epb("<", 0, 1, PING) + cut + epb("<", 0, 5, PING))
+    _, chunks, warnings = read_all(path)
+    assert chunks == [Chunk(1_000, PING)]
+    assert warnings == [f"{path}: the packet at byte {len(shb() + idb() + epb('<', 0, 1, PING))} was cut by the "
+                        f"capture tool (its snaplen) to 4 of its 6 bytes: the rest was never recorded, which is no "
+                        f"fault of the bus, so the capture is read only up to it (1 packet); capture again with no "
+                        f"snaplen limit"]
+
+
+def test_a_simple_packet_beyond_the_snaplen_is_cut_by_the_tool(tmp_path):
+    snap4 = block("<", 1, struct.pack("<HHI", 147, 0, 4))
+    path = tmp_path / "spb.pcapng"
+    path.write_bytes(shb() + snap4 + spb("<", PING[:4]) + block("<", 3, struct.pack("<I", 6) + PONG[:4]))
+    _, chunks, warnings = read_all(path)
+    assert chunks == [Chunk(None, PING[:4])] and "to 4 of its 6 bytes" in warnings[0], warnings

@@ -1,10 +1,15 @@
-"""pcapng: one packet per serial read, on LINKTYPE_USER0 or Wireshark's upper-PDU link type.
+"""pcapng and classic pcap: one packet per serial read, on LINKTYPE_USER0 or Wireshark's upper-PDU link type.
 
 The reader takes any section byte order, several sections, per-interface
 timestamp resolution and offset, and stops with a warning (not an error) where
 a file is cut off, since that is how a recording that was killed ends. A whole
 block whose content is bad is skipped with a warning. The writer is what
-`record` and `export` write.
+`record` and `export` write. A classic libpcap file (either byte order, us or ns
+times) is read too: one link type, channel 0.
+
+A packet the capture tool cut to its snaplen (captured length below the original
+one) lost bytes the bus did send: nothing of it is read, nor after it, so that no
+fault is made up from the cut; a warning says so.
 
 Blocks read: Section Header (its byte-order magic sets the order of every block up to
 the next one), Interface Description (link type, snaplen, if_tsresol, if_tsoffset,
@@ -44,14 +49,17 @@ _LINKTYPES = (LINKTYPE_USER0, LINKTYPE_WIRESHARK_UPPER_PDU)
 # Names for a message, after tcpdump's list; USER0 to USER15 are 147 to 162.
 _LINKTYPE_NAMES = {0: "NULL", 1: "ETHERNET", 101: "RAW", 113: "LINUX_SLL", 252: "WIRESHARK_UPPER_PDU",
                    **{147 + i: f"USER{i}" for i in range(16)}}
-READ_LINKTYPES = "servoshark reads link types 147 (USER0) and 252 (WIRESHARK_UPPER_PDU)"
+
 
 _SHB, _IDB, _PB, _SPB, _ISB, _EPB = 0x0A0D0D0A, 1, 2, 3, 5, 6
 _PACKETS = (_EPB, _SPB, _PB)  # _PB: the obsolete Packet Block, which old writers still leave
 _ISB_ENDTIME = 3  # when the capture of the interface ended
 _SHB_MAGIC = b"\x0a\x0d\x0d\x0a"
 _BYTE_ORDERS = {b"\x4d\x3c\x2b\x1a": "<", b"\x1a\x2b\x3c\x4d": ">"}
-_CLASSIC_MAGICS = {bytes.fromhex(m) for m in ("a1b2c3d4", "d4c3b2a1", "a1b23c4d", "4d3cb2a1")}
+# Classic libpcap's magic, as it lies in the file: its byte order, and timestamp units per second.
+_CLASSIC = {b"\xd4\xc3\xb2\xa1": ("<", 10**6), b"\xa1\xb2\xc3\xd4": (">", 10**6),
+            b"\x4d\x3c\xb2\xa1": ("<", 10**9), b"\xa1\xb2\x3c\x4d": (">", 10**9)}
+_CLASSIC_LINKTYPE = 0x03FFFFFF  # the link type's bits of the header's field; the others say FCS
 _OPT_END, _OPT_COMMENT, _IF_NAME, _IF_TSRESOL, _IF_TSOFFSET = 0, 1, 2, 9, 14
 _EPB_FLAGS = 2
 EPB_INBOUND, EPB_OUTBOUND = 1, 2  # epb_flags bits 0-1: the packet's direction
@@ -61,8 +69,7 @@ _RUN = 1024  # EPBs taken at once
 
 
 def sniff(head: bytes) -> bool:
-    # Classic pcap is claimed too, so that read() can say how to convert it.
-    return head[:4] == _SHB_MAGIC or head[:4] in _CLASSIC_MAGICS
+    return head[:4] == _SHB_MAGIC or head[:4] in _CLASSIC
 
 
 def read(stream: BinaryIO, warn: Callable[[str], None], name: str = "-") -> Iterator[Chunk]:
@@ -72,8 +79,8 @@ def read(stream: BinaryIO, warn: Callable[[str], None], name: str = "-") -> Iter
     warning); one whose header is whole but wrong is no pcapng file.
     """
     magic = stream.read(4)
-    if magic in _CLASSIC_MAGICS:
-        raise CaptureError(f"{name}: classic pcap is not supported; convert with: editcap -F pcapng IN OUT")
+    if magic in _CLASSIC:
+        return _classic(stream, magic, warn, name)
     if magic != _SHB_MAGIC:
         raise CaptureError(f"{name}: not a pcapng file")
     head = magic + stream.read(8)  # the block length and the byte-order magic
@@ -102,6 +109,10 @@ class _Broken(Exception):
     def __init__(self, offset: int) -> None:
         super().__init__(offset)
         self.offset = offset
+
+
+class _Snapped(Exception):
+    """The packet at `offset` was cut by the capture tool's snaplen; str() is the warning."""
 
 
 class _Skip(Exception):
@@ -197,7 +208,7 @@ def _packets(stream: BinaryIO, head: bytes, warn: Callable[[str], None], name: s
                 elif btype in _PACKETS:
                     if several is None and count == 0:
                         _check_linktypes(interfaces, warn, name)
-                    chunk = _packet(order, btype, body, interfaces, offset, warn, name)
+                    chunk = _packet(order, btype, body, interfaces, offset, warn, name, count)
                 elif btype == _ISB:
                     chunk = _end(order, body, interfaces)
             except struct.error:
@@ -213,6 +224,8 @@ def _packets(stream: BinaryIO, head: bytes, warn: Callable[[str], None], name: s
                     chunk = chunk._replace(channel=chunk.channel + 1)
                 count += btype != _ISB  # an end marker is time passing, not a packet
                 yield chunk
+    except _Snapped as e:
+        warn(str(e))
     except _Broken as e:
         warn(f"{name}: cut off in the middle of a block at byte {e.offset}; "
              f"decoded the {plural(count, 'packet')} before it")
@@ -328,7 +341,7 @@ def _interface(order: str, body: bytes) -> _Interface:
 
 
 def _packet(order: str, btype: int, body: bytes, interfaces: list[_Interface], offset: int,
-            warn: Callable[[str], None], name: str) -> Chunk | None:
+            warn: Callable[[str], None], name: str, count: int) -> Chunk | None:
     if btype == _SPB:  # interface 0, no time
         if not interfaces:
             raise _Skip(f"simple packet at byte {offset} comes before any interface block; skipped",
@@ -347,9 +360,9 @@ def _packet(order: str, btype: int, body: bytes, interfaces: list[_Interface], o
         # An Enhanced Packet Block's 32-bit interface id; the obsolete Packet Block's is 16 bits,
         # then 16 bits of drop count. The fields after are the same.
         if btype == _EPB:
-            iface_id, high, low, captured = struct.unpack_from(order + "IIII", body)
+            iface_id, high, low, captured, original = struct.unpack_from(order + "IIIII", body)
         else:
-            iface_id, _drops, high, low, captured = struct.unpack_from(order + "HHIII", body)
+            iface_id, _drops, high, low, captured, original = struct.unpack_from(order + "HHIIII", body)
         if iface_id >= len(interfaces):
             raise _Skip(f"packet at byte {offset} is on interface {iface_id}, "
                         f"which no interface block describes; skipped", once=("interface", iface_id))
@@ -360,6 +373,8 @@ def _packet(order: str, btype: int, body: bytes, interfaces: list[_Interface], o
     interface = interfaces[iface_id]
     if interface.linktype is None:
         return None  # its broken interface block was warned about
+    if original > captured and interface.linktype in _LINKTYPES:
+        raise _Snapped(_snapped(name, offset, captured, original, count))
     if interface.linktype not in _LINKTYPES:
         if not interface.warned:
             interface.warned = True
@@ -387,22 +402,84 @@ def _packet(order: str, btype: int, body: bytes, interfaces: list[_Interface], o
 def _check_linktypes(interfaces: list[_Interface], warn: Callable[[str], None], name: str) -> None:
     """At the file's first packet: CaptureError when no interface is on a link type read here
     (nothing would be read, and no warning alone says why), a warning for each one that is not."""
-    other = [(i, x) for i, x in enumerate(interfaces) if x.linktype is not None and x.linktype not in _LINKTYPES]
+    other = [(i, x, x.linktype) for i, x in enumerate(interfaces)
+             if x.linktype is not None and x.linktype not in _LINKTYPES]
     if not other:
         return
     if len(other) == len(interfaces):
-        said = ", ".join(_linktype_of(i, x.linktype) for i, x in other)
+        said = ", ".join(_linktype_of(i, linktype) for i, _, linktype in other)
         raise CaptureError(f"{name}: no interface has a link type servoshark reads ({said}): {READ_LINKTYPES}")
-    for i, x in other:
-        if x.warned:
-            continue
-        x.warned = True
-        warn(f"{name}: {_linktype_of(i, x.linktype)}, skipped: {READ_LINKTYPES}")
+    for i, x, linktype in other:
+        if not x.warned:
+            x.warned = True
+            warn(f"{name}: {_linktype_of(i, linktype)}, skipped: {READ_LINKTYPES}")
 
 
-def _linktype_of(iface_id: int, linktype: int | None) -> str:
-    label = _LINKTYPE_NAMES.get(linktype) if linktype is not None else None
-    return f"pcapng interface {iface_id} has link type {linktype}" + (f" ({label})" if label else "")
+def _linktype(linktype: int) -> str:
+    label = _LINKTYPE_NAMES.get(linktype)
+    return f"{linktype} ({label})" if label else str(linktype)
+
+
+def _linktype_of(iface_id: int, linktype: int) -> str:
+    return f"pcapng interface {iface_id} has link type {_linktype(linktype)}"
+
+
+READ_LINKTYPES = f"servoshark reads link types {' and '.join(map(_linktype, _LINKTYPES))}"
+
+
+def _classic(stream: BinaryIO, magic: bytes, warn: Callable[[str], None], name: str) -> Iterator[Chunk]:
+    """Check a classic pcap's 24-byte header now (its version, its link type), then yield its packets."""
+    order, per_second = _CLASSIC[magic]
+    head = magic + stream.read(20)
+    if len(head) < 24:
+        warn(f"{name}: cut off in the middle of its pcap header; no packets")
+        return iter(())
+    major, _minor, _zone, _sigfigs, _snaplen, field = struct.unpack(order + "HHiIII", head[4:])
+    if major != 2:
+        raise CaptureError(f"{name}: pcap version {major} is not supported (only 2)")
+    linktype = field & _CLASSIC_LINKTYPE
+    if linktype not in _LINKTYPES:
+        raise CaptureError(f"{name}: the pcap file has link type {_linktype(linktype)}: {READ_LINKTYPES}")
+    return _classic_packets(stream, order, per_second, linktype, warn, name)
+
+
+def _classic_packets(stream: BinaryIO, order: str, per_second: int, linktype: int,
+                     warn: Callable[[str], None], name: str) -> Iterator[Chunk]:
+    offset, count = 24, 0
+    record = struct.Struct(order + "IIII")  # seconds, their fraction, captured and original length
+    while head := stream.read(record.size):
+        if len(head) < record.size:
+            break
+        seconds, fraction, captured, original = record.unpack(head)
+        if captured > _MAX_BLOCK:
+            warn(f"{name}: the packet record at byte {offset} says it holds {captured} bytes: the file is "
+                 f"broken there; decoded the {plural(count, 'packet')} before it")
+            return
+        data = stream.read(captured)
+        if len(data) < captured:
+            break
+        if original > captured:
+            warn(_snapped(name, offset, captured, original, count))
+            return
+        if linktype == LINKTYPE_WIRESHARK_UPPER_PDU:
+            payload = _upper_pdu_payload(data)
+            if payload is None:
+                warn(f"{name}: the packet at byte {offset} has broken exported-PDU tags, skipped")
+            data = payload or b""
+        if data:
+            count += 1
+            yield Chunk(seconds * _NS + fraction * _NS // per_second, data)
+        offset += record.size + captured
+    else:
+        return
+    warn(f"{name}: cut off in the middle of a packet at byte {offset}; decoded the {plural(count, 'packet')} before it")
+
+
+def _snapped(name: str, offset: int, captured: int, original: int, count: int) -> str:
+    """The warning for a packet the capture tool cut to its snaplen, where the reading stops."""
+    return (f"{name}: the packet at byte {offset} was cut by the capture tool (its snaplen) to {captured} of its "
+            f"{original} bytes: the rest was never recorded, which is no fault of the bus, so the capture is read "
+            f"only up to it ({plural(count, 'packet')}); capture again with no snaplen limit")
 
 
 def _end(order: str, body: bytes, interfaces: list[_Interface]) -> Chunk | None:
