@@ -1140,3 +1140,38 @@ def test_a_simple_packet_beyond_the_snaplen_is_cut_by_the_tool(tmp_path):
     path.write_bytes(shb() + snap4 + spb("<", PING[:4]) + block("<", 3, struct.pack("<I", 6) + PONG[:4]))
     _, chunks, warnings = read_all(path)
     assert chunks == [Chunk(None, PING[:4])] and "to 4 of its 6 bytes" in warnings[0], warnings
+
+
+# gzip, around any format
+
+@pytest.mark.parametrize("capture", ["polling.pcapng", "noisy.bin", "logic2.csv", "document-examples.txt"])
+def test_a_gzip_of_any_format_decodes_as_what_it_holds(cli, tmp_path, capture):
+    import gzip
+    data = gzip.compress((ROOT / "captures" / capture).read_bytes())
+    want = cli("decode", f"captures/{capture}", "--format", "jsonl").stdout
+    for name in (f"{capture}.gz", "nameless"):  # by its content, not its name
+        (tmp_path / name).write_bytes(data)
+        got = cli("decode", str(tmp_path / name), "--format", "jsonl")
+        assert (got.returncode, got.stderr, got.stdout) == (0, b"", want), name
+    got = cli("decode", "-", "--format", "jsonl", input=data)
+    assert (got.returncode, got.stderr, got.stdout) == (0, b"", want)
+
+
+def test_a_cut_gzip_decodes_up_to_the_cut_with_a_warning(tmp_path):
+    import gzip
+    import zlib
+    whole = (ROOT / "captures" / "noisy.bin").read_bytes()
+    data = gzip.compress(whole)
+    path = tmp_path / "cut.bin.gz"
+    path.write_bytes(data[: len(data) // 2])
+    _, chunks, warnings = read_all(path)
+    got = b"".join(c.data for c in chunks)
+    # what the first half of the compressed bytes holds, as zlib itself gives it
+    assert got == zlib.decompressobj(31).decompress(data[: len(data) // 2]) and whole.startswith(got) and got
+    assert warnings == [f"{path}: the gzip data is cut off after {len(got)} bytes decompressed; decoded up to the cut"]
+
+
+def test_broken_gzip_data_is_one_error_line(cli, tmp_path):
+    path = tmp_path / "bad.gz"
+    path.write_bytes(b"\x1f\x8b\x08\x00\x00\x00\x00\x00\x00\x03garbage")
+    assert "the gzip data is broken after 0 bytes decompressed" in one_error_line(cli("decode", str(path)))

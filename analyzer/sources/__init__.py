@@ -1,6 +1,7 @@
 """Capture files: one reader module per format, and the registry that picks one.
 
-A format is chosen by content before suffix: a strong magic (pcapng, a Saleae
+A gzip file of any format is read through (sources.gz), by its magic. A format
+is chosen by content before suffix: a strong magic (pcapng, a Saleae
 export's header row), then content that reads as hex text, then the suffix (a
 text format's only for text content, so a binary capture named .txt is raw),
 then any frame header in the content, which makes it raw. Every reader streams:
@@ -70,7 +71,7 @@ def quoted(text: str, limit: int = 40) -> str:
 
 
 # The format modules use CaptureError and seconds_to_ns, so they come after them.
-from analyzer.sources import hextext, mcap, pcapng, raw, saleae, serial_port  # noqa: E402
+from analyzer.sources import gz, hextext, mcap, pcapng, raw, saleae, serial_port  # noqa: E402
 from analyzer.sources.follow import FollowedFile  # noqa: E402
 from analyzer.sources.serial_port import LiveCapture  # noqa: E402
 
@@ -151,7 +152,11 @@ def open_capture(path: str, *, warn: Callable[[str], None] = _ignore, baud: int 
             raise CaptureError(f"{label}: {_os_reason(e)}") from None
     try:
         head, stream = _take_head(file)
-        module = _pick(head, path, label)
+        inner = path
+        if gz.sniff(head):  # any format, compressed: what is inside is picked, by its content and name
+            head, stream = _take_head(gz.opened(stream, warn, label, HEAD_SIZE))
+            inner = path.removesuffix(".gz")
+        module = _pick(head, inner, label)
         # A hex file has time only when its lines carry timestamps; an MCAP says in its metadata.
         timing = module.timing(head) if hasattr(module, "timing") else module.TIMING
         # The rate the capture itself shows: a Saleae export's byte durations, an MCAP's metadata.
@@ -199,7 +204,7 @@ def _take_head(stream: BinaryIO) -> tuple[bytes, BinaryIO]:
         if not more:
             break
         head += more
-        if raw.sniff(head) or any(m.sniff(head) for m in _SNIFFED):
+        if raw.sniff(head) or gz.sniff(head) or any(m.sniff(head) for m in _SNIFFED):
             break
     if stream.seekable():
         stream.seek(-len(head), io.SEEK_CUR)

@@ -1,0 +1,64 @@
+"""gzip around a capture of any format: found by its magic, not its name, and decompressed as it is read.
+
+A gzip stream cut short (a copy or a download that stopped) gives the bytes up to the
+cut, with a warning, as a capture cut short does; broken compressed data is an error.
+"""
+from __future__ import annotations
+
+import gzip
+import io
+import zlib
+from collections.abc import Callable
+from typing import TYPE_CHECKING, BinaryIO
+
+from analyzer.sources import CaptureError
+
+if TYPE_CHECKING:
+    from _typeshed import WriteableBuffer
+
+MAGIC = b"\x1f\x8b\x08"  # the gzip magic and deflate, its one compression method
+
+
+def sniff(head: bytes) -> bool:
+    return head[:3] == MAGIC
+
+
+def opened(stream: BinaryIO, warn: Callable[[str], None], name: str, size: int) -> BinaryIO:
+    """The decompressed bytes of `stream`, a gzip file, read `size` bytes at a time; closing it closes `stream`."""
+    return io.BufferedReader(_Gunzipped(stream, warn, name), size)
+
+
+class _Gunzipped(io.RawIOBase):
+    def __init__(self, stream: BinaryIO, warn: Callable[[str], None], name: str) -> None:
+        self._stream = stream
+        self._gzip = gzip.GzipFile(fileobj=stream, mode="rb")
+        self._warn = warn
+        self._name = name
+        self._given = 0  # decompressed bytes so far
+        self._cut = False
+
+    def readable(self) -> bool:
+        return True
+
+    def readinto(self, buffer: WriteableBuffer) -> int:
+        if self._cut:
+            return 0
+        out = memoryview(buffer).cast("B")
+        try:
+            data = self._gzip.read1(len(out))
+        except EOFError:
+            self._cut = True
+            self._warn(f"{self._name}: the gzip data is cut off after {self._given} bytes decompressed; "
+                       f"decoded up to the cut")
+            return 0
+        except (gzip.BadGzipFile, zlib.error) as e:
+            raise CaptureError(f"{self._name}: the gzip data is broken after {self._given} bytes "
+                               f"decompressed ({e})") from None
+        out[: len(data)] = data
+        self._given += len(data)
+        return len(data)
+
+    def close(self) -> None:
+        super().close()
+        self._gzip.close()
+        self._stream.close()
