@@ -1,5 +1,6 @@
 import subprocess
 import sys
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
@@ -36,3 +37,19 @@ def one_error_line(result) -> str:
     assert len(lines) == 1, err
     assert lines[0].startswith("servoshark: error: ")
     return lines[0]
+
+
+def xml_char(c: str) -> bool:
+    """Whether XML 1.0 can hold the character at all (its Char production)."""
+    n = ord(c)
+    return n in (0x9, 0xA, 0xD) or 0x20 <= n <= 0xD7FF or 0xE000 <= n <= 0xFFFD or 0x10000 <= n <= 0x10FFFF
+
+
+def junit_xml(data: bytes) -> ET.Element:
+    """A JUnit document, parsed strictly as a CI server would: UTF-8, every character one XML 1.0 can
+    hold (ElementTree alone lets a few through), well formed. Every JUnit test reads its output here."""
+    text = data.decode("utf-8")
+    bad = sorted({c for c in text if not xml_char(c)})
+    assert not bad, f"characters XML 1.0 cannot hold: {bad}"
+    assert text.startswith("<?xml "), text[:60]
+    return ET.fromstring(data)

@@ -2,12 +2,12 @@
 import json
 import os
 import pty
+import shutil
 import socket
 import subprocess
 import sys
 import threading
 import time
-import xml.etree.ElementTree as ET
 from collections import Counter
 
 import pytest
@@ -17,7 +17,7 @@ from analyzer.sources.pcapng import PcapngWriter
 from analyzer.synth import polling
 from dissectors import build
 
-from conftest import ROOT, one_error_line
+from conftest import ROOT, junit_xml, one_error_line
 
 NOISY = "captures/noisy.bin"
 # The error rules that fire on noisy.bin; with all of them off, only warnings and info remain.
@@ -176,7 +176,7 @@ def test_json_reflects_rule_levels(cli):
 def test_junit_has_one_testcase_per_active_rule_and_one_failure_per_failed_rule(cli, off, level):
     result = cli("check", NOISY, "--format", "junit", "--fail-on", level, *rules_off(*off))
     assert result.returncode == 1
-    root = ET.fromstring(result.stdout)
+    root = junit_xml(result.stdout)
     assert root.tag == "testsuites"
     (suite,) = root.findall("testsuite")
     assert suite.get("name") == "servoshark check"
@@ -217,7 +217,7 @@ def test_junit_has_one_testcase_per_active_rule_and_one_failure_per_failed_rule(
 def test_junit_of_a_clean_capture_has_no_failures(cli):
     result = cli("check", "captures/polling.pcapng", "--format", "junit")
     assert result.returncode == 0
-    suite = ET.fromstring(result.stdout).find("testsuite")
+    suite = junit_xml(result.stdout).find("testsuite")
     assert len(suite.findall("testcase")) == len(RULES)
     assert suite.get("failures") == "0" and suite.get("skipped") == "0"
     assert not suite.findall(".//failure") and not suite.findall(".//skipped")
@@ -328,3 +328,19 @@ def test_counts_of_one_are_said_in_the_singular(cli, tmp_path):
     stats = cli("stats", str(path)).stdout.decode()
     assert stats.startswith(f"{path}: 1 frame, 1 junk byte, 7 bytes, timing none")
     assert "1 frames" not in report + stats and "1 bytes" not in report + stats
+
+
+@pytest.mark.parametrize("name, escaped", [
+    ("bell\x07and\x1b[31mescape.pcapng", "bell\\x07and\\x1b[31mescape.pcapng"),
+    (os.fsdecode(b"latin1-\xe9.pcapng"), "latin1-\\udce9.pcapng"),  # a byte that is no UTF-8
+    ("not-a-char-\ufffe.pcapng", "not-a-char-\\ufffe.pcapng"),
+])
+@pytest.mark.parametrize("command", ["check", "diff"])
+def test_junit_of_a_path_xml_cannot_hold_is_still_xml(cli, tmp_path, name, escaped, command):
+    path = tmp_path / name
+    shutil.copy(ROOT / "captures" / "polling.pcapng", path)
+    args = [str(path)] if command == "check" else [str(path), "captures/misbehaving.pcapng"]
+    result = cli(command, *args, "--format", "junit")
+    assert result.returncode in (0, 1) and b"Traceback" not in result.stderr, result.stderr
+    # the path is there, with what XML cannot hold written as its escape
+    assert str(tmp_path / escaped) in {p.get("value") for p in junit_xml(result.stdout).iter("property")}

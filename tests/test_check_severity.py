@@ -1,10 +1,9 @@
 """`check --min-severity` and `--rule`: choosing which findings count."""
 import json
-import xml.etree.ElementTree as ET
 
 from analyzer.rules import RULES, SEVERITIES
 
-from conftest import one_error_line
+from conftest import junit_xml, one_error_line
 
 NOISY = "captures/noisy.bin"
 COMPLIANT = "captures/compliant.pcapng"
@@ -45,7 +44,7 @@ def test_min_severity_with_rules_off(cli):
 
 def test_junit_has_only_the_rules_that_count(cli):
     result = cli("check", NOISY, "--format", "junit", "--min-severity", "warning")
-    names = {c.get("name") for c in ET.fromstring(result.stdout).iter("testcase")}
+    names = {c.get("name") for c in junit_xml(result.stdout).iter("testcase")}
     assert names and all(RULES[n].severity != "info" for n in names)
 
 
@@ -73,5 +72,5 @@ def test_what_min_severity_leaves_out_is_said(cli):
     assert text.endswith(f"; {below} findings below error left out (--min-severity)"), text
     assert "left out" not in cli("check", NOISY).stdout.decode()
     props = {p.get("name"): p.get("value") for p in
-             ET.fromstring(cli("check", NOISY, "--format", "junit", "--min-severity", "error").stdout).iter("property")}
+             junit_xml(cli("check", NOISY, "--format", "junit", "--min-severity", "error").stdout).iter("property")}
     assert (props["min_severity"], props["left_out"]) == ("error", str(below))

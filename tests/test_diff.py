@@ -2,7 +2,6 @@
 import gc
 import json
 import random
-import xml.etree.ElementTree as ET
 from array import array
 from difflib import SequenceMatcher
 
@@ -17,7 +16,7 @@ from analyzer.sources.pcapng import PcapngWriter
 from analyzer.synth import polling
 from dissectors import build
 
-from conftest import ROOT, one_error_line
+from conftest import ROOT, junit_xml, one_error_line
 
 GOLDEN = "captures/polling.pcapng"
 CHAR = char_ns(115200)
@@ -209,7 +208,7 @@ def test_text_reads_like_a_review(cli, tmp_path, variant):
 def test_junit_fails_the_transactions_that_differ(cli, tmp_path, variant):
     result = cli("diff", GOLDEN, differing(tmp_path, variant), "--format", "junit")
     assert result.returncode == 1, result.stderr
-    suite = ET.fromstring(result.stdout).find("testsuite")
+    suite = junit_xml(result.stdout).find("testsuite")
     failures = [(case.get("name"), f.get("type")) for case in suite.iter("testcase") for f in case.findall("failure")]
     assert sorted(failures) == sorted({(what, kind) for kind, _, _, what, _ in EXPECTED[variant]})
     assert suite.get("failures") == str(len(failures))
@@ -218,7 +217,7 @@ def test_junit_fails_the_transactions_that_differ(cli, tmp_path, variant):
 
 def test_equal_junit_passes_every_case(cli):
     result = cli("diff", GOLDEN, GOLDEN, "--format", "junit")
-    suite = ET.fromstring(result.stdout).find("testsuite")
+    suite = junit_xml(result.stdout).find("testsuite")
     assert result.returncode == 0 and suite.get("failures") == "0"
     assert {c.get("name") for c in suite.iter("testcase")} == {
         f"{cmd} servo {s}" for cmd in ("data_monitor", "read_position") for s in (0, 1, 2)}
@@ -392,7 +391,7 @@ def test_added_and_missing_in_decodes_words(cli):
 
 def test_junit_has_one_failure_per_testcase_as_check_has(cli):
     result = cli("diff", GOLDEN, "captures/misbehaving.pcapng", "--format", "junit")
-    suite = ET.fromstring(result.stdout).find("testsuite")
+    suite = junit_xml(result.stdout).find("testsuite")
     cases = list(suite.iter("testcase"))
     failed = [c for c in cases if c.findall("failure")]
     assert all(len(c.findall("failure")) == 1 for c in cases if c.findall("failure"))

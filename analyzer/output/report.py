@@ -7,6 +7,7 @@ the output lists them all (JSON, JUnit).
 from __future__ import annotations
 
 import json
+import re
 import xml.etree.ElementTree as ET
 from collections.abc import Iterable
 from typing import TextIO
@@ -227,8 +228,31 @@ def write_junit_suite(suite: ET.Element, counts: dict[str, int], out: TextIO) ->
     for element in (suites, suite):
         for key, value in counts.items():
             element.set(key, str(value))
+    for element in suites.iter():
+        _xml_safe(element)
     ET.indent(suites)
     out.write(ET.tostring(suites, encoding="unicode", xml_declaration=True) + "\n")
+
+
+# What XML 1.0 cannot hold, not even as a character reference: the C0 controls but tab and line ends, lone
+# surrogates (the undecodable bytes of a file name), U+FFFE and U+FFFF. A capture's path or bytes can have them.
+_NOT_XML = re.compile("[^\t\n\r\x20-\ud7ff\ue000-\ufffd\U00010000-\U0010ffff]")
+
+
+def _escaped(text: str) -> str:
+    """`text` with each character XML cannot hold written as its Python escape (\\x01, \\udcff)."""
+    return _NOT_XML.sub(lambda m: ascii(m[0])[1:-1], text)
+
+
+def _xml_safe(element: ET.Element) -> None:
+    """Escape, in place, what XML cannot hold in the element's text, tail and attributes (the one place every
+    JUnit document passes: ElementTree writes them raw, and no XML parser reads the file then)."""
+    if element.text:
+        element.text = _escaped(element.text)
+    if element.tail:
+        element.tail = _escaped(element.tail)
+    for key, value in element.attrib.items():
+        element.set(key, _escaped(value))
 
 
 def _junit_line(f: Finding) -> str:
