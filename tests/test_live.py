@@ -146,6 +146,26 @@ def test_live_decode_of_a_vanished_port():
     assert err.count(b"?)") == 1 and b"multiple access" not in err
 
 
+@pytest.mark.parametrize("port_is", ["new", "golden"])
+def test_diff_with_a_vanished_port_says_it_was_lost(tmp_path, port_is):
+    """What came before the port went is compared, but that is no verdict: as check, exit 2."""
+    data = traffic(3)
+    golden = tmp_path / "golden.bin"
+    golden.write_bytes(data)
+    p = Pty()
+    proc = start("diff", *((str(golden), p.path) if port_is == "new" else (p.path, str(golden))))
+    wait_for_open(proc, p.path)
+    p.send_paced(data)
+    time.sleep(0.3)
+    p.hang_up()
+    out, err = proc.communicate(timeout=10)
+    assert proc.returncode == 2, err
+    assert out.decode().endswith("equal: 3 transactions match\n")  # the comparison of what was received
+    last = err.decode().strip().splitlines()[-1]
+    assert last.startswith("servoshark: error: ") and "unplugged" in last, err
+    assert last.endswith("; the comparison covers what was received before it") and b"Traceback" not in err
+
+
 def test_duration_stops_by_itself(tmp_path):
     out = tmp_path / "bus.pcapng"
     with pty() as p:

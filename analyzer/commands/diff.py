@@ -11,9 +11,9 @@ from analyzer.errors import UsageError
 from analyzer.options import MS
 from dissectors import field_names
 
-from .common import add_analysis_args, add_capture_args, consume, open_events
+from .common import add_analysis_args, add_capture_args, consume, open_events, port_lost
 
-EXIT_EQUAL, EXIT_DIFFER = 0, 1  # 2, an error, is the CLI's
+EXIT_EQUAL, EXIT_DIFFER, EXIT_BAD_INPUT = 0, 1, 2
 _UNITS_NS = {"": MS, "ms": MS, "us": 1_000, "s": 1_000_000_000}
 # Frame facts a key holds beside the fields and units (see analyzer.diff.frame_key).
 _OTHER_NAMES = ("checksum_ok", "truncated", "malformed", "content", "raw")
@@ -27,7 +27,7 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
         "answers it got), aligned as a sequence and never by absolute time: commands and answers\n"
         "missing or added, fields that changed (in units), findings that appeared or cleared,\n"
         "intervals and latencies that moved by more than --time-tolerance.\n"
-        "Exit 0 when they are equal, 1 when they differ, 2 for bad input.",
+        "Exit 0 when they are equal, 1 when they differ, 2 for bad input or a port lost part way.",
         epilog="examples:\n  servoshark diff golden.pcapng run.pcapng\n"
         "  servoshark diff golden.pcapng run.pcapng --ignore temperature --ignore voltage\n"
         "  servoshark diff golden.pcapng run.pcapng --time-tolerance 2ms --format junit > diff.xml",
@@ -67,16 +67,20 @@ def _do_diff(args: argparse.Namespace) -> int:
     if args.golden == "-" and args.new == "-":
         raise UsageError("only one of GOLDEN and NEW can be standard input")
     ignore = Ignore(args.ignore)
-    sides = []
+    sides, lives = [], []
     for path in (args.golden, args.new):
         warnings: list[str] = []
         capture, stream = open_events(argparse.Namespace(**{**vars(args), "capture": path}), warnings)
         builder = Builder(Side(capture.timing, ignore))
         consume(stream, builder.add, "read", warnings)
         sides.append(builder.finish())
+        lives.append(capture.live)
     golden, new = sides
     result = compare(golden, new, tolerance_ns=args.time_tolerance, timing=not args.no_timing)
     WRITERS[args.format](Report(args.golden, args.new, golden, new, result, args.time_tolerance, args.ignore),
                          sys.stdout)
     sys.stdout.flush()
+    # Each lost port is said; what came before it is compared, but that is no verdict on the run.
+    if [port_lost(live, "the comparison covers what was received before it") for live in lives].count(True):
+        return EXIT_BAD_INPUT
     return EXIT_EQUAL if result.equal else EXIT_DIFFER
