@@ -475,6 +475,44 @@ def test_baud_is_none_for_every_other_format(tmp_path):
         assert open_capture(str(ROOT / "captures" / name)).baud is None
 
 
+def test_saleae_ascii_radix_lone_backslash_is_the_byte_0x5c(tmp_path):
+    path = tmp_path / "ascii.csv"
+    path.write_text(SALEAE_HEADER + "uart,data,0.001,0,\\\nuart,data,0.002,0,'\\'\nuart,data,0.003,0,\\\\\n")
+    _, chunks, warnings = read_all(path)
+    assert chunks == [Chunk(1_000_000, b"\\"), Chunk(2_000_000, b"\\"), Chunk(3_000_000, b"\\")]
+    assert warnings == []
+
+
+def test_saleae_logic1_serial_export(tmp_path):
+    path = tmp_path / "logic1.csv"
+    path.write_text("Time [s],Value,Parity Error,Framing Error\n"
+                    "0.000100000000000,0x12,,\n"
+                    "0.000110000000000,0x4C,,\n"
+                    "0.000120000000000,0x01,,Error\n")
+    capture, chunks, warnings = read_all(path)
+    assert (capture.format, capture.timing, capture.baud) == ("saleae", EXACT, None)
+    assert chunks == [Chunk(100_000, b"\x12"), Chunk(110_000, b"\x4c"), Chunk(120_000, b"\x01")]
+    assert warnings == [f"{path}: 1 bytes were flagged with a framing or parity error; they are kept as read"]
+
+
+@pytest.mark.parametrize("header", ["Time [s],Analyzer Name,Decoded Protocol Result",
+                                    "Time[s], Analyzer Name, Decoded Protocol Result"])
+def test_saleae_logic1_decoded_protocol_results(tmp_path, cli, header):
+    path = tmp_path / "logic1.csv"
+    rows = [f"0.{i + 1:04d},Async Serial,0x{b:02X}" for i, b in enumerate(PING + PONG)]
+    rows[-1] += " (framing error)"
+    path.write_text("\n".join([header, *rows, "0.0020,Tap,0x12"]) + "\n")
+    _, chunks, warnings = read_all(path)
+    assert b"".join(c.data for c in chunks) == PING + PONG + b"\x12"
+    assert [c.t_ns for c in chunks] == [*range(100_000, 1_300_000, 100_000), 2_000_000]
+    assert {c.channel for c in chunks[:-1]} == {1} and chunks[-1].channel == 2  # two analyzers, two channels
+    assert warnings == [f"{path}: 1 bytes were flagged with a framing or parity error; they are kept as read"]
+    got = cli("decode", str(path), "--format", "jsonl")
+    records = [json.loads(x) for x in got.stdout.splitlines()]
+    assert got.returncode == 0 and [(r["dir"], r["cmd"]) for r in records if r["type"] == "frame"] == [
+        ("command", "ping"), ("response", "ping")]
+
+
 def test_saleae_suffix_without_header(tmp_path):
     path = tmp_path / "other.csv"
     path.write_text("Time [s],Channel 0\n0.0,1\n")

@@ -1,8 +1,18 @@
-"""Saleae Logic 2 async serial CSV export: one row a byte, timed by the analyzer's sample clock.
+"""Saleae Logic async serial CSV exports: one row a byte, timed by the analyzer's sample clock.
+
+Logic 2:
 
     name,type,start_time,duration,data
     "Async Serial",data,0.000123,8.68e-05,0x12
     "Async Serial","data",2024-07-06T21:54:02.105977600+00:00,0.0009895,0x53
+
+Logic 1.x, the analyzer's own export and the export of every analyzer's results
+(no byte durations, so no line rate):
+
+    Time [s],Value,Parity Error,Framing Error
+    0.000123,0x12,,
+    Time [s],Analyzer Name,Decoded Protocol Result
+    0.000123,Async Serial,0x12
 
 Columns are found by name. start_time is in seconds (from the capture's start or
 its trigger, so it may be negative), or, with Logic 2's absolute-time export
@@ -34,11 +44,15 @@ from analyzer.sources import CaptureError, checked_ns, quoted, seconds_to_ns
 from dissectors.units import BAUD_CODES
 
 NAME = "saleae"
-DESCRIPTION = "Saleae Logic 2 async serial CSV export (name,type,start_time,duration,data)"
+DESCRIPTION = "Saleae Logic 2 or 1.x async serial CSV export (name,type,start_time,duration,data; Time [s],Value)"
 SUFFIXES = (".csv",)
 TIMING = EXACT
 
 _REQUIRED = ("name", "type", "start_time", "data")
+# Logic 1.x's columns, by Logic 2's names: a header with a time and a byte column of these is an export.
+_LOGIC1 = {"time [s]": "start_time", "time[s]": "start_time", "value": "data", "decoded protocol result": "data",
+           "analyzer name": "name"}
+_ERRORS = ("error", "parity error", "framing error")  # columns a flagged byte has filled
 _MAX_HEADER = 64 * 1024  # a longer first line is no header: do not read a binary file whole
 _IN_SECONDS, _IN_ISO = "in seconds", "an ISO 8601 time"  # the two forms of start_time
 # 2024-07-06T21:54:02.105977600+00:00: the fraction is read digit by digit, since datetime keeps only us.
@@ -63,9 +77,9 @@ def read(stream: BinaryIO, warn: Callable[[str], None], name: str = "-") -> Iter
     columns = _columns(stream.readline(_MAX_HEADER))
     if columns is None:
         raise CaptureError(f"{name}: not a Saleae CSV export: the first row needs the columns "
-                           + ", ".join(_REQUIRED))
-    several = None  # unknown on a stream that cannot be scanned ahead
-    if stream.seekable():
+                           + ", ".join(_REQUIRED) + " (Logic 2), or Time [s] and Value (Logic 1.x)")
+    several = None if "name" in columns else False  # unknown on a stream that cannot be scanned ahead
+    if several is None and stream.seekable():
         start = stream.tell()
         several = _several_names(stream, columns["name"])
         stream.seek(start)
@@ -110,7 +124,10 @@ def _columns(header: bytes) -> dict[str, int] | None:
     columns: dict[str, int] = {}
     for i, cell in enumerate(row):
         columns.setdefault(cell.strip().lower(), i)
-    return columns if all(c in columns for c in _REQUIRED) else None
+    if all(c in columns for c in _REQUIRED):
+        return columns
+    logic1 = {_LOGIC1.get(c, c): i for c, i in reversed(columns.items())}
+    return logic1 if "start_time" in logic1 and "data" in logic1 and "start_time" not in columns else None
 
 
 def _several_names(stream: BinaryIO, column: int) -> bool:
@@ -193,7 +210,7 @@ def _rows(lines: _Lines, columns: dict[str, int], several: bool | None,
             continue
         if len(row) < width:
             raise _RowError(f"{name}:{lineno}: {len(row)} columns, the header has {width}")
-        analyzer = row[columns["name"]]
+        analyzer = row[columns["name"]] if "name" in columns else ""
         if analyzer not in channels:
             if several is None and len(channels) == 1:
                 warn(f"{name}:{lineno}: a second analyzer {quoted(analyzer)} in a stream that cannot be "
@@ -203,7 +220,7 @@ def _rows(lines: _Lines, columns: dict[str, int], several: bool | None,
         if data == "":
             continue  # a row with no byte, e.g. a framing error alone
         try:
-            byte = _byte(data)
+            byte = _byte(_result(data))
         except ValueError:
             raise _RowError(f"{name}:{lineno}: data is not a byte: {quoted(data)}") from None
         stamp = row[columns["start_time"]].strip()
@@ -241,10 +258,18 @@ def _iso_to_ns(text: str) -> int:
 
 def _flagged(row: list[str], columns: dict[str, int]) -> bool:
     """The analyzer marked this byte bad: its type is not plain data, or its error column is filled."""
-    kind = row[columns["type"]].strip().lower()
-    error = columns.get("error")
-    return "error" in kind or "framing" in kind or "parity" in kind or (
-        error is not None and error < len(row) and row[error].strip() != "")
+    kind = row[columns["type"]].strip().lower() if "type" in columns else ""
+    if "type" not in columns and "error" in row[columns["data"]].lower():
+        kind = "error"  # Logic 1.x says it in the decoded result: 0x12 (framing error)
+    errors = [columns[c] for c in _ERRORS if c in columns]
+    return "error" in kind or "framing" in kind or "parity" in kind or any(
+        i < len(row) and row[i].strip() != "" for i in errors)
+
+
+def _result(data: str) -> str:
+    """The byte of a Logic 1.x decoded result that says more after it (0x12 (framing error)); else `data`."""
+    head, _, rest = data.strip().partition(" ")
+    return head if head.lower().startswith("0x") and "error" in rest.lower() else data
 
 
 def _byte(data: str) -> int:
@@ -260,7 +285,7 @@ def _byte(data: str) -> int:
     else:
         if len(text) >= 3 and text[0] == text[-1] == "'":
             text = text[1:-1]
-        if text.startswith("\\"):
+        if len(text) > 1 and text.startswith("\\"):  # an escape such as \n; a lone backslash is itself
             text = codecs.decode(text, "unicode_escape")
         if len(text) != 1:
             raise ValueError(data)
