@@ -105,6 +105,30 @@ class LineLoad:
                 f"--baud is probably not the bus's rate")
 
 
+def forwards(chunks: Iterable[Chunk], name: str, warn: Callable[[str], None]) -> Iterator[Chunk]:
+    """The chunks, with no times from the first that is stamped before the one before it on its channel:
+    its times run backwards (a clock stepped back, recordings appended out of order), so no time after it
+    can be placed, and piling its bytes up at the last good time would make up a bus load and intervals
+    no line can have. Said once, with where."""
+    last: dict[int, int] = {}
+    offsets: dict[int, int] = {}
+    untimed = False
+    for chunk in chunks:
+        t = chunk.t_ns
+        if t is not None and not untimed:
+            before = last.get(chunk.channel)
+            if before is not None and t < before:
+                untimed = True
+                where = f"byte {offsets.get(chunk.channel, 0)}" + (f" of channel {chunk.channel}" * bool(chunk.channel))
+                warn(f"{name}: times run backwards at {where}: a read stamped {(before - t) / 1e6:.3f} ms before "
+                     f"the one before it; from there on the capture is read without times (no bus load, "
+                     f"intervals or latencies are made of them)")
+            else:
+                last[chunk.channel] = t
+        offsets[chunk.channel] = offsets.get(chunk.channel, 0) + len(chunk.data)
+        yield chunk._replace(t_ns=None) if untimed and t is not None else chunk
+
+
 class Chain:
     """One pass of the whole pipeline over an open capture.
 
@@ -140,7 +164,7 @@ class Chain:
     def _chunks(self) -> Iterator[Chunk]:
         """The chunks up to a read error: what came before it is still decoded and analysed."""
         try:
-            yield from self.capture.chunks
+            yield from forwards(self.capture.chunks, self.capture.name, self.warn)
         except CaptureError as e:
             self.error = str(e)
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from analyzer.analysis import analyze
 from analyzer.model import ESTIMATED, Chunk
 from analyzer.options import MS, Options
@@ -87,20 +89,49 @@ def test_stats_survives_any_baud(cli, tmp_path):
 
 
 # -- a clock that steps back ------------------------------------------------------
-def test_time_going_backwards_is_a_warning(cli, tmp_path):
+def test_time_going_backwards_is_one_warning_saying_where_and_no_times_after_it(cli, tmp_path):
     path = tmp_path / "back.pcapng"
     write_pcapng(path, [(START, PING), (START + MS, PONG), (START - 5 * MS, PING2), (START - 4 * MS, PONG2),
                         (START - 20 * MS, PING)])
     result = cli("decode", str(path), "--format", "jsonl")
     assert result.returncode == 0
-    err = result.stderr.decode().splitlines()
-    assert err[0].startswith("servoshark: warning: time goes back 6.000 ms at byte 12") and "placed at" in err[0]
-    assert err[1] == "servoshark: warning: time went backwards at 3 reads in all"
+    assert result.stderr.decode().splitlines() == [
+        f"servoshark: warning: {path}: times run backwards at byte 12: a read stamped 6.000 ms before the one "
+        "before it; from there on the capture is read without times (no bus load, intervals or latencies are "
+        "made of them)"]
     times = [json.loads(x)["t"] for x in result.stdout.splitlines() if json.loads(x)["type"] == "frame"]
-    assert times == sorted(times)  # kept in order, held at the last time
-    assert cli("decode", str(path), "-Y", "frame").stderr.count(b"time goes back") == 1
+    assert None not in times[:2] and times[:2] == sorted(times[:2]) and times[2:] == [None, None, None]
+    assert cli("decode", str(path), "-Y", "frame").stderr.count(b"times run backwards") == 1
 
 
+def backwards(path, kind: str) -> None:
+    """A master polling servo 1 every 7 ms, whose times jump 10 s back after the first command: as
+    hex text with timestamps, a Saleae export (exact times) or a pcapng."""
+    reads = [(10 * 10**9, PING)] + [(i * 7 * MS + k * MS // 2, frame) for i in range(40)
+                                      for k, frame in enumerate((PING, PONG))]
+    if kind == "hex":
+        path.write_text("".join(f"{t / 1e9:.4f} {data.hex(' ')}\n" for t, data in reads))
+    elif kind == "saleae":
+        path.write_text("name,type,start_time,duration,data\n" + "".join(
+            f"uart,data,{(t + i * 10_000) / 1e9:.6f},0.0000095,0x{b:02x}\n" for t, data in reads
+            for i, b in enumerate(data)))
+    else:
+        write_pcapng(path, reads)
+
+
+@pytest.mark.parametrize("kind", ["hex", "saleae", "pcapng"])
+def test_times_running_backwards_make_no_bus_load_nor_timing_findings(cli, tmp_path, kind):
+    path = tmp_path / f"back.{ {'hex': 'txt', 'saleae': 'csv', 'pcapng': 'pcapng'}[kind] }"
+    backwards(path, kind)
+    stats = cli("stats", str(path), "--format", "json")
+    assert stats.returncode == 0, stats.stderr
+    warnings = stats.stderr.decode().splitlines()
+    assert len(warnings) == 1 and "times run backwards at byte 6:" in warnings[0], warnings
+    load = json.loads(stats.stdout)["bus_load"]
+    assert load is None or load["percent"] <= 100, load  # was 10,000 %, blamed on --baud
+    check = cli("check", str(path), "--format", "json")
+    rules = {f["rule"] for f in json.loads(check.stdout)["findings"]}
+    assert not rules & {"resp.collision", "timing.command_interval", "resp.unsolicited"}, rules
 def test_no_warning_when_time_only_goes_forward(cli):
     assert cli("decode", "captures/polling.pcapng").stderr == b""
 

@@ -29,6 +29,7 @@ class Extent:
         self.frames = 0
         self.junk_bytes = 0
         self.bytes = 0
+        self.timed_bytes = 0  # of the records with a time: what the bus load is of
         self.first_ns: int | None = None
         self.last_ns: int | None = None
 
@@ -44,6 +45,8 @@ class Extent:
         t, t_end = rec.t_ns, rec.t_end_ns
         first = t if t is not None else t_end
         last = t_end if t_end is not None else t
+        if first is not None:
+            self.timed_bytes += len(rec.raw)
         if first is not None and (self.first_ns is None or first < self.first_ns):
             self.first_ns = first
         if last is not None and (self.last_ns is None or last > self.last_ns):
@@ -136,7 +139,7 @@ class Stats:
         e = self.extent
         duration = e.duration_ns
         load = None if not duration or duration < 0 else {
-            "percent": 100 * e.bytes * 10 / (duration / 1e9 * baud), "bytes": e.bytes,
+            "percent": 100 * e.timed_bytes * 10 / (duration / 1e9 * baud), "bytes": e.timed_bytes,
             "duration_s": duration / 1e9, "baud": baud}
         order = list(RULES)
         return {
