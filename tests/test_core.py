@@ -314,6 +314,7 @@ EPB_CASES = [
     ("a trailing length that disagrees", _epb([0, 0, 0, 0, 0], trailer=36)),
     ("a captured length past the block", _epb([0, 0, 0, 5, 5], b"abcd")),
     ("a captured length of 2^32 - 1", _epb([0, 0, 0, 0xFFFFFFFF, 0], b"abcd")),
+    ("a packet cut to a snaplen (its original length beyond)", _epb([0, 0, 0, 4, 5], b"abcd")),
     ("a block past the end of the buffer", _epb([0, 0, 0, 4, 4], b"abcd")[:-1]),
     ("a total length past the end", _epb([0, 0, 0, 0, 0], length=0xFFFFFFFC)),
     ("a block over 16 MiB", _epb([0, 0, 0, 0, 0], bytes((16 << 20) - 28), length=(16 << 20) + 4)),
