@@ -115,7 +115,7 @@ def forwards(chunks: Iterable[Chunk], name: str, warn: Callable[[str], None]) ->
     untimed = False
     for chunk in chunks:
         t = chunk.t_ns
-        if t is not None and not untimed:
+        if t is not None and chunk.data and not untimed:  # an empty chunk is time passing, no read
             before = last.get(chunk.channel)
             if before is not None and t < before:
                 untimed = True
