@@ -1213,3 +1213,28 @@ def test_broken_gzip_data_is_one_error_line(cli, tmp_path):
     path = tmp_path / "bad.gz"
     path.write_bytes(b"\x1f\x8b\x08\x00\x00\x00\x00\x00\x00\x03garbage")
     assert "the gzip data is broken after 0 bytes decompressed" in one_error_line(cli("decode", str(path)))
+
+
+def test_a_gzip_on_a_pipe_is_decoded_as_it_comes(monkeypatch):
+    """The first reads are there before the writer has sent the rest, or closed the pipe."""
+    import zlib
+    r, w = os.pipe()
+    monkeypatch.setattr(sys, "stdin", SimpleNamespace(buffer=os.fdopen(r, "rb")))
+    gz = zlib.compressobj(wbits=31)
+    os.write(w, gz.compress(PING * 3) + gz.flush(zlib.Z_SYNC_FLUSH))  # what there is so far, whole
+    opened: list = []
+
+    def read_first() -> None:
+        capture = open_capture("-")
+        opened.append((capture, next(capture.chunks)))
+
+    reader = threading.Thread(target=read_first, daemon=True)
+    reader.start()
+    reader.join(60)
+    got = list(opened)  # what came before the rest was sent
+    os.write(w, gz.compress(PONG) + gz.flush())
+    os.close(w)
+    reader.join(60)
+    assert got and got[0][1].data.startswith(PING), "the first read waited for the end of the pipe"
+    capture, first = got[0]
+    assert b"".join(c.data for c in [first, *capture.chunks]) == PING * 3 + PONG

@@ -28,10 +28,24 @@ def opened(stream: BinaryIO, warn: Callable[[str], None], name: str, size: int) 
     return io.BufferedReader(_Gunzipped(stream, warn, name), size)
 
 
+class _Available:
+    """A stream whose read(n) gives what there is, up to n bytes: gzip reads 8 KiB at a time, which
+    on a pipe would wait for 8 KiB to come."""
+
+    def __init__(self, stream: BinaryIO) -> None:
+        self._read: Callable[[int], bytes] = getattr(stream, "read1", stream.read)
+
+    def read(self, n: int, /) -> bytes:
+        return self._read(n)
+
+    def seek(self, n: int, /) -> object:
+        raise io.UnsupportedOperation("read once, from the start")  # gzip seeks only to go back
+
+
 class _Gunzipped(io.RawIOBase):
     def __init__(self, stream: BinaryIO, warn: Callable[[str], None], name: str) -> None:
         self._stream = stream
-        self._gzip = gzip.GzipFile(fileobj=stream, mode="rb")
+        self._gzip = gzip.GzipFile(fileobj=_Available(stream), mode="rb")
         self._warn = warn
         self._name = name
         self._given = 0  # decompressed bytes so far
