@@ -81,6 +81,7 @@ def _do_diff(args: argparse.Namespace) -> int:
                          sys.stdout)
     sys.stdout.flush()
     # Each lost port is said; what came before it is compared, but that is no verdict on the run.
-    if [port_lost(live, "the comparison covers what was received before it") for live in lives].count(True):
+    lost = [port_lost(live, "the comparison covers what was received before it") for live in lives]
+    if any(lost):
         return EXIT_BAD_INPUT
     return EXIT_EQUAL if result.equal else EXIT_DIFFER

@@ -126,8 +126,12 @@ def _columns(header: bytes) -> dict[str, int] | None:
         columns.setdefault(cell.strip().lower(), i)
     if all(c in columns for c in _REQUIRED):
         return columns
-    logic1 = {_LOGIC1.get(c, c): i for c, i in reversed(columns.items())}
-    return logic1 if "start_time" in logic1 and "data" in logic1 and "start_time" not in columns else None
+    if "start_time" in columns:
+        return None  # a Logic 2 header short of a column
+    logic1: dict[str, int] = {}
+    for cell, i in columns.items():
+        logic1.setdefault(_LOGIC1.get(cell, cell), i)
+    return logic1 if "start_time" in logic1 and "data" in logic1 else None
 
 
 def _several_names(stream: BinaryIO, column: int) -> bool:
