@@ -15,7 +15,7 @@ import pytest
 
 from analyzer.model import ESTIMATED, EXACT, NONE, Chunk
 from analyzer.sources import CaptureError, formats, open_capture
-from analyzer.sources.pcapng import PcapngWriter
+from analyzer.sources.pcapng import READ_LINKTYPES, PcapngWriter
 
 from conftest import ROOT, one_error_line
 
@@ -450,6 +450,44 @@ def test_baud_is_none_for_every_other_format(tmp_path):
         assert open_capture(str(ROOT / "captures" / name)).baud is None
 
 
+def test_saleae_ascii_radix_lone_backslash_is_the_byte_0x5c(tmp_path):
+    path = tmp_path / "ascii.csv"
+    path.write_text(SALEAE_HEADER + "uart,data,0.001,0,\\\nuart,data,0.002,0,'\\'\nuart,data,0.003,0,\\\\\n")
+    _, chunks, warnings = read_all(path)
+    assert chunks == [Chunk(1_000_000, b"\\"), Chunk(2_000_000, b"\\"), Chunk(3_000_000, b"\\")]
+    assert warnings == []
+
+
+def test_saleae_logic1_serial_export(tmp_path):
+    path = tmp_path / "logic1.csv"
+    path.write_text("Time [s],Value,Parity Error,Framing Error\n"
+                    "0.000100000000000,0x12,,\n"
+                    "0.000110000000000,0x4C,,\n"
+                    "0.000120000000000,0x01,,Error\n")
+    capture, chunks, warnings = read_all(path)
+    assert (capture.format, capture.timing, capture.baud) == ("saleae", EXACT, None)
+    assert chunks == [Chunk(100_000, b"\x12"), Chunk(110_000, b"\x4c"), Chunk(120_000, b"\x01")]
+    assert warnings == [f"{path}: 1 bytes were flagged with a framing or parity error; they are kept as read"]
+
+
+@pytest.mark.parametrize("header", ["Time [s],Analyzer Name,Decoded Protocol Result",
+                                    "Time[s], Analyzer Name, Decoded Protocol Result"])
+def test_saleae_logic1_decoded_protocol_results(tmp_path, cli, header):
+    path = tmp_path / "logic1.csv"
+    rows = [f"0.{i + 1:04d},Async Serial,0x{b:02X}" for i, b in enumerate(PING + PONG)]
+    rows[-1] += " (framing error)"
+    path.write_text("\n".join([header, *rows, "0.0020,Tap,0x12"]) + "\n")
+    _, chunks, warnings = read_all(path)
+    assert b"".join(c.data for c in chunks) == PING + PONG + b"\x12"
+    assert [c.t_ns for c in chunks] == [*range(100_000, 1_300_000, 100_000), 2_000_000]
+    assert {c.channel for c in chunks[:-1]} == {1} and chunks[-1].channel == 2  # two analyzers, two channels
+    assert warnings == [f"{path}: 1 bytes were flagged with a framing or parity error; they are kept as read"]
+    got = cli("decode", str(path), "--format", "jsonl")
+    records = [json.loads(x) for x in got.stdout.splitlines()]
+    assert got.returncode == 0 and [(r["dir"], r["cmd"]) for r in records if r["type"] == "frame"] == [
+        ("command", "ping"), ("response", "ping")]
+
+
 def test_saleae_suffix_without_header(tmp_path):
     path = tmp_path / "other.csv"
     path.write_text("Time [s],Channel 0\n0.0,1\n")
@@ -697,7 +735,24 @@ def test_pcapng_other_link_type_warned_once_and_skipped(tmp_path):
     )
     _, chunks, warnings = read_all(path)
     assert chunks == [Chunk(2_000, PING, 1), Chunk(4_000, PONG, 1)]
-    assert warnings == [f"{path}: pcapng interface 1 has link type 1, skipped"]
+    assert warnings == [f"{path}: pcapng interface 1 has link type 1 (ETHERNET), skipped: {READ_LINKTYPES}"]
+
+
+@pytest.mark.parametrize("linktype, label", [(1, "ETHERNET"), (148, "USER1"), (162, "USER15")])
+def test_a_pcapng_of_no_link_type_read_here_is_one_error_line_naming_it(cli, tmp_path, linktype, label):
+    path = tmp_path / "other.pcapng"
+    path.write_bytes(shb() + idb("<", linktype) + epb("<", 0, 1, PING) + epb("<", 0, 2, PONG))
+    for command in ("decode", "check", "stats"):
+        line = one_error_line(cli(command, str(path)))
+        assert f"interface 0 has link type {linktype} ({label})" in line and "147 (USER0)" in line, line
+
+
+def test_a_pcapng_of_tshark_made_with_another_link_type_is_one_error_line(cli, tmp_path):
+    if shutil.which("editcap") is None:
+        pytest.skip("editcap is not installed")
+    path = tmp_path / "ether.pcapng"
+    subprocess.run(["editcap", "-T", "ether", "captures/polling.pcapng", str(path)], check=True, cwd=ROOT)
+    assert "link type 1 (ETHERNET)" in one_error_line(cli("decode", str(path)))
 
 
 def test_pcapng_pcap_suffix_and_magic_without_suffix(tmp_path):
@@ -790,14 +845,49 @@ def test_pcapng_suffix_on_another_file(tmp_path):
     assert str(info.value) == f"{path}: not a pcapng file"
 
 
-@pytest.mark.parametrize("magic", ["a1b2c3d4", "d4c3b2a1", "a1b23c4d", "4d3cb2a1"])
-def test_classic_pcap_is_refused(tmp_path, magic):
-    for name in ("old.pcap", "old.dat"):
+def classic(order, magic, per_second, records, linktype=147):
+    """A classic pcap: its header, then (seconds, fraction, data, original length or None) records."""
+    out = struct.pack(order + "IHHiIII", magic, 2, 4, 0, 0, 65535, linktype)
+    for seconds, fraction, data, original in records:
+        out += struct.pack(order + "IIII", seconds, fraction, len(data), original or len(data)) + data
+    return out
+
+
+@pytest.mark.parametrize("order", ["<", ">"])
+@pytest.mark.parametrize("magic, per_second", [(0xA1B2C3D4, 10**6), (0xA1B23C4D, 10**9)])
+def test_classic_pcap_is_read_in_either_byte_order_and_resolution(tmp_path, order, magic, per_second):
+    for name in ("old.pcap", "old.dat"):  # by its magic, whatever its name
         path = tmp_path / name
-        path.write_bytes(bytes.fromhex(magic) + bytes(20) + PING)
-        with pytest.raises(CaptureError) as info:
-            open_capture(str(path))
-        assert str(info.value) == f"{path}: classic pcap is not supported; convert with: editcap -F pcapng IN OUT"
+        path.write_bytes(classic(order, magic, per_second, [(3, 5, PING, None), (3, per_second - 1, PONG, None)]))
+        capture, chunks, warnings = read_all(path)
+        assert (capture.format, capture.timing, warnings) == ("pcapng", ESTIMATED, [])
+        scale = 10**9 // per_second
+        assert chunks == [Chunk(3 * 10**9 + 5 * scale, PING), Chunk(4 * 10**9 - scale, PONG)]
+
+
+def test_classic_pcap_of_tshark_decodes_as_its_pcapng(cli, tmp_path):
+    if shutil.which("editcap") is None:
+        pytest.skip("editcap is not installed")
+    path = tmp_path / "ns.pcap"
+    subprocess.run(["editcap", "-F", "nseclibpcap", "captures/polling.pcapng", str(path)], check=True, cwd=ROOT)
+    got = cli("decode", str(path), "--format", "jsonl")
+    assert got.returncode == 0 and got.stderr == b"", got.stderr
+    assert got.stdout == cli("decode", "captures/polling.pcapng", "--format", "jsonl").stdout
+
+
+def test_classic_pcap_of_another_link_type_is_one_error_line(cli, tmp_path):
+    path = tmp_path / "ether.pcap"
+    path.write_bytes(classic("<", 0xA1B2C3D4, 10**6, [(1, 0, PING, None)], linktype=1))
+    line = one_error_line(cli("decode", str(path)))
+    assert line == f"servoshark: error: {path}: the pcap file has link type 1 (ETHERNET): {READ_LINKTYPES}"
+
+
+def test_classic_pcap_cut_off_decodes_up_to_the_cut(tmp_path):
+    path = tmp_path / "cut.pcap"
+    path.write_bytes(classic("<", 0xA1B2C3D4, 10**6, [(1, 0, PING, None), (2, 0, PONG, None)])[:-3])
+    _, chunks, warnings = read_all(path)
+    assert chunks == [Chunk(10**9, PING)]
+    assert warnings == [f"{path}: cut off in the middle of a packet at byte 46; decoded the 1 packet before it"]
 
 
 # registry
@@ -1017,3 +1107,110 @@ def test_text2pcap_output_matches_tshark(tmp_path):
     assert [c.data for c in chunks] == [PING, PONG, b"\x05"]
     assert chunks == expected
     assert warnings == []
+
+
+# packets cut by the capture tool's snaplen
+
+BUS_FAULTS = ("frame.truncated", "resp.collision", "resp.missing", "bus.junk", "frame.checksum")
+
+
+def assert_cut_is_the_tools(result):
+    """A check of a capture cut by its snaplen: a warning that says so, and no bus fault made of the cut."""
+    err, out = result.stderr.decode(), result.stdout.decode()
+    assert result.returncode == 0, err
+    assert "cut by the capture tool (its snaplen)" in err and "Traceback" not in err, err
+    assert not any(rule in out for rule in BUS_FAULTS), out
+
+
+def test_a_committed_capture_cut_by_snaplen_has_no_bus_fault(cli):
+    # tests/fixtures/polling-snaplen10.pcapng is `editcap -s 10 captures/polling.pcapng`
+    assert_cut_is_the_tools(cli("check", "tests/fixtures/polling-snaplen10.pcapng"))
+
+
+@pytest.mark.parametrize("kind", ["pcapng", "pcap"])
+def test_a_capture_cut_by_editcap_snaplen_has_no_bus_fault(cli, tmp_path, kind):
+    if shutil.which("editcap") is None:
+        pytest.skip("editcap is not installed")
+    path = tmp_path / f"snap.{kind}"
+    subprocess.run(["editcap", "-F", kind, "-s", "10", "captures/polling.pcapng", str(path)], check=True, cwd=ROOT)
+    assert_cut_is_the_tools(cli("check", str(path)))
+
+
+def test_a_cut_packet_ends_the_reading_where_it_is(tmp_path):
+    cut = block("<", 6, struct.pack("<IIIII", 0, 0, 3, 4, len(PONG)) + PONG[:4])  # 4 of its 6 bytes
+    path = tmp_path / "cut.pcapng"
+    path.write_bytes(shb() + idb() + epb("<", 0, 1, PING) + cut + epb("<", 0, 5, PING))
+    _, chunks, warnings = read_all(path)
+    assert chunks == [Chunk(1_000, PING)]
+    assert warnings == [f"{path}: the packet at byte {len(shb() + idb() + epb('<', 0, 1, PING))} was cut by the "
+                        f"capture tool (its snaplen) to 4 of its 6 bytes: the rest was never recorded, which is no "
+                        f"fault of the bus, so the capture is read only up to it (1 packet); capture again with no "
+                        f"snaplen limit"]
+
+
+def test_a_simple_packet_beyond_the_snaplen_is_cut_by_the_tool(tmp_path):
+    snap4 = block("<", 1, struct.pack("<HHI", 147, 0, 4))
+    path = tmp_path / "spb.pcapng"
+    path.write_bytes(shb() + snap4 + spb("<", PING[:4]) + block("<", 3, struct.pack("<I", 6) + PONG[:4]))
+    _, chunks, warnings = read_all(path)
+    assert chunks == [Chunk(None, PING[:4])] and "to 4 of its 6 bytes" in warnings[0], warnings
+
+
+# gzip, around any format
+
+@pytest.mark.parametrize("capture", ["polling.pcapng", "noisy.bin", "logic2.csv", "document-examples.txt"])
+def test_a_gzip_of_any_format_decodes_as_what_it_holds(cli, tmp_path, capture):
+    import gzip
+    data = gzip.compress((ROOT / "captures" / capture).read_bytes())
+    want = cli("decode", f"captures/{capture}", "--format", "jsonl").stdout
+    for name in (f"{capture}.gz", "nameless"):  # by its content, not its name
+        (tmp_path / name).write_bytes(data)
+        got = cli("decode", str(tmp_path / name), "--format", "jsonl")
+        assert (got.returncode, got.stderr, got.stdout) == (0, b"", want), name
+    got = cli("decode", "-", "--format", "jsonl", input=data)
+    assert (got.returncode, got.stderr, got.stdout) == (0, b"", want)
+
+
+def test_a_cut_gzip_decodes_up_to_the_cut_with_a_warning(tmp_path):
+    import gzip
+    import zlib
+    whole = (ROOT / "captures" / "noisy.bin").read_bytes()
+    data = gzip.compress(whole)
+    path = tmp_path / "cut.bin.gz"
+    path.write_bytes(data[: len(data) // 2])
+    _, chunks, warnings = read_all(path)
+    got = b"".join(c.data for c in chunks)
+    # what the first half of the compressed bytes holds, as zlib itself gives it
+    assert got == zlib.decompressobj(31).decompress(data[: len(data) // 2]) and whole.startswith(got) and got
+    assert warnings == [f"{path}: the gzip data is cut off after {len(got)} bytes decompressed; decoded up to the cut"]
+
+
+def test_broken_gzip_data_is_one_error_line(cli, tmp_path):
+    path = tmp_path / "bad.gz"
+    path.write_bytes(b"\x1f\x8b\x08\x00\x00\x00\x00\x00\x00\x03garbage")
+    assert "the gzip data is broken after 0 bytes decompressed" in one_error_line(cli("decode", str(path)))
+
+
+def test_a_gzip_on_a_pipe_is_decoded_as_it_comes(monkeypatch):
+    """The first reads are there before the writer has sent the rest, or closed the pipe."""
+    import zlib
+    r, w = os.pipe()
+    monkeypatch.setattr(sys, "stdin", SimpleNamespace(buffer=os.fdopen(r, "rb")))
+    gz = zlib.compressobj(wbits=31)
+    os.write(w, gz.compress(PING * 3) + gz.flush(zlib.Z_SYNC_FLUSH))  # what there is so far, whole
+    opened: list = []
+
+    def read_first() -> None:
+        capture = open_capture("-")
+        opened.append((capture, next(capture.chunks)))
+
+    reader = threading.Thread(target=read_first, daemon=True)
+    reader.start()
+    reader.join(60)
+    got = list(opened)  # what came before the rest was sent
+    os.write(w, gz.compress(PONG) + gz.flush())
+    os.close(w)
+    reader.join(60)
+    assert got and got[0][1].data.startswith(PING), "the first read waited for the end of the pipe"
+    capture, first = got[0]
+    assert b"".join(c.data for c in [first, *capture.chunks]) == PING * 3 + PONG
