@@ -248,7 +248,7 @@ def test_install_into_a_place_that_cannot_be_written_is_one_error_line(cli, tmp_
     blocker = tmp_path / "file"
     blocker.write_text("")
     line = one_error_line(cli("wireshark", "install", "--dir", str(blocker / "plugins")))
-    assert str(blocker / "plugins") in line
+    assert line.endswith(f"{blocker}: not a directory")  # the file in the way is named
 
 
 def test_a_layout_check_without_a_lua_twin_is_refused(monkeypatch):

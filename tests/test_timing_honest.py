@@ -15,6 +15,7 @@ from analyzer.pipeline import char_ns, decode
 from analyzer.sources.pcapng import PcapngWriter
 from dissectors import build
 
+from conftest import one_error_line
 from test_rules import CHAR, START, cmd, rsp
 
 PING, PONG = cmd("ping", servo_id=1), rsp("ping", servo_id=1)
@@ -83,9 +84,10 @@ def test_stats_counts_what_was_not_measured_apart(cli, tmp_path):
 def test_stats_survives_any_baud(cli, tmp_path):
     path = tmp_path / "one.txt"
     path.write_text("0.5 00\n")
-    result = cli("stats", str(path), "--baud", "30000000000")
+    result = cli("stats", str(path), "--baud", "12000000")  # the highest rate --baud takes
     assert result.returncode == 0, result.stderr
     assert "bus load" in result.stdout.decode()
+    assert "at most 12000000 baud" in one_error_line(cli("stats", str(path), "--baud", "30000000000"))
 
 
 # -- a clock that steps back ------------------------------------------------------
