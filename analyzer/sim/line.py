@@ -70,10 +70,9 @@ class Outbox:
         """When the next byte is due, or None when there is nothing to send."""
         if not self._segments:
             return None
-        start: int
-        done: int
         start, _, done = self._segments[0]
-        return start + (done + 1) * self.char_ns
+        due: int = start + (done + 1) * self.char_ns
+        return due
 
 
 class Line:
