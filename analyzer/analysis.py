@@ -17,7 +17,7 @@ from collections.abc import Iterable, Iterator, Sequence
 from dissectors import Cmd
 
 from .model import COMMAND, ESTIMATED, Decoded, Event, Finding, Frame, Junk, Tick
-from .options import Options
+from .options import SEVERITIES, Options
 from .pairing import Expectation, Pairer
 from .rules import (
     AHEAD,
@@ -30,7 +30,6 @@ from .rules import (
     LATE,
     RESPONSE,
     RULES,
-    SEVERITIES,
     SLOW,
     TO_BROADCAST,
     TRUNCATED,

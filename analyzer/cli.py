@@ -2,7 +2,10 @@
 
 Each subcommand module has `add_subparser(subparsers)`, which registers it and
 sets `func` to its `_do_<name>(args)`; the root only wires them and turns errors
-into one line (`--debug` shows the traceback).
+into one line (`--debug` shows the traceback). Every run builds every parser, so a
+subcommand module imports at its top only what its parser needs: what its command
+runs on (the dissectors, the rules, the readers and writers) is imported by the
+command when it runs.
 """
 from __future__ import annotations
 
@@ -10,14 +13,12 @@ import argparse
 import codecs
 import importlib
 import io
-import json
 import os
 import sys
 from collections.abc import Sequence
 from typing import NoReturn
 
 from . import __version__
-from .core import IN_USE as CORE_IN_USE
 from .errors import UsageError
 
 SUBCOMMANDS = ("decode", "check", "stats", "view", "diff", "export", "record", "sim", "demo", "ports",
@@ -79,6 +80,8 @@ _PLAIN = {"°": "deg", "µ": "u"}
 def _plain(e: UnicodeError) -> tuple[str, int]:
     if not isinstance(e, UnicodeEncodeError):  # registered for standard output's encoding only
         raise e
+    import json  # only for a character the encoding lacks
+
     text = e.object[e.start:e.end]
     return "".join(_PLAIN.get(c) or json.dumps(c)[1:-1] for c in text), e.end
 
@@ -105,13 +108,24 @@ def _drop_stdout() -> None:
         pass
 
 
+def version() -> str:
+    from .core import IN_USE
+
+    return f"servoshark {__version__} ({IN_USE})"
+
+
+def _asks_version(argv: list[str]) -> bool:
+    """`servoshark [--debug] --version`: answered before any parser is built."""
+    return "--version" in argv and all(a in ("--version", "--debug") for a in argv)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="servoshark",
         description="Protocol analyzer and bus sniffer for the UART/RS485 bus-servo protocol "
         "(commands 12 4C, responses 05 1C).",
     )
-    parser.add_argument("--version", action="version", version=f"servoshark {__version__} ({CORE_IN_USE})")
+    parser.add_argument("--version", action="version", version=version())
     parser.add_argument("--debug", action="store_true", help=DEBUG_HELP)
     subparsers = parser.add_subparsers(title="commands", metavar="COMMAND", dest="command", parser_class=_Parser)
     parser.commands = subparsers
@@ -128,6 +142,9 @@ def main(argv: list[str] | None = None) -> int:
     debug = "--debug" in argv
     _open_stdout()
     try:
+        if _asks_version(argv):
+            print(version())
+            return 0
         args = build_parser().parse_args(argv)
         if not hasattr(args, "func"):
             build_parser().print_help(sys.stderr)

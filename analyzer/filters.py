@@ -97,8 +97,9 @@ from functools import cache
 from typing import Any, NamedTuple
 
 from analyzer.model import COMMAND, JUNK_REASONS, RESPONSE
+from analyzer.options import SEVERITIES
 from analyzer.output.records import SEVERITY
-from analyzer.rules import RULES, SEVERITIES
+from analyzer.rules import RULES
 from dissectors import BY_NAME, REGISTRY, UNKNOWN, layout_fields
 from dissectors.units import DATA_IDS, NO_DATA_POSITION, STATUS_BITS
 

@@ -29,8 +29,8 @@ from typing import Any
 from dissectors import dissect
 
 from .model import COMMAND, JUNK_REASONS, RESPONSE, Chunk, Decoded, Event, Finding, Frame, Junk, Tick
-from .options import Options
-from .pipeline import DEFAULT_BAUD, Chain
+from .options import DEFAULT_BAUD, Options
+from .pipeline import Chain
 from .sources import Capture
 from .state import BusState
 

@@ -8,6 +8,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 MS = 1_000_000
+DEFAULT_BAUD = 115200  # the vendor SDKs' line rate
+SEVERITIES = ("info", "warning", "error")  # of a rule's findings, lowest first
 
 
 @dataclass
@@ -20,7 +22,7 @@ class Options:
     read_jitter_ns: int = 5 * MS  # with times from serial reads, pauses inside a frame shorter than this are not seen
     latency_max_ns: int = 10 * MS  # responses slower than this: timing.response_latency
     levels: dict[str, str] = field(default_factory=dict)  # rule id -> severity, or "off"
-    baud: int = 115200  # the line rate, for character times
+    baud: int = DEFAULT_BAUD  # the line rate, for character times
 
     @property
     def char_ns(self) -> int:

@@ -15,10 +15,8 @@ from dissectors import Cmd, DataId, dissect
 from .analysis import Analyzer
 from .framing import Splitter, split
 from .model import COMMAND, RESPONSE, Chunk, Decoded, Event, Frame, Junk, Tick
-from .options import Options, char_ns
+from .options import DEFAULT_BAUD, Options, char_ns
 from .sources import Capture, CaptureError
-
-DEFAULT_BAUD = 115200
 
 
 class BaudWatch:

@@ -20,7 +20,6 @@ from .options import Options
 from .pairing import END, Expectation, owed
 from .state import BROADCAST, MOVES, RELEASED, BusState
 
-SEVERITIES = ("info", "warning", "error")
 # What a rule looks at: frames that are not clean (a bad checksum, malformed, unknown or
 # undocumented, a pause inside; clean frames, the bulk of a capture, skip these rules),
 # commands, responses, frames cut short (only these rules: no meaning is read into them),

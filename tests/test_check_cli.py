@@ -12,7 +12,8 @@ from collections import Counter
 
 import pytest
 
-from analyzer.rules import RULES, SEVERITIES
+from analyzer.options import SEVERITIES
+from analyzer.rules import RULES
 from analyzer.sources.pcapng import PcapngWriter
 from analyzer.synth import polling
 from dissectors import build

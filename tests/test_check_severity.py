@@ -2,7 +2,8 @@
 import json
 import xml.etree.ElementTree as ET
 
-from analyzer.rules import RULES, SEVERITIES
+from analyzer.options import SEVERITIES
+from analyzer.rules import RULES
 
 from conftest import one_error_line
 

@@ -41,7 +41,7 @@ TICKS = os.sysconf("SC_CLK_TCK")
 # readers have their sniffer open (the sim's --master would start at once).
 MASTER = """
 import json, sys, time
-from analyzer.sim import ScriptedMaster
+from analyzer.sim.master import ScriptedMaster
 port, baud, seconds, interval_ms, servos = sys.argv[1:]
 m = ScriptedMaster(port, "polling", [int(s) for s in servos.split(",")], baud=int(baud),
                    interval_ns=int(interval_ms) * 1_000_000).start()

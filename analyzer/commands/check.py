@@ -4,12 +4,11 @@ from __future__ import annotations
 import argparse
 import sys
 
-from analyzer.options import char_ns
-from analyzer.output.report import SINKS, CheckReport
-from analyzer.rules import SEVERITIES
+from analyzer.options import SEVERITIES, char_ns
 
 from .common import add_analysis_args, add_capture_args, consume, open_events, port_lost
 
+FORMATS = ("text", "json", "junit")  # analyzer.output.report.SINKS, named without importing the rules
 # DESIGN "Sinks": 0 nothing at or above --fail-on, 1 something, 2 bad input (as the CLI's usage errors).
 EXIT_PASS, EXIT_FAIL, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -28,7 +27,7 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     add_capture_args(p, follow_option=True)
-    p.add_argument("--format", choices=tuple(SINKS), default="text",
+    p.add_argument("--format", choices=FORMATS, default="text",
                    help="report format (default: text); junit has one testcase per rule, for CI")
     p.add_argument("--fail-on", choices=SEVERITIES, default="error",
                    help="exit 1 when a finding of this severity or above exists (default: error)")
@@ -40,6 +39,8 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
 
 
 def _do_check(args: argparse.Namespace) -> int:
+    from analyzer.output.report import SINKS, CheckReport
+
     warnings: list[str] = []
     capture, stream = open_events(args, warnings)
     report = CheckReport(args.capture, capture.timing, args.fail_on, dict(args.rule), char_ns(args.baud),

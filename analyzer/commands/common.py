@@ -2,22 +2,25 @@
 from __future__ import annotations
 
 import argparse
-import difflib
 import os
 import sys
 import time
 from collections.abc import Callable, Generator, Iterator
-from typing import TextIO
+from typing import TYPE_CHECKING, TextIO
 
 from analyzer.errors import UsageError
-from analyzer.model import Event, Tick
-from analyzer.options import Options
-from analyzer.pipeline import DEFAULT_BAUD, Chain
-from analyzer.rules import RULES, SEVERITIES
-from analyzer.sources import Capture, CaptureError, autobaud, formats, open_capture, serial_port
-from analyzer.sources.serial_port import LiveCapture
+from analyzer.options import DEFAULT_BAUD, SEVERITIES, Options
 
 from .argtypes import baud, interval_ns, ms_to_ns, number, seconds
+
+if TYPE_CHECKING:
+    from analyzer.model import Event
+    from analyzer.pipeline import Chain
+    from analyzer.sources import Capture
+    from analyzer.sources.serial_port import LiveCapture
+
+# The capture formats, for the help: analyzer.sources.formats() imports every reader to say them.
+FORMATS = ("raw", "hex", "pcapng", "saleae", "mcap")
 
 
 def add_capture_args(p: argparse.ArgumentParser, names: tuple[str, ...] = ("capture",), *,
@@ -27,7 +30,7 @@ def add_capture_args(p: argparse.ArgumentParser, names: tuple[str, ...] = ("capt
     With `read_option`, the capture may be given as tshark's `-r FILE` instead (args.read_file);
     with `follow_option`, --follow reads a file that is still being written.
     """
-    fmts = ", ".join(name for name, _ in formats())
+    fmts = ", ".join(FORMATS)
     for name in names:
         p.add_argument(name, metavar=name.upper(), nargs="?" if read_option else None,
                        help=f"capture file ({fmts}; recognised by content, then suffix), - for standard input, "
@@ -80,6 +83,9 @@ def options(args: argparse.Namespace) -> Options:
 
 def open_chain(args: argparse.Namespace, warnings: list[str]) -> Chain:
     """The capture opened, and the pass of the pipeline over it."""
+    from analyzer.pipeline import Chain
+    from analyzer.sources import CaptureError, open_capture
+
     if args.baud == "auto":
         args.baud = auto_baud(args.capture)
     given = args.baud
@@ -104,6 +110,8 @@ def open_events(args: argparse.Namespace, warnings: list[str],
 
 
 def _first(chain: Chain, limit: int) -> Iterator[Event]:
+    from analyzer.model import Tick
+
     records = 0
     for item, evs in chain.records():
         yield from evs
@@ -123,6 +131,8 @@ def ended(chain: Chain, args: argparse.Namespace, events: Iterator[Event]) -> Ge
 
 def auto_baud(path: str) -> int:
     """--baud auto: listen at each rate of the document; only a live port can be listened to."""
+    from analyzer.sources import autobaud, serial_port
+
     if not serial_port.is_port(path):
         raise UsageError(f"{path}: --baud auto needs a live port; give a file's rate with --baud N")
     try:
@@ -161,6 +171,10 @@ def print_warnings(warnings: list[str]) -> None:
 
 
 def _rule_level(text: str) -> tuple[str, str]:
+    import difflib
+
+    from analyzer.rules import RULES  # only when --rule is given: the catalog imports the dissectors
+
     rid, sep, level = text.partition("=")
     if not sep:
         raise argparse.ArgumentTypeError(f"expected ID=LEVEL, e.g. timing.command_interval=off: {text!r}")

@@ -8,33 +8,26 @@ import sys
 from collections import Counter
 from collections.abc import Callable
 from itertools import islice
-from typing import IO, Any, Protocol, TextIO
+from typing import IO, TYPE_CHECKING, Any, Protocol, TextIO
 
 from analyzer.errors import UsageError
-from analyzer.filters import FilterError, Predicate, compile_filter
-from analyzer.model import Decoded, Event
-from analyzer.output import fields
-from analyzer.output.fields import FieldsSink
-from analyzer.output.jsonl import CsvSink, JsonlSink, JsonSink
-from analyzer.output.pcapng import FrameWriter
-from analyzer.output.records import filter_record
-from analyzer.output.summary import plural
-from analyzer.output.text import TIME_FORMATS, ColorTextSink, TextSink
-from dissectors import field_names
 
 from .argtypes import positive_int
 from .common import add_analysis_args, add_capture_args, cannot_write, consume, open_events, port_lost, same_file
 
+if TYPE_CHECKING:
+    from analyzer.filters import Predicate
+    from analyzer.model import Event
+    from analyzer.output.pcapng import FrameWriter
+
 FILTER_FILE_MAX = 1_000_000  # characters of a -Y @FILE: a filter is a line or a few, /dev/zero is endless
+FORMATS = ("text", "jsonl", "json", "csv", "fields")  # the sinks; only the one asked for is imported
+TIME_FORMATS = {"r": "relative", "a": "absolute", "d": "delta", "e": "epoch"}  # -t, as tshark's
 
 
 class Sink(Protocol):
     def write(self, ev: Event) -> None: ...
     def close(self) -> None: ...
-
-
-SINKS: dict[str, Callable[..., Sink]] = {"text": TextSink, "jsonl": JsonlSink, "json": JsonSink, "csv": CsvSink,
-                                         "fields": FieldsSink}
 
 
 def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -57,7 +50,7 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     p.add_argument("-Y", "--filter", metavar="FILTER",
                    help="display filter, e.g. 'servo == 3 && cmd == read_position', '!checksum_ok', "
                    "'position_deg > 90', 'junk', 'finding'; @FILE reads it from FILE")
-    p.add_argument("-T", "--format", choices=tuple(SINKS), default="text",
+    p.add_argument("-T", "--format", choices=FORMATS, default="text",
                    help="output format (default: text); jsonl is the stable machine-readable stream; "
                    "fields prints the -e columns")
     p.add_argument("-e", dest="columns", action="append", default=[], metavar="NAME",
@@ -88,6 +81,9 @@ def display_filter(text: str | None) -> Predicate | None:
     """The compiled -Y filter, or None; `@FILE` reads the filter from FILE (# comments allowed)."""
     if text is None:
         return None
+    from analyzer.filters import FilterError, compile_filter  # only with -Y
+    from dissectors import field_names
+
     if text.startswith("@"):
         path = text[1:]
         try:
@@ -113,6 +109,10 @@ def _columns(args: argparse.Namespace) -> dict[str, Any]:
         return {}
     if not args.columns:
         raise UsageError("-T fields needs at least one -e NAME")
+    from analyzer.filters import FilterError, compile_filter
+    from analyzer.output import fields
+    from dissectors import field_names
+
     for name in args.columns:
         try:
             compile_filter(name, field_names())  # the filter's own check of a name, with its suggestion
@@ -133,14 +133,23 @@ def use_color(choice: str, out: TextIO) -> bool:
 
 def _sink(args: argparse.Namespace, out: TextIO, columns: dict[str, Any]) -> Sink:
     if args.format == "fields":
+        from analyzer.output.fields import FieldsSink
+
         return FieldsSink(out, args.columns, **columns)
     if args.format != "text":
-        return SINKS[args.format](out)
+        from analyzer.output.jsonl import CsvSink, JsonlSink, JsonSink
+
+        sinks: dict[str, Callable[[TextIO], Sink]] = {"jsonl": JsonlSink, "json": JsonSink, "csv": CsvSink}
+        return sinks[args.format](out)
+    from analyzer.output.text import ColorTextSink, TextSink
+
     sink = ColorTextSink if use_color(args.color, out) else TextSink
     return sink(out, verbose=args.verbose, hex=args.hex, time_format=args.time_format)
 
 
 def _writer(path: str, warn: Callable[[str], None], interfaces: tuple[str, ...] | None = None) -> FrameWriter:
+    from analyzer.output.pcapng import FrameWriter  # only with -w
+
     try:
         return FrameWriter(sys.stdout.buffer if path == "-" else open(path, "wb"), interfaces or ("servoshark",),
                            warn=warn)
@@ -156,6 +165,10 @@ def _regular(f: IO[Any]) -> bool:
 
 
 def _do_decode(args: argparse.Namespace) -> int:
+    from analyzer.model import Decoded
+    from analyzer.output.records import filter_record
+    from analyzer.output.summary import plural
+
     if args.read_file is not None:
         if args.capture is not None:
             raise UsageError(f"two captures: {args.capture} and -r {args.read_file}")
@@ -187,6 +200,7 @@ def _do_decode(args: argparse.Namespace) -> int:
     streaming = live is not None or endless
     counts: Counter[str] = Counter()
     passed = getattr(sink, "passed", None)  # the text listing keeps tshark's clock across hidden records
+    flush = getattr(sink, "flush", None)  # JSON lines: each line as it comes
 
     def write(ev: Event) -> None:
         if isinstance(ev.item, Decoded):
@@ -205,8 +219,8 @@ def _do_decode(args: argparse.Namespace) -> int:
             if sink is not None:
                 sink.write(ev)
             if streaming:
-                if isinstance(sink, JsonlSink):
-                    sink.flush()
+                if flush is not None:
+                    flush()
                 out.flush()  # live: each frame as it comes, even into a pipe
                 if writer is not None:
                     writer.flush()

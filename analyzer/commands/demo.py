@@ -8,7 +8,6 @@ import sys
 import threading
 
 from analyzer.options import MS
-from analyzer.sim.master import ScriptedMaster
 
 from .argtypes import interval_ns
 from .sim import add_bus_args, check, on_signals, run_until_stopped, running_bus, summary
@@ -56,6 +55,8 @@ def _view(args: argparse.Namespace) -> str:
 
 
 def _do_demo(args: argparse.Namespace) -> int:
+    from analyzer.sim.master import ScriptedMaster
+
     extra = list(args.view_args)
     if extra[:1] == ["--"]:
         extra = extra[1:]

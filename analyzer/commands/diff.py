@@ -6,10 +6,8 @@ import difflib
 import re
 import sys
 
-from analyzer.diff import WRITERS, Builder, Ignore, Report, Side, compare
 from analyzer.errors import UsageError
 from analyzer.options import MS
-from dissectors import field_names
 
 from .common import add_analysis_args, add_capture_args, consume, open_events
 
@@ -17,6 +15,7 @@ EXIT_EQUAL, EXIT_DIFFER = 0, 1  # 2, an error, is the CLI's
 _UNITS_NS = {"": MS, "ms": MS, "us": 1_000, "s": 1_000_000_000}
 # Frame facts a key holds beside the fields and units (see analyzer.diff.frame_key).
 _OTHER_NAMES = ("checksum_ok", "truncated", "malformed", "content", "raw")
+FORMATS = ("text", "json", "junit")  # analyzer.diff.WRITERS, named without importing the dissectors
 
 
 def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -42,13 +41,15 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
                    "a bare number is ms")
     p.add_argument("--no-timing", action="store_true",
                    help="compare no intervals, latencies or timing findings")
-    p.add_argument("--format", choices=tuple(WRITERS), default="text",
+    p.add_argument("--format", choices=FORMATS, default="text",
                    help="output format (default: text); junit has one testcase per command and servo, for CI")
     add_analysis_args(p)
     p.set_defaults(func=_do_diff)
 
 
 def _field(name: str) -> str:
+    from dissectors import field_names  # only when --ignore is given
+
     known = field_names()
     if name in known or name in _OTHER_NAMES:
         return name
@@ -64,6 +65,8 @@ def _duration_ns(text: str) -> int:
 
 
 def _do_diff(args: argparse.Namespace) -> int:
+    from analyzer.diff import WRITERS, Builder, Ignore, Report, Side, compare
+
     if args.golden == "-" and args.new == "-":
         raise UsageError("only one of GOLDEN and NEW can be standard input")
     ignore = Ignore(args.ignore)

@@ -13,16 +13,14 @@ from types import FrameType
 from typing import TYPE_CHECKING, Any, BinaryIO, ParamSpec, TypeVar
 
 from analyzer.errors import UsageError
-from analyzer.model import Chunk, Event
-from analyzer.output.mcap import LIVE_FLUSH_NS, McapSink, Publish, metadata, run, schema_of
-from analyzer.output.pcapng import FrameWriter
-from analyzer.output.summary import plural
-from analyzer.output.whole import open_whole
 
 from .common import add_analysis_args, add_capture_args, cannot_write, consume, ended, open_chain, port_lost, same_file
 
 if TYPE_CHECKING:
     from foxglove.websocket import WebSocketServer
+
+    from analyzer.model import Chunk, Event
+    from analyzer.output.mcap import Publish
 
 WS_PORT = 8765  # Foxglove's default
 P = ParamSpec("P")
@@ -59,6 +57,10 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
 
 
 def _do_export(args: argparse.Namespace) -> int:
+    from analyzer.output.mcap import LIVE_FLUSH_NS, McapSink, metadata, run
+    from analyzer.output.pcapng import FrameWriter
+    from analyzer.output.summary import plural
+
     if not (args.mcap or args.pcapng or args.foxglove_ws):
         raise UsageError("nothing to export to: give --mcap OUT, --pcapng OUT or --foxglove-ws")
     if args.mcap == "-" and args.pcapng == "-":
@@ -214,6 +216,8 @@ def tcp_port(text: str) -> int:
 
 
 def _open(path: str) -> BinaryIO:
+    from analyzer.output.whole import open_whole
+
     if path == "-":
         return sys.stdout.buffer
     try:
@@ -244,6 +248,8 @@ def _server(port: int) -> Callable[[], tuple[WebSocketServer, Publish]]:
             server = foxglove.start_server(name="servoshark", host="127.0.0.1", port=port)
         except RuntimeError as e:  # the port is taken
             raise UsageError(f"--foxglove-ws: cannot serve on port {port}: {e}") from None
+        from analyzer.output.mcap import schema_of
+
         channels: dict[str, foxglove.Channel] = {}
 
         def sink(topic: str, log_time: int, message: dict[str, Any]) -> None:

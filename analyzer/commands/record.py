@@ -7,21 +7,17 @@ import sys
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from analyzer.errors import UsageError
-from analyzer.model import Chunk, Decoded, Junk, Tick
-from analyzer.options import Options
-from analyzer.output.mcap import LIVE_FLUSH_NS, McapSink, metadata, run
-from analyzer.output.summary import plural
-from analyzer.output.whole import open_whole
-from analyzer.pipeline import DEFAULT_BAUD, Chain
-from analyzer.recorder import RingFiles, Status, WriteError, record
-from analyzer.sources import Capture, serial_port
-from analyzer.sources.serial_port import LiveCapture, PortError, is_port
+from analyzer.options import DEFAULT_BAUD, Options
 
 from .argtypes import baud, megabytes, positive_int, seconds
 from .common import auto_baud, port_lost
+
+if TYPE_CHECKING:
+    from analyzer.model import Chunk, Decoded, Junk, Tick
+    from analyzer.sources.serial_port import LiveCapture
 
 
 def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -55,6 +51,10 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
 
 
 def _do_record(args: argparse.Namespace) -> int:
+    from analyzer.output.summary import plural
+    from analyzer.recorder import RingFiles, Status, record
+    from analyzer.sources.serial_port import LiveCapture, PortError, is_port
+
     if len(args.ports) > 2:
         raise UsageError("record takes one port, or two for a tap with separate master and servo lines")
     if args.ring is not None and args.max_size is None:
@@ -129,6 +129,10 @@ class McapRecording:
 
     def __init__(self, path: str, ports: list[str], live: LiveCapture, baud: int,
                  warn: Callable[[str], None]) -> None:
+        from analyzer.output.mcap import LIVE_FLUSH_NS, McapSink, metadata
+        from analyzer.output.whole import open_whole
+        from analyzer.sources import serial_port
+
         self.path = path
         self.name = ", ".join(ports)
         self.live, self.baud, self.warn = live, baud, warn
@@ -136,6 +140,10 @@ class McapRecording:
         self.sink = McapSink(open_whole(path), meta, LIVE_FLUSH_NS, time.monotonic_ns)
 
     def items(self, chunks: Iterator[Chunk]) -> Iterator[Decoded | Junk | Tick]:
+        from analyzer.output.mcap import run
+        from analyzer.pipeline import Chain
+        from analyzer.sources import Capture, serial_port
+
         capture = Capture(self.name, serial_port.NAME, serial_port.TIMING, chunks, live=self.live)
         for ev in run(Chain(capture, Options(baud=self.baud), self.warn), [self.write]):
             yield ev.item
@@ -144,6 +152,8 @@ class McapRecording:
         try:
             self.sink(topic, log_time, message)
         except OSError as e:
+            from analyzer.recorder import WriteError
+
             raise WriteError(f"{self.path}: cannot write: {e.strerror or e}") from None
 
     def close(self) -> str | None:

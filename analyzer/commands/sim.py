@@ -12,19 +12,19 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from typing import TYPE_CHECKING
 
 from analyzer.errors import UsageError
-from analyzer.options import MS
-from analyzer.pipeline import DEFAULT_BAUD
-from analyzer.sim.bus import Bus, WireLogError, sniffer_name
-from analyzer.sim.faults import FaultSpec, parse_faults
-from analyzer.sim.master import ScriptedMaster
-from analyzer.sim.ptys import Link, LinkError, check_link
-from analyzer.sim.scenarios import SCENARIOS
-from analyzer.sim.servo import SimServo
+from analyzer.options import DEFAULT_BAUD, MS
+from analyzer.sim import SCENARIOS
 
 from .argtypes import interval_ns, positive_int, seconds
 from .common import cannot_write
+
+if TYPE_CHECKING:
+    from analyzer.sim.bus import Bus
+    from analyzer.sim.faults import FaultSpec
+    from analyzer.sim.master import ScriptedMaster
 
 DEFAULT_SERVOS = "0,1,2"
 
@@ -84,6 +84,10 @@ def add_bus_args(p: argparse.ArgumentParser) -> None:
 @contextmanager
 def running_bus(args: argparse.Namespace) -> Iterator[Bus]:
     """A started bus with its links made and its paths printed; all undone on the way out."""
+    from analyzer.sim.bus import Bus, sniffer_name
+    from analyzer.sim.ptys import Link, LinkError, check_link
+    from analyzer.sim.servo import SimServo
+
     for path in (args.link_master, args.link_sniffer):
         if path:
             try:
@@ -164,6 +168,8 @@ def run_until_stopped(stop: threading.Event, duration: float | None, bus: Bus,
 
 
 def check(bus: Bus, master: ScriptedMaster | None) -> None:
+    from analyzer.sim.bus import WireLogError
+
     if isinstance(bus.error, WireLogError):
         raise UsageError(str(bus.error))
     if bus.error is not None:
@@ -186,6 +192,8 @@ def summary(bus: Bus, master: ScriptedMaster | None) -> None:
 
 
 def _do_sim(args: argparse.Namespace) -> int:
+    from analyzer.sim.master import ScriptedMaster
+
     stop = threading.Event()
     # Handlers first: a SIGTERM right after the paths are printed still ends the run cleanly.
     with on_signals(stop.set), running_bus(args) as bus:
@@ -223,6 +231,8 @@ def _servo_ids(text: str) -> list[int]:
 
 
 def _faults(text: str) -> FaultSpec:
+    from analyzer.sim.faults import parse_faults
+
     try:
         return parse_faults(text)
     except ValueError as e:

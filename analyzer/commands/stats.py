@@ -5,11 +5,10 @@ import argparse
 import sys
 
 from analyzer.options import char_ns
-from analyzer.output.stats import Stats, write_json, write_text
 
 from .common import add_analysis_args, add_capture_args, consume, open_events, port_lost
 
-SINKS = {"text": write_text, "json": write_json}
+FORMATS = ("text", "json")
 
 
 def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -25,16 +24,19 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     add_capture_args(p)
-    p.add_argument("--format", choices=tuple(SINKS), default="text", help="output format (default: text)")
+    p.add_argument("--format", choices=FORMATS, default="text", help="output format (default: text)")
     add_analysis_args(p)
     p.set_defaults(func=_do_stats)
 
 
 def _do_stats(args: argparse.Namespace) -> int:
+    from analyzer.output.stats import Stats, write_json, write_text
+
+    sinks = {"text": write_text, "json": write_json}
     warnings: list[str] = []
     capture, stream = open_events(args, warnings)
     stats = Stats(char_ns(args.baud))
     consume(stream, stats.add, "counted", warnings)
-    SINKS[args.format](stats.document(args.capture, capture.timing, args.baud), sys.stdout)
+    sinks[args.format](stats.document(args.capture, capture.timing, args.baud), sys.stdout)
     sys.stdout.flush()
     return 1 if port_lost(capture.live, "the numbers cover what was received before it") else 0

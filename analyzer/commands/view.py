@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import argparse
-import asyncio
 import io
 import os
 import signal
@@ -38,6 +37,8 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
 
 
 def _do_view(args: argparse.Namespace) -> int:
+    import asyncio
+
     from analyzer.tui.app import ViewApp  # Textual loads only for the view
 
     if not sys.stdout.isatty():
@@ -63,6 +64,8 @@ def _do_view(args: argparse.Namespace) -> int:
 async def _run(app: ViewApp) -> None:
     """The app until q, or until Ctrl-C or SIGTERM comes as a signal (from outside: in the view,
     Ctrl-C is a key). The first quits as q does, a second is as usual."""
+    import asyncio
+
     loop = asyncio.get_running_loop()
     signals = (signal.SIGINT, signal.SIGTERM)
 

@@ -13,8 +13,8 @@ from typing import TextIO
 
 from analyzer.analysis import active_rules
 from analyzer.model import ESTIMATED, EXACT, NONE, Event, Finding
-from analyzer.options import Options
-from analyzer.rules import RULES, SEVERITIES, Rule
+from analyzer.options import SEVERITIES, Options
+from analyzer.rules import RULES, Rule
 
 from .stats import Extent
 from .summary import plural

@@ -12,7 +12,6 @@ from .summary import hexdump, marks, summary, tree
 _DIR = {"command": "cmd", "response": "rsp"}
 # Times before 1990 are taken as relative to the capture's start, not as dates: -t a and -t e show none.
 CLOCK_TIME_FROM_NS = 631_152_000 * 10**9
-TIME_FORMATS = {"r": "relative", "a": "absolute", "d": "delta", "e": "epoch"}
 _WIDTH = {"r": 10, "a": 15, "d": 10, "e": 17}  # a -t column, less the space an empty delta adds
 # Findings whose mark the dissection already prints ([bad checksum], [truncated], ...).
 _SHOWN = frozenset({"frame.checksum", "frame.truncated", "frame.unknown_command",

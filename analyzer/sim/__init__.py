@@ -10,11 +10,14 @@
     bus.py        Bus: the thread joining the master and sniffer ptys to a Line
     scenarios.py  what the scripted masters send
     master.py     ScriptedMaster: a pyserial client running a scenario
-"""
-from .bus import Bus
-from .faults import Faults, FaultSpec, parse_faults
-from .line import Line
-from .master import ScriptedMaster
-from .servo import SimServo
 
-__all__ = ["Bus", "FaultSpec", "Faults", "Line", "ScriptedMaster", "SimServo", "parse_faults"]
+Import the module that is needed (analyzer.sim.bus, ...): the package imports none, so
+that the scenarios' names, here for `sim --help`, come without the dissectors.
+"""
+
+# The scripted masters' scenarios (scenarios.py), with what each sends.
+SCENARIOS = {
+    "polling": "data monitor and read position, round-robin over the servos",
+    "motion": "moves of every kind, sync and async moves, stops, a sync data monitor, in a loop",
+    "motion+polling": "motion, with polling while the servos move",
+}

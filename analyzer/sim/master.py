@@ -16,7 +16,8 @@ import serial
 from analyzer.framing import Splitter
 from analyzer.model import RESPONSE, Frame
 
-from .scenarios import SCENARIOS, Send, Wait, motion, polling
+from . import SCENARIOS
+from .scenarios import Send, Wait, motion, polling
 
 MS = 1_000_000
 READ_TIMEOUT_S = 0.005

@@ -129,10 +129,3 @@ def motion(servos: Sequence[int], seed: int = 0) -> Iterator[Send | Wait]:
         yield Send(command("single_turn_basic", servo_id=BROADCAST, position=0, time=800, power=0), 0)
         yield Wait(900)
         loop += 1
-
-
-SCENARIOS = {
-    "polling": "data monitor and read position, round-robin over the servos",
-    "motion": "moves of every kind, sync and async moves, stops, a sync data monitor, in a loop",
-    "motion+polling": "motion, with polling while the servos move",
-}

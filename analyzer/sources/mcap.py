@@ -5,7 +5,8 @@ bytes, channel, start flag), so decoding it gives the records the original gave.
 Read in file order with the streaming reader and CRCs checked, so standard
 input and a file cut off by a killed writer read up to the cut (with a
 warning). The capture's timing quality is in the metadata record at the
-file's start.
+file's start. The mcap library and its decompressors are imported only to read one:
+every capture is sniffed with this module.
 """
 from __future__ import annotations
 
@@ -14,19 +15,15 @@ import io
 import json
 import struct
 from collections.abc import Callable, Iterator
-from typing import BinaryIO
-
-import lz4.frame
-import zstandard
-from mcap.exceptions import EndOfFile, McapError
-from mcap.records import Channel, McapRecord, Message, Metadata
-from mcap.records import Chunk as McapChunk
-from mcap.stream_reader import StreamReader, breakup_chunk
-from zstandard import ZstdError
+from typing import TYPE_CHECKING, BinaryIO
 
 from analyzer.model import ESTIMATED, EXACT, NONE, Chunk
 from analyzer.output.summary import plural
 from analyzer.sources import MAX_NS, MIN_NS, CaptureError
+
+if TYPE_CHECKING:
+    from mcap.records import Chunk as McapChunk
+    from mcap.records import McapRecord
 
 NAME = "mcap"
 DESCRIPTION = "MCAP written by servoshark export or record --mcap (its /bus/raw channel)"
@@ -55,6 +52,11 @@ def baud(head: bytes) -> int | None:
 
 def _metadata(head: bytes) -> dict[str, str]:
     """The servoshark metadata record: written before any chunk, so it is in the head."""
+    from mcap.exceptions import EndOfFile, McapError
+    from mcap.records import Chunk as McapChunk
+    from mcap.records import Metadata
+    from mcap.stream_reader import StreamReader
+
     try:
         for rec in StreamReader(io.BytesIO(head), emit_chunks=True, record_size_limit=RECORD_LIMIT).records:
             if isinstance(rec, Metadata) and rec.name == METADATA:
@@ -67,6 +69,8 @@ def _metadata(head: bytes) -> dict[str, str]:
 
 
 def read(stream: BinaryIO, warn: Callable[[str], None], name: str = "-") -> Iterator[Chunk]:
+    from mcap.stream_reader import StreamReader
+
     whole = _Whole(stream)
     reader = StreamReader(whole,  # type: ignore[arg-type]  # it only calls read(n), which _Whole has
                           emit_chunks=True, validate_crcs=True, record_size_limit=RECORD_LIMIT)
@@ -81,6 +85,10 @@ _PIECE = 1024 * 1024
 
 def _records(records: Iterator[McapRecord], whole: _Whole) -> Iterator[McapRecord]:
     """The records, a chunk's unpacked in its place (with its CRC checked), once its size is believable."""
+    from mcap.exceptions import McapError
+    from mcap.records import Chunk as McapChunk
+    from mcap.stream_reader import breakup_chunk
+
     for rec in records:
         whole.boundary = whole.offset  # the stream reader has read the record whole, padding too
         if not isinstance(rec, McapChunk):
@@ -94,9 +102,13 @@ def _records(records: Iterator[McapRecord], whole: _Whole) -> Iterator[McapRecor
 def _content_size(chunk: McapChunk) -> int | None:
     """The size the compressed frame's own header gives, if any: the decompressor allocates it."""
     if chunk.compression == "zstd":
+        import zstandard
+
         size = zstandard.frame_content_size(chunk.data)
         return None if size < 0 else size
     if chunk.compression == "lz4":
+        import lz4.frame
+
         return lz4.frame.get_frame_info(chunk.data).get("content_size") or None
     return None
 
@@ -123,6 +135,8 @@ class _Whole:
             data = b"".join(parts)
         self.offset += len(data)
         if 0 < len(data) < n:
+            from mcap.exceptions import EndOfFile
+
             raise EndOfFile()
         return data
 
@@ -136,6 +150,10 @@ class _Whole:
 
 
 def _chunks(records: Iterator[McapRecord], whole: _Whole, warn: Callable[[str], None], name: str) -> Iterator[Chunk]:
+    from mcap.exceptions import EndOfFile, McapError
+    from mcap.records import Channel, Message
+    from zstandard import ZstdError
+
     raw: int | None = None
     count = 0
     try:

@@ -21,9 +21,8 @@ from textual.widgets import Footer, Input, Static, TabbedContent, TabPane
 from analyzer.filters import Predicate, compile_filter
 from analyzer.index import Builder, FrameIndex
 from analyzer.model import ESTIMATED
-from analyzer.options import Options
+from analyzer.options import DEFAULT_BAUD, Options
 from analyzer.output.pcapng import FrameWriter
-from analyzer.pipeline import DEFAULT_BAUD
 from analyzer.sources import Capture
 
 from .detail import Detail
