@@ -5,6 +5,7 @@ Expected values follow protocol/ERRATA.md where it disagrees with the document's
 from __future__ import annotations
 
 import json
+import os
 import re
 import struct
 from pathlib import Path
@@ -21,7 +22,9 @@ from dissectors.common import checksum, envelope
 from dissectors.syncasync import SYNC_INNER, SYNC_LENGTHS
 from dissectors.units import BAUD_CODES, DATA_IDS, STATUS_BITS, STOP_MODES, derive, status_flags, temperature_c
 
-PROTOCOL = Path("/work/shared/protocol/bus-servo-protocol-v1.0.25.txt")
+from conftest import ROOT
+
+DOCUMENT = "bus-servo-protocol-v1.0.25.txt"  # not in the repository: in shared/protocol/ beside the checkout
 
 FAST = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 WIDE = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -118,13 +121,37 @@ def test_there_are_25_examples():
     assert len({section for section, *_ in EXAMPLES}) == 25
 
 
-@pytest.mark.skipif(not PROTOCOL.exists(), reason="protocol document not available")
+def protocol_document(checkout: Path = ROOT) -> str:
+    """The document's text, from shared/protocol/ beside `checkout`. Without it the test is skipped,
+    saying where it looked; in CI (CI=true) it fails, so that a job without it cannot pass unchecked."""
+    path = checkout.parent / "shared" / "protocol" / DOCUMENT
+    if not path.is_file():
+        missing = f"the protocol document is not at {path}"
+        if os.environ.get("CI") == "true":
+            pytest.fail(f"{missing}: CI must put it there")
+        pytest.skip(missing)
+    return path.read_text(encoding="utf-8")
+
+
 def test_examples_are_the_documents():
     """The table above holds exactly the document's example lines, in its order."""
-    lines = [line for line in PROTOCOL.read_text(encoding="utf-8").splitlines()
+    lines = [line for line in protocol_document().splitlines()
              if re.match(r"0x(12 0x4c|05 0x1c) 0x", line, re.IGNORECASE)]
     document = [bytes(int(b, 16) for b in line.split()).hex() for line in lines]
     assert document == [bytes.fromhex(wire).hex() for _, wire, *_ in EXAMPLES]
+
+
+@pytest.mark.parametrize("ci, outcome", [("true", pytest.fail.Exception), ("", pytest.skip.Exception)])
+def test_the_document_is_read_beside_the_checkout(tmp_path, monkeypatch, ci, outcome):
+    """Found in shared/protocol/ beside the checkout, wherever that is; missing, the test is
+    skipped saying where it looked, except in CI, where it fails."""
+    checkout = tmp_path / "servoshark"
+    monkeypatch.setenv("CI", ci)
+    with pytest.raises(outcome, match=f"not at {re.escape(str(tmp_path / 'shared' / 'protocol' / DOCUMENT))}"):
+        protocol_document(checkout)
+    (tmp_path / "shared" / "protocol").mkdir(parents=True)
+    (tmp_path / "shared" / "protocol" / DOCUMENT).write_text("0x12 0x4c 0x01\n", encoding="utf-8")
+    assert protocol_document(checkout) == "0x12 0x4c 0x01\n"
 
 
 @pytest.mark.parametrize("section, wire, kind, name, servo, fields, units", EXAMPLES,
