@@ -82,3 +82,9 @@ def test_the_parsers_name_what_the_commands_have():
     assert common.FORMATS == tuple(name for name, _ in formats())
     assert check.FORMATS == tuple(SINKS)
     assert diff.FORMATS == tuple(WRITERS)
+
+
+def test_export_to_pcapng_imports_no_mcap(startup, tmp_path):
+    modules = imported(startup, "export", CAPTURE, "--pcapng", str(tmp_path / "out.pcapng"))
+    assert loaded(modules, ("analyzer.output.pcapng", "mcap", "lz4", "zstandard", "foxglove")) == [
+        "analyzer.output.pcapng"]

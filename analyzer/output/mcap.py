@@ -23,8 +23,6 @@ import json
 from collections.abc import Callable, Iterator
 from typing import TYPE_CHECKING, Any, BinaryIO
 
-from mcap.writer import CompressionType, IndexType, Writer
-
 from analyzer import __version__
 from analyzer.model import RESPONSE, Chunk, Decoded, Event, Junk, Tick
 from analyzer.output.records import record
@@ -303,6 +301,8 @@ class McapSink:
 
     def __init__(self, stream: BinaryIO, meta: dict[str, str], flush_ns: int | None = None,
                  clock: Callable[[], int] | None = None):
+        from mcap.writer import CompressionType, IndexType, Writer  # export --pcapng alone runs without it
+
         self._out = _Through(stream)
         self._writer = Writer(self._out,  # type: ignore[arg-type]  # it only writes and tells, as _Through does
                               chunk_size=self.CHUNK_SIZE, compression=CompressionType.ZSTD,
