@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import codecs
+import functools
 import importlib
 import io
 import os
@@ -119,6 +120,7 @@ def _asks_version(argv: list[str]) -> bool:
     return "--version" in argv and all(a in ("--version", "--debug") for a in argv)
 
 
+@functools.cache  # one per run: completion and the help of a bare `servoshark` reuse it
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="servoshark",
