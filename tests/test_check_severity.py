@@ -1,7 +1,8 @@
 """`check --min-severity` and `--rule`: choosing which findings count."""
 import json
 
-from analyzer.rules import RULES, SEVERITIES
+from analyzer.options import SEVERITIES
+from analyzer.rules import RULES
 
 from conftest import junit_xml, one_error_line
 

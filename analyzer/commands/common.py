@@ -2,23 +2,24 @@
 from __future__ import annotations
 
 import argparse
-import difflib
 import sys
 import time
 from collections.abc import Callable, Generator, Iterator
-from typing import TextIO
+from typing import TYPE_CHECKING, TextIO
 
 from analyzer.errors import UsageError
-from analyzer.files import check_stdout
-from analyzer.model import Event, Junk, Tick
-from analyzer.options import Options
-from analyzer.output.summary import plural
-from analyzer.pipeline import DEFAULT_BAUD, Chain
-from analyzer.rules import RULES, SEVERITIES
-from analyzer.sources import Capture, CaptureError, autobaud, formats, open_capture, serial_port
-from analyzer.sources.serial_port import LiveCapture
+from analyzer.options import DEFAULT_BAUD, SEVERITIES, Options
 
 from .argtypes import baud, characters, interval_ns, ms_to_ns, seconds
+
+if TYPE_CHECKING:
+    from analyzer.model import Event
+    from analyzer.pipeline import Chain
+    from analyzer.sources import Capture
+    from analyzer.sources.serial_port import LiveCapture
+
+# The capture formats, for the help: analyzer.sources.formats() imports every reader to say them.
+FORMATS = ("raw", "hex", "pcapng", "saleae", "mcap")
 
 
 def add_capture_args(p: argparse.ArgumentParser, names: tuple[str, ...] = ("capture",), *,
@@ -28,7 +29,7 @@ def add_capture_args(p: argparse.ArgumentParser, names: tuple[str, ...] = ("capt
     With `read_option`, the capture may be given as tshark's `-r FILE` instead (args.read_file);
     with `follow_option`, --follow reads a file that is still being written.
     """
-    fmts = ", ".join(name for name, _ in formats())
+    fmts = ", ".join(FORMATS)
     for name in names:
         p.add_argument(name, metavar=name.upper(), nargs="?" if read_option else None,
                        help=f"capture file ({fmts}; recognised by content, then suffix), - for standard input, "
@@ -81,6 +82,10 @@ def options(args: argparse.Namespace) -> Options:
 
 def open_chain(args: argparse.Namespace, warnings: list[str]) -> Chain:
     """The capture opened, and the pass of the pipeline over it."""
+    from analyzer.files import check_stdout
+    from analyzer.pipeline import Chain
+    from analyzer.sources import CaptureError, open_capture
+
     if args.baud == "auto":
         args.baud = auto_baud(args.capture)
     given = args.baud
@@ -112,6 +117,8 @@ def open_events(args: argparse.Namespace, warnings: list[str], limit: int | None
 
 
 def _first(chain: Chain, limit: int) -> Iterator[Event]:
+    from analyzer.model import Tick
+
     records = 0
     for item, evs in chain.records():
         yield from evs
@@ -124,6 +131,8 @@ def _first(chain: Chain, limit: int) -> Iterator[Event]:
 def ended(chain: Chain, args: argparse.Namespace, events: Iterator[Event], *,
           nothing_is_error: bool = False) -> Generator[Event, None, None]:
     """`events`, then what the pass left: the baud a change left, a read error, a capture with no frame."""
+    from analyzer.model import Junk
+
     frames = junk = 0
     for ev in events:
         if isinstance(ev.item, Junk):
@@ -143,6 +152,8 @@ def ended(chain: Chain, args: argparse.Namespace, events: Iterator[Event], *,
 
 def nothing_read(name: str, junk: int) -> str:
     """What a capture with no frame gave: no bytes at all, or bytes and not one frame in them."""
+    from analyzer.output.summary import plural
+
     label = "<stdin>" if name == "-" else name
     if not junk:
         return f"{label}: no bytes read"
@@ -151,6 +162,8 @@ def nothing_read(name: str, junk: int) -> str:
 
 def auto_baud(path: str) -> int:
     """--baud auto: listen at each rate of the document; only a live port can be listened to."""
+    from analyzer.sources import autobaud, serial_port
+
     if not serial_port.is_port(path):
         raise UsageError(f"{path}: --baud auto needs a live port; give a file's rate with --baud N")
     try:
@@ -177,6 +190,10 @@ def print_warnings(warnings: list[str]) -> None:
 
 
 def _rule_level(text: str) -> tuple[str, str]:
+    import difflib
+
+    from analyzer.rules import RULES  # only when --rule is given: the catalog imports the dissectors
+
     rid, sep, level = text.partition("=")
     if not sep:
         raise argparse.ArgumentTypeError(f"expected ID=LEVEL, e.g. timing.command_interval=off: {text!r}")

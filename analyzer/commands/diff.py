@@ -5,10 +5,8 @@ import argparse
 import difflib
 import sys
 
-from analyzer.diff import WRITERS, Builder, Ignore, Report, Side, compare
 from analyzer.errors import UsageError
 from analyzer.options import MS
-from dissectors import field_names
 
 from .argtypes import tolerance_ns
 from .common import add_analysis_args, add_capture_args, consume, open_events, port_lost
@@ -16,6 +14,7 @@ from .common import add_analysis_args, add_capture_args, consume, open_events, p
 EXIT_EQUAL, EXIT_DIFFER, EXIT_BAD_INPUT = 0, 1, 2
 # Frame facts a key holds beside the fields and units (see analyzer.diff.frame_key).
 _OTHER_NAMES = ("checksum_ok", "truncated", "malformed", "content", "raw")
+FORMATS = ("text", "json", "junit")  # analyzer.diff.WRITERS, named without importing the dissectors
 
 
 def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -41,13 +40,15 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
                    "a bare number is ms")
     p.add_argument("--no-timing", action="store_true",
                    help="compare no intervals, latencies or timing findings")
-    p.add_argument("--format", choices=tuple(WRITERS), default="text",
+    p.add_argument("--format", choices=FORMATS, default="text",
                    help="output format (default: text); junit has one testcase per command and servo, for CI")
     add_analysis_args(p)
     p.set_defaults(func=_do_diff)
 
 
 def _field(name: str) -> str:
+    from dissectors import field_names  # only when --ignore is given
+
     known = field_names()
     if name in known or name in _OTHER_NAMES:
         return name
@@ -56,6 +57,8 @@ def _field(name: str) -> str:
 
 
 def _do_diff(args: argparse.Namespace) -> int:
+    from analyzer.diff import WRITERS, Builder, Ignore, Report, Side, compare
+
     if args.golden == "-" and args.new == "-":
         raise UsageError("only one of GOLDEN and NEW can be standard input")
     ignore = Ignore(args.ignore)
