@@ -1171,6 +1171,39 @@ def test_a_gzip_of_any_format_decodes_as_what_it_holds(cli, tmp_path, capture):
     assert (got.returncode, got.stderr, got.stdout) == (0, b"", want)
 
 
+def _zipped(data: bytes) -> bytes:
+    import io
+    import zipfile
+    out = io.BytesIO()
+    with zipfile.ZipFile(out, "w") as z:
+        z.writestr("polling.pcapng", data)
+    return out.getvalue()
+
+
+def _compressors():
+    import bz2
+    import lzma
+
+    import lz4.frame
+    import zstandard
+    return {"xz": lzma.compress, "bzip2": bz2.compress, "zstd": zstandard.ZstdCompressor().compress,
+            "lz4": lz4.frame.compress, "zip": _zipped}
+
+
+@pytest.mark.parametrize(("name", "tool"), [("xz", "xz -d"), ("bzip2", "bunzip2"), ("zstd", "zstd -d"),
+                                           ("lz4", "lz4 -d"), ("zip", "unzip")])
+@pytest.mark.parametrize("capture", ["polling.pcapng", "", "noisy.bin"])
+def test_another_compressor_is_named_not_read_as_noise(cli, tmp_path, name, tool, capture):
+    """A zstd pcapng read as raw bytes found frames in the noise, and check passed on it."""
+    data = _compressors()[name]((ROOT / "captures" / capture).read_bytes() if capture else b"")
+    path = tmp_path / "capture"  # no suffix to help
+    path.write_bytes(data)
+    for command in ("check", "decode"):
+        line = one_error_line(cli(command, str(path)))
+        assert line == (f"servoshark: error: {path}: compressed with {name}, which is not read: "
+                        f"decompress it first ({tool}), or compress it with gzip")
+
+
 def test_a_cut_gzip_decodes_up_to_the_cut_with_a_warning(tmp_path):
     import gzip
     import zlib

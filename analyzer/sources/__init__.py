@@ -158,6 +158,8 @@ def open_capture(path: str, *, warn: Callable[[str], None] = _ignore, baud: int 
         if gz.sniff(head):  # any format, compressed: what is inside is picked, by its content and name
             head, stream = _take_head(gz.opened(stream, warn, label, HEAD_SIZE))
             inner = path.removesuffix(".gz")
+        if (why := gz.other_compression(head)) is not None:
+            raise CaptureError(f"{label}: {why}")
         module = _pick(head, inner, label)
         # A hex file has time only when its lines carry timestamps; an MCAP says in its metadata.
         timing = module.timing(head) if hasattr(module, "timing") else module.TIMING

@@ -19,8 +19,26 @@ if TYPE_CHECKING:
 MAGIC = b"\x1f\x8b\x08"  # the gzip magic and deflate, its one compression method
 
 
+# Other compressors, by their magic: what they write would be read as noise, so each is named instead.
+OTHERS = ((b"\xfd7zXZ\x00", "xz", "xz -d"), (b"\x28\xb5\x2f\xfd", "zstd", "zstd -d"),
+          (b"\x04\x22\x4d\x18", "lz4", "lz4 -d"), (b"PK\x03\x04", "zip", "unzip"),
+          (b"7z\xbc\xaf\x27\x1c", "7z", "7z x"))
+BZIP2_BLOCKS = (b"1AY&SY", b"\x17rE8P\x90")  # a bzip2 file's first block, or its end when it holds nothing
+
+
 def sniff(head: bytes) -> bool:
     return head[:3] == MAGIC
+
+
+def other_compression(head: bytes) -> str | None:
+    """Why `head` cannot be read when another compressor made it, else None."""
+    found = next(((name, tool) for magic, name, tool in OTHERS if head.startswith(magic)), None)
+    if found is None and head[:3] == b"BZh" and head[3:4].isdigit() and head[4:10] in BZIP2_BLOCKS:
+        found = ("bzip2", "bunzip2")
+    if found is None:
+        return None
+    name, tool = found
+    return f"compressed with {name}, which is not read: decompress it first ({tool}), or compress it with gzip"
 
 
 def opened(stream: BinaryIO, warn: Callable[[str], None], name: str, size: int) -> BinaryIO:
