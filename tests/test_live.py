@@ -446,3 +446,29 @@ def test_a_taps_two_lines_come_out_in_time_order():
                 Chunk(41 * ms, b"late", 1)]
     out = list(_in_time_order(iter(arrivals), 20 * ms))
     assert [(c.t_ns // ms, c.data) for c in out] == [(-5, b""), (9, b"cmd"), (10, b"rsp"), (20, b""), (41, b"late")]
+
+
+def test_a_ctrl_c_before_the_reading_starts_ends_the_capture_cleanly():
+    """The port is open and the command still setting up (a server starting, a file opening) when
+    Ctrl-C comes: the capture ends with what it has, no KeyboardInterrupt, as at any later moment."""
+    before = signal.getsignal(signal.SIGINT)
+    with pty() as p:
+        capture = open_capture(p.path, baud=115200)
+        p.send_paced(traffic(2))
+        os.kill(os.getpid(), signal.SIGINT)  # handled at once, in this (the main) thread
+        chunks = list(capture.chunks)
+        capture.close()
+    assert capture.live is not None and capture.live.lost is None
+    assert all(isinstance(c, Chunk) for c in chunks)
+    assert signal.getsignal(signal.SIGINT) is before  # given back at the end
+
+
+def test_the_view_of_a_live_port_leaves_signals_to_the_program():
+    before = signal.getsignal(signal.SIGTERM)
+    with pty() as p:
+        capture = open_capture(p.path, baud=115200)
+        assert signal.getsignal(signal.SIGTERM) is not before
+        capture.live.release_signals()
+        assert signal.getsignal(signal.SIGTERM) is before
+        capture.close()
+    assert signal.getsignal(signal.SIGTERM) is before

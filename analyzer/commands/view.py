@@ -59,6 +59,8 @@ def _do_view(args: argparse.Namespace) -> int:
     # The capture opened as decode opens it (--baud auto, a capture's own rate); its events
     # are not taken from there: the view's index runs the chain itself, record by record.
     capture, _ = open_events(args, warnings)
+    if capture.live is not None:
+        capture.live.release_signals()  # the view quits on a signal, as on q
     app = ViewApp(capture, options=options(args), warnings=warnings, display_filter=display_filter)
     try:
         asyncio.run(_run(app))

@@ -146,6 +146,9 @@ class LiveCapture:
                          for i, u in enumerate(urls)]
         self.lost: str | None = None  # why the capture ended early
         self.bytes = 0
+        # From the moment the port is open the first Ctrl-C (or SIGTERM) ends the capture cleanly, so
+        # one that comes before the reading starts (the command still setting up) ends it too.
+        self._interrupts = _first_interrupt_stops(self._stop).__enter__()
 
     def _read(self, i: int) -> None:
         port, channel = self.ports[i], (i + 1 if len(self.ports) > 1 else 0)
@@ -179,39 +182,45 @@ class LiveCapture:
         for t in self._threads:
             t.start()
         end = None if duration_s is None else time.monotonic() + duration_s
-        with _first_interrupt_stops(self._stop):
-            try:
-                while not self._stop.is_set():
-                    if end is not None and time.monotonic() >= end:
-                        break
-                    try:
-                        item = self._q.get(timeout=TICK_NS / 1e9)
-                    except queue.Empty:
-                        yield Chunk(time.time_ns(), b"")
-                        continue
-                    if isinstance(item, PortError):
-                        self.lost = str(item)
-                        break
+        try:
+            while not self._stop.is_set():
+                if end is not None and time.monotonic() >= end:
+                    break
+                try:
+                    item = self._q.get(timeout=TICK_NS / 1e9)
+                except queue.Empty:
+                    yield Chunk(time.time_ns(), b"")
+                    continue
+                if isinstance(item, PortError):
+                    self.lost = str(item)
+                    break
+                self.bytes += len(item.data)
+                yield item
+            # What was read before the stop is kept: a reader may be in a read that has taken bytes
+            # from the port, so each finishes it (and queues them) before the queue is emptied.
+            self._stop.set()
+            for t in self._threads:
+                if t.is_alive() and t is not threading.current_thread():
+                    t.join(timeout=1)
+            while True:
+                try:
+                    item = self._q.get_nowait()
+                except queue.Empty:
+                    break
+                if isinstance(item, Chunk):
                     self.bytes += len(item.data)
                     yield item
-                # What was read before the stop is kept: a reader may be in a read that has taken bytes
-                # from the port, so each finishes it (and queues them) before the queue is emptied.
-                self._stop.set()
-                for t in self._threads:
-                    if t.is_alive() and t is not threading.current_thread():
-                        t.join(timeout=1)
-                while True:
-                    try:
-                        item = self._q.get_nowait()
-                    except queue.Empty:
-                        break
-                    if isinstance(item, Chunk):
-                        self.bytes += len(item.data)
-                        yield item
-            finally:
-                self.close()
+        finally:
+            self.close()
+
+    def release_signals(self) -> None:
+        """Give Ctrl-C and SIGTERM back to the program, which then ends by them as it would anyway."""
+        if threading.current_thread() is threading.main_thread():
+            self._interrupts.__exit__()
+            self._interrupts.saved.clear()
 
     def close(self) -> None:
+        self.release_signals()
         self._stop.set()
         for t in self._threads:
             if t.is_alive() and t is not threading.current_thread():
