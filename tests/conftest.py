@@ -24,6 +24,20 @@ def servoshark(*args: str, input: bytes | None = None, cwd: Path = ROOT) -> subp
                           cwd=cwd, timeout=120)
 
 
+@pytest.fixture(scope="module")
+def long_capture(tmp_path_factory):
+    """A pcapng of 4200 frames (185 kB): far more than a pipe holds, so a writer into one meets it closed."""
+    from analyzer.sources.pcapng import PcapngWriter
+    from analyzer.synth import polling
+
+    path = tmp_path_factory.mktemp("long") / "long.pcapng"
+    with open(path, "wb") as f:
+        w = PcapngWriter(f)
+        for chunk in polling(cycles=700):
+            w.write(chunk)
+    return path
+
+
 @pytest.fixture
 def cli():
     return servoshark

@@ -34,8 +34,6 @@ WAIT_S = 30  # the longest a condition is waited for: a shared, noisy machine
 TSHARK = shutil.which("tshark")
 
 
-
-
 def until(test, what: str, timeout: float = WAIT_S):
     """Wait for `test()` to be true (returning it); fail with `what` if it never is."""
     end = time.monotonic() + timeout
@@ -285,16 +283,6 @@ def mcap_ends_at_a_record(path) -> int:
         pos += 9 + length
         records += 1
     return records
-
-
-@pytest.fixture(scope="module")
-def long_capture(tmp_path_factory):
-    path = tmp_path_factory.mktemp("long") / "long.pcapng"
-    with open(path, "wb") as f:
-        w = PcapngWriter(f)
-        for chunk in polling(cycles=700):  # 4200 frames
-            w.write(chunk)
-    return path
 
 
 @pytest.mark.parametrize("output,limit", [("--pcapng", 100_000), ("--mcap", 300_000)])

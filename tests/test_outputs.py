@@ -8,9 +8,6 @@ import sys
 
 import pytest
 
-from analyzer.sources.pcapng import PcapngWriter
-from analyzer.synth import polling
-
 from conftest import ROOT, one_error_line
 from livebus import pty
 from test_sim import servoshark_sim
@@ -30,17 +27,6 @@ def run(*args: str, stdin=None, stdout=subprocess.PIPE, cwd=ROOT) -> subprocess.
 def capture(tmp_path):
     path = tmp_path / "in.pcapng"
     shutil.copy(POLLING, path)
-    return path
-
-
-@pytest.fixture(scope="module")
-def long_capture(tmp_path_factory):
-    """Far more than a pipe holds (185 kB of pcapng), so its writer meets the closed pipe."""
-    path = tmp_path_factory.mktemp("long") / "long.pcapng"
-    with open(path, "wb") as f:
-        w = PcapngWriter(f)
-        for chunk in polling(cycles=700):
-            w.write(chunk)
     return path
 
 
