@@ -110,21 +110,23 @@ def forwards(chunks: Iterable[Chunk], name: str, warn: Callable[[str], None]) ->
     no line can have. Said once, with where."""
     last: dict[int, int] = {}
     offsets: dict[int, int] = {}
-    untimed = False
+    chunks = iter(chunks)
     for chunk in chunks:
-        t = chunk.t_ns
-        if t is not None and chunk.data and not untimed:  # an empty chunk is time passing, no read
-            before = last.get(chunk.channel)
+        t, channel = chunk.t_ns, chunk.channel
+        if t is not None and chunk.data:  # an empty chunk is time passing, no read
+            before = last.get(channel)
             if before is not None and t < before:
-                untimed = True
-                where = f"byte {offsets.get(chunk.channel, 0)}" + (f" of channel {chunk.channel}" * bool(chunk.channel))
+                where = f"byte {offsets.get(channel, 0)}" + (f" of channel {channel}" * bool(channel))
                 warn(f"{name}: times run backwards at {where}: a read stamped {(before - t) / 1e6:.3f} ms before "
                      f"the one before it; from there on the capture is read without times (no bus load, "
                      f"intervals or latencies are made of them)")
-            else:
-                last[chunk.channel] = t
-        offsets[chunk.channel] = offsets.get(chunk.channel, 0) + len(chunk.data)
-        yield chunk._replace(t_ns=None) if untimed and t is not None else chunk
+                yield chunk._replace(t_ns=None)
+                break
+            last[channel] = t
+        offsets[channel] = offsets.get(channel, 0) + len(chunk.data)
+        yield chunk
+    for chunk in chunks:  # from there on, untimed
+        yield chunk if chunk.t_ns is None else chunk._replace(t_ns=None)
 
 
 class Chain:
