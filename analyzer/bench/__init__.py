@@ -15,7 +15,7 @@ of `--repeat` runs):
   wireshark print`) and with a minimal hand-written one (minimal.lua), `-T fields` with
   five fields, on the same file, and the ratios;
 - the TUI's frame index of `--view-frames` frames: time to the first rows and to the whole
-  index, and the view's peak RSS;
+  index, then a display filter over all of it, and the view's peak RSS;
 - decode and check of the big capture once each: frames/s and peak RSS (streaming: flat).
 """
 from __future__ import annotations
@@ -180,10 +180,16 @@ def _tshark(path: Path, lua: Path, repeat: int) -> Run:
     return best(["tshark", "-X", f"lua_script:{lua}", "-r", str(path), "-T", "fields", *fields], repeat)
 
 
+VIEW_FILTER = "servo == 1 && cmd == data_monitor"
+
+
 def _view(path: str) -> dict[str, float | None]:
     """Open `path` in the TUI, headless, and time it (this process is the view's alone)."""
+    from analyzer.commands.decode import compiled_filter
     from analyzer.sources import open_capture
     from analyzer.tui.app import ViewApp
+
+    filtered: dict[str, float] = {}
 
     async def go() -> ViewApp:
         app = ViewApp(open_capture(path), clock=False)
@@ -191,11 +197,16 @@ def _view(path: str) -> dict[str, float | None]:
             while not app.index.done:
                 await pilot.pause(0.1)
             await pilot.pause()
+            start = time.perf_counter()  # then a filter over the whole index, as typed in the bar
+            app.apply_filter(VIEW_FILTER, compiled_filter(VIEW_FILTER))
+            while not app._filter_done():
+                await pilot.pause(0.05)
+            filtered.update(filter_s=time.perf_counter() - start, matches=len(app.frame_list.shown))
         return app
 
     app = asyncio.run(go())
     return {"records": app.index.count, "first_paint_s": app.first_paint_s, "indexed_s": app.indexed_s,
-            "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+            **filtered, "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
 
 
 # -- the report ------------------------------------------------------------------------------
@@ -312,6 +323,7 @@ def _report(args: argparse.Namespace, folder: Path) -> None:
             r = json.loads(out.stdout)
             print(f"  view of {r['records']:,} frames: first rows {r['first_paint_s']:.2f} s, whole index "
                   f"{r['indexed_s']:.1f} s ({r['records'] / r['indexed_s']:,.0f} frames/s), "
+                  f"filter {VIEW_FILTER!r} {r['filter_s']:.1f} s ({r['matches']:,} match), "
                   f"peak RSS {r['peak_rss_mib']:.0f} MiB")
     if args.big_frames:
         big = _capture(folder, args.big_frames)
