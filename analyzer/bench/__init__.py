@@ -13,7 +13,7 @@ of `--repeat` runs):
   core and on the pure-Python path (SERVOSHARK_PURE=1);
 - with tshark installed, tshark with servoshark's generated Lua dissector (`servoshark
   wireshark print`) and with a minimal hand-written one (minimal.lua), `-T fields` with
-  five fields, on the same file, and the ratios;
+  five fields, on the same file, and each figure as a ratio to the minimal one;
 - the TUI's frame index of `--view-frames` frames: time to the first rows and to the whole
   index, then a display filter over all of it, and the view's peak RSS;
 - decode and check of the big capture once each: frames/s and peak RSS (streaming: flat).
@@ -226,7 +226,7 @@ def _report_worst(size: int, repeat: int) -> None:
 
 def _line(name: str, frames_n: int, r: Run, ref: float | None = None) -> str:
     fps = frames_n / r.cpu_s
-    ratio = f"  {fps / ref:6.2f}x tshark" if ref else ""
+    ratio = f"  {fps / ref:6.2f}x tshark+minimal Lua" if ref else ""
     return f"  {name:44} {r.cpu_s:7.2f} s CPU {fps:>10,.0f} frames/s {r.rss_mib:6.0f} MiB{ratio}"
 
 
@@ -303,7 +303,7 @@ def _report(args: argparse.Namespace, folder: Path) -> None:
             os.unlink(lua.name)
         minimal = _tshark(path, MINIMAL_LUA, repeat)
         bare = best(["tshark", "-r", str(path), "-T", "fields", "-e", "frame.number"], repeat)
-        ref = n / generated.cpu_s
+        ref = n / minimal.cpu_s  # the ratio is to the strongest honest reference: a lean dissector
         print(_line("tshark + servoshark's Lua, -T fields", n, generated, ref))
         print(_line("tshark + a minimal Lua, -T fields", n, minimal, ref))
         print(_line("tshark, no dissector", n, bare, ref))
