@@ -23,15 +23,23 @@ EXACT, ESTIMATED, NONE = "exact", "estimated", "none"
 class Chunk(NamedTuple):
     """Bytes as a source delivered them.
 
-    `t_ns` is the time of the last byte (the host time of the read); earlier
-    bytes of the chunk are placed one character time apart before it. With
-    `start`, it is the time of the first byte, and later ones follow it.
+    `t_ns` is the time of the last byte; earlier bytes of the chunk are placed one
+    character time apart before it. With `start`, it is the time of the first byte,
+    and later ones follow it.
+
+    A serial read (DESIGN "Byte times") also has `prev_ns`, the stamp of the read
+    before it (or of the last look that found the port empty), and `latency_ns`,
+    what the adapter may hold bytes back: its first byte came after
+    `prev_ns - latency_ns`, its last by `t_ns`. Without `prev_ns` the stamps are
+    the bytes' own times (a sample clock), and the bounds have width 0.
     """
 
     t_ns: int | None
     data: bytes
     channel: int = 0
     start: bool = False
+    prev_ns: int | None = None
+    latency_ns: int = 0
 
 
 @final
