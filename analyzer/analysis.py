@@ -16,7 +16,8 @@ from collections.abc import Iterable, Iterator, Sequence
 
 from dissectors import Cmd
 
-from .model import COMMAND, ESTIMATED, Decoded, Event, Finding, Frame, Junk, Tick
+from .bounds import Undecided
+from .model import COMMAND, Decoded, Event, Finding, Frame, Junk, Tick, earliest, latest
 from .options import SEVERITIES, Options
 from .pairing import Expectation, Pairer
 from .rules import (
@@ -49,18 +50,16 @@ class Analyzer:
     def __init__(self, options: Options | None = None, quality: str = "none"):
         self.options = options or Options()
         self.state = BusState()
-        estimated = quality == ESTIMATED
-        self.pairer = Pairer(self.state, timeout_ns=self.options.timeout_ns, char_ns=self.options.char_ns,
-                             estimated=estimated)
-        self._estimated = estimated  # times from serial reads: see timing's "measured"
+        self.pairer = Pairer(self.state, timeout_ns=self.options.timeout_ns, char_ns=self.options.char_ns)
+        self.undecided: dict[str, Undecided] = {}  # rule id -> the cases its bounds left undecided
         self._prev_command: Frame | None = None
         self.rules = active_rules(self.options)
         self._tables: dict[tuple[str, int | None, bool, int], list[Rule]] = {}
         self._queue: deque[Event] = deque()
         # One Facts for records and one for unanswered expectations, refilled each time:
         # building one per record cost more than most of the rules.
-        self._facts = Facts(None, self.state, self.options, quality=quality)
-        self._unanswered = Facts(None, self.state, self.options, quality=quality)
+        self._facts = Facts(None, self.state, self.options, quality=quality, undecided=self.undecided)
+        self._unanswered = Facts(None, self.state, self.options, quality=quality, undecided=self.undecided)
 
     def set_baud(self, baud: int) -> None:
         """Follow a baud-rate change on the bus: character times from here on are at `baud`."""
@@ -122,12 +121,13 @@ class Analyzer:
             a, self._prev_command = self._prev_command, f
             if a is not None:
                 x.prev_command = a
-                if t is not None and a.t_ns is not None and not (
-                        self._estimated and not (a.start_measured and f.start_measured)):
-                    interval = x.interval_ns = ev.interval_ns = t - a.t_ns
-                    if interval < o.interval_min_ns:
+                if t is not None and a.t_ns is not None:
+                    x.interval_ns = ev.interval_ns = t - a.t_ns
+                    lo = ev.interval_lo_ns = earliest(f) - latest(a)
+                    hi = ev.interval_hi_ns = latest(f) - earliest(a)
+                    if lo < o.interval_min_ns:
                         signals |= FAST
-                    if interval > o.interval_max_ns:
+                    if hi > o.interval_max_ns:
                         signals |= SLOW
             closed, x.collided = pairer.command(ev, d)
             if closed:
@@ -147,12 +147,12 @@ class Analyzer:
                     signals |= AHEAD
                 if x.meanwhile is not None and x.paired is not None:
                     signals |= COLLIDED
-                latency = ev.latency_ns
+                latency = ev.latency_hi_ns
                 if latency is not None and latency > o.latency_max_ns:
                     signals |= LATE
             if x.paired is None:
                 signals |= UNPAIRED
-        clean = f.checksum_ok is True and not (f.gap_ns or d.malformed) and d.documented
+        clean = f.checksum_ok is True and not (f.gap_hi_ns > o.gap_chars * o.char_ns or d.malformed) and d.documented
         self._run(self._for(f.kind, f.cmd_id, not clean, signals), x, ev)
         self.state.update(d)
         return self._drain()

@@ -63,9 +63,11 @@ from collections.abc import Callable, Iterable, Iterator
 from itertools import accumulate, count
 
 from dissectors import REGISTRY
+from dissectors.units import BAUD_CODES
 
 from .core import TAKEN_SIZE, checksum, frame_ends
 from .model import CAPTURE_END, CAPTURE_START, COMMAND, FALSE_HEADER, NOISE, RESPONSE, Chunk, Frame, Junk, Tick
+from .options import char_ns
 
 HEADER = re.compile(b"\x12\x4c|\x05\x1c")
 FIRST_HEADER_BYTES = (0x12, 0x05)
@@ -112,8 +114,12 @@ class Splitter:
         self._junk: int | None = None  # start of the pending junk run, in _buf
         self._ends: list[int] = []  # stream offset after each chunk still in _buf
         self._begins: list[int] = []  # and of its first byte
-        self._starts: list[bool] = []  # whether it was stamped at its first byte (else at its last)
-        self._times: list[int | None] = []  # each such chunk's t_ns
+        self._times: list[int | None] = []  # each such chunk's t_ns: the latest time of its last byte
+        # and the earliest of its first, or None when the stamps are the bytes' own times (DESIGN "Byte times")
+        self._lows: list[int | None] = []
+        self._next_lo: int | None = None  # the earliest time the stream's next byte can have
+        self.crowded = 0  # reads holding more bytes than fit at char_ns since the one before them
+        self.fit_ns: int | None = None  # the longest character time all reads so far fit
         # each such chunk's floor: no byte of it is placed before the last byte of the one before
         self._floors: list[int | None] = []
         self._last_t: int | None = None
@@ -127,61 +133,91 @@ class Splitter:
         self.steps = 0  # headers looked at and bytes added up for running sums: the hunt's work
 
     # -- input -------------------------------------------------------------
-    def feed(self, data: bytes, t_ns: int | None = None, start: bool = False) -> list[Frame | Junk]:
-        """`t_ns` is the time of the chunk's last byte, or of its first when `start`."""
+    def feed(self, data: bytes, t_ns: int | None = None, start: bool = False, prev_ns: int | None = None,
+             latency_ns: int = 0) -> list[Frame | Junk]:
+        """`t_ns` is the time of the chunk's last byte, or of its first when `start`; a serial
+        read's `prev_ns` and `latency_ns` bound its first byte's (model.Chunk)."""
         if type(data) is not bytes:
             data = bytes(data)
-        if data and not self._buf:
+        if not data:
+            return self._take()
+        if start and t_ns is not None:
+            t_ns += (len(data) - 1) * self.char_ns
+        floor = self._last_t
+        if t_ns is not None:
+            if floor is not None and t_ns < floor:
+                self._went_back(floor - t_ns)
+                t_ns = floor  # a host clock stepped back: keep byte times in order
+            self._last_t = t_ns
+        lo = self._low(len(data), t_ns, floor, prev_ns, latency_ns)
+        if not self._buf:
             # Nothing pending and the chunk is whole good frames (a pcapng block or a serial read
             # of a healthy bus): they are what the hunt would find, without its bookkeeping.
             ends = frame_ends(data, 0, TAKEN)
             if ends and ends[-1] == len(data):
-                return self._whole(data, t_ns, start, ends)
-        if data:
-            if start and t_ns is not None:
-                t_ns += (len(data) - 1) * self.char_ns
-            floor = self._last_t
-            if t_ns is not None and floor is not None and t_ns < floor:
-                self._went_back(floor - t_ns)
-                t_ns = floor  # a host clock stepped back: keep byte times in order
-            self._begins.append(self._base + len(self._buf))
-            self._buf += data
-            self._ends.append(self._base + len(self._buf))
-            self._starts.append(start)
-            self._times.append(t_ns)
-            self._floors.append(floor)
-            if t_ns is not None:
-                self._last_t = t_ns
-            self._run(final=False)
+                return self._whole(data, t_ns, floor, lo, ends)
+        self._begins.append(self._base + len(self._buf))
+        self._buf += data
+        self._ends.append(self._base + len(self._buf))
+        self._times.append(t_ns)
+        self._floors.append(floor)
+        self._lows.append(lo)
+        self._run(final=False)
         return self._take()
 
-    def _whole(self, data: bytes, t_ns: int | None, start: bool, ends: list[int]) -> list[Frame | Junk]:
+    def _low(self, n: int, t_ns: int | None, floor: int | None, prev_ns: int | None, latency_ns: int) -> int | None:
+        """The earliest time of a chunk's first byte: after the look before it, less the adapter's
+        latency, and a character after the earliest of the byte before it. Tells the reads whose
+        bytes cannot fit since the one before (`crowded`), and the character time they all fit."""
+        ch = self.char_ns
+        if t_ns is None:
+            self._next_lo = None
+            return None
+        if prev_ns is None:
+            lo = None  # a sample clock: the stamps are the bytes' times
+            since = None if floor is None else t_ns - floor
+        else:
+            lo = prev_ns - latency_ns
+            if self._next_lo is not None and self._next_lo > lo:
+                lo = self._next_lo
+            since = t_ns - lo + ch
+            self._next_lo = lo + n * ch
+        if since is not None:
+            fit = since // n
+            if self.fit_ns is None or fit < self.fit_ns:
+                self.fit_ns = fit
+            if fit < ch:
+                self.crowded += 1
+        return lo
+
+    def _whole(self, data: bytes, t_ns: int | None, floor: int | None, lo: int | None,
+               ends: list[int]) -> list[Frame | Junk]:
         """The frames of a chunk that is exactly `ends`' frames, with nothing pending before it:
-        one chunk, so no gaps, and only the frame at its stamped end has measured times."""
+        one chunk, so no gaps."""
         n = len(data)
         ch = self.char_ns
-        floor = self._last_t
-        if t_ns is not None:
-            if start:
-                t_ns += (n - 1) * ch
-            if floor is not None and t_ns < floor:
-                self._went_back(floor - t_ns)
-                t_ns = floor
-            self._last_t = t_ns
         out: list[Frame | Junk] = []
         base, channel, numbers = self._base, self.channel, self._numbers
         h = 0
         for end in ends:
             if t_ns is None:
                 t = te = None
+                bounds: tuple[int | None, int | None, int | None, int | None] = (None, None, None, None)
             else:
-                t = t_ns - (n - 1 - h) * ch
-                te = t_ns - (n - end) * ch
+                hi, hi_end = t_ns - (n - 1 - h) * ch, t_ns - (n - end) * ch
+                t, te = hi, hi_end
                 if floor is not None:
                     t, te = max(t, floor), max(te, floor)
-            measured = h == 0 if start else end == n
+                if lo is None:
+                    bounds = (t, t, te, te)
+                else:
+                    lo_first = lo + h * ch
+                    lo_end = lo_first + (end - 1 - h) * ch
+                    lo_first, lo_end = min(lo_first, hi), min(lo_end, hi_end)
+                    t, te = min(max(t, lo_first), hi), min(max(te, lo_end), hi_end)
+                    bounds = (lo_first, hi, lo_end, hi_end)
             out.append(Frame(next(numbers), t, te, data[h:end], _KIND[data[h]], data[h + 2], data[h + 3], True,
-                             channel, False, 0, base + h, measured, measured, False))
+                             channel, False, 0, base + h, False, *bounds))
             h = end
         self._base = base + n
         return out
@@ -193,6 +229,17 @@ class Splitter:
         if self.backwards > 1 and self.warn is not None:
             self.warn(f"{_channel(self.channel)}time went backwards at {self.backwards} reads in all")
         return self._take()
+
+    def bytes_do_not_fit(self, baud: int, latency: bool) -> str | None:
+        """What to say when reads held more bytes than `baud` carries between their stamps: the
+        rate is wrong (they fit the rate named) or, from serial reads, the adapter held them back."""
+        if not self.crowded or self.fit_ns is None:
+            return None
+        fits = fitting_rate(self.fit_ns)
+        rate = f"they fit {fits} baud: try --baud {fits}" if fits else "they fit no standard rate"
+        held = ", or the adapter holds bytes back longer than --latency says" if latency else ""
+        return (f"{_channel(self.channel)}{self.crowded} read{'s' if self.crowded > 1 else ''} held more bytes "
+                f"than {baud} baud carries since the one before; {rate}{held}")
 
     def _went_back(self, by_ns: int) -> None:
         """Say so the first time; the times are kept in order by holding them at the last one."""
@@ -416,11 +463,12 @@ class Splitter:
         buf, ends, base = self._buf, self._ends, self._base
         fs, fe = base + h, base + end
         first, last = bisect_right(ends, fs), bisect_right(ends, fe - 1)
+        t, t_lo, t_hi = self._bounds(h, first)
+        te, end_lo, end_hi = self._bounds(end - 1, last)
+        gap, gap_lo, gap_hi = self._gap(first, last) if first != last else (0, 0, 0)
         self._out.append(
-            Frame(next(self._numbers), self._time(h, first), self._time(end - 1, last), bytes(buf[h:end]),
-                  _KIND[buf[h]], cmd, length, ok, self.channel, truncated,
-                  self._gap(first, last, fs, fe) if first != last else 0, fs,
-                  self._measured(first, fs, fe), self._measured(last, fs, fe), at_end)
+            Frame(next(self._numbers), t, te, bytes(buf[h:end]), _KIND[buf[h]], cmd, length, ok, self.channel,
+                  truncated, gap, fs, at_end, t_lo, t_hi, end_lo, end_hi, gap_lo, gap_hi)
         )
         self._pos = end
 
@@ -442,36 +490,43 @@ class Splitter:
                 self._frame(h, end, buf[h + 2], buf[h + 3], True)
                 h = end
                 continue
-            fs, fe = base + h, base + end
-            measured = self._measured(k, fs, fe)
-            out.append(Frame(next(numbers), self._time(h, k), self._time(end - 1, k), bytes(buf[h:end]),
-                             _KIND[buf[h]], buf[h + 2], buf[h + 3], True, channel, False, 0, fs, measured, measured,
-                             False))
+            t, t_lo, t_hi = self._bounds(h, k)
+            te, end_lo, end_hi = self._bounds(end - 1, k)
+            out.append(Frame(next(numbers), t, te, bytes(buf[h:end]), _KIND[buf[h]], buf[h + 2], buf[h + 3], True,
+                             channel, False, 0, base + h, False, t_lo, t_hi, end_lo, end_hi))
             h = self._pos = end
 
-    def _measured(self, k: int, start: int, end: int) -> bool:
-        """Are the times of chunk k's bytes in the frame [start, end) measured? They are placed a
-        character apart from the chunk's stamp, which is right only when no byte outside the frame
-        (and so no silence of unknown length) lies between them and the stamp."""
-        return self._begins[k] >= start if self._starts[k] else self._ends[k] <= end
-
-    def _gap(self, k: int, last: int, start: int, end: int) -> int:
-        """The longest pause between the bytes of chunks k..last, beyond one character time.
-
-        Bytes of one read are placed a character apart, so pauses can only show
-        between reads, and only where both sides' times were measured.
-        """
-        ends, times = self._ends, self._times
-        gap = 0
+    def _gap(self, k: int, last: int) -> tuple[int, int, int]:
+        """The longest pause between the bytes of chunks k..last, beyond one character time, as
+        placed and its bounds. Bytes of one read are a character apart, so pauses can only
+        show between reads."""
+        ends, ch = self._ends, self.char_ns
+        gap = gap_lo = gap_hi = 0
         while k < last:
-            t0, t1 = times[k], times[k + 1]
+            j = ends[k] - 1 - self._base  # the last byte of chunk k, in _buf
+            t0, lo0, hi0 = self._bounds(j, k)
+            t1, lo1, hi1 = self._bounds(j + 1, k + 1)
             if t0 is None or t1 is None:
-                return 0
-            if self._measured(k, start, end) and self._measured(k + 1, start, end):
-                first_next = max(t1 - (ends[k + 1] - 1 - ends[k]) * self.char_ns, t0)
-                gap = max(gap, first_next - t0 - self.char_ns)
+                return 0, 0, 0
+            assert lo0 is not None and hi0 is not None and lo1 is not None and hi1 is not None  # timed
+            gap, gap_lo, gap_hi = max(gap, t1 - t0 - ch), max(gap_lo, lo1 - hi0 - ch), max(gap_hi, hi1 - lo0 - ch)
             k += 1
-        return gap
+        return min(max(gap, gap_lo), gap_hi), gap_lo, gap_hi
+
+    def _bounds(self, i: int, k: int) -> tuple[int | None, int | None, int | None]:
+        """(placed, earliest, latest) time of byte i of _buf, in chunk k. The latest: its chunk's
+        stamp, less a character per later byte of it; the earliest: its chunk's first byte's, plus a
+        character per byte before it in the chunk; placed: as `_time`, within them."""
+        t = self._time(i, k)
+        lo = self._lows[k]
+        if t is None or lo is None:
+            return t, t, t
+        a = self._base + i
+        hi = self._times[k]
+        assert hi is not None  # timed, as t is
+        hi -= (self._ends[k] - 1 - a) * self.char_ns
+        lo = min(lo + (a - self._begins[k]) * self.char_ns, hi)
+        return min(max(t, lo), hi), lo, hi
 
     def _time(self, i: int, k: int | None = None) -> int | None:
         """Time of byte i of _buf (in chunk k, when known): its chunk's time, less a character
@@ -496,9 +551,9 @@ class Splitter:
             self._buf.clear()
             self._ends.clear()
             self._begins.clear()
-            self._starts.clear()
             self._times.clear()
             self._floors.clear()
+            self._lows.clear()
         elif keep:
             del self._buf[:keep]
             self._base += keep
@@ -509,9 +564,16 @@ class Splitter:
             if drop:
                 del self._ends[:drop]
                 del self._begins[:drop]
-                del self._starts[:drop]
                 del self._times[:drop]
                 del self._floors[:drop]
+                del self._lows[:drop]
+
+
+def fitting_rate(fit_ns: int) -> int | None:
+    """The slowest of the servos' rates (the baud codes of appendix B) whose character time is at
+    most `fit_ns`: the rate the bytes fit."""
+    fits = [rate for rate in sorted(BAUD_CODES.values()) if char_ns(rate) <= fit_ns]
+    return fits[0] if fits else None
 
 
 def _channel(channel: int) -> str:
@@ -537,6 +599,6 @@ def split(chunks: Iterable[Chunk], *, char_ns: int = 0, on_splitter: Callable[[S
                                                      warn=warn)
             if on_splitter:
                 on_splitter(sp)
-        yield from sp.feed(chunk.data, chunk.t_ns, chunk.start)
+        yield from sp.feed(chunk.data, chunk.t_ns, chunk.start, chunk.prev_ns, chunk.latency_ns)
     for sp in splitters.values():
         yield from sp.flush()

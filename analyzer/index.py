@@ -40,8 +40,11 @@ _KIND = {k: i for i, k in enumerate(KINDS)}
 JUNK_KINDS = 2  # kind >= this is junk
 
 # Bits of column `flags`.
-(CHECKSUM_OK, CHECKSUM_BAD, TRUNCATED, MALFORMED, UNDOCUMENTED, FINDINGS, ERRORS,
- START_GUESSED, END_GUESSED, AT_END) = (1 << b for b in range(10))
+(CHECKSUM_OK, CHECKSUM_BAD, TRUNCATED, MALFORMED, UNDOCUMENTED, FINDINGS, ERRORS, AT_END) = (1 << b for b in range(8))
+# Columns made on the first record that needs them (a sample clock's bounds have width 0): how far
+# the bounds of a frame's times and of a response's latency are from their values, a frame's pause.
+WIDTHS = ("t_lo", "t_hi", "end_lo", "end_hi", "lat_lo", "lat_hi", "gap", "gap_lo", "gap_hi")
+_BIG = -1  # in a width column: does not fit, see _odd
 
 NO_TIME = -(1 << 63)  # `t`: the capture has no time
 _U32 = 0xFFFFFFFF  # `dur`: does not fit, see _odd
@@ -69,6 +72,7 @@ class FrameIndex:
         self.findings: dict[int, tuple[Finding, ...]] = {}  # record number -> its findings (few have any)
         self._more: dict[int, tuple[int, ...]] = {}  # record number -> responses, for commands with several
         self._odd: dict[tuple[str, int], int | None] = {}  # (column, number) -> a value its column cannot hold
+        self.widths: dict[str, array[int]] = {}  # of WIDTHS, those some record needed
         self.streams: dict[int, bytearray] = {}  # channel -> every byte it carried
         self.count = 0  # records readable: published after their columns
         self.analysed = 0  # records whose analysis is in: published after it
@@ -123,10 +127,17 @@ class FrameIndex:
             f = item.frame
             flags = ((CHECKSUM_OK if f.checksum_ok else CHECKSUM_BAD if f.checksum_ok is False else 0)
                      | (TRUNCATED if f.truncated else 0) | (MALFORMED if item.malformed else 0)
-                     | (0 if item.documented else UNDOCUMENTED) | (0 if f.start_measured else START_GUESSED)
-                     | (0 if f.end_measured else END_GUESSED) | (AT_END if f.at_end else 0))
-            if f.gap_ns:
-                self._odd[("gap", f.n)] = f.gap_ns
+                     | (0 if item.documented else UNDOCUMENTED) | (AT_END if f.at_end else 0))
+            if f.t_ns is not None and f.t_end_ns is not None:
+                put = self._put
+                put("t_lo", i, f.t_ns - (f.t_lo_ns if f.t_lo_ns is not None else f.t_ns))
+                put("t_hi", i, (f.t_hi_ns if f.t_hi_ns is not None else f.t_ns) - f.t_ns)
+                put("end_lo", i, f.t_end_ns - (f.end_lo_ns if f.end_lo_ns is not None else f.t_end_ns))
+                put("end_hi", i, (f.end_hi_ns if f.end_hi_ns is not None else f.t_end_ns) - f.t_end_ns)
+            put_gap = self._put
+            put_gap("gap", i, f.gap_ns)
+            put_gap("gap_lo", i, f.gap_lo_ns)
+            put_gap("gap_hi", i, f.gap_hi_ns)
             self.cmd_id.append(_NONE if f.cmd_id is None else f.cmd_id)
             self.servo.append(_NONE if item.servo is None else item.servo)
             self.length.append(_NONE if f.length is None else f.length)
@@ -159,6 +170,9 @@ class FrameIndex:
                 self.latency[i] = lat
             else:
                 self._odd[("latency", n)] = lat
+            lo, hi = ev.latency_lo_ns, ev.latency_hi_ns
+            self._put("lat_lo", i, lat - (lat if lo is None else lo))
+            self._put("lat_hi", i, (lat if hi is None else hi) - lat)
         if ev.findings:
             self.findings[n] = tuple(ev.findings)
             errors = any(f.severity == "error" for f in ev.findings)
@@ -166,6 +180,29 @@ class FrameIndex:
         with self._rows_lock:
             self._rows.pop(i, None)  # its row shows pairing and marks now
         self.analysed = n  # last
+
+    def _put(self, name: str, i: int, value: int) -> None:
+        """Record i's value in width column `name`, made when the first value that is not 0 comes."""
+        col = self.widths.get(name)
+        if col is None:
+            if not value:
+                return
+            col = self.widths[name] = array("i")
+        while len(col) <= i:
+            col.append(0)
+        if 0 <= value < 0x7FFFFFFF:
+            col[i] = value
+        else:
+            col[i] = _BIG
+            self._odd[(name, i + 1)] = value
+
+    def width(self, name: str, i: int) -> int:
+        """Record i's value in width column `name` (0 where none was needed)."""
+        col = self.widths.get(name)
+        if col is None or i >= len(col):
+            return 0
+        v = col[i]
+        return v if v != _BIG else self._odd[(name, i + 1)] or 0
 
     # -- reading (any thread) ---------------------------------------------------
     def raw(self, i: int) -> bytes:
@@ -193,11 +230,15 @@ class FrameIndex:
             return Junk(n, self.t_ns(i), self.t_end_ns(i), raw, KINDS[kind], self.channel[i], self.offset[i])
         flags, cmd_id, length = self.flags[i], self.cmd_id[i], self.length[i]
         ok = True if flags & CHECKSUM_OK else False if flags & CHECKSUM_BAD else None
-        return dissect(Frame(n, self.t_ns(i), self.t_end_ns(i), raw, KINDS[kind],
-                             None if cmd_id == _NONE else cmd_id, None if length == _NONE else length, ok,
-                             self.channel[i], bool(flags & TRUNCATED), self._odd.get(("gap", n)) or 0,
-                             self.offset[i], not flags & START_GUESSED, not flags & END_GUESSED,
-                             bool(flags & AT_END)))
+        t, te = self.t_ns(i), self.t_end_ns(i)
+        w = self.width
+        t_lo = t_hi = end_lo = end_hi = None
+        if t is not None and te is not None:
+            t_lo, t_hi, end_lo, end_hi = t - w("t_lo", i), t + w("t_hi", i), te - w("end_lo", i), te + w("end_hi", i)
+        return dissect(Frame(n, t, te, raw, KINDS[kind], None if cmd_id == _NONE else cmd_id,
+                             None if length == _NONE else length, ok, self.channel[i], bool(flags & TRUNCATED),
+                             w("gap", i), self.offset[i], bool(flags & AT_END), t_lo, t_hi, end_lo, end_hi,
+                             w("gap_lo", i), w("gap_hi", i)))
 
     def event(self, i: int) -> Event:
         """Record i with its analysis as far as it is known (all of it once i < analysed)."""
@@ -208,11 +249,12 @@ class FrameIndex:
             ev.response_in = list(self._more.get(n, (self.pair[i],) if count else ()))
         elif self.pair[i]:
             ev.request_in = self.pair[i]
-        lat = self.latency[i]
-        if lat != _NONE:
+        lat: int | None = self.latency[i]
+        if lat == _NONE:
+            lat = self._odd.get(("latency", n))
+        if lat is not None:
             ev.latency_ns = lat
-        elif ("latency", n) in self._odd:
-            ev.latency_ns = self._odd[("latency", n)]
+            ev.latency_lo_ns, ev.latency_hi_ns = lat - self.width("lat_lo", i), lat + self.width("lat_hi", i)
         ev.findings = list(self.findings.get(n, ()))
         return ev
 
@@ -245,7 +287,7 @@ class FrameIndex:
     def nbytes(self) -> int:
         """The columns' own memory (the capture's bytes, findings and state not counted)."""
         cols = (self.offset, self.size, self.t, self.dur, self.channel, self.kind, self.flags, self.cmd_id,
-                self.servo, self.length, self.pair, self.responses, self.latency)
+                self.servo, self.length, self.pair, self.responses, self.latency, *self.widths.values())
         return sum(c.buffer_info()[1] * c.itemsize for c in cols)
 
 

@@ -65,12 +65,16 @@ class Frame(NamedTuple):
     truncated: bool = False  # the capture ended, or the next frame started, inside it
     gap_ns: int = 0  # the longest pause between two of its bytes, beyond one character time
     offset: int = 0  # of its first byte in its channel's byte stream
-    # Whether the times of its first and last bytes were measured: a read's bytes are placed a
-    # character apart from its stamp, which holds only up to the frame's own bytes (a read that
-    # also holds other frames has silence of unknown length in it).
-    start_measured: bool = True
-    end_measured: bool = True
     at_end: bool = False  # truncated by the end of the capture, not by a frame
+    # The bounds of its first and last bytes' times and of its longest pause (DESIGN "Byte times"):
+    # t_ns, t_end_ns and gap_ns are the values placed from the stamps, always within them. Equal to
+    # them (width 0) from a sample clock; None with the times.
+    t_lo_ns: int | None = None
+    t_hi_ns: int | None = None
+    end_lo_ns: int | None = None
+    end_hi_ns: int | None = None
+    gap_lo_ns: int = 0
+    gap_hi_ns: int = 0
 
     @property
     def content(self) -> bytes:
@@ -78,6 +82,27 @@ class Frame(NamedTuple):
         if self.truncated or self.length is None:
             return b""
         return self.raw[len(self.raw) - 1 - self.length : -1]
+
+
+def earliest(f: Frame) -> int:
+    """The earliest time of a timed frame's first byte."""
+    t = f.t_lo_ns if f.t_lo_ns is not None else f.t_ns
+    assert t is not None  # asked of timed frames only
+    return t
+
+
+def latest(f: Frame) -> int:
+    """The latest time of a timed frame's first byte."""
+    t = f.t_hi_ns if f.t_hi_ns is not None else f.t_ns
+    assert t is not None
+    return t
+
+
+def end_bounds(f: Frame) -> tuple[int, int]:
+    """(earliest, latest) time of a timed frame's last byte."""
+    t = f.t_end_ns
+    assert t is not None
+    return (f.end_lo_ns if f.end_lo_ns is not None else t), (f.end_hi_ns if f.end_hi_ns is not None else t)
 
 
 # Why bytes are junk: no frame there; a header whose frame did not check out; the tail of a
@@ -132,7 +157,8 @@ class Event:
     written out only when no response can still come (`waiting` is 0).
     """
 
-    __slots__ = ("item", "request_in", "response_in", "latency_ns", "interval_ns", "findings", "waiting")
+    __slots__ = ("item", "request_in", "response_in", "latency_ns", "interval_ns", "latency_lo_ns", "latency_hi_ns",
+                 "interval_lo_ns", "interval_hi_ns", "findings", "waiting")
 
     def __init__(self, item: Decoded | Junk):
         self.item = item
@@ -140,6 +166,11 @@ class Event:
         self.response_in: list[int] | None = None  # on a command: the responses that answer it
         self.latency_ns: int | None = None  # on a response: its first byte after the command's last
         self.interval_ns: int | None = None  # on a command: since the previous command started
+        # Their bounds (DESIGN "Byte times"): equal to them from a sample clock.
+        self.latency_lo_ns: int | None = None
+        self.latency_hi_ns: int | None = None
+        self.interval_lo_ns: int | None = None
+        self.interval_hi_ns: int | None = None
         self.findings: list[Finding] = []
         self.waiting = 0  # responses this command may still get
 

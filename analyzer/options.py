@@ -19,7 +19,6 @@ class Options:
     interval_max_ns: int = 10 * MS  # commands further apart within a burst: timing.command_interval_slow
     burst_gap_ns: int = 50 * MS  # a longer pause ends a burst (the master went idle)
     gap_chars: float = 3.0  # a pause of more than this many characters inside a frame
-    read_jitter_ns: int = 5 * MS  # with times from serial reads, pauses inside a frame shorter than this are not seen
     latency_max_ns: int = 10 * MS  # responses slower than this: timing.response_latency
     levels: dict[str, str] = field(default_factory=dict)  # rule id -> severity, or "off"
     baud: int = DEFAULT_BAUD  # the line rate, for character times

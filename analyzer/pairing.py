@@ -23,16 +23,13 @@ command was sent and when it closed) and whether the capture ended before it
 could be.
 
 Latency is the silence between the command's last byte and the response's
-first. With estimated times, when either byte's time was not measured (both
-came in one serial read, or a read that also held other frames), or the
-reads' stamps leave no silence between them, there is no measure of it, and
-it is None, never 0.
+first, with its bounds from those of the two bytes' times (DESIGN "Byte times").
 """
 from __future__ import annotations
 
 from dissectors import REGISTRY, Cmd, lookup
 
-from .model import Decoded, Event
+from .model import Decoded, Event, earliest, end_bounds, latest
 from .state import BROADCAST, BusState
 
 # Why an expectation closed unanswered.
@@ -81,7 +78,7 @@ def owed(state: BusState, e: Expectation) -> bool:
 
 class Pairer:
     def __init__(self, state: BusState, *, timeout_ns: int, char_ns: int = 0, max_commands: int = 32,
-                 max_records: int = 1024, estimated: bool = False):
+                 max_records: int = 1024):
         self.state = state
         # A byte's time is when it has fully arrived, so the response's first byte began one
         # character before its time: latency is the silence between command and response.
@@ -89,7 +86,6 @@ class Pairer:
         self.timeout_ns = timeout_ns
         self.max_commands = max_commands
         self.max_records = max_records  # more than the longest sync data monitor's responses
-        self.estimated = estimated  # times from serial reads: bytes of one read have no silence measured
         self.open: list[Expectation] = []  # in the order they opened: the front is the oldest
         # The same by (servo, cmd_id), each list in that order: what an answer looks up.
         self.keyed: dict[tuple[int, int], list[Expectation]] = {}
@@ -228,12 +224,12 @@ class Pairer:
         responses.append(f.n)
         ev.request_in = cmd.n
         c = e.request.frame
-        if f.t_ns is not None and c.t_end_ns is not None and not (
-                self.estimated and not (c.end_measured and f.start_measured)):
-            silence = f.t_ns - self.char_ns - c.t_end_ns
-            # From read times, no silence at all means the reads' stamps cannot tell it.
-            if silence > 0 or not self.estimated:
-                ev.latency_ns = max(0, silence)
+        if f.t_ns is not None and c.t_end_ns is not None:
+            lo, hi = end_bounds(c)
+            ch = self.char_ns
+            silence_lo, silence_hi = max(0, earliest(f) - ch - hi), max(0, latest(f) - ch - lo)
+            ev.latency_ns = min(max(f.t_ns - ch - c.t_end_ns, silence_lo), silence_hi)
+            ev.latency_lo_ns, ev.latency_hi_ns = silence_lo, silence_hi
         if not e.fixed:
             self.state.servo(e.servo).answers_optional = True
         last = self.last_command

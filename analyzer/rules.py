@@ -15,7 +15,8 @@ from dissectors import REGISTRY, Cmd, DataId
 from dissectors.syncasync import SYNC_LENGTHS
 from dissectors.units import BAUD_CODES, DATA_IDS, STOP_MODES
 
-from .model import CAPTURE_END, CAPTURE_START, EDGE_JUNK, ESTIMATED, Decoded, Event, Frame, Junk
+from .bounds import Undecided, ms, straddled
+from .model import CAPTURE_END, CAPTURE_START, EDGE_JUNK, Decoded, Event, Frame, Junk, earliest, end_bounds, latest
 from .options import Options
 from .pairing import END, Expectation, owed
 from .state import BROADCAST, MOVES, RELEASED, BusState
@@ -54,6 +55,7 @@ class Facts:
     commands_seen: int = 0  # commands so far, this one included
     start_ns: int | None = None  # the capture's first byte
     end_ns: int | None = None  # its last byte so far
+    undecided: dict[str, Undecided] = field(default_factory=dict)  # the timing cases bounds left undecided
 
     @property
     def n(self) -> int:
@@ -416,50 +418,69 @@ def _sync_duplicate(x: FrameFacts) -> Result:
 
 
 # -- timing ---------------------------------------------------------------
+# A timing rule decides on bounds (DESIGN "Byte times"): it fires only when the whole interval is
+# beyond its limit, and counts the case as undecided where the bounds straddle it.
+UNDECIDED_NOUNS = {"timing.command_interval": "intervals", "timing.command_interval_slow": "intervals",
+                   "timing.intra_frame_gap": "pauses inside frames", "timing.response_latency": "latencies"}
+
+
 @rule("timing.command_interval", "warning", "1.3", "next command started less than 5 ms after the previous",
       on=COMMAND, needs_time=True, needs=("fast",))
 def _interval(x: FrameFacts) -> Result:
     # The later command first: it is the one that came too soon (too late, below).
-    if x.interval_ns is not None and x.interval_ns < x.options.interval_min_ns and x.prev_command is not None:
+    ev, o = x.event, x.options
+    lo, hi = ev.interval_lo_ns, ev.interval_hi_ns
+    if ev.interval_ns is None or lo is None or hi is None or x.prev_command is None:
+        return None
+    if hi < o.interval_min_ns:
         return ((x.n, x.prev_command.n),
-                f"{x.interval_ns / 1e6:.3f} ms after the previous command; the document recommends "
-                f"{x.options.interval_min_ns / 1e6:g}-{x.options.interval_max_ns / 1e6:g} ms")
+                f"{ms(ev.interval_ns, lo, hi)} after the previous command; the document recommends "
+                f"{o.interval_min_ns / 1e6:g}-{o.interval_max_ns / 1e6:g} ms")
+    if lo < o.interval_min_ns:
+        straddled(x.undecided, "timing.command_interval", lo, hi)
     return None
 
 
 @rule("timing.command_interval_slow", "info", "1.3", "more than 10 ms between commands of a burst", on=COMMAND,
       needs_time=True, needs=("slow",))
 def _interval_slow(x: FrameFacts) -> Result:
-    o = x.options
-    if x.interval_ns is not None and o.interval_max_ns < x.interval_ns <= o.burst_gap_ns and x.prev_command is not None:
+    ev, o = x.event, x.options
+    lo, hi = ev.interval_lo_ns, ev.interval_hi_ns
+    if ev.interval_ns is None or lo is None or hi is None or x.prev_command is None:
+        return None
+    if hi <= o.interval_max_ns or lo > o.burst_gap_ns:
+        return None  # within the recommendation, or certainly a pause between bursts
+    if lo > o.interval_max_ns and hi <= o.burst_gap_ns:
         return ((x.n, x.prev_command.n),
-                f"{x.interval_ns / 1e6:.3f} ms after the previous command, more than the recommended "
+                f"{ms(ev.interval_ns, lo, hi)} after the previous command, more than the recommended "
                 f"{o.interval_max_ns / 1e6:g} ms")
+    straddled(x.undecided, "timing.command_interval_slow", lo, hi)
     return None
 
 
 @rule("timing.intra_frame_gap", "warning", "1.1", "gap inside a frame", needs_time=True)
 def _intra_frame_gap(x: FrameFacts) -> Result:
-    gap = x.d.frame.gap_ns
-    o = x.options
+    f, o = x.d.frame, x.options
     limit = o.gap_chars * o.char_ns
-    if x.quality != "exact":
-        # Serial reads: a frame split over two reads shows the host's scheduling and the
-        # adapter's latency, not only the wire; only a pause longer than those counts.
-        limit = max(limit, o.read_jitter_ns)
-    if gap and gap > limit:
-        return f"a pause of {gap / 1e3:.0f} us ({gap / o.char_ns:.1f} characters) inside the frame"
+    if f.gap_lo_ns > limit:
+        return (f"a pause of {f.gap_ns / 1e3:.0f} us ({f.gap_ns / o.char_ns:.1f} characters) inside the frame"
+                + ("" if f.gap_lo_ns == f.gap_hi_ns else f", {f.gap_lo_ns / 1e3:.0f}-{f.gap_hi_ns / 1e3:.0f} us"))
+    if f.gap_hi_ns > limit and f.t_ns is not None:
+        straddled(x.undecided, "timing.intra_frame_gap", f.gap_lo_ns, f.gap_hi_ns)
     return None
 
 
 @rule("timing.response_latency", "info", "5.3", "response latency above a threshold", on=RESPONSE, needs_time=True,
       needs=("late",))
 def _latency(x: FrameFacts) -> Result:
-    lat, req = x.event.latency_ns, x.event.request_in
-    if lat is not None and lat > x.options.latency_max_ns and req is not None:
+    ev, limit = x.event, x.options.latency_max_ns
+    lat, lo, hi, req = ev.latency_ns, ev.latency_lo_ns, ev.latency_hi_ns, ev.request_in
+    if lat is None or lo is None or hi is None or req is None or hi <= limit:
+        return None
+    if lo > limit:
         # The response first: the latency is its own (like Wireshark's "Time" on a reply).
-        return ((x.n, req),
-                f"answered {lat / 1e6:.3f} ms after the command, more than {x.options.latency_max_ns / 1e6:g} ms")
+        return ((x.n, req), f"answered {ms(lat, lo, hi)} after the command, more than {limit / 1e6:g} ms")
+    straddled(x.undecided, "timing.response_latency", lo, hi)
     return None
 
 
@@ -507,10 +528,9 @@ def _collision(x: FrameFacts) -> Result:
 
 def _ago(x: FrameFacts, e: Expectation) -> str:
     a, b = e.request.frame, x.d.frame
-    if x.quality == ESTIMATED and not (a.end_measured and b.start_measured):
-        return "in one serial read with it, so no time measured"
     assert b.t_ns is not None and a.t_end_ns is not None  # only found with times
-    return f"{max(0, b.t_ns - a.t_end_ns) / 1e6:.3f} ms after it"
+    lo, hi = end_bounds(a)
+    return f"{ms(max(0, b.t_ns - a.t_end_ns), max(0, earliest(b) - hi), max(0, latest(b) - lo))} after it"
 
 
 @rule("resp.out_of_order", "warning", "18.4", "sync replies not in record order", on=RESPONSE, needs=("ahead",))

@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 
 from analyzer.framing import MAX_FRAME, MAX_JUNK, Splitter, split
 from analyzer.model import COMMAND, RESPONSE, Chunk, Frame, Junk
+from analyzer.options import char_ns
 from dissectors import REGISTRY, build, dissect
 from dissectors.common import checksum, envelope
 from dissectors.syncasync import SYNC_INNER, SYNC_LENGTHS, SYNC_MAX_LENGTH
@@ -45,8 +46,8 @@ def feed(data: bytes, cuts=(), *, char_ns: int = 0, timed: bool = False, max_jun
 
 
 def unread(records: list[Frame | Junk]) -> list[Frame | Junk]:
-    """The records without the flags that depend on the reads."""
-    return [r._replace(start_measured=True, end_measured=True) if isinstance(r, Frame) else r for r in records]
+    """The records, whose times do not depend on the reads: each read is stamped at its last byte's own time."""
+    return records
 
 
 def _feed(data, cuts, char_ns, timed, max_junk):
@@ -702,31 +703,78 @@ def test_a_clock_stepping_back_keeps_times_in_order():
     assert out[0].t_end_ns <= out[1].t_ns
 
 
-def test_records_know_their_offset_and_which_times_were_measured():
+def test_records_know_their_offset():
     ping, pong = build("command", "ping", servo_id=1), build("response", "ping", servo_id=1)
     data = b"\x00\x00" + ping + pong + ping
-    # reads stamped at their last byte: [junk + first half of ping] [rest of ping + pong] [ping]
     cuts = (4, len(b"\x00\x00" + ping + pong))
-    out = feed(data, cuts, char_ns=CHAR_NS, timed=True, reads=True)
+    out = feed(data, cuts, char_ns=CHAR_NS, timed=True)
     assert [r.offset for r in out] == [0, 2, 2 + len(ping), 2 + len(ping) + len(pong)]
-    # the ping's last byte shares a read with the pong after it: placed from the pong's stamp
-    assert [(r.start_measured, r.end_measured) for r in out[1:]] == [(True, False), (True, True), (True, True)]
-    # stamped at their first byte (hex text lines): the other way round
-    sp = Splitter(char_ns=CHAR_NS)
-    out = [*sp.feed(b"\x00\x00" + ping[:2], T0, start=True), *sp.feed(ping[2:] + pong, T0 + MS_, start=True),
-           *sp.feed(ping, T0 + 2 * MS_, start=True), *sp.flush()]
-    assert [(r.start_measured, r.end_measured) for r in out[1:]] == [(False, True), (False, False), (True, True)]
 
 
 MS_ = 1_000_000
 
 
-def test_a_pause_is_measured_only_where_both_reads_hold_the_frame_alone():
+def test_a_sample_clock_gives_bounds_of_width_0():
+    ping = build("command", "ping", servo_id=1)
+    out = feed(ping + ping, (3,), char_ns=CHAR_NS, timed=True)
+    for f in out:
+        assert (f.t_lo_ns, f.t_hi_ns, f.end_lo_ns, f.end_hi_ns) == (f.t_ns, f.t_ns, f.t_end_ns, f.t_end_ns)
+        assert f.gap_lo_ns == f.gap_hi_ns == f.gap_ns == 0
+
+
+def test_a_read_bounds_its_bytes_by_its_stamp_and_the_look_before_it():
     ping, pong = build("command", "ping", servo_id=1), build("response", "ping", servo_id=1)
-    # ping split over two reads 2 ms apart; its second read also holds the pong, 3 ms later
     sp = Splitter(char_ns=CHAR_NS)
-    out = [*sp.feed(ping[:3], T0), *sp.feed(ping[3:] + pong, T0 + 5 * MS_), *sp.flush()]
-    assert out[0].gap_ns == 0  # the pause cannot be told from the pong's stamp
+    # the port was seen empty at T0, the read of ping + pong returned at T0 + 5 ms; the adapter may hold 1 ms
+    out = [*sp.feed(ping + pong, T0 + 5 * MS_, prev_ns=T0, latency_ns=MS_), *sp.flush()]
+    a, b = out
+    lo = T0 - MS_
+    assert (a.t_lo_ns, a.end_lo_ns, b.t_lo_ns) == (lo, lo + (len(ping) - 1) * CHAR_NS, lo + len(ping) * CHAR_NS)
+    assert b.end_hi_ns == T0 + 5 * MS_ and b.t_hi_ns == b.end_hi_ns - (len(pong) - 1) * CHAR_NS
+    assert a.end_hi_ns == b.t_hi_ns - CHAR_NS
+    for f in out:
+        assert f.t_lo_ns <= f.t_ns <= f.t_hi_ns and f.end_lo_ns <= f.t_end_ns <= f.end_hi_ns
+
+
+def test_the_earliest_times_carry_on_across_reads():
+    # A read that comes quickly after a long one: its first byte is a character after the long
+    # one's last, at the earliest, even though the look before it was earlier than that.
     sp = Splitter(char_ns=CHAR_NS)
-    out = [*sp.feed(ping[:3], T0), *sp.feed(ping[3:], T0 + 2 * MS_), *sp.feed(pong, T0 + 3 * MS_), *sp.flush()]
-    assert out[0].gap_ns == 2 * MS_ - 3 * CHAR_NS
+    ping = build("command", "ping", servo_id=1)
+    out = [*sp.feed(b"\x00" * 20 + ping[:2], T0 + 3 * MS_, prev_ns=T0),
+           *sp.feed(ping[2:], T0 + 3 * MS_ + 10, prev_ns=T0 + 10), *sp.flush()]
+    f = out[-1]
+    assert f.t_lo_ns == T0 + 20 * CHAR_NS
+    assert f.end_lo_ns == T0 + (20 + len(ping) - 1) * CHAR_NS
+
+
+def test_a_pause_between_reads_is_certain_only_beyond_its_bounds():
+    ping, pong = build("command", "ping", servo_id=1), build("response", "ping", servo_id=1)
+    # ping split over two reads; the port was seen empty 2 ms after the first: a certain pause
+    sp = Splitter(char_ns=CHAR_NS)
+    out = [*sp.feed(ping[:3], T0, prev_ns=T0 - MS_), *sp.feed(ping[3:], T0 + 3 * MS_, prev_ns=T0 + 2 * MS_),
+           *sp.flush()]
+    f = out[0]
+    assert f.gap_lo_ns == 2 * MS_ - CHAR_NS and f.gap_lo_ns <= f.gap_ns <= f.gap_hi_ns
+    # the second read came right after the first: no pause is certain, one of up to 3 ms is possible
+    sp = Splitter(char_ns=CHAR_NS)
+    out = [*sp.feed(ping[:3], T0, prev_ns=T0 - MS_), *sp.feed(ping[3:] + pong, T0 + 3 * MS_, prev_ns=T0),
+           *sp.flush()]
+    f = out[0]
+    assert f.gap_lo_ns <= 0 < f.gap_hi_ns
+    last_hi = T0 + 3 * MS_ - len(pong) * CHAR_NS  # of ping's last byte
+    first_hi = last_hi - (len(ping) - 4) * CHAR_NS  # of its 4th byte, the second read's first
+    assert f.gap_hi_ns == first_hi - (T0 - MS_ + 2 * CHAR_NS) - CHAR_NS
+
+
+def test_reads_that_hold_more_than_the_rate_carries_are_counted_with_the_rate_they_fit():
+    ping = build("command", "ping", servo_id=1)
+    sp = Splitter(char_ns=char_ns(115200))
+    t = T0
+    for _ in range(5):
+        t += len(ping) * char_ns(1_000_000)  # back to back at 1 Mbaud, read at 115200
+        sp.feed(ping, t)
+    sp.flush()
+    assert sp.crowded == 4
+    assert "try --baud 1000000" in sp.bytes_do_not_fit(115200, latency=False)
+

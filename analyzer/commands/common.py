@@ -62,9 +62,6 @@ def add_analysis_args(p: argparse.ArgumentParser) -> None:
                    help="responses slower than this are reported (default 10 ms)")
     g.add_argument("--gap-chars", type=characters, default="3",
                    metavar="N", help="a pause inside a frame longer than N character times is reported (default 3)")
-    g.add_argument("--read-jitter", type=ms_to_ns, default="5", metavar="MS",
-                   help="with times from serial reads, a pause inside a frame must also be longer than "
-                   "this, the host's and adapter's own delay (default 5 ms)")
     g.add_argument("--rule", action="append", default=[], metavar="ID=LEVEL", type=_rule_level,
                    help="switch a rule off or change its severity: --rule timing.command_interval=off, "
                    "--rule resp.missing=error (repeatable)")
@@ -77,7 +74,7 @@ def options(args: argparse.Namespace) -> Options:
         raise UsageError("--interval-max is more than --burst-gap")
     return Options(timeout_ns=args.timeout, interval_min_ns=args.interval_min, interval_max_ns=args.interval_max,
                    burst_gap_ns=args.burst_gap, latency_max_ns=args.latency_max, gap_chars=args.gap_chars,
-                   read_jitter_ns=args.read_jitter, levels=dict(args.rule), baud=args.baud)
+                   levels=dict(args.rule), baud=args.baud)
 
 
 def open_chain(args: argparse.Namespace, warnings: list[str]) -> Chain:
