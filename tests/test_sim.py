@@ -54,7 +54,7 @@ def run_line(line: Line, until_ns: int, step_ns: int = 10_000):
     to_master, to_sniffer = [], []
     t = 0
     while t <= until_ns:
-        m, s = line.tick(t)
+        m, s = (b"".join(data for _, data in runs) for runs in line.tick(t))
         if m:
             to_master.append((t, m))
         if s:
@@ -126,7 +126,7 @@ def test_line_gives_up_on_a_partial_frame_after_a_pause():
     line.from_master(cmd("ping", servo_id=0), 5 * MS + 10_000)
     got = b""
     for t in range(5 * MS, 10 * MS, 10_000):
-        got += line.tick(t)[0]
+        got += b"".join(data for _, data in line.tick(t)[0])
     assert got == build("response", "ping", servo_id=0)
 
 

@@ -116,8 +116,6 @@ def _show(view: str, sniffer: str, args: argparse.Namespace, extra: list[str], s
 
     argv = _view_argv(view, sniffer, args, extra)
     timer = threading.Timer(args.duration, _thread.interrupt_main) if args.duration else None
-    switch = sys.getswitchinterval()
-    sys.setswitchinterval(0.0005)  # the bus thread keeps its timing beside a busy view
     try:
         signals.viewing = True
         if timer is not None:
@@ -130,5 +128,4 @@ def _show(view: str, sniffer: str, args: argparse.Namespace, extra: list[str], s
         signals.viewing = False
         if timer is not None:
             timer.cancel()
-        sys.setswitchinterval(switch)
     return 0 if code == 130 else code

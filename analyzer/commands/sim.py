@@ -28,6 +28,7 @@ if TYPE_CHECKING:
     from analyzer.sim.master import ScriptedMaster
 
 DEFAULT_SERVOS = "0,1,2"
+SWITCH_INTERVAL_S = 0.0005  # while the bus runs: another thread of this process holds it up no longer than this
 SNIFFERS_MAX = 64  # each is a pty: more would use up the machine's before failing
 
 
@@ -115,6 +116,8 @@ def running_bus(args: argparse.Namespace) -> Iterator[Bus]:
         if wire_log is not None:
             wire_log.close()
         raise UsageError(f"cannot make a pseudo-terminal: {e.strerror or e}") from None
+    switch = sys.getswitchinterval()
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
     try:
         for path, pty in ((args.link_master, bus.master), (args.link_sniffer, bus.sniffer)):
             if path:
@@ -136,6 +139,7 @@ def running_bus(args: argparse.Namespace) -> Iterator[Bus]:
         yield bus
     finally:
         bus.close()
+        sys.setswitchinterval(switch)
         for link in links:
             link.remove()
         if wire_log is not None:
@@ -187,6 +191,9 @@ def summary(bus: Bus, master: ScriptedMaster | None) -> None:
     parts = [f"{line.commands} commands to the servos, {line.responses} responses"]
     if line.faults:
         parts.append(f"faults: {line.faults.dropped} dropped, {line.faults.corrupted} corrupted")
+    if bus.stalls:
+        times = "once" if bus.stalls == 1 else f"{bus.stalls} times"
+        parts.append(f"the wire stalled {times}, {bus.stalled_ns / MS:.1f} ms in all (the host was busy)")
     unread = {k: v for k, v in bus.dropped.items() if v}
     if unread:
         parts.append("not read: " + ", ".join(f"{v} bytes on the {k} pty" for k, v in unread.items()))

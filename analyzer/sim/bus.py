@@ -8,16 +8,24 @@
   are like adapters side by side on one bus: each carries every byte.
 
 A wire log (`wire_log`, a binary file) is a pcapng of every byte put on the
-bus, whether a sniffer's reader took it or not, each run stamped with the bus's
-own time of its last byte (wall-clock ns, as a recording is): what a lossless
-recording of a sniffer holds, with the times the wire had.
+bus, whether a sniffer's reader took it or not, written as it is released: a
+packet per run of bytes written at once (what was due of one master write or
+one response), stamped with the wall-clock time of its last byte, as a reader
+stamps a read. What a lossless recording of a sniffer holds, with the times
+the ptys were given it (the first sniffer's, with several).
 
 One thread moves bytes between the ptys and the Line: it waits on the master
 side with select(), reads what the client wrote, and writes what is due.
-Each byte is released at its wire time (when its last bit is sent); when the
-thread wakes late, everything due goes out in one write. A reader that does
-not read at all is not waited for: once its pty buffer is full, what does not
-fit is dropped and counted.
+Each byte is released at its wire time (when its last bit is sent). The Line
+runs in a time of its own, the bus clock less `offset_ns`: when the thread
+wakes, or gets to a write, more than STALL_NS (0.1 ms) after something was
+due, the bus stalls rather than deliver late: the offset grows by the
+lateness and the line goes on from where it was. So no byte reaches a pty
+before its time in the wire log, nor more than STALL_NS after it, and a frame
+the host held up is cut there in the wire log, with the pause a reader sees.
+The stalls are counted (`stalls`, `stalled_ns`). A reader that does not read
+at all is not waited for: once its pty buffer is full, what does not fit is
+dropped and counted.
 
 The line rate is `baud` for the whole run; the servos keep a baud-rate write
 (data_id 36) in their configuration but the bus does not change its pace.
@@ -36,12 +44,13 @@ from typing import BinaryIO
 from analyzer.sources.pcapng import PcapngWriter
 
 from .faults import Faults, FaultSpec
-from .line import Line
+from .line import Line, Run
 from .ptys import Pty
 from .servo import SimServo
 
 MAX_WAIT_S = 0.02  # wake up at least this often to see a stop request
 HANGUP_PAUSE_NS = 10_000_000  # after EIO (no program has the slave open), look again this much later
+STALL_NS = 100_000  # something due this long ago holds the wire instead: a reader sees the pause the log has
 
 
 class WireLogError(Exception):
@@ -57,10 +66,12 @@ class Bus:
         self._wire_log_name = getattr(wire_log, "name", "the wire log")
         self._wall_ns = time.time_ns() - clock()  # the bus clock to the wall clock
         self.line = Line(servos, baud=baud, rng=random.Random(rng.getrandbits(64)),
-                         faults=Faults(faults, random.Random(rng.getrandbits(64))) if faults else None,
-                         on_wire=None if wire_log is None else self._log_wire)
+                         faults=Faults(faults, random.Random(rng.getrandbits(64))) if faults else None)
         self.baud = baud
         self._clock = clock
+        self.offset_ns = 0  # how long the wire was held so far: line time = clock() - offset_ns
+        self.stalls = 0
+        self.stalled_ns = 0
         self.master = Pty(baud)
         self.sniffers: list[Pty] = []
         try:
@@ -111,36 +122,64 @@ class Bus:
             self.error = e
 
     def _loop(self) -> None:
-        line, clock = self.line, self._clock
+        line = self.line
         master_fd = self.master.master_fd
         sniffers = [(pty.master_fd, sniffer_name(i)) for i, pty in enumerate(self.sniffers)]
         while not self._stop.is_set():
-            now = clock()
-            due = [t for t in (line.next_event_ns(), line.next_byte_ns()) if t is not None]
+            clock_now = self._clock()
+            due = self._next_due()
             timeout = MAX_WAIT_S
-            if due:
-                timeout = min(timeout, max(0.0, (min(due) - now) / 1e9))
-            fds = [fd for fd in (master_fd, *(fd for fd, _ in sniffers)) if self._hangup.get(fd, 0) <= now]
+            if due is not None:
+                timeout = min(timeout, max(0.0, (due - (clock_now - self.offset_ns)) / 1e9))
+            fds = [fd for fd in (master_fd, *(fd for fd, _ in sniffers)) if self._hangup.get(fd, 0) <= clock_now]
             readable, _, _ = select.select(fds, [], [], timeout)
+            # One line time for this turn: the master's bytes are read at it, and all due by it released.
+            due = self._next_due()
+            now = self._clock() - self.offset_ns if due is None else self._hold(due, due)
             if master_fd in readable:
                 data = self._read(master_fd)
                 if data:
-                    line.from_master(data, clock())
+                    line.from_master(data, now)
             for fd, _ in sniffers:
                 if fd in readable:
                     self._read(fd)  # a sniffer is receive-only
-            to_master, to_sniffer = line.tick(clock())
+            to_master, to_sniffer = line.tick(now)
             if to_master:
-                self._write(master_fd, to_master, "master")
+                self._release(master_fd, to_master, "master", now)
             if to_sniffer:
-                for fd, name in sniffers:
-                    self._write(fd, to_sniffer, name)
+                offsets = [self._release(fd, to_sniffer, name, now) for fd, name in sniffers]
+                self._log_wire(to_sniffer, offsets[0] if offsets else self.offset_ns)
 
-    def _log_wire(self, start_ns: int, data: bytes) -> None:
-        # Stamped as a reader stamps a read: when its last byte is in.
+    def _next_due(self) -> int | None:
+        """The line time of the next thing due: a byte, a response, a receive timeout."""
+        due = [t for t in (self.line.next_event_ns(), self.line.next_byte_ns()) if t is not None]
+        return min(due) if due else None
+
+    def _hold(self, due: int, now: int) -> int:
+        """The line time now; when what was due at `due` would go out more than STALL_NS late, the
+        wire was held: the offset grows so that it is `now` again (at most STALL_NS after `due`)."""
+        line_now = self._clock() - self.offset_ns
+        if line_now - due <= STALL_NS:
+            return line_now
+        self.offset_ns += line_now - now
+        self.stalls += 1
+        self.stalled_ns += line_now - now
+        return now
+
+    def _release(self, fd: int, runs: list[Run], name: str, now: int) -> int:
+        """Write runs the line released at `now`, the wire held first if the host was slow since;
+        the offset they went out at."""
+        first_ns = runs[0][0] - (len(runs[0][1]) - 1) * self.line.char_ns
+        self._hold(first_ns, now)
+        self._write(fd, b"".join(data for _, data in runs), name)
+        return self.offset_ns
+
+    def _log_wire(self, runs: list[Run], offset_ns: int) -> None:
+        # A packet per run, stamped as a reader stamps a read: when its last byte is in.
         if self._wire_log is not None:
             try:
-                self._wire_log.packet(0, self._wall_ns + start_ns + len(data) * self.line.char_ns, data)
+                for end_ns, data in runs:
+                    self._wire_log.packet(0, self._wall_ns + offset_ns + end_ns, data)
             except OSError as e:
                 raise WireLogError(f"{self._wire_log_name}: cannot write: {e.strerror or e}") from None
 

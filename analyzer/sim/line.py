@@ -12,10 +12,10 @@ and responses written by the master reach the sniffer and no servo.
 
 Every byte of the wire is released to the sniffer's outbox, and every
 response byte to the master's, at the time its last bit is sent, never
-earlier: a reader sees the line's pace.
-
-`on_wire(start_ns, data)`, when given, is told every run of bytes put on the
-wire, in wire order, with the time its first bit goes out: a log of the wire.
+earlier: a reader sees the line's pace. A release comes in runs, each with the
+time of its last byte: the bus logs the wire as it is released, not as it is
+scheduled. The time is the line's own; the bus holds it back when the host
+was too busy to release a byte on time (bus.py).
 
 A pause of 20 characters (at least 2 ms) after the master's last byte ends
 whatever frame the servos were still waiting for, as a servo's receive
@@ -26,7 +26,7 @@ from __future__ import annotations
 import heapq
 import random
 from collections import deque
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Iterable, Sequence
 from itertools import count
 from typing import Any
 
@@ -40,6 +40,8 @@ from .servo import SimServo
 
 TURNAROUND_NS = (300_000, 1_000_000)
 
+Run = tuple[int, bytes]  # (the time its last byte's last bit is sent, contiguous bytes of one segment)
+
 
 class Outbox:
     """Bytes for one reader, each released when its last bit has been sent."""
@@ -51,20 +53,21 @@ class Outbox:
     def add(self, start_ns: int, data: bytes) -> None:
         self._segments.append([start_ns, data, 0])
 
-    def take(self, now_ns: int) -> bytes:
-        out = bytearray()
+    def take(self, now_ns: int) -> list[Run]:
+        """The bytes due by now_ns: a run per segment they are of, each with the time of its last byte."""
+        runs: list[Run] = []
         segments = self._segments
         while segments:
             seg = segments[0]
             start, data, done = seg
             n = min(len(data), max(0, (now_ns - start) // self.char_ns))
             if n > done:
-                out += data[done:n]
+                runs.append((start + n * self.char_ns, data[done:n]))
                 seg[2] = n
             if n < len(data):
                 break
             segments.popleft()
-        return bytes(out)
+        return runs
 
     def next_ns(self) -> int | None:
         """When the next byte is due, or None when there is nothing to send."""
@@ -77,10 +80,8 @@ class Outbox:
 
 class Line:
     def __init__(self, servos: Sequence[SimServo], *, baud: int = 115200, faults: Faults | None = None,
-                 rng: random.Random | None = None, turnaround_ns: tuple[int, int] = TURNAROUND_NS,
-                 on_wire: Callable[[int, bytes], object] | None = None):
+                 rng: random.Random | None = None, turnaround_ns: tuple[int, int] = TURNAROUND_NS):
         self.servos = list(servos)
-        self.on_wire = on_wire
         self.baud = baud
         self.char_ns = char_ns(baud)
         self.faults = faults
@@ -103,18 +104,16 @@ class Line:
         """Bytes the master wrote, read at now_ns."""
         if not data:
             return
+        self._time_out(now_ns)  # a pause that ended a partial frame came before these bytes
         start = max(now_ns, self._free_ns)
         self._put(start, data, response=False)
         end = self._free_ns  # the last byte's last bit
         self._dispatch(self._splitter.feed(data, end))
         self._idle_at = end + self.idle_ns
 
-    def tick(self, now_ns: int) -> tuple[bytes, bytes]:
-        """(bytes for the master, bytes for the sniffer) due by now_ns."""
-        if self._idle_at is not None and now_ns >= self._idle_at:
-            self._idle_at = None
-            self._dispatch(self._splitter.flush())
-            self._splitter = Splitter(char_ns=self.char_ns)
+    def tick(self, now_ns: int) -> tuple[list[Run], list[Run]]:
+        """(runs for the master, runs for the sniffer) due by now_ns."""
+        self._time_out(now_ns)
         while self._trains and self._trains[0][0] <= now_ns:
             self._send(*heapq.heappop(self._trains))
         return self.to_master.take(now_ns), self.to_sniffer.take(now_ns)
@@ -129,10 +128,15 @@ class Line:
         return min(times) if times else None
 
     # -- inside ------------------------------------------------------------
+    def _time_out(self, now_ns: int) -> None:
+        """The servos' receive timeout: a partial frame ends after a pause."""
+        if self._idle_at is not None and now_ns >= self._idle_at:
+            self._idle_at = None
+            self._dispatch(self._splitter.flush())
+            self._splitter = Splitter(char_ns=self.char_ns)
+
     def _put(self, start: int, data: bytes, *, response: bool) -> None:
         self._free_ns = start + len(data) * self.char_ns
-        if self.on_wire is not None:
-            self.on_wire(start, data)
         self.to_sniffer.add(start, data)
         if response:
             self.to_master.add(start, data)
