@@ -7,6 +7,7 @@ pyserial in this process.
 import json
 import os
 import random
+import re
 import selectors
 import signal
 import subprocess
@@ -22,6 +23,7 @@ import serial
 
 from analyzer.framing import Splitter
 from analyzer.model import Frame
+from analyzer.sim.bus import STALL_NS, Bus
 from analyzer.sim.faults import Faults, FaultSpec, parse_faults
 from analyzer.sim.line import Line
 from analyzer.sim.servo import SimServo
@@ -162,6 +164,53 @@ def test_fault_specs():
     assert 10 < a.dropped < 40
 
 
+class SteppingClock:
+    """A bus clock that moves a step at each look, and jumps when told: a host late to order."""
+
+    def __init__(self, step_ns: int = 2_000):
+        self.t, self.step = 0, step_ns
+
+    def __call__(self) -> int:
+        self.t += self.step
+        return self.t
+
+
+def test_a_late_host_stalls_the_wire_and_the_wire_log_has_the_pause(tmp_path):
+    clock, late_ns = SteppingClock(), 3 * MS
+    released: list[tuple[int, bytes]] = []  # (the clock at the write, bytes) per write to the sniffer
+
+    class Watched(Bus):
+        def _write(self, fd, data, name):
+            if name != "master":
+                before = sum(len(d) for _, d in released)
+                released.append((clock.t, data))
+                if before < 3 <= before + len(data):
+                    clock.t += late_ns  # the host is away in the middle of the command
+            super()._write(fd, data, name)
+
+    ping = cmd("ping", servo_id=1)
+    with open(tmp_path / "wire.pcapng", "wb") as log:
+        with Watched([SimServo(1)], seed=1, clock=clock, wire_log=log) as bus:
+            bus.start()
+            with serial.Serial(bus.master.path, 115200, timeout=2) as port:
+                port.write(ping)
+                pong = port.read(6)
+            end = time.monotonic() + 2
+            while sum(len(d) for _, d in released) < 12 and time.monotonic() < end:
+                time.sleep(0.005)
+    assert pong == build("response", "ping", servo_id=1) and bus.error is None
+    assert b"".join(d for _, d in released) == ping + pong
+    chunks = list(open_capture(str(tmp_path / "wire.pcapng")).chunks)
+    assert b"".join(c.data for c in chunks) == ping + pong
+    # Each byte's time in the log is its packet's (its run's last byte), in the bus clock.
+    logged = [c.t_ns - bus._wall_ns for c in chunks for _ in c.data]
+    at_write = [t for t, data in released for _ in data]
+    for i, (log_t, write_t) in enumerate(zip(logged, at_write, strict=True)):
+        assert log_t <= write_t <= log_t + STALL_NS, i
+    assert logged[3] - logged[2] >= late_ns  # the pause is in the log, in the middle of the command
+    assert 0 < bus.stalls and late_ns - CHAR_115200 <= bus.offset_ns == bus.stalled_ns
+
+
 # -- real processes, real pseudo-terminals ----------------------------------------
 DRIVER = r"""
 import json, sys, time, serial
@@ -206,10 +255,11 @@ def drive(port: str, steps, baud: int = 115200, times: list | None = None) -> li
 
 
 class Sniffer:
-    """The sniffer pty read with pyserial in a thread: (monotonic ns, bytes) per read."""
+    """The sniffer pty read with pyserial in a thread: (clock ns once the read returned, bytes) per read."""
 
-    def __init__(self, path: str, baud: int = 115200):
+    def __init__(self, path: str, baud: int = 115200, clock=time.monotonic_ns):
         self.port = serial.Serial(path, baud, timeout=0.01)
+        self.clock = clock
         self.reads: list[tuple[int, bytes]] = []
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
@@ -222,7 +272,7 @@ class Sniffer:
             except (serial.SerialException, OSError, TypeError):
                 return  # the bus went away (its process ended)
             if data:
-                self.reads.append((time.monotonic_ns(), data))
+                self.reads.append((self.clock(), data))
 
     @property
     def data(self) -> bytes:
@@ -241,8 +291,8 @@ class Sniffer:
 
 
 @contextmanager
-def sniffing(path: str, baud: int = 115200):
-    s = Sniffer(path, baud)
+def sniffing(path: str, baud: int = 115200, clock=time.monotonic_ns):
+    s = Sniffer(path, baud, clock)
     try:
         yield s
     finally:
@@ -477,13 +527,52 @@ def test_two_sniffers_carry_the_same_bytes_and_the_wire_log_has_them_at_the_bus_
             seen = one.wait_for(12), two.wait_for(12)
         s.proc.send_signal(signal.SIGTERM)
         assert s.proc.wait(timeout=5) == 0
+        err = s.proc.stderr.read().decode()
     assert seen == (ping + pong, ping + pong) and len(pong) == 6
+    times, data = byte_times(log)
+    assert data == ping + pong
+    # A packet per run written to the ptys at once, stamped when its last byte is sent: the
+    # bytes are paced at the line rate, and the answer's first byte follows the command's last
+    # after the servo's turnaround, 0.3-1 ms of the line's time, and whatever the wire stalled.
+    assert all(b - a >= CHAR_115200 for a, b in pairwise(times))
+    turnaround = times[len(ping)] - CHAR_115200 - times[len(ping) - 1]
+    assert 300_000 <= turnaround <= 1_000_000 + stalled_ns(err)
+
+
+def test_no_byte_reaches_the_sniffer_before_its_time_in_the_wire_log(tmp_path):
+    log = tmp_path / "wire.pcapng"
+    monitor = cmd("data_monitor", servo_id=1)
+    steps = [(cmd("ping", servo_id=0), 6, 1), (monitor, 21, 0), (cmd("read_position", servo_id=1),
+             rlen("read_position", servo_id=1, position=0), 0)] * 10
+    with servoshark_sim(tmp_path, "--servos", "0,1", "--wire-log", str(log)) as s:
+        with sniffing(s.sniffer, clock=time.time_ns) as sniffer:
+            answers = drive(s.master, steps)
+            expected = b"".join(c + a for (c, _, _), (a, _) in zip(steps, answers, strict=True))
+            sniffer.wait_for(len(expected))
+            reads = list(sniffer.reads)
+        s.proc.send_signal(signal.SIGTERM)
+        assert s.proc.wait(timeout=5) == 0
     chunks = list(open_capture(str(log)).chunks)
-    assert [c.data for c in chunks] == [ping, pong]
-    # Each run is stamped when its last byte is sent: the answer's first byte follows the
-    # command's last after the servo's turnaround, 0.3-1 ms, by the bus's clock, not the host's.
-    char = round(10e9 / 115200)
-    assert 300_000 <= chunks[1].t_ns - len(pong) * char - chunks[0].t_ns <= 1_000_000
+    assert b"".join(c.data for c in chunks) == b"".join(d for _, d in reads) == expected
+    logged = [c.t_ns for c in chunks for _ in c.data]
+    read = [t for t, data in reads for _ in data]
+    late = [i for i, (log_t, read_t) in enumerate(zip(logged, read, strict=True)) if read_t < log_t]
+    assert not late, [(expected[i], read[i] - logged[i]) for i in late]
+
+
+def byte_times(wire_log: Path) -> tuple[list[int], bytes]:
+    """Each byte's time in a wire log (its packet's, less a character per byte after it), and the bytes."""
+    times, data = [], b""
+    for c in open_capture(str(wire_log)).chunks:
+        times += [c.t_ns - (len(c.data) - 1 - i) * CHAR_115200 for i in range(len(c.data))]
+        data += c.data
+    return times, data
+
+
+def stalled_ns(err: str) -> int:
+    """The stalls of the wire in the sim's summary, rounded up to its 0.1 ms."""
+    found = re.search(r"the wire stalled (?:once|\d+ times), ([\d.]+) ms in all", err)
+    return 0 if found is None else round(float(found.group(1)) * MS) + 50_000
 
 
 def test_a_wire_log_on_a_full_disk_is_an_error_line(cli):
