@@ -23,15 +23,17 @@ due, the bus stalls rather than deliver late: the offset grows by the
 lateness and the line goes on from where it was. So no byte reaches a pty
 before its time in the wire log, nor more than STALL_NS after it, and a frame
 the host held up is cut there in the wire log, with the pause a reader sees.
-The stalls are counted (`stalls`, `stalled_ns`). A reader that does not read
-at all is not waited for: once its pty buffer is full, what does not fit is
-dropped and counted.
+The stalls are counted (`stalls`, `stalled_ns`); the thread asks for a timer
+slack of 1 ns (Linux) so that select() itself is not late. A reader that does
+not read at all is not waited for: once its pty buffer is full, what does not
+fit is dropped and counted.
 
 The line rate is `baud` for the whole run; the servos keep a baud-rate write
 (data_id 36) in their configuration but the bus does not change its pace.
 """
 from __future__ import annotations
 
+import ctypes
 import errno
 import os
 import random
@@ -50,6 +52,7 @@ from .servo import SimServo
 
 MAX_WAIT_S = 0.02  # wake up at least this often to see a stop request
 HANGUP_PAUSE_NS = 10_000_000  # after EIO (no program has the slave open), look again this much later
+PR_SET_TIMERSLACK = 29  # <linux/prctl.h>
 STALL_NS = 100_000  # something due this long ago holds the wire instead: a reader sees the pause the log has
 
 
@@ -117,6 +120,7 @@ class Bus:
     # -- the loop ----------------------------------------------------------
     def _run(self) -> None:
         try:
+            _wake_on_time()
             self._loop()
         except BaseException as e:  # reported by whoever watches the bus
             self.error = e
@@ -211,6 +215,15 @@ class Bus:
                 raise
             n = 0
         self.dropped[name] += len(data) - n
+
+
+def _wake_on_time() -> None:
+    """Linux: wake this thread at its select() timeout, not up to 50 us after (the default timer
+    slack), which with the loop's own work would stall the wire at many a byte."""
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_TIMERSLACK, 1, 0, 0, 0)
+    except (OSError, AttributeError):  # no libc to load, or no prctl in it: not Linux
+        pass
 
 
 def sniffer_name(i: int) -> str:
