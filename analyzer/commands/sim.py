@@ -80,8 +80,8 @@ def add_bus_args(p: argparse.ArgumentParser) -> None:
                    help="sniffer ptys, each carrying every byte of the bus, like adapters side by side "
                    f"(e.g. record on one, a live check on the other; 1 to {SNIFFERS_MAX}, default 1)")
     p.add_argument("--wire-log", metavar="FILE",
-                   help="also write every byte put on the bus to FILE, a pcapng with the bus's own times: "
-                   "what a lossless recording of a sniffer holds")
+                   help="also write every byte put on the bus to FILE, a pcapng stamped when each run of "
+                   "bytes was given to the sniffer ptys: what a lossless recording of a sniffer holds")
 
 
 @contextmanager
