@@ -36,9 +36,6 @@ class Undecided:
     def as_dict(self) -> dict[str, float | int]:
         return {"count": self.count, "width_min_s": self.narrowest / 1e9, "width_max_s": self.widest / 1e9}
 
-    def text(self, noun: str) -> str:
-        """`412 intervals undecided: bounds 0.800-2.100 ms wide`."""
-        return (f"{self.count} {noun} undecided: bounds {self.narrowest / 1e6:.3f}-{self.widest / 1e6:.3f} ms wide")
 
 
 def straddled(undecided: dict[str, Undecided], rule: str, lo_ns: int, hi_ns: int) -> None:
@@ -47,3 +44,8 @@ def straddled(undecided: dict[str, Undecided], rule: str, lo_ns: int, hi_ns: int
     if u is None:
         u = undecided[rule] = Undecided()
     u.add(hi_ns - lo_ns)
+
+
+def undecided_line(noun: str, u: dict[str, float | int]) -> str:
+    """`412 intervals undecided: bounds 0.800-2.100 ms wide`, from `Undecided.as_dict()`."""
+    return f"{u['count']} {noun} undecided: bounds {u['width_min_s'] * 1e3:.3f}-{u['width_max_s'] * 1e3:.3f} ms wide"

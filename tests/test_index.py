@@ -119,7 +119,9 @@ def fill(frames, index):
         f = d.frame
         shift = i // len(cycle) * period
         index.add(d._replace(frame=f._replace(n=i + 1, offset=len(stream), t_ns=f.t_ns + shift,
-                                              t_end_ns=f.t_end_ns + shift)))
+                                              t_end_ns=f.t_end_ns + shift, t_lo_ns=f.t_lo_ns + shift,
+                                              t_hi_ns=f.t_hi_ns + shift, end_lo_ns=f.end_lo_ns + shift,
+                                              end_hi_ns=f.end_hi_ns + shift)))
         stream += f.raw
     assert index.raw(frames - 1) == cycle[(frames - 1) % len(cycle)].frame.raw
     return len(stream)

@@ -448,11 +448,17 @@ def test_a_data_answer_must_echo_the_data_id_asked_for():
 
 # -- a healthy bus cut anywhere ------------------------------------------------------
 def _reads(chunks, cuts):
-    """The same wire read in other pieces: each byte keeps its time, each read is stamped at its last byte."""
+    """The same wire read in other pieces, as serial reads: each byte keeps its time, each read is stamped
+    at its last byte and knows the stamp of the read before it (the first, a moment before its first byte)."""
     times = [c.t_ns - (len(c.data) - 1 - i) * CHAR for c in chunks for i in range(len(c.data))]
     data = b"".join(c.data for c in chunks)
     bounds = [0, *sorted(set(cuts)), len(data)]
-    return [Chunk(times[b - 1], data[a:b]) for a, b in pairwise(bounds) if b > a]
+    reads, prev = [], times[0] - 1
+    for a, b in pairwise(bounds):
+        if b > a:
+            reads.append(Chunk(times[b - 1], data[a:b], prev_ns=prev))
+            prev = times[b - 1]
+    return reads
 
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])

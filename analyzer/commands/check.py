@@ -43,10 +43,12 @@ def _do_check(args: argparse.Namespace) -> int:
     from analyzer.output.report import SINKS, CheckReport
 
     warnings: list[str] = []
-    capture, stream = open_events(args, warnings, nothing_is_error=True)  # a check of nothing is no pass
+    chain, stream = open_events(args, warnings, nothing_is_error=True)  # a check of nothing is no pass
+    capture = chain.capture
     report = CheckReport(args.capture, capture.timing, args.fail_on, dict(args.rule), char_ns(args.baud),
                          keep_findings=args.format != "text", min_severity=args.min_severity)
     consume(stream, report.add, "checked", warnings)
+    report.undecided = chain.analyzer.undecided
     SINKS[args.format](report, sys.stdout)
     sys.stdout.flush()
     if port_lost(capture.live, "the report covers what was received before it"):

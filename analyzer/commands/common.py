@@ -15,7 +15,6 @@ from .argtypes import baud, characters, interval_ns, ms_to_ns, seconds
 if TYPE_CHECKING:
     from analyzer.model import Event
     from analyzer.pipeline import Chain
-    from analyzer.sources import Capture
     from analyzer.sources.serial_port import LiveCapture
 
 # The capture formats, for the help: analyzer.sources.formats() imports every reader to say them.
@@ -101,8 +100,9 @@ def open_chain(args: argparse.Namespace, warnings: list[str]) -> Chain:
 
 
 def open_events(args: argparse.Namespace, warnings: list[str], limit: int | None = None, *,
-                nothing_is_error: bool = False) -> tuple[Capture, Generator[Event, None, None]]:
-    """The capture, and its analysed events. A live port ends as `capture.live.lost` says.
+                nothing_is_error: bool = False) -> tuple[Chain, Generator[Event, None, None]]:
+    """The pass over the capture (its `capture`, its `analyzer`), and its analysed events. A live port
+    ends as `capture.live.lost` says.
 
     With `limit`, the capture is taken to end after that many records: what they still
     wait for (a command's answer) is not waited for, as on a live port it may never come.
@@ -110,7 +110,7 @@ def open_events(args: argparse.Namespace, warnings: list[str], limit: int | None
     """
     chain = open_chain(args, warnings)
     events = chain.events() if limit is None else _first(chain, limit)
-    return chain.capture, ended(chain, args, events, nothing_is_error=nothing_is_error)
+    return chain, ended(chain, args, events, nothing_is_error=nothing_is_error)
 
 
 def _first(chain: Chain, limit: int) -> Iterator[Event]:

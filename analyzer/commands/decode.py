@@ -193,7 +193,8 @@ def _do_decode(args: argparse.Namespace) -> int:
     # -c on a file being written or a pipe: the Nth record ends it, with no wait for what may answer it, which
     # may never come. A live port waits no longer than --timeout: its idle reads tell the time.
     endless = args.follow or (args.capture == "-" and not _regular(sys.stdin))
-    capture, stream = open_events(args, warnings, limit=args.count if endless else None)
+    chain, stream = open_events(args, warnings, limit=args.count if endless else None)
+    capture = chain.capture
     try:  # only once the capture opened: a capture that cannot be read leaves the -w file as it was
         check_outputs([Output("-w", args.write, "pcapng")], [capture.file_id])
         writer = _writer(args.write, warnings.append, capture.interfaces) if args.write is not None else None

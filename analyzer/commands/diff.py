@@ -65,7 +65,8 @@ def _do_diff(args: argparse.Namespace) -> int:
     sides, lives = [], []
     for path in (args.golden, args.new):
         warnings: list[str] = []
-        capture, stream = open_events(argparse.Namespace(**{**vars(args), "capture": path}), warnings)
+        chain, stream = open_events(argparse.Namespace(**{**vars(args), "capture": path}), warnings)
+        capture = chain.capture
         builder = Builder(Side(capture.timing, ignore))
         consume(stream, builder.add, "read", warnings)
         sides.append(builder.finish())

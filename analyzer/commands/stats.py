@@ -34,9 +34,11 @@ def _do_stats(args: argparse.Namespace) -> int:
 
     sinks = {"text": write_text, "json": write_json}
     warnings: list[str] = []
-    capture, stream = open_events(args, warnings)
+    chain, stream = open_events(args, warnings)
+    capture = chain.capture
     stats = Stats(char_ns(args.baud))
     consume(stream, stats.add, "counted", warnings)
+    stats.undecided = chain.analyzer.undecided
     sinks[args.format](stats.document(args.capture, capture.timing, args.baud), sys.stdout)
     sys.stdout.flush()
     return 1 if port_lost(capture.live, "the numbers cover what was received before it") else 0

@@ -58,7 +58,8 @@ def _do_view(args: argparse.Namespace) -> int:
     warnings: list[str] = []
     # The capture opened as decode opens it (--baud auto, a capture's own rate); its events
     # are not taken from there: the view's index runs the chain itself, record by record.
-    capture, _ = open_events(args, warnings)
+    chain, _ = open_events(args, warnings)
+    capture = chain.capture
     if capture.live is not None:
         capture.live.release_signals()  # the view quits on a signal, as on q
     app = ViewApp(capture, options=options(args), warnings=warnings, display_filter=display_filter)

@@ -13,11 +13,12 @@ from collections.abc import Iterable
 from typing import TextIO
 
 from analyzer.analysis import active_rules
+from analyzer.bounds import Undecided, undecided_line
 from analyzer.model import ESTIMATED, EXACT, NONE, Event, Finding
 from analyzer.options import SEVERITIES, Options
-from analyzer.rules import RULES, Rule
+from analyzer.rules import RULES, UNDECIDED_NOUNS, Rule
 
-from .stats import Extent
+from .stats import Extent, undecided_json, undecided_lines
 from .summary import plural
 
 FIRST_FRAMES = 5  # frame numbers shown per rule in the text report
@@ -57,6 +58,7 @@ class CheckReport:
         self.tallies: dict[str, Tally] = {}
         self.findings: list[Finding] | None = [] if keep_findings else None
         self.left_out = 0  # findings below min_severity: not reported, but said to be there
+        self.undecided: dict[str, Undecided] = {}  # the analysis's: rule id -> cases its bounds left undecided
 
     def add(self, ev: Event) -> None:
         self.extent.add(ev.item)
@@ -116,7 +118,7 @@ def write_text(report: CheckReport, out: TextIO) -> None:
     e = report.extent
     duration = "" if e.duration_ns is None else f", {e.duration_ns / 1e9:.6f} s"
     lines = [f"{report.capture}: {plural(e.frames, 'frame')}, {plural(e.junk_bytes, 'junk byte')}, "
-             f"timing {_QUALITY[report.timing]}{duration}"]
+             f"timing {e.timing(_QUALITY[report.timing])}{duration}"]
     if report.not_run:
         lines.append(f"not run, the capture has no times: {', '.join(report.not_run)}")
     fired = report.fired()
@@ -130,6 +132,10 @@ def write_text(report: CheckReport, out: TextIO) -> None:
             lines.append(f"         {t.message}")
     else:
         lines.append("no findings")
+    undecided = undecided_json(report.undecided)
+    if undecided:
+        lines += ["", "undecided (bounds straddle the limit: no finding)"]
+        lines += ["  " + line for line in undecided_lines(undecided)]
     c = report.counts
     lines += ["", f"{plural(c['error'], 'error')}, {plural(c['warning'], 'warning')}, {c['info']} info; "
               f"fail-on {report.fail_on}: {'FAIL' if report.failed else 'PASS'}"
@@ -144,6 +150,7 @@ def write_json(report: CheckReport, out: TextIO) -> None:
     head = {
         "capture": report.capture,
         "timing": report.timing,
+        "timing_bounds": e.widths_json(),
         "frames": e.frames,
         "junk_bytes": e.junk_bytes,
         "duration_s": None if e.duration_ns is None else e.duration_ns / 1e9,
@@ -152,6 +159,7 @@ def write_json(report: CheckReport, out: TextIO) -> None:
         "counts": report.counts,
         "rules": {r.id: report.tallies[r.id].count if r.id in report.tallies else 0 for r in report.active},
         "not_run": report.not_run,
+        "undecided": undecided_json(report.undecided),
         "result": "fail" if report.failed else "pass",
         "fail_on": report.fail_on,
         "min_severity": report.min_severity,
@@ -186,12 +194,18 @@ def write_junit(report: CheckReport, out: TextIO) -> None:
     if report.left_out_text:
         properties += [("min_severity", report.min_severity), ("left_out", str(report.left_out))]
     suite = junit_suite("servoshark check", properties)
-    failures = 0
+    failures = skipped = 0
+    undecided = undecided_json(report.undecided)
     for r in report.active:
         case = ET.SubElement(suite, "testcase", classname=f"servoshark.{r.id.split('.')[0]}", name=r.id)
+        found = by_rule.get(r.id, [])
         if r.id in not_run:
             ET.SubElement(case, "skipped", message="the capture has no times")
-        found = by_rule.get(r.id, [])
+            skipped += 1
+        elif r.id in undecided and not found:
+            # Not a pass: some cases could not be decided on the times' bounds.
+            ET.SubElement(case, "skipped", message=undecided_line(UNDECIDED_NOUNS[r.id], undecided[r.id]))
+            skipped += 1
         due = [f for f in found if at_or_above(f.severity, report.fail_on)]
         if due:
             worst = max((f.severity for f in due), key=SEVERITIES.index)
@@ -199,10 +213,12 @@ def write_junit(report: CheckReport, out: TextIO) -> None:
                           f"section {r.section}: {r.description}\n" + "".join(_junit_line(f) + "\n" for f in due))
             failures += 1
         below = [_junit_line(f) for f in found if not at_or_above(f.severity, report.fail_on)]
+        if r.id in undecided and found:
+            below.append(undecided_line(UNDECIDED_NOUNS[r.id], undecided[r.id]))
         if below:
             ET.SubElement(case, "system-out").text = "\n".join(below) + "\n"
     write_junit_suite(suite, {"tests": len(report.active), "failures": failures, "errors": 0,
-                              "skipped": len(not_run)}, out)
+                              "skipped": skipped}, out)
 
 
 def junit_suite(name: str, properties: Iterable[tuple[str, str]]) -> ET.Element:

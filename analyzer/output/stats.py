@@ -12,8 +12,9 @@ from bisect import bisect_right
 from collections import Counter
 from typing import Any, TextIO
 
+from analyzer.bounds import Undecided, undecided_line
 from analyzer.model import COMMAND, NONE, Decoded, Event, Frame, Junk
-from analyzer.rules import RULES
+from analyzer.rules import RULES, UNDECIDED_NOUNS
 
 from .summary import plural
 
@@ -32,11 +33,16 @@ class Extent:
         self.timed_bytes = 0  # of the records with a time: what the bus load is of
         self.first_ns: int | None = None
         self.last_ns: int | None = None
+        self.widths: tuple[int, int] | None = None  # the narrowest and widest bounds of a frame's start
 
     def add(self, item: Decoded | Junk) -> None:
         if isinstance(item, Decoded):
             rec: Frame | Junk = item.frame
             self.frames += 1
+            lo, hi = item.frame.t_lo_ns, item.frame.t_hi_ns
+            if lo is not None and hi is not None:
+                w, seen = hi - lo, self.widths
+                self.widths = (w, w) if seen is None else (min(seen[0], w), max(seen[1], w))
         else:
             rec = item
             self.junk_bytes += len(item.raw)
@@ -51,6 +57,15 @@ class Extent:
             self.first_ns = first
         if last is not None and (self.last_ns is None or last > self.last_ns):
             self.last_ns = last
+
+    def timing(self, quality: str) -> str:
+        """`estimated (bounds 0.050-1.200 ms wide)`: the timing quality with the widths seen."""
+        if self.widths is None or self.widths == (0, 0):
+            return quality
+        return f"{quality} (bounds {self.widths[0] / 1e6:.3f}-{self.widths[1] / 1e6:.3f} ms wide)"
+
+    def widths_json(self) -> dict[str, float] | None:
+        return None if self.widths is None else {"min_s": self.widths[0] / 1e9, "max_s": self.widths[1] / 1e9}
 
     @property
     def duration_ns(self) -> int | None:
@@ -108,10 +123,7 @@ class Stats:
         self.per_rule: Counter[tuple[str, str]] = Counter()  # (rule, severity)
         self.latency = Distribution()
         self.interval = Distribution()
-        # With times, answers and commands whose silence before them the times could not measure.
-        self.latency_unmeasured = 0
-        self.interval_unmeasured = 0
-        self._commands = 0
+        self.undecided: dict[str, Undecided] = {}  # the analysis's: rule id -> cases its bounds left undecided
 
     def add(self, ev: Event) -> None:
         item = ev.item
@@ -125,14 +137,8 @@ class Stats:
         self.per_servo[(item.servo, f.kind)] += 1
         if ev.latency_ns is not None:
             self.latency.add(ev.latency_ns)
-        elif ev.request_in is not None and f.t_ns is not None:
-            self.latency_unmeasured += 1
-        if f.kind == COMMAND and not f.truncated:
-            self._commands += 1
-            if ev.interval_ns is not None:  # start to start, as analysis measured it (section 1.3)
-                self.interval.add(ev.interval_ns)
-            elif f.t_ns is not None and self._commands > 1:
-                self.interval_unmeasured += 1
+        if f.kind == COMMAND and not f.truncated and ev.interval_ns is not None:
+            self.interval.add(ev.interval_ns)  # start to start, as analysis measured it (section 1.3)
 
     def document(self, capture: str, timing: str, baud: int) -> dict[str, Any]:
         """The numbers, as `stats --format json` prints them."""
@@ -143,7 +149,8 @@ class Stats:
             "duration_s": duration / 1e9, "baud": baud}
         order = list(RULES)
         return {
-            "capture": capture, "timing": timing, "baud": baud, "frames": e.frames, "junk_bytes": e.junk_bytes,
+            "capture": capture, "timing": timing, "timing_bounds": e.widths_json(), "baud": baud,
+            "frames": e.frames, "junk_bytes": e.junk_bytes,
             "bytes": e.bytes, "duration_s": _s(duration),
             "commands": [{"cmd_id": cid, "cmd": name, "commands": self.per_command[(cid, name, COMMAND)],
                           "responses": self.per_command[(cid, name, "response")]}
@@ -153,12 +160,21 @@ class Stats:
                        for s in sorted({k[0] for k in self.per_servo}, key=lambda s: (s is None, s or 0))],
             "findings": [{"rule": r, "severity": sev, "count": n} for (r, sev), n in
                          sorted(self.per_rule.items(), key=lambda kv: order.index(kv[0][0]))],
+            "undecided": undecided_json(self.undecided),
             "latency": self.latency.summary(),
-            "latency_unmeasured": self.latency_unmeasured,
             "interval": self.interval.summary(),
-            "interval_unmeasured": self.interval_unmeasured,
             "bus_load": load,
         }
+
+
+def undecided_json(undecided: dict[str, Undecided]) -> dict[str, dict[str, float | int]]:
+    """rule id -> {count, width_min_s, width_max_s}, in catalog order."""
+    return {r: undecided[r].as_dict() for r in RULES if r in undecided}
+
+
+def undecided_lines(undecided: dict[str, dict[str, Any]]) -> list[str]:
+    """`timing.command_interval: 412 intervals undecided: bounds 0.800-2.100 ms wide`, a rule a line."""
+    return [f"{rule}: {undecided_line(UNDECIDED_NOUNS.get(rule, 'cases'), u)}" for rule, u in undecided.items()]
 
 
 def _cmd_order(key: tuple[int | None, str]) -> tuple[bool, int, str]:
@@ -175,7 +191,7 @@ def write_text(doc: dict[str, Any], out: TextIO) -> None:
     timed = doc["timing"] != NONE
     lines = [f"{doc['capture']}: {plural(doc['frames'], 'frame')}, {plural(doc['junk_bytes'], 'junk byte')}, "
              f"{plural(doc['bytes'], 'byte')}, "
-             f"timing {doc['timing']}" + (f", {doc['duration_s']:.6f} s" if doc["duration_s"] is not None else ""),
+             f"timing {_timing(doc)}" + (f", {doc['duration_s']:.6f} s" if doc["duration_s"] is not None else ""),
              "", "frames per command"]
     lines += _table(("cmd_id", "command", "commands", "responses"),
                     [("-" if c["cmd_id"] is None else f"0x{c['cmd_id']:02x}", c["cmd"], c["commands"], c["responses"])
@@ -186,20 +202,24 @@ def write_text(doc: dict[str, Any], out: TextIO) -> None:
     lines += ["", "findings per rule"]
     lines += _table(("rule", "severity", "count"), [(f["rule"], f["severity"], f["count"]) for f in doc["findings"]]) \
         if doc["findings"] else ["  none"]
-    for key, title, what in (("latency", "response latency", "answer"),
-                             ("interval", "command interval (start to start)", "command")):
+    if doc["undecided"]:
+        lines += ["", "undecided (bounds straddle the limit: no finding)"]
+        lines += ["  " + line for line in undecided_lines(doc["undecided"])]
+    for key, title in (("latency", "response latency"), ("interval", "command interval (start to start)")):
         lines += ["", title] + _distribution(doc[key], timed)
-        if doc[f"{key}_unmeasured"]:
-            n = doc[f"{key}_unmeasured"]
-            lines.append(f"  {plural(n, what)} not measured: {'they' if n > 1 else 'it'} came in a serial read "
-                         f"with other frames, so the silence before {'them' if n > 1 else 'it'} is unknown. "
-                         "For it, capture with a logic analyser (exact times) or lower the adapter's latency_timer.")
     load = doc["bus_load"]
     lines += ["", "bus load", f"  {load['percent']:.2f}% of {load['baud']} baud ({plural(load['bytes'], 'byte')} in "
               f"{load['duration_s']:.6f} s)" if load else "  " + ("no traffic" if timed else "no times")]
     if load and load["percent"] > 100:
         lines.append("  more than the line can carry: --baud is probably not the bus's rate")
     out.write("\n".join(lines) + "\n")
+
+
+def _timing(doc: dict[str, Any]) -> str:
+    b = doc.get("timing_bounds")
+    if not b or b["max_s"] == 0:
+        return str(doc["timing"])
+    return f"{doc['timing']} (bounds {b['min_s'] * 1e3:.3f}-{b['max_s'] * 1e3:.3f} ms wide)"
 
 
 def _servo(servo: int | None) -> str:
