@@ -38,6 +38,11 @@ def analysis(ev: Event) -> dict[str, Any]:
         "request_in": ev.request_in,
         "response_in": ev.response_in,
         "latency_s": seconds(ev.latency_ns),
+        "latency_s_lo": seconds(ev.latency_lo_ns),
+        "latency_s_hi": seconds(ev.latency_hi_ns),
+        "interval_s": seconds(ev.interval_ns),
+        "interval_s_lo": seconds(ev.interval_lo_ns),
+        "interval_s_hi": seconds(ev.interval_hi_ns),
         "findings": [f.rule for f in ev.findings],
     }
 
@@ -60,8 +65,9 @@ def record(ev: Event) -> dict[str, Any]:
     if isinstance(item, Junk):
         return {**junk_record(item), "findings": [f.rule for f in ev.findings]}
     f = item.frame
-    return {"type": "frame", "n": f.n, "t": seconds(f.t_ns), "t_end": seconds(f.t_end_ns), "channel": f.channel,
-            **body(item), **analysis(ev)}
+    return {"type": "frame", "n": f.n, "t": seconds(f.t_ns), "t_lo": seconds(f.t_lo_ns), "t_hi": seconds(f.t_hi_ns),
+            "t_end": seconds(f.t_end_ns), "t_end_lo": seconds(f.end_lo_ns), "t_end_hi": seconds(f.end_hi_ns),
+            "channel": f.channel, **body(item), **analysis(ev)}
 
 
 # Never printed: what the display filter's view of a record adds to it.

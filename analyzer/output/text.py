@@ -4,6 +4,7 @@ from __future__ import annotations
 import time
 from typing import Any, Protocol, TextIO
 
+from analyzer.bounds import ms
 from analyzer.model import Decoded, Event
 from dissectors import basic, modes, position, syncasync, vendor
 
@@ -21,7 +22,7 @@ _SHOWN = frozenset({"frame.checksum", "frame.truncated", "frame.unknown_command"
 def pairing(ev: Event) -> str:
     """Wireshark's "Request in" / "Response in" / "Time", in brief."""
     if ev.request_in is not None:
-        lat = "" if ev.latency_ns is None else f", {ev.latency_ns / 1e6:.3f} ms"
+        lat = "" if ev.latency_ns is None else f", {ms(ev.latency_ns, ev.latency_lo_ns, ev.latency_hi_ns)}"
         return f"[answers {ev.request_in}{lat}]"
     if ev.response_in:
         return f"[answered in {','.join(map(str, ev.response_in))}]"
@@ -125,7 +126,10 @@ def _analysis_tree(ev: Event) -> list[str]:
     if ev.request_in is not None:
         out.append(f"    [Request in: {ev.request_in}]")
         if ev.latency_ns is not None:
-            out.append(f"    [Time: {ev.latency_ns / 1e6:.3f} ms after the command]")
+            out.append(f"    [Time: {ms(ev.latency_ns, ev.latency_lo_ns, ev.latency_hi_ns)} after the command]")
+    if ev.interval_ns is not None:
+        interval = ms(ev.interval_ns, ev.interval_lo_ns, ev.interval_hi_ns)
+        out.append(f"    [Interval: {interval} after the previous command]")
     if ev.response_in is not None:
         out.append(f"    [Response in: {', '.join(map(str, ev.response_in)) or 'none'}]")
     for f in ev.findings:
