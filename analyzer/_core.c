@@ -20,6 +20,7 @@
 #define SS_EPB_MIN 32u            /* type, length, interface, two time words, two lengths, length */
 #define SS_EPB_DATA 28u           /* where its packet data starts */
 #define SS_MAX_BLOCK (16u << 20)  /* the reader's limit for a block */
+#define SS_OPT_CUSTOM 2989u       /* pcapng's custom option, binary and copyable */
 
 /* The end of the fast-path frame at h (always > h), or 0 where there is none. */
 static size_t ss_frame_end(const uint8_t *d, size_t n, size_t h, const uint8_t *taken)
@@ -63,6 +64,11 @@ static uint32_t ss_word(const uint8_t *p, int big)
                : (uint32_t)p[3] << 24 | (uint32_t)p[2] << 16 | (uint32_t)p[1] << 8 | p[0];
 }
 
+static unsigned ss_half(const uint8_t *p, int big)
+{
+    return big ? (unsigned)p[0] << 8 | p[1] : (unsigned)p[1] << 8 | p[0];
+}
+
 typedef struct {
     uint32_t iface;
     uint64_t ts;       /* (high << 32) | low */
@@ -73,7 +79,7 @@ typedef struct {
 /* The length of the EPB at pos, its fields in *out; 0 where there is none to take. */
 static size_t ss_epb_next(const uint8_t *b, size_t n, size_t pos, int big, ss_packet *out)
 {
-    uint32_t length, captured;
+    uint32_t length, captured, opts;
 
     if (pos > n || n - pos < SS_EPB_MIN)
         return 0;
@@ -87,6 +93,9 @@ static size_t ss_epb_next(const uint8_t *b, size_t n, size_t pos, int big, ss_pa
     captured = ss_word(b + pos + 20, big);
     if (captured > length - SS_EPB_MIN || ss_word(b + pos + 24, big) > captured)
         return 0;  /* a packet cut by a snaplen is the reader's careful path's to say */
+    opts = SS_EPB_DATA + (captured + 3u) / 4u * 4u;
+    if (opts + 8u <= length && ss_half(b + pos + opts, big) == SS_OPT_CUSTOM)
+        return 0;  /* a time's bounds in a custom option: the careful path reads them */
     out->iface = ss_word(b + pos + 8, big);
     out->ts = (uint64_t)ss_word(b + pos + 12, big) << 32 | ss_word(b + pos + 16, big);
     out->data = pos + SS_EPB_DATA;

@@ -30,6 +30,8 @@ _EPB_MIN = 32  # block type, two lengths, interface, two time words, two packet 
 # type, length, iface, high, low, captured, original length
 _EPB_HEAD = {False: struct.Struct("<7I"), True: struct.Struct(">7I")}
 _WORD = {False: struct.Struct("<I"), True: struct.Struct(">I")}
+_HALF = {False: struct.Struct("<H"), True: struct.Struct(">H")}
+OPT_CUSTOM = 2989  # pcapng's custom option, binary and copyable: where a record keeps its times' bounds
 
 
 def py_frame_ends(data: Bytes, pos: int, taken: Bytes, /) -> list[int]:
@@ -69,7 +71,7 @@ def py_epb_scan(buf: Bytes, pos: int, big_endian: bool, limit: int, /) -> tuple[
     if limit < 0:
         raise ValueError(f"limit {limit} is negative")
     big = bool(big_endian)
-    head, word = _EPB_HEAD[big], _WORD[big]
+    head, word, half = _EPB_HEAD[big], _WORD[big], _HALF[big]
     packets: list[tuple[int, int, bytes]] = []
     # A block that starts less than 32 bytes from the end cannot be a whole EPB.
     while len(packets) < limit and pos + _EPB_MIN <= n:
@@ -78,6 +80,9 @@ def py_epb_scan(buf: Bytes, pos: int, big_endian: bool, limit: int, /) -> tuple[
                 or word.unpack_from(buf, pos + length - 4)[0] != length or captured > length - _EPB_MIN \
                 or original > captured:  # cut by a snaplen: the reader's careful path says so
             break
+        opts = pos + 28 + (captured + 3) // 4 * 4
+        if opts + 8 <= pos + length and half.unpack_from(buf, opts)[0] == OPT_CUSTOM:
+            break  # a time's bounds in a custom option: the careful path reads them
         packets.append((iface, high << 32 | low, bytes(buf[pos + 28 : pos + 28 + captured])))
         pos += length
     return packets, pos

@@ -149,7 +149,8 @@ def _names(noun: str, names: Collection[str], many: bool = False, ordered: bool 
 # Always accepted as names.
 RECORD_KEYS: dict[str, Kind] = {
     "type": _names("record type", ("frame", "junk")),
-    "n": NUMBER, "t": NUMBER, "t_end": NUMBER, "channel": NUMBER,
+    "n": NUMBER, "t": NUMBER, "t_lo": NUMBER, "t_hi": NUMBER, "t_end": NUMBER, "t_end_lo": NUMBER, "t_end_hi": NUMBER,
+    "channel": NUMBER,
     "dir": _names("direction", (COMMAND, RESPONSE)),
     "cmd_id": NUMBER,
     "cmd": _names("command name", (*BY_NAME, UNKNOWN)),
@@ -157,7 +158,8 @@ RECORD_KEYS: dict[str, Kind] = {
     "checksum_ok": BOOLEAN, "truncated": BOOLEAN, "malformed": STRING, "documented": BOOLEAN,
     "reason": _names("junk reason", JUNK_REASONS),
     "findings": _names("rule id", RULES, many=True),  # the live catalog: rules may be added
-    "request_in": NUMBER, "response_in": replace(NUMBER, many=True), "latency_s": NUMBER,
+    "request_in": NUMBER, "response_in": replace(NUMBER, many=True), "latency_s": NUMBER, "latency_s_lo": NUMBER,
+    "latency_s_hi": NUMBER, "interval_s": NUMBER, "interval_s_lo": NUMBER, "interval_s_hi": NUMBER,
     SEVERITY: _names("severity", SEVERITIES, many=True, ordered=True),
 }
 # Units whose values are names from a closed set.

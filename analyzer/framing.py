@@ -92,6 +92,8 @@ for (_b, _cmd), (_longest, _lengths, _ext) in _LIMITS.items():
             _taken[(0 if _b == 0x12 else 65536) + _cmd * 256 + _length] = 1
 TAKEN = bytes(_taken)
 
+Bounds = tuple[int, int, int, int, int, int, int, int, int]  # model.Chunk.bounds
+
 # Outcomes of looking at a header.
 NEED, GOOD, SUSPECT, CUT, FALSE = range(5)
 Look = tuple[int, int, int | None, int | None, bool]  # state, end, cmd_id, length, checksum_ok
@@ -117,6 +119,7 @@ class Splitter:
         self._times: list[int | None] = []  # each such chunk's t_ns: the latest time of its last byte
         # and the earliest of its first, or None when the stamps are the bytes' own times (DESIGN "Byte times")
         self._lows: list[int | None] = []
+        self._given_bounds: list[Bounds | None] = []  # a frame's own, where the chunk is one frame with them
         self._next_lo: int | None = None  # the earliest time the stream's next byte can have
         self.crowded = 0  # reads holding more bytes than fit at char_ns since the one before them
         self.fit_ns: int | None = None  # the longest character time all reads so far fit
@@ -134,9 +137,10 @@ class Splitter:
 
     # -- input -------------------------------------------------------------
     def feed(self, data: bytes, t_ns: int | None = None, start: bool = False, prev_ns: int | None = None,
-             latency_ns: int = 0) -> list[Frame | Junk]:
+             latency_ns: int = 0, bounds: Bounds | None = None) -> list[Frame | Junk]:
         """`t_ns` is the time of the chunk's last byte, or of its first when `start`; a serial
-        read's `prev_ns` and `latency_ns` bound its first byte's (model.Chunk)."""
+        read's `prev_ns` and `latency_ns` bound its first byte's; a frame's own `bounds` are
+        taken as they are, when the chunk is that frame (model.Chunk)."""
         if type(data) is not bytes:
             data = bytes(data)
         if not data:
@@ -155,6 +159,8 @@ class Splitter:
             # of a healthy bus): they are what the hunt would find, without its bookkeeping.
             ends = frame_ends(data, 0, TAKEN)
             if ends and ends[-1] == len(data):
+                if bounds is not None and len(ends) == 1 and t_ns is not None:
+                    return [self._given(data, bounds)]
                 return self._whole(data, t_ns, floor, lo, ends)
         self._begins.append(self._base + len(self._buf))
         self._buf += data
@@ -162,8 +168,17 @@ class Splitter:
         self._times.append(t_ns)
         self._floors.append(floor)
         self._lows.append(lo)
+        self._given_bounds.append(bounds)
         self._run(final=False)
         return self._take()
+
+    def _given(self, data: bytes, bounds: Bounds) -> Frame:
+        """A chunk that is one good frame with its bounds given."""
+        t, t_lo, t_hi, te, end_lo, end_hi, gap, gap_lo, gap_hi = bounds
+        base = self._base
+        self._base = base + len(data)
+        return Frame(next(self._numbers), t, te, data, _KIND[data[0]], data[2], data[3], True, self.channel, False,
+                     gap, base, False, t_lo, t_hi, end_lo, end_hi, gap_lo, gap_hi)
 
     def _low(self, n: int, t_ns: int | None, floor: int | None, prev_ns: int | None, latency_ns: int) -> int | None:
         """The earliest time of a chunk's first byte: after the look before it, less the adapter's
@@ -463,9 +478,19 @@ class Splitter:
         buf, ends, base = self._buf, self._ends, self._base
         fs, fe = base + h, base + end
         first, last = bisect_right(ends, fs), bisect_right(ends, fe - 1)
-        t, t_lo, t_hi = self._bounds(h, first)
-        te, end_lo, end_hi = self._bounds(end - 1, last)
-        gap, gap_lo, gap_hi = self._gap(first, last) if first != last else (0, 0, 0)
+        given = self._given_bounds[first]
+        t: int | None
+        t_lo: int | None
+        t_hi: int | None
+        te: int | None
+        end_lo: int | None
+        end_hi: int | None
+        if given is not None and first == last and self._begins[first] == fs and ends[first] == fe:
+            t, t_lo, t_hi, te, end_lo, end_hi, gap, gap_lo, gap_hi = given
+        else:
+            t, t_lo, t_hi = self._bounds(h, first)
+            te, end_lo, end_hi = self._bounds(end - 1, last)
+            gap, gap_lo, gap_hi = self._gap(first, last) if first != last else (0, 0, 0)
         self._out.append(
             Frame(next(self._numbers), t, te, bytes(buf[h:end]), _KIND[buf[h]], cmd, length, ok, self.channel,
                   truncated, gap, fs, at_end, t_lo, t_hi, end_lo, end_hi, gap_lo, gap_hi)
@@ -487,6 +512,10 @@ class Splitter:
                 k = bisect_right(cends, base + h)
                 inside = cends[k] - base
             if end > inside:  # across two chunks: their stamps may show a pause inside it
+                self._frame(h, end, buf[h + 2], buf[h + 3], True)
+                h = end
+                continue
+            if self._given_bounds[k] is not None:
                 self._frame(h, end, buf[h + 2], buf[h + 3], True)
                 h = end
                 continue
@@ -554,6 +583,7 @@ class Splitter:
             self._times.clear()
             self._floors.clear()
             self._lows.clear()
+            self._given_bounds.clear()
         elif keep:
             del self._buf[:keep]
             self._base += keep
@@ -567,6 +597,7 @@ class Splitter:
                 del self._times[:drop]
                 del self._floors[:drop]
                 del self._lows[:drop]
+                del self._given_bounds[:drop]
 
 
 def fitting_rate(fit_ns: int) -> int | None:
@@ -599,6 +630,6 @@ def split(chunks: Iterable[Chunk], *, char_ns: int = 0, on_splitter: Callable[[S
                                                      warn=warn)
             if on_splitter:
                 on_splitter(sp)
-        yield from sp.feed(chunk.data, chunk.t_ns, chunk.start, chunk.prev_ns, chunk.latency_ns)
+        yield from sp.feed(chunk.data, chunk.t_ns, chunk.start, chunk.prev_ns, chunk.latency_ns, chunk.bounds)
     for sp in splitters.values():
         yield from sp.flush()

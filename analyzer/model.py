@@ -32,6 +32,10 @@ class Chunk(NamedTuple):
     what the adapter may hold bytes back: its first byte came after
     `prev_ns - latency_ns`, its last by `t_ns`. Without `prev_ns` the stamps are
     the bytes' own times (a sample clock), and the bounds have width 0.
+
+    A frame written out with its bounds (`export --pcapng`) comes back as a chunk of
+    that one frame with `bounds`: (t, t_lo, t_hi, t_end, end_lo, end_hi, gap, gap_lo,
+    gap_hi) in ns, what the splitter found for it the first time.
     """
 
     t_ns: int | None
@@ -40,6 +44,7 @@ class Chunk(NamedTuple):
     start: bool = False
     prev_ns: int | None = None
     latency_ns: int = 0
+    bounds: tuple[int, int, int, int, int, int, int, int, int] | None = None
 
 
 @final
@@ -103,6 +108,14 @@ def end_bounds(f: Frame) -> tuple[int, int]:
     t = f.t_end_ns
     assert t is not None
     return (f.end_lo_ns if f.end_lo_ns is not None else t), (f.end_hi_ns if f.end_hi_ns is not None else t)
+
+
+def bounds_of(f: Frame) -> tuple[int, int, int, int, int, int, int, int, int]:
+    """A timed frame's times and their bounds, as `Chunk.bounds` carries them."""
+    t, te = f.t_ns, f.t_end_ns
+    assert t is not None and te is not None
+    lo, hi = end_bounds(f)
+    return t, earliest(f), latest(f), te, lo, hi, f.gap_ns, f.gap_lo_ns, f.gap_hi_ns
 
 
 # Why bytes are junk: no frame there; a header whose frame did not check out; the tail of a

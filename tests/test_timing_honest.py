@@ -23,8 +23,13 @@ PING2, PONG2 = cmd("ping", servo_id=2), rsp("ping", servo_id=2)
 
 
 def read_events(reads: list[tuple[int, bytes]], quality: str = ESTIMATED, **options):
-    """Serial reads: (time of the read's last byte, its bytes)."""
-    return list(analyze(decode([Chunk(t, data) for t, data in reads]), Options(**options), quality))
+    """Serial reads: (time of the read's last byte, its bytes), each knowing the stamp of the one
+    before it (the first, 10 ms before its own); with exact quality, the stamps are the bytes' own."""
+    chunks, prev = [], reads[0][0] - 10 * MS
+    for t, data in reads:
+        chunks.append(Chunk(t, data, prev_ns=prev if quality == ESTIMATED else None))
+        prev = t
+    return list(analyze(decode(chunks), Options(**options), quality))
 
 
 def write_pcapng(path, reads) -> None:
@@ -34,51 +39,72 @@ def write_pcapng(path, reads) -> None:
             w.write(Chunk(t, data))
 
 
-# -- one read: no silence measured -------------------------------------------------
-def test_an_answer_in_the_same_read_as_its_command_has_no_latency():
+# -- one read: bounds, never a made-up point ------------------------------------------
+def test_an_answer_in_the_same_read_as_its_command_has_the_reads_bounds():
     evs = read_events([(START, PING + PONG), (START + 7 * MS, PING2), (START + 8 * MS, PONG2)])
-    assert evs[1].request_in == 1 and evs[1].latency_ns is None  # one read: not measured, never 0
-    assert evs[3].request_in == 3 and evs[3].latency_ns is not None and evs[3].latency_ns > 0
-    # With exact times (a logic analyser's), the same bytes are measured.
+    one = evs[1]
+    assert one.request_in == 1 and one.latency_lo_ns == 0 < one.latency_hi_ns  # anything from 0 to the read's span
+    assert one.latency_lo_ns <= one.latency_ns <= one.latency_hi_ns
+    # With exact times (a logic analyser's), the same bytes are one value.
     exact = read_events([(START, PING + PONG)], quality="exact")
-    assert exact[1].latency_ns == 0
+    assert exact[1].latency_ns == exact[1].latency_lo_ns == exact[1].latency_hi_ns == 0
 
 
-def test_no_silence_left_between_reads_is_not_measured_either():
+def test_an_answer_read_too_soon_after_its_command_has_bounds_from_0():
     # The answer's read is stamped so early that its first byte would precede the command's end.
     evs = read_events([(START, PING), (START + 2 * CHAR, PONG)])
-    assert evs[1].request_in == 1 and evs[1].latency_ns is None
+    assert evs[1].request_in == 1 and evs[1].latency_lo_ns == 0
 
 
-def test_a_burst_of_commands_in_one_read_is_no_interval_finding():
+def test_a_burst_of_commands_in_one_read_is_undecided_not_a_finding():
     burst = PING + PONG + PING2 + PONG2
-    evs = read_events([(START, burst), (START + 7 * MS, PING), (START + 8 * MS, PONG), (START + 14 * MS, PING2),
-                       (START + 15 * MS, PONG2)])
+    reads = [(START, burst), (START + 7 * MS, PING), (START + 8 * MS, PONG), (START + 14 * MS, PING2),
+             (START + 15 * MS, PONG2)]
+    evs = list(analyze(decode([Chunk(t, d, prev_ns=p) for (t, d), p in
+                               zip(reads, [START - 10 * MS] + [t for t, _ in reads], strict=False)]),
+                       Options(), ESTIMATED))
     assert [f.rule for e in evs for f in e.findings] == []
-    assert evs[2].interval_ns is None  # ping 2 came in the read with ping 1
-    assert evs[4].interval_ns is None  # from ping 2, whose read held more than it
+    two = evs[2]  # ping 2 came in the read with ping 1: anything from a few characters to the read's span
+    assert two.interval_lo_ns < 5 * MS < two.interval_hi_ns
     assert evs[6].interval_ns == 7 * MS
     # The same bytes 1 ms apart on a logic analyser are too close.
     exact = [(START, PING + PONG), (START + 1 * MS, PING2 + PONG2)]
     assert "timing.command_interval" in {f.rule for e in read_events(exact, quality="exact") for f in e.findings}
 
 
-def test_stats_counts_what_was_not_measured_apart(cli, tmp_path):
-    path = tmp_path / "reads.pcapng"
-    write_pcapng(path, [(START, PING + PONG), (START + 7 * MS, PING2), (START + 8 * MS, PONG2),
-                        (START + 14 * MS, PING + PONG + PING2 + PONG2),
-                        (START + 21 * MS, PING), (START + 22 * MS, PONG), (START + 28 * MS, PING2),
-                        (START + 29 * MS, PONG2)])
-    doc = json.loads(cli("stats", str(path), "--format", "json").stdout)
-    assert doc["latency"]["count"] == 3 and doc["latency_unmeasured"] == 3
-    assert doc["interval"]["count"] == 1 and doc["interval_unmeasured"] == 4
-    text = cli("stats", str(path)).stdout.decode()
-    assert "3 answers not measured: they came in a serial read with other frames" in text
-    assert "4 commands not measured" in text and "logic analyser" in text and "latency_timer" in text
-    records = [json.loads(x) for x in cli("decode", str(path), "--format", "jsonl").stdout.splitlines()]
-    # pong 2's first byte is 5 characters before its read; the silence runs from ping 2's end
-    measured = (MS - 5 * CHAR - CHAR) / 1e9
-    assert [r["latency_s"] for r in records if r["dir"] == "response"][:2] == [None, measured]
+def test_check_and_stats_count_what_the_bounds_left_undecided(cli, tmp_path):
+    path = tmp_path / "burst.mcap"
+    burst = PING + PONG + PING2 + PONG2
+    reads = [(START, burst), (START + 7 * MS, PING), (START + 8 * MS, PONG), (START + 14 * MS, PING2),
+             (START + 15 * MS, PONG2)]
+    write_reads_mcap(path, reads)
+    doc = json.loads(cli("check", str(path), "--format", "json").stdout)
+    assert doc["undecided"]["timing.command_interval"]["count"] == 1
+    assert doc["findings"] == []
+    text = cli("check", str(path)).stdout.decode()
+    assert "timing.command_interval: 1 intervals undecided: bounds" in text
+    junit = cli("check", str(path), "--format", "junit").stdout.decode()
+    assert 'skipped="1"' in junit and "1 intervals undecided" in junit
+    stats = json.loads(cli("stats", str(path), "--format", "json").stdout)
+    assert stats["undecided"]["timing.command_interval"]["count"] == 1
+    assert stats["timing_bounds"]["max_s"] > 0
+    assert "undecided (bounds straddle the limit: no finding)" in cli("stats", str(path)).stdout.decode()
+
+
+def write_reads_mcap(path, reads) -> None:
+    """Serial reads as a recording keeps them: each with the stamp of the read before it."""
+    from analyzer.output.mcap import McapSink
+    from analyzer.options import Options as O
+    prev = reads[0][0] - 10 * MS
+    chunks = []
+    for t, data in reads:
+        chunks.append(Chunk(t, data, prev_ns=prev))
+        prev = t
+    with open(path, "wb") as f:
+        sink = McapSink(f, O(), timing=ESTIMATED)
+        for c in chunks:
+            sink.chunk(c)
+        sink.close()
 
 
 def test_stats_survives_any_baud(cli, tmp_path):

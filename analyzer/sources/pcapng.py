@@ -28,20 +28,21 @@ their lines on the same channels from one section to the next.
 from __future__ import annotations
 
 import io
+import re
 import struct
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import BinaryIO
 
-from analyzer.core import epb_scan
-from analyzer.model import ESTIMATED, Chunk
+from analyzer.core import OPT_CUSTOM, epb_scan
+from analyzer.model import ESTIMATED, EXACT, Chunk
 from analyzer.output.summary import plural
 from analyzer.sources import MAX_NS, MIN_NS, OUT_OF_RANGE, CaptureError, checked_ns
 
 NAME = "pcapng"
 DESCRIPTION = "pcapng, link type USER0 (147) or Wireshark upper-PDU (252), one packet a serial read"
 SUFFIXES = (".pcapng", ".pcap")
-TIMING = ESTIMATED  # a packet's time is that of its read; the splitter places the bytes before it
+TIMING = ESTIMATED  # see timing()
 
 LINKTYPE_USER0 = 147
 LINKTYPE_WIRESHARK_UPPER_PDU = 252
@@ -62,10 +63,26 @@ _CLASSIC = {b"\xd4\xc3\xb2\xa1": ("<", 10**6), b"\xa1\xb2\xc3\xd4": (">", 10**6)
 _CLASSIC_LINKTYPE = 0x03FFFFFF  # the link type's bits of the header's field; the others say FCS
 _OPT_END, _OPT_COMMENT, _IF_NAME, _IF_TSRESOL, _IF_TSOFFSET = 0, 1, 2, 9, 14
 _EPB_FLAGS = 2
+# A time's bounds (DESIGN "Byte times") in a custom option, which Wireshark shows as such and
+# otherwise ignores: PEN, kind, then little-endian fields. A serial read (`record`): how long
+# before its stamp the look before it was, and the adapter's latency. A frame (`export`): its
+# six times less the packet's stamp and its pause's lengths (model.Chunk.bounds). The enterprise number is RFC 5612's
+# for documentation, as none is registered for this format.
+PEN = 32473
+_READ, _FRAME = 1, 2
+_READ_BOUNDS = struct.Struct("<IBqI")
+_FRAME_BOUNDS = struct.Struct("<IB9q")
+_OURS = re.compile(rb"\xad\x0b..\xd9\x7e\x00\x00", re.S)  # OPT_CUSTOM and PEN, as our writer puts them
 EPB_INBOUND, EPB_OUTBOUND = 1, 2  # epb_flags bits 0-1: the packet's direction
 _MAX_BLOCK = 16 * 1024 * 1024  # Wireshark's own limit; a longer length is corruption
 _NS = 1_000_000_000
 _RUN = 1024  # EPBs taken at once
+
+
+def timing(head: bytes) -> str:
+    """ESTIMATED when the packets carry the bounds of serial reads (a recording's), else EXACT: a
+    packet's stamp is its last byte's time and the bytes before it a character apart."""
+    return ESTIMATED if _OURS.search(head) else EXACT
 
 
 def sniff(head: bytes) -> bool:
@@ -396,7 +413,39 @@ def _packet(order: str, btype: int, body: bytes, interfaces: list[_Interface], o
         except ValueError:
             raise _Skip(f"packet at byte {offset} has a time {OUT_OF_RANGE}; skipped, with any more such "
                         f"packets of interface {iface_id}", once=("time", iface_id)) from None
+    if btype == _EPB and t_ns is not None:
+        for code, value in _options(order, body, 20 + (captured + 3) // 4 * 4):
+            if code == OPT_CUSTOM and value[4:5] in (b"\x01", b"\x02") and value[:4] == _PEN_BYTES[order]:
+                return _bounded(order, t_ns, data, iface_id, value)
     return Chunk(t_ns, data, iface_id)  # the interface id; _packets makes it the channel
+
+
+_PEN_BYTES = {"<": struct.pack("<I", PEN), ">": struct.pack(">I", PEN)}
+
+
+def _bounded(order: str, t_ns: int, data: bytes, iface_id: int, value: bytes) -> Chunk:
+    """The packet's chunk with the bounds its custom option keeps."""
+    try:
+        if value[4] == _READ:
+            _, _, before, latency = struct.unpack(order + _READ_BOUNDS.format[1:], value)
+            return Chunk(t_ns, data, iface_id, prev_ns=t_ns - before, latency_ns=latency)
+        _, _, *offsets = struct.unpack(order + _FRAME_BOUNDS.format[1:], value)
+    except struct.error:
+        return Chunk(t_ns, data, iface_id)  # not ours after all: a length that does not fit
+    t, t_lo, t_hi, te, end_lo, end_hi = (t_ns + o for o in offsets[:6])
+    gap, gap_lo, gap_hi = offsets[6:]
+    return Chunk(t_ns, data, iface_id, bounds=(t, t_lo, t_hi, te, end_lo, end_hi, gap, gap_lo, gap_hi))
+
+
+def read_bounds(t_ns: int, prev_ns: int, latency_ns: int) -> bytes:
+    """The custom option of a serial read stamped `t_ns`, the look before it at `prev_ns`."""
+    return _option(OPT_CUSTOM, _READ_BOUNDS.pack(PEN, _READ, t_ns - prev_ns, latency_ns))
+
+
+def frame_bounds(t_ns: int, bounds: tuple[int, int, int, int, int, int, int, int, int]) -> bytes:
+    """The custom option of a frame in a packet stamped `t_ns`: its six times less the stamp, and its
+    pause's three lengths (model.Chunk.bounds)."""
+    return _option(OPT_CUSTOM, _FRAME_BOUNDS.pack(PEN, _FRAME, *(v - t_ns for v in bounds[:6]), *bounds[6:]))
 
 
 def _check_linktypes(interfaces: list[_Interface], warn: Callable[[str], None], name: str) -> None:
@@ -531,15 +580,19 @@ class PcapngWriter:
             stream.write(_block(_IDB, struct.pack("<HHI", linktype, 0, 0) + options + _option(_OPT_END, b"")))
 
     def write(self, chunk: Chunk) -> None:
-        """One EPB on the channel's interface; a chunk with no time gets timestamp 0."""
+        """One EPB on the channel's interface, with the read's bounds; a chunk with no time gets timestamp 0."""
         iface_id = chunk.channel - 1 if self._interfaces > 1 else chunk.channel
         if not 0 <= iface_id < self._interfaces:
             raise ValueError(f"channel {chunk.channel} has no interface (there are {self._interfaces})")
-        self.packet(iface_id, chunk.t_ns, chunk.data)
+        bounds = b""
+        if chunk.prev_ns is not None and chunk.t_ns is not None:
+            bounds = read_bounds(chunk.t_ns, chunk.prev_ns, chunk.latency_ns)
+        self.packet(iface_id, chunk.t_ns, chunk.data, bounds=bounds)
 
     def packet(self, iface_id: int, t_ns: int | None, data: bytes, *, flags: int | None = None,
-               comments: Sequence[str] = ()) -> bool:
-        """One EPB, with an epb_flags option (direction: EPB_INBOUND, EPB_OUTBOUND) and opt_comments.
+               comments: Sequence[str] = (), bounds: bytes = b"") -> bool:
+        """One EPB, with the bounds of its times (first: the reader's fast path stops at them), an
+        epb_flags option (direction: EPB_INBOUND, EPB_OUTBOUND) and opt_comments.
 
         A time that an EPB's 64 bits of ns cannot hold (before 1970, after 2554) is not made
         up: the packet is a Simple Packet Block, with no time, flags or comments (interface 0
@@ -552,7 +605,7 @@ class PcapngWriter:
             self.simple_packet(data)
             return False
         size = len(data)
-        options = b"".join(_option(_OPT_COMMENT, c.encode()) for c in comments)
+        options = bounds + b"".join(_option(_OPT_COMMENT, c.encode()) for c in comments)
         if flags is not None:
             options += _option(_EPB_FLAGS, struct.pack("<I", flags))
         if options:
