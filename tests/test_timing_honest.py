@@ -73,11 +73,11 @@ def test_a_burst_of_commands_in_one_read_is_undecided_not_a_finding():
 
 
 def test_check_and_stats_count_what_the_bounds_left_undecided(cli, tmp_path):
-    path = tmp_path / "burst.mcap"
+    path = tmp_path / "burst.pcapng"
     burst = PING + PONG + PING2 + PONG2
     reads = [(START, burst), (START + 7 * MS, PING), (START + 8 * MS, PONG), (START + 14 * MS, PING2),
              (START + 15 * MS, PONG2)]
-    write_reads_mcap(path, reads)
+    write_reads(path, reads)
     doc = json.loads(cli("check", str(path), "--format", "json").stdout)
     assert doc["undecided"]["timing.command_interval"]["count"] == 1
     assert doc["findings"] == []
@@ -91,20 +91,14 @@ def test_check_and_stats_count_what_the_bounds_left_undecided(cli, tmp_path):
     assert "undecided (bounds straddle the limit: no finding)" in cli("stats", str(path)).stdout.decode()
 
 
-def write_reads_mcap(path, reads) -> None:
-    """Serial reads as a recording keeps them: each with the stamp of the read before it."""
-    from analyzer.output.mcap import McapSink
-    from analyzer.options import Options as O
+def write_reads(path, reads) -> None:
+    """Serial reads as `record` keeps them: each with the stamp of the read before it."""
     prev = reads[0][0] - 10 * MS
-    chunks = []
-    for t, data in reads:
-        chunks.append(Chunk(t, data, prev_ns=prev))
-        prev = t
     with open(path, "wb") as f:
-        sink = McapSink(f, O(), timing=ESTIMATED)
-        for c in chunks:
-            sink.chunk(c)
-        sink.close()
+        w = PcapngWriter(f, ["ttyUSB0"])
+        for t, data in reads:
+            w.write(Chunk(t, data, prev_ns=prev))
+            prev = t
 
 
 def test_stats_survives_any_baud(cli, tmp_path):

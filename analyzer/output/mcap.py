@@ -77,6 +77,11 @@ RAW_SCHEMA = _schema("servoshark.RawChunk", "Bytes as one serial read (or a capt
     "data": {"type": "string", "contentEncoding": "base64"},
     "channel": {"type": "integer", "description": "0 the shared wire; 1, 2 the lines of a tap"},
     "start": {"type": "boolean", "description": "t_ns is the first byte's time, not the last's"},
+    "prev_ns": {**_INT, "description": "a serial read's look before it, ns: its first byte came after "
+                "prev_ns - latency_ns (absent from a sample clock)"},
+    "latency_ns": {"type": "integer", "description": "what the adapter may hold bytes back, ns"},
+    "bounds": {"type": "array", "items": {"type": "integer"}, "description": "a frame's own times and their "
+               "bounds, ns: t, t_lo, t_hi, t_end, t_end_lo, t_end_hi, gap, gap_lo, gap_hi"},
 })
 RECORD_SCHEMA = _schema("servoshark.Record", "A frame or junk run, as servoshark decode --format jsonl prints it", {
     "type": {"enum": ["frame", "junk"]}, "n": {"type": "integer"}, "t": _NUMBER, "t_end": _NUMBER,
@@ -170,9 +175,13 @@ class Channels:
 
     def chunk(self, chunk: Chunk) -> Message:
         self._reads += 1
-        return RAW, self._time(chunk.t_ns, self._reads), {
-            "t_ns": chunk.t_ns, "data": base64.b64encode(chunk.data).decode("ascii"),
-            "channel": chunk.channel, "start": chunk.start}
+        message: dict[str, Any] = {"t_ns": chunk.t_ns, "data": base64.b64encode(chunk.data).decode("ascii"),
+                                   "channel": chunk.channel, "start": chunk.start}
+        if chunk.prev_ns is not None:
+            message["prev_ns"], message["latency_ns"] = chunk.prev_ns, chunk.latency_ns
+        if chunk.bounds is not None:
+            message["bounds"] = list(chunk.bounds)
+        return RAW, self._time(chunk.t_ns, self._reads), message
 
     def item(self, item: Decoded | Junk | Tick | None, state: BusState) -> list[Message]:
         """What a record, just analysed, tells: servo states and the seconds it closed."""

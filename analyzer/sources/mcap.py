@@ -196,7 +196,14 @@ def _chunk(data: bytes) -> Chunk | None:
         return None
     if type(channel) is not int or channel < 0 or type(start) is not bool:
         return None
-    return Chunk(t_ns, raw, channel, start)
+    prev, latency, bounds = m.get("prev_ns"), m.get("latency_ns", 0), m.get("bounds")
+    if prev is not None and (type(prev) is not int or type(latency) is not int or t_ns is None):
+        return None
+    if bounds is not None:
+        if type(bounds) is not list or len(bounds) != 9 or any(type(b) is not int for b in bounds) or t_ns is None:
+            return None
+        bounds = tuple(bounds)
+    return Chunk(t_ns, raw, channel, start, prev, latency, bounds)
 
 
 def _one_line(e: Exception) -> str:
