@@ -89,6 +89,7 @@ interval_ns = Number("a time in ms", DAY_MS, "ms", "a day", scale=MS)  # a perio
 characters = Number("a number of characters", 1_000_000, zero_ok=True)
 rate = Whole("a whole number", BAUD_MAX, "baud")
 seed = Whole("a whole number", COUNT_MAX, zero_ok=True)
+latency_ns = Time("a time such as 2ms, 500us or 0.016s", 1_000 * MS, span="a second", zero_ok=True)
 tolerance_ns = Time("a time such as 1ms, 500us or 0.002s", DAY_MS * MS, span="a day", zero_ok=True)
 
 

@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, TextIO
 from analyzer.errors import UsageError
 from analyzer.options import DEFAULT_BAUD, SEVERITIES, Options
 
-from .argtypes import baud, characters, interval_ns, ms_to_ns, seconds
+from .argtypes import baud, characters, interval_ns, latency_ns, ms_to_ns, seconds
 
 if TYPE_CHECKING:
     from analyzer.model import Event
@@ -24,7 +24,7 @@ FORMATS = ("raw", "hex", "pcapng", "saleae", "mcap")
 
 def add_capture_args(p: argparse.ArgumentParser, names: tuple[str, ...] = ("capture",), *,
                      read_option: bool = False, follow_option: bool = False) -> None:
-    """The capture positional(s) (`names`: one per capture, e.g. golden and new), --baud and --duration.
+    """The capture positional(s) (`names`: one per capture, e.g. golden and new), --baud, --latency and --duration.
 
     With `read_option`, the capture may be given as tshark's `-r FILE` instead (args.read_file);
     with `follow_option`, --follow reads a file that is still being written.
@@ -40,12 +40,21 @@ def add_capture_args(p: argparse.ArgumentParser, names: tuple[str, ...] = ("capt
                    help=f"line rate: a live port is opened at it ('auto' finds it from the traffic); "
                    f"timestamped reads are placed in time and bus load measured with it (default: a Saleae "
                    f"export's own rate from its byte durations, else {DEFAULT_BAUD})")
+    add_latency_arg(p)
     p.add_argument("--duration", type=seconds, metavar="S",
                    help="a live port or --follow: stop after S seconds (default: until Ctrl-C)")
     if follow_option:
         p.add_argument("--follow", action="store_true",
                        help="read a capture file that is still being written, like tail -f: at its end, "
                        "wait for more until Ctrl-C or --duration")
+
+
+def add_latency_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--latency", type=latency_ns, metavar="TIME",
+                   help="a live port: how long its adapter may hold a byte before the host can read it, "
+                   "e.g. 2ms; each byte's time is known only to within it (default: 0 for a pty, the "
+                   "latency_timer + 1 ms for an FTDI adapter, 16 ms for other USB adapters and pyserial URLs, "
+                   "1 ms for a native UART)")
 
 
 def add_analysis_args(p: argparse.ArgumentParser) -> None:
@@ -91,7 +100,8 @@ def open_chain(args: argparse.Namespace, warnings: list[str]) -> Chain:
     given = args.baud
     try:
         capture = open_capture(args.capture, warn=warnings.append, baud=given or DEFAULT_BAUD,
-                               duration_s=getattr(args, "duration", None), follow=getattr(args, "follow", False))
+                               duration_s=getattr(args, "duration", None), follow=getattr(args, "follow", False),
+                               latency_ns=getattr(args, "latency", None))
     except CaptureError as e:
         raise UsageError(str(e)) from None
     try:
@@ -177,7 +187,10 @@ def auto_baud(path: str) -> int:
 
 
 def port_lost(live: LiveCapture | None, kept: str) -> bool:
-    """Say so when a live port went away part way (`kept`: where what came before it is)."""
+    """Say so when a live port went away part way (`kept`: where what came before it is); a port
+    whose far end ended it (a server closed the connection) ended as a file does, which is said too."""
+    if live is not None and live.ended:
+        print(f"servoshark: {live.ended}", file=sys.stderr)
     if live is None or not live.lost:
         return False
     print(f"servoshark: error: {live.lost}; {kept}", file=sys.stderr)

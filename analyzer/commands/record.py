@@ -14,7 +14,7 @@ from analyzer.files import Output, cannot_write, check_outputs, node_id
 from analyzer.options import DEFAULT_BAUD, Options
 
 from .argtypes import baud, megabytes, positive_int, seconds
-from .common import auto_baud, port_lost
+from .common import add_latency_arg, auto_baud, port_lost
 
 if TYPE_CHECKING:
     from analyzer.model import Chunk, Decoded, Junk, Tick
@@ -41,6 +41,7 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
                    help="the pcapng file to write; - for standard output, e.g. into servoshark decode -")
     p.add_argument("--baud", type=baud, default=DEFAULT_BAUD,
                    help=f"line rate, or 'auto' to find it from the traffic (default {DEFAULT_BAUD})")
+    add_latency_arg(p)
     p.add_argument("--duration", type=seconds, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
     p.add_argument("--max-size", type=megabytes, metavar="MB",
                    help="start a new file when this one reaches MB megabytes")
@@ -77,7 +78,7 @@ def _do_record(args: argparse.Namespace) -> int:
 
     rate = auto_baud(args.ports[0]) if args.baud == "auto" else args.baud
     try:
-        live = LiveCapture(args.ports, rate, warn)
+        live = LiveCapture(args.ports, rate, warn, args.latency)
     except PortError as e:
         raise UsageError(str(e)) from None
     opening = args.output

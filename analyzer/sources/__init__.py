@@ -128,15 +128,16 @@ def formats() -> list[tuple[str, str]]:
 
 
 def open_capture(path: str, *, warn: Callable[[str], None] = _ignore, baud: int = 115200,
-                 duration_s: float | None = None, follow: bool = False) -> Capture:
+                 duration_s: float | None = None, follow: bool = False, latency_ns: int | None = None) -> Capture:
     """Open a capture file, stdin for "-", or a live serial port, and pick its format. Raises CaptureError.
 
-    `baud` and `duration_s` apply to a port: its line rate, and when to stop reading. With `follow`,
-    a file is read as it is written (sources.follow), until Ctrl-C or `duration_s`.
+    `baud`, `duration_s` and `latency_ns` apply to a port: its line rate, when to stop reading, and its
+    adapter's latency (None: serial_port.default_latency_ns). With `follow`, a file is read as it
+    is written (sources.follow), until Ctrl-C or `duration_s`.
     """
     if path != "-" and serial_port.is_port(path):
         try:
-            live = serial_port.LiveCapture([path], baud, warn)
+            live = serial_port.LiveCapture([path], baud, warn, latency_ns)
         except serial_port.PortError as e:
             raise CaptureError(str(e)) from None
         return Capture(path, serial_port.NAME, serial_port.TIMING, live.chunks(duration_s), interfaces=(path,),

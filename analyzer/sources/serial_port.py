@@ -1,10 +1,25 @@
 """Live serial ports: device paths (/dev/ttyUSB0, COM3, a pty) and pyserial URLs.
 
-The port is opened with DTR and RTS low and never written to. A reader thread per port loops on
-`read(max(1, in_waiting))` with a short timeout and stamps each chunk with
-`time.time_ns()` when the read returns; the splitter places earlier bytes of a
-chunk one character time before it. pyserial's inter_byte_timeout does not
+The port is opened with DTR and RTS low and never written to. A reader thread per port
+stamps each read with the monotonic clock, mapped to wall time once per capture, and gives
+every chunk bounds on its bytes' times (model.Chunk): its last byte came by `t_ns`, taken
+right after the read returned, and its first after `prev_ns - latency_ns`, where `prev_ns`
+is the last moment the port was known to hold none of the chunk's bytes.
+
+On a POSIX port the thread waits in select() itself, POLL_S at a time: a wait that times out
+proves the port empty at its end, so the next bytes came after it; a read takes all there is,
+so bytes not in it came after it started. Other ports (pyserial URLs, Windows) are read with
+`read(max(1, in_waiting))`, stamped before and after. pyserial's inter_byte_timeout does not
 work on POSIX, so pauses are found from these stamps, not from it.
+
+`latency_ns`, how long the adapter may hold a byte before the host can read it
+(default_latency_ns; --latency overrides it):
+  a pty (/dev/pts/N, or a tty sysfs lists without a device)   0
+  an FTDI adapter (it has a latency_timer)                    latency_timer + 1 ms, the USB
+                                                              frame in which the host polls
+  another USB adapter (CH34x, CP210x, PL2303, cdc_acm)       16 ms, the FTDI default
+  a native UART (ttyS*, ttyAMA*)                              1 ms
+  a pyserial URL, or a port not known                        16 ms
 """
 from __future__ import annotations
 
@@ -12,8 +27,10 @@ import heapq
 import os
 import queue
 import re
+import select
 import signal
 import stat
+import sys
 import threading
 import time
 from collections.abc import Callable, Generator, Iterator
@@ -28,10 +45,24 @@ from analyzer.model import ESTIMATED, Chunk
 NAME = "serial"
 TIMING = ESTIMATED
 READ_TIMEOUT_S = 0.02  # how long a read waits for a first byte: bounds how late a stop is noticed
+POLL_S = 0.0005  # a POSIX port's wait: a wait that finds it empty bounds the next bytes' times to after it
+POLL_NS = round(POLL_S * 1e9)
+READ_SIZE = 65536
+TTY_BUFFER = 4096  # Linux's line discipline holds this much; more waits in the driver until it has room
 TICK_NS = 50_000_000  # an idle port still tells the pipeline that time passes
 HOLD_NS = 20_000_000  # how long a read of one line of a tap may be queued after a later read of the other
+# While live, a reader woken by its port waits at most this for the analysis thread to let go of
+# the GIL (Python's default is 5 ms), so that its stamp is taken as the read returns.
+SWITCH_INTERVAL_S = 0.0005
 
-SYSFS_USB_SERIAL = Path("/sys/bus/usb-serial/devices")
+MS = 1_000_000
+USB_FRAME_NS = 1 * MS  # the host polls a USB adapter once per frame
+USB_LATENCY_NS = 16 * MS  # FTDI's default latency_timer: a safe bound for the other USB adapters too
+UART_LATENCY_NS = 1 * MS  # a native UART's FIFO, emptied on its receive timeout or threshold
+UNKNOWN_LATENCY_NS = 16 * MS
+
+SYSFS = Path("/sys")
+SYSFS_USB_SERIAL = SYSFS / "bus/usb-serial/devices"
 _URL = re.compile(r"[a-z][a-z0-9+.-]*://", re.I)
 _COM = re.compile(r"COM\d+", re.I)
 
@@ -86,7 +117,13 @@ def open_port(url: str, baud: int, warn: Callable[[str], None]) -> serial.Serial
         # Many RS485 adapters drive the bus while DTR or RTS is up: pyserial raises both
         # on open unless told, before it, to lower them.
         port.dtr = port.rts = False
-        port.open()
+        if _is_socket(url):
+            # Its open empties the input, which throws away what a server sends on connect.
+            vars(port)["reset_input_buffer"] = lambda: None
+        try:
+            port.open()
+        finally:
+            vars(port).pop("reset_input_buffer", None)
     except (serial.SerialException, OSError, ValueError) as e:
         raise PortError(f"{url}: cannot open: {_reason(e)}") from None
     _check_latency_timer(url, warn)
@@ -97,16 +134,48 @@ def open_port(url: str, baud: int, warn: Callable[[str], None]) -> serial.Serial
     return port
 
 
+def _is_socket(url: str) -> bool:
+    return url.lower().startswith("socket://")
+
+
+def default_latency_ns(url: str, sysfs: Path = SYSFS) -> int:
+    """How long the port's adapter may hold a byte before the host can read it (the module's table).
+
+    Found from Linux's sysfs (`sysfs`, its root), without opening the port."""
+    if _URL.match(url):
+        return UNKNOWN_LATENCY_NS
+    path = os.path.realpath(url)
+    if path.startswith("/dev/pts/"):
+        return 0  # a Unix98 pty: bytes written to its other side are there to read at once
+    name = Path(path).name
+    ms = _latency_timer_ms(sysfs / "bus/usb-serial/devices" / name)
+    if ms is not None:
+        return ms * MS + USB_FRAME_NS
+    tty = sysfs / "class/tty" / name
+    if not tty.exists():
+        return UNKNOWN_LATENCY_NS
+    device = tty / "device"
+    if not device.exists():
+        return 0  # a tty of no device: a pty (BSD style) or a console
+    if any(re.fullmatch(r"usb\d+", part) for part in Path(os.path.realpath(device)).parts):
+        return USB_LATENCY_NS
+    return UART_LATENCY_NS
+
+
+def _latency_timer_ms(path: Path) -> int | None:
+    """An FTDI adapter's latency_timer: how long, in ms, it holds bytes before sending them to the host."""
+    try:
+        return int(path.read_text().strip())
+    except (OSError, ValueError):
+        return None
+
+
 def _check_latency_timer(url: str, warn: Callable[[str], None]) -> None:
     """FTDI-style adapters hold bytes up to latency_timer ms before the host sees them."""
-    try:
-        name = Path(os.path.realpath(url)).name
-        path = SYSFS_USB_SERIAL / name / "latency_timer"
-        ms = int(path.read_text().strip())
-    except (OSError, ValueError):
-        return
-    if ms > 1:
-        warn(f"{url}: the adapter's latency_timer is {ms} ms, which blurs timing; "
+    path = SYSFS_USB_SERIAL / Path(os.path.realpath(url)).name / "latency_timer"
+    ms = _latency_timer_ms(path)
+    if ms is not None and ms > 1:
+        warn(f"{url}: the adapter's latency_timer is {ms} ms: the bounds on byte times widen by it; "
              f"fix: echo 1 | sudo tee {path}")
 
 
@@ -121,47 +190,107 @@ def _reason(e: BaseException) -> str:
     return re.sub(r"\s*\([^()]*\?\)$", "", text)
 
 
+class _Ended(Exception):
+    """A port's far end ended the stream (a socket:// server closed the connection): an end of file."""
+
+
 class LiveCapture:
     """One or more ports read by threads into one queue, as Chunks in arrival order.
 
     One port is channel 0, the single shared wire; with two (a tap with separate
-    master and servo lines), port i is channel i + 1.
+    master and servo lines), port i is channel i + 1. `latency_ns` is each port's
+    adapter latency: `latency_ns` when given, else default_latency_ns.
     """
 
-    def __init__(self, urls: list[str], baud: int, warn: Callable[[str], None] = lambda m: None):
+    def __init__(self, urls: list[str], baud: int, warn: Callable[[str], None] = lambda m: None,
+                 latency_ns: int | None = None):
         self.urls = urls
         self.baud = baud
         self.warn = warn
         self.ports: list[serial.Serial] = []
+        self._opened: list[int] = []  # per port, the monotonic time just before its open emptied it
         try:
             for u in urls:
+                self._opened.append(time.monotonic_ns())
                 self.ports.append(open_port(u, baud, warn))
         except PortError:
             for port in self.ports:  # the ones already open would leak
                 port.close()
             raise
-        self._q: queue.Queue[Chunk | PortError] = queue.Queue()
+        # One mapping to wall time for the whole capture: the stamps are monotonic, and stay in
+        # step with each other whatever the system clock does meanwhile.
+        self.clock_offset_ns = time.time_ns() - time.monotonic_ns()
+        self.latency_ns = [default_latency_ns(u) if latency_ns is None else latency_ns for u in urls]
+        self._q: queue.Queue[Chunk | PortError | _Ended] = queue.Queue()
         self._stop = threading.Event()
         self._threads = [threading.Thread(target=self._read, args=(i,), daemon=True, name=f"read {u}")
                          for i, u in enumerate(urls)]
         self.lost: str | None = None  # why the capture ended early
+        self.ended: str | None = None  # why the capture ended as a file does (a server closed the connection)
         self.bytes = 0
+        self._closed = False
+        _switch_interval.lower()
         # From the moment the port is open the first Ctrl-C (or SIGTERM) ends the capture cleanly, so
         # one that comes before the reading starts (the command still setting up) ends it too.
         self._interrupts = _first_interrupt_stops(self._stop).__enter__()
 
     def _read(self, i: int) -> None:
         port, channel = self.ports[i], (i + 1 if len(self.ports) > 1 else 0)
+        fd = getattr(port, "fd", None)
         try:
-            while not self._stop.is_set():
-                data = port.read(max(1, port.in_waiting))
-                if data:
-                    self._q.put(Chunk(time.time_ns(), data, channel))
-        except (serial.SerialException, OSError, TypeError) as e:
-            # TypeError: pyserial reading a port closed under it
+            if isinstance(fd, int) and not _URL.match(self.urls[i]):
+                self._select_loop(fd, channel, self._opened[i], self.latency_ns[i])
+            else:
+                self._read_loop(port, self.urls[i], channel, self._opened[i], self.latency_ns[i])
+        except _Ended as e:
+            self._q.put(e)
+        except (serial.SerialException, OSError, TypeError, ValueError) as e:
+            # TypeError, ValueError: pyserial reading a port closed under it, select() on its fd gone
             if not self._stop.is_set():
                 self._q.put(PortError(f"{self.urls[i]}: {_reason(e)}"
                                       " (adapter unplugged, or another program reading the port?)"))
+
+    def _select_loop(self, fd: int, channel: int, prev: int, latency_ns: int) -> None:
+        """A POSIX port: each read is bounded by the look before it that found the port empty,
+        or by the start of the read before it, which took all there was."""
+        wall, now = self.clock_offset_ns, time.monotonic_ns
+        while not self._stop.is_set():
+            t_b = now()
+            if not select.select([fd], [], [], POLL_S)[0]:
+                prev = t_b + POLL_NS  # the wait ended no earlier, with the port still empty
+                continue
+            t1 = now()
+            try:
+                data = os.read(fd, READ_SIZE)
+            except BlockingIOError:
+                continue  # taken by another reader of the port between the select and the read
+            t2 = now()
+            if not data:
+                raise serial.SerialException("device reports readiness to read but returned no data")
+            self._q.put(Chunk(wall + t2, data, channel, prev_ns=wall + prev, latency_ns=latency_ns))
+            if len(data) < TTY_BUFFER:  # a read that emptied a full line discipline may have left more behind it
+                prev = t1
+
+    def _read_loop(self, port: serial.Serial, url: str, channel: int, prev: int, latency_ns: int) -> None:
+        """pyserial's read: a pyserial URL, or a port of another system."""
+        wall, now = self.clock_offset_ns, time.monotonic_ns
+        while not self._stop.is_set():
+            t1 = now()  # before in_waiting: what is there now is all in the read, asked for all it counts
+            size = max(1, port.in_waiting)
+            try:
+                data = port.read(size)
+            except serial.SerialException as e:
+                if _is_socket(url) and "socket disconnected" in str(e):
+                    raise _Ended(f"{url}: the server closed the connection") from None
+                raise
+            t2 = now()
+            if data:
+                self._q.put(Chunk(wall + t2, data, channel, prev_ns=wall + prev, latency_ns=latency_ns))
+            # Bytes not in this read came after it started when it took all there was: it waited
+            # for more, or took as many as in_waiting counted. socket:// only says whether any wait
+            # (1), so after a whole read of one byte more may wait, from before t1.
+            if len(data) < size or size > 1:
+                prev = t1
 
     def set_baud(self, baud: int) -> None:
         """Follow a baud-rate change seen on the bus."""
@@ -169,8 +298,12 @@ class LiveCapture:
         for port in self.ports:
             port.baudrate = baud
 
+    def wall_ns(self, monotonic_ns: int) -> int:
+        """A monotonic time on the capture's clock, its stamps' own."""
+        return monotonic_ns + self.clock_offset_ns
+
     def chunks(self, duration_s: float | None = None) -> Generator[Chunk, None, None]:
-        """Chunks until `duration_s`, Ctrl-C, a lost port, or close(); idle ticks as empty chunks.
+        """Chunks until `duration_s`, Ctrl-C, a lost or ended port, or close(); idle ticks as empty chunks.
 
         With several ports, in the order of their stamps: each port's thread stamps its reads,
         but a thread can be held up between stamping a read and queueing it, so the two lines of
@@ -189,10 +322,13 @@ class LiveCapture:
                 try:
                     item = self._q.get(timeout=TICK_NS / 1e9)
                 except queue.Empty:
-                    yield Chunk(time.time_ns(), b"")
+                    yield Chunk(self.wall_ns(time.monotonic_ns()), b"")
                     continue
                 if isinstance(item, PortError):
                     self.lost = str(item)
+                    break
+                if isinstance(item, _Ended):
+                    self.ended = str(item)
                     break
                 self.bytes += len(item.data)
                 yield item
@@ -230,6 +366,34 @@ class LiveCapture:
                 port.close()
             except (serial.SerialException, OSError):
                 pass
+        if not self._closed:
+            self._closed = True
+            _switch_interval.restore()
+
+
+class _SwitchInterval:
+    """sys.setswitchinterval lowered while any live capture runs, and put back after the last."""
+
+    def __init__(self) -> None:
+        self.lock = threading.Lock()
+        self.users = 0
+        self.saved = 0.0
+
+    def lower(self) -> None:
+        with self.lock:
+            if not self.users:
+                self.saved = sys.getswitchinterval()
+                sys.setswitchinterval(min(self.saved, SWITCH_INTERVAL_S))
+            self.users += 1
+
+    def restore(self) -> None:
+        with self.lock:
+            self.users -= 1
+            if not self.users:
+                sys.setswitchinterval(self.saved)
+
+
+_switch_interval = _SwitchInterval()
 
 
 def _in_time_order(chunks: Iterator[Chunk], hold_ns: int) -> Generator[Chunk, None, None]:
