@@ -52,7 +52,7 @@ def add_capture_args(p: argparse.ArgumentParser, names: tuple[str, ...] = ("capt
 def add_latency_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument("--latency", type=latency_ns, metavar="TIME",
                    help="a live port: how long its adapter may hold a byte before the host can read it, "
-                   "e.g. 2ms; each byte's time is known only to within it (default: 0 for a pty, the "
+                   "e.g. 2ms; each byte's time is known only to within it (default: 1 ms for a pty, the "
                    "latency_timer + 1 ms for an FTDI adapter, 16 ms for other USB adapters and pyserial URLs, "
                    "1 ms for a native UART)")
 

@@ -14,12 +14,16 @@ work on POSIX, so pauses are found from these stamps, not from it.
 
 `latency_ns`, how long the adapter may hold a byte before the host can read it
 (default_latency_ns; --latency overrides it):
-  a pty (/dev/pts/N, or a tty sysfs lists without a device)   0
+  a pty (/dev/pts/N, or a tty sysfs lists without a device)   1 ms, the kernel's own hand-over
   an FTDI adapter (it has a latency_timer)                    latency_timer + 1 ms, the USB
                                                               frame in which the host polls
   another USB adapter (CH34x, CP210x, PL2303, cdc_acm)       16 ms, the FTDI default
   a native UART (ttyS*, ttyAMA*)                              1 ms
   a pyserial URL, or a port not known                        16 ms
+
+Even a pty has one: the kernel hands what is written to it to the reader from a worker thread,
+tens of µs later on an idle machine, hundreds on a busy one; a byte written just before a read
+can miss it and come in the next, whose look (`prev_ns`) is then later than the write.
 """
 from __future__ import annotations
 
@@ -59,6 +63,7 @@ MS = 1_000_000
 USB_FRAME_NS = 1 * MS  # the host polls a USB adapter once per frame
 USB_LATENCY_NS = 16 * MS  # FTDI's default latency_timer: a safe bound for the other USB adapters too
 UART_LATENCY_NS = 1 * MS  # a native UART's FIFO, emptied on its receive timeout or threshold
+PTY_LATENCY_NS = 1 * MS  # no adapter, but the kernel's hand-over to the reader, deferred to a worker thread
 UNKNOWN_LATENCY_NS = 16 * MS
 
 SYSFS = Path("/sys")
@@ -146,9 +151,9 @@ def default_latency_ns(url: str, sysfs: Path = SYSFS) -> int:
         return UNKNOWN_LATENCY_NS
     path = os.path.realpath(url)
     if path.startswith("/dev/pts/"):
-        return 0  # a Unix98 pty: bytes written to its other side are there to read at once
+        return PTY_LATENCY_NS  # a Unix98 pty
     name = Path(path).name
-    ms = _latency_timer_ms(sysfs / "bus/usb-serial/devices" / name)
+    ms = _latency_timer_ms(sysfs / "bus/usb-serial/devices" / name / "latency_timer")
     if ms is not None:
         return ms * MS + USB_FRAME_NS
     tty = sysfs / "class/tty" / name
@@ -156,7 +161,7 @@ def default_latency_ns(url: str, sysfs: Path = SYSFS) -> int:
         return UNKNOWN_LATENCY_NS
     device = tty / "device"
     if not device.exists():
-        return 0  # a tty of no device: a pty (BSD style) or a console
+        return PTY_LATENCY_NS  # a tty of no device: a pty (BSD style) or a console
     if any(re.fullmatch(r"usb\d+", part) for part in Path(os.path.realpath(device)).parts):
         return USB_LATENCY_NS
     return UART_LATENCY_NS
