@@ -22,7 +22,6 @@ from pathlib import Path
 import pytest
 import serial
 from serial import rfc2217
-from serial.serialposix import TIOCINQ
 
 from analyzer.cli import main
 from analyzer.sources import autobaud, serial_port
@@ -37,13 +36,14 @@ FRAMES = b"".join(build("command", "read_position", servo_id=s) + build("respons
 
 
 class Syscalls:
-    """The opens, ioctls and writes this process makes on `path`, logged and then made as asked."""
+    """The opens, ioctls, reads and writes this process makes on `path`, logged and then made as asked."""
 
     def __init__(self, path: str):
         self.path = os.path.realpath(path)
         self.opens = 0
         self.ioctls: list[tuple[int, int | None]] = []  # (request, the modem-line bits it carries)
         self.writes: list[bytes] = []
+        self.reads = 0
 
     def _on(self, fd) -> bool:
         try:
@@ -52,13 +52,18 @@ class Syscalls:
             return False
 
     def install(self, monkeypatch) -> None:
-        real_ioctl, real_write, real_open = fcntl.ioctl, os.write, os.open
+        real_ioctl, real_read, real_write, real_open = fcntl.ioctl, os.read, os.write, os.open
 
         def ioctl(fd, request, arg=0, *rest):
             if self._on(fd):
                 bits = struct.unpack("I", arg)[0] if isinstance(arg, bytes) and len(arg) == 4 else arg
                 self.ioctls.append((request, bits if isinstance(bits, int) else None))
             return real_ioctl(fd, request, arg, *rest)
+
+        def read(fd, n):
+            if self._on(fd):
+                self.reads += 1
+            return real_read(fd, n)
 
         def write(fd, data):
             if self._on(fd):
@@ -71,6 +76,7 @@ class Syscalls:
             return real_open(path, *args, **kwargs)
 
         monkeypatch.setattr(fcntl, "ioctl", ioctl)
+        monkeypatch.setattr(os, "read", read)
         monkeypatch.setattr(os, "write", write)
         monkeypatch.setattr(os, "open", open_)
 
@@ -118,7 +124,7 @@ def test_no_command_raises_dtr_or_rts_or_writes(args, tmp_path, monkeypatch, cap
         out, err = capsys.readouterr()
         assert code in (0, 1), err  # check's 1 is findings
         assert p.pending() == b""
-    assert any(r == TIOCINQ for r, _ in calls.ioctls)  # the log saw the port being read
+    assert calls.reads  # the log saw the port being read
     assert calls.raised() == []
     assert (termios.TIOCMBIC, termios.TIOCM_DTR) in calls.ioctls  # lowered, as pyserial is told to
     assert calls.writes == []
