@@ -108,13 +108,14 @@ def _server(plan) -> socketserver.TCPServer:
 
 def test_a_socket_read_a_byte_at_a_time_keeps_its_bounds_and_ends_when_the_server_closes():
     # pyserial's socket:// reads one byte at a time however many wait: the bytes of one send
-    # after the first must not be bounded by the reads of the ones before them.
-    plan = [(b"\x12\x4c" + bytes(range(8)), 0), *_paced(9, 60)]
+    # after the first must not be bounded by the reads of the ones before them, which take
+    # longer than the latency allowed for the kernel's own hand-over (as on a pty).
+    plan = [(b"\x12\x4c" + bytes(range(256)) * 2, 0), *_paced(9, 60)]
     server = _server(plan)
     url = f"socket://127.0.0.1:{server.server_address[1]}"
     try:
-        live = serial_port.LiveCapture([url], 115200, latency_ns=0)
-        assert live.latency_ns == [0]
+        live = serial_port.LiveCapture([url], 115200, latency_ns=serial_port.PTY_LATENCY_NS)
+        assert live.latency_ns == [serial_port.PTY_LATENCY_NS]
         chunks = [c for c in live.chunks(30) if c.data]
     finally:
         server.server_close()
