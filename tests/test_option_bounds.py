@@ -75,7 +75,8 @@ def test_the_walk_finds_the_numeric_options_of_every_command():
     found = {(name, max(action.option_strings, key=len)) for name, action in NUMERIC}
     for expected in [("decode", "--timeout"), ("decode", "-c"), ("decode", "--baud"), ("check", "--interval-min"),
                      ("stats", "--gap-chars"), ("view", "--read-jitter"), ("diff", "--time-tolerance"),
-                     ("export", "--port"), ("record", "--max-size"), ("record", "--ring"), ("record", "--baud"),
+                     ("export", "--port"), ("decode", "--latency"), ("record", "--latency"),
+                     ("record", "--max-size"), ("record", "--ring"), ("record", "--baud"),
                      ("sim", "--interval"), ("sim", "--sniffers"), ("sim", "--seed"), ("sim", "--duration"),
                      ("demo", "--interval"), ("demo", "--baud")]:
         assert expected in found
