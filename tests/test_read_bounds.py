@@ -9,6 +9,7 @@ import random
 import re
 import socket
 import socketserver
+import sys
 import threading
 import time
 
@@ -207,3 +208,16 @@ def test_latency_option_sets_the_ports_latency():
 def test_a_bad_latency_is_one_usage_error(cli, value):
     line = one_error_line(cli("decode", "captures/polling.pcapng", "--latency", value))
     assert "--latency" in line
+
+
+def test_the_switch_interval_is_lowered_while_any_capture_runs_and_put_back_after_the_last():
+    before = sys.getswitchinterval()
+    with pty() as a, pty() as b:
+        first = serial_port.LiveCapture([a.path], 115200)
+        assert sys.getswitchinterval() <= serial_port.SWITCH_INTERVAL_S < before
+        second = serial_port.LiveCapture([b.path], 115200)
+        first.close()
+        first.close()  # closed again by its chunks' end: once is counted
+        assert sys.getswitchinterval() <= serial_port.SWITCH_INTERVAL_S
+        second.close()
+    assert sys.getswitchinterval() == before

@@ -233,8 +233,7 @@ class LiveCapture:
         self.lost: str | None = None  # why the capture ended early
         self.ended: str | None = None  # why the capture ended as a file does (a server closed the connection)
         self.bytes = 0
-        self._closed = False
-        _switch_interval.lower()
+        _switch_interval.lower(self)
         # From the moment the port is open the first Ctrl-C (or SIGTERM) ends the capture cleanly, so
         # one that comes before the reading starts (the command still setting up) ends it too.
         self._interrupts = _first_interrupt_stops(self._stop).__enter__()
@@ -371,31 +370,31 @@ class LiveCapture:
                 port.close()
             except (serial.SerialException, OSError):
                 pass
-        if not self._closed:
-            self._closed = True
-            _switch_interval.restore()
+        _switch_interval.restore(self)
 
 
 class _SwitchInterval:
     """sys.setswitchinterval lowered while any live capture runs, and put back after the last."""
 
     def __init__(self) -> None:
-        self.lock = threading.Lock()
-        self.users = 0
+        self.lock = threading.Lock()  # a capture may be closed from any thread
+        self.users: set[int] = set()
         self.saved = 0.0
 
-    def lower(self) -> None:
+    def lower(self, user: object) -> None:
         with self.lock:
             if not self.users:
                 self.saved = sys.getswitchinterval()
                 sys.setswitchinterval(min(self.saved, SWITCH_INTERVAL_S))
-            self.users += 1
+            self.users.add(id(user))
 
-    def restore(self) -> None:
+    def restore(self, user: object) -> None:
+        """Once per user: a capture is closed both by its end and by the command."""
         with self.lock:
-            self.users -= 1
-            if not self.users:
-                sys.setswitchinterval(self.saved)
+            if id(user) in self.users:
+                self.users.remove(id(user))
+                if not self.users:
+                    sys.setswitchinterval(self.saved)
 
 
 _switch_interval = _SwitchInterval()
