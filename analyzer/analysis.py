@@ -139,7 +139,7 @@ class Analyzer:
             if f.cmd_id == SYNC:
                 signals |= IS_SYNC
         else:
-            if f.checksum_ok:
+            if f.checksum_ok is not None:
                 x.paired, x.ahead, x.meanwhile, closed = pairer.response(ev, d)
                 if closed:
                     self._closed(closed)

@@ -43,7 +43,9 @@ JUNK_KINDS = 2  # kind >= this is junk
 (CHECKSUM_OK, CHECKSUM_BAD, TRUNCATED, MALFORMED, UNDOCUMENTED, FINDINGS, ERRORS, AT_END) = (1 << b for b in range(8))
 # Columns made on the first record that needs them (a sample clock's bounds have width 0): how far
 # the bounds of a frame's times and of a response's latency are from their values, a frame's pause.
-WIDTHS = ("t_lo", "t_hi", "end_lo", "end_hi", "lat_lo", "lat_hi", "gap", "gap_lo", "gap_hi")
+# "interval" is a command's interval plus 1 (0: none).
+WIDTHS = ("t_lo", "t_hi", "end_lo", "end_hi", "lat_lo", "lat_hi", "gap", "gap_lo", "gap_hi", "interval", "int_lo",
+          "int_hi")
 _BIG = -1  # in a width column: does not fit, see _odd
 
 NO_TIME = -(1 << 63)  # `t`: the capture has no time
@@ -173,6 +175,12 @@ class FrameIndex:
             lo, hi = ev.latency_lo_ns, ev.latency_hi_ns
             self._put("lat_lo", i, lat - (lat if lo is None else lo))
             self._put("lat_hi", i, (lat if hi is None else hi) - lat)
+        interval = ev.interval_ns
+        if interval is not None:
+            lo, hi = ev.interval_lo_ns, ev.interval_hi_ns
+            self._put("interval", i, interval + 1)
+            self._put("int_lo", i, interval - (interval if lo is None else lo))
+            self._put("int_hi", i, (interval if hi is None else hi) - interval)
         if ev.findings:
             self.findings[n] = tuple(ev.findings)
             errors = any(f.severity == "error" for f in ev.findings)
@@ -255,6 +263,10 @@ class FrameIndex:
         if lat is not None:
             ev.latency_ns = lat
             ev.latency_lo_ns, ev.latency_hi_ns = lat - self.width("lat_lo", i), lat + self.width("lat_hi", i)
+        interval = self.width("interval", i) - 1
+        if interval >= 0:
+            ev.interval_ns = interval
+            ev.interval_lo_ns, ev.interval_hi_ns = interval - self.width("int_lo", i), interval + self.width("int_hi", i)
         ev.findings = list(self.findings.get(n, ()))
         return ev
 

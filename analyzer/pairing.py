@@ -194,16 +194,25 @@ class Pairer:
         """(the expectation `d` answers or None, the later records of its sync group already answered
         (so this answer is out of record order), a command sent meanwhile that no collision was
         reported for yet, the expectations it closed: a servo answers in order, so its questions
-        older than the one answered get no answer)."""
+        older than the one answered get no answer).
+
+        An answer with a bad checksum answers what it says it does, or, with one answer due and
+        the damage maybe in its servo id or data_id, that one: it came, damaged, and is no reason
+        for a missing answer or a collision later."""
         f = d.frame
         servo, cmd_id = d.servo, f.cmd_id
+        damaged = f.checksum_ok is False
+        if damaged and len(self.open) == 1 and (self.open[0].servo, self.open[0].cmd_id) != (servo, cmd_id):
+            servo, cmd_id = self.open[0].servo, self.open[0].cmd_id
         if servo is None or cmd_id is None:
             return None, [], None, []
         key = (servo, cmd_id)
         same = self.keyed.get(key)
         if same is None:
             return None, [], None, []
-        if cmd_id in ECHO_DATA_ID:
+        if damaged:
+            e = same[0]
+        elif cmd_id in ECHO_DATA_ID:
             data_id = d.fields.get("data_id")
             found = next((e for e in same if e.request.fields.get("data_id") == data_id), None)
             if found is None:
@@ -230,7 +239,7 @@ class Pairer:
             silence_lo, silence_hi = max(0, earliest(f) - ch - hi), max(0, latest(f) - ch - lo)
             ev.latency_ns = min(max(f.t_ns - ch - c.t_end_ns, silence_lo), silence_hi)
             ev.latency_lo_ns, ev.latency_hi_ns = silence_lo, silence_hi
-        if not e.fixed:
+        if not e.fixed and not damaged:
             self.state.servo(e.servo).answers_optional = True
         last = self.last_command
         meanwhile = last if last is not cmd and last is not None and last not in e.owed_by else None

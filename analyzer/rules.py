@@ -171,7 +171,8 @@ def ended_early(x: Facts, e: Expectation) -> bool:
 def _checksum(x: FrameFacts) -> Result:
     f = x.d.frame
     if f.checksum_ok is False:
-        return f"checksum 0x{f.raw[-1]:02x}, the bytes sum to 0x{sum(f.raw[:-1]) & 0xFF:02x}"
+        answers = "" if x.paired is None else f": the answer to frame {x.paired.command.n} came damaged"
+        return f"checksum 0x{f.raw[-1]:02x}, the bytes sum to 0x{sum(f.raw[:-1]) & 0xFF:02x}{answers}"
     return None
 
 

@@ -123,7 +123,7 @@ def test_stdin_is_a_capture(cli):
 
 # -- timing quality -------------------------------------------------------
 @pytest.mark.parametrize("capture,timing", [
-    (NOISY, "none"), ("captures/polling.pcapng", "estimated"), ("captures/logic2.csv", "exact"),
+    (NOISY, "none"), ("captures/polling.pcapng", "exact"), ("captures/logic2.csv", "exact"),
 ])
 def test_report_says_how_good_the_times_are(cli, capture, timing):
     _, doc = check_json(cli, capture)
@@ -149,8 +149,8 @@ def test_json_findings_are_decodes_findings(cli, capture):
     expected = [{k: v for k, v in r.items() if k != "type"} for r in records if r["type"] == "finding"]
     assert doc["findings"] == expected
     assert all(set(f["frames"]) <= numbers and f["frames"] for f in doc["findings"])
-    assert set(doc) == {"capture", "timing", "frames", "junk_bytes", "duration_s", "findings", "counts", "rules",
-                        "not_run", "result", "fail_on", "min_severity", "left_out"}
+    assert set(doc) == {"capture", "timing", "timing_bounds", "frames", "junk_bytes", "duration_s", "findings",
+                        "counts", "rules", "not_run", "undecided", "result", "fail_on", "min_severity", "left_out"}
     assert doc["capture"] == capture
     assert doc["frames"] == sum(r["type"] == "frame" for r in records)
     assert doc["junk_bytes"] == sum(r["length"] for r in records if r["type"] == "junk")
@@ -286,9 +286,9 @@ def test_no_progress_when_stderr_is_not_a_terminal(cli, long_capture):
 
 
 # -- a live port ----------------------------------------------------------
-@pytest.mark.parametrize("command,code", [("check", 2), ("stats", 1), ("decode", 1)])
-def test_a_port_lost_midway_reports_what_it_received(command, code):
-    """A socket:// port that sends one ping and hangs up, like an adapter pulled out."""
+@pytest.mark.parametrize("command", ["check", "stats", "decode"])
+def test_a_server_that_closes_ends_the_capture_like_an_end_of_file(command):
+    """A socket:// port that sends one ping and closes: what it sent is the whole capture, exit 0."""
     server = socket.create_server(("127.0.0.1", 0))
     port = server.getsockname()[1]
 
@@ -305,7 +305,7 @@ def test_a_port_lost_midway_reports_what_it_received(command, code):
                                  "--duration", "10"], capture_output=True, cwd=ROOT, timeout=60)
     finally:
         server.close()
-    assert result.returncode == code, result.stderr
+    assert result.returncode == 0, result.stderr
     err = result.stderr.decode().splitlines()
     if command == "decode":  # the frames on stdout, their count on stderr
         assert "ping" in result.stdout.decode()
@@ -314,7 +314,7 @@ def test_a_port_lost_midway_reports_what_it_received(command, code):
         assert summary.endswith(", 6 bytes")
     else:
         assert result.stdout.decode().startswith(f"socket://127.0.0.1:{port}: 1 frame, 0 junk bytes")
-    assert len(err) == 1 and err[0].startswith("servoshark: error: ") and "socket disconnected" in err[0]
+    assert err == [f"servoshark: socket://127.0.0.1:{port}: the server closed the connection"]
 
 
 def test_counts_of_one_are_said_in_the_singular(cli, tmp_path):

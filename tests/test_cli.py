@@ -134,9 +134,10 @@ def test_csv_reads_back_as_the_json_lines_say(cli, capture):
 def test_jsonl_contract_keys(cli):
     records = [json.loads(x) for x in cli("decode", "captures/noisy.bin", "--format", "jsonl").stdout.splitlines()]
     keys = {
-        "frame": ["type", "n", "t", "t_end", "channel", "dir", "cmd_id", "cmd", "servo", "length", "raw", "checksum_ok",
-                  "truncated", "malformed", "documented", "fields", "units", "request_in", "response_in",
-                  "latency_s", "findings"],
+        "frame": ["type", "n", "t", "t_lo", "t_hi", "t_end", "t_end_lo", "t_end_hi", "channel", "dir", "cmd_id", "cmd",
+                  "servo", "length", "raw", "checksum_ok", "truncated", "malformed", "documented", "fields", "units",
+                  "request_in", "response_in", "latency_s", "latency_s_lo", "latency_s_hi", "interval_s",
+                  "interval_s_lo", "interval_s_hi", "findings"],
         "junk": ["type", "n", "t", "t_end", "channel", "length", "raw", "reason", "findings"],
         "finding": ["type", "rule", "severity", "frames", "message", "section"],
     }

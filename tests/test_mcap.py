@@ -196,7 +196,9 @@ def test_an_export_through_a_pipe_reads_back_with_its_timing(cli):
     piped = cli("export", "captures/polling.pcapng", "--mcap", "-")
     assert piped.returncode == 0, piped.stderr
     again = cli("check", "-", input=piped.stdout)
-    assert b"timing estimated" in again.stdout, again.stdout
+    assert b"timing exact" in again.stdout, again.stdout
+    original = cli("check", "captures/polling.pcapng").stdout
+    assert again.stdout.split(b":", 1)[1] == original.split(b":", 1)[1]
 
 
 def test_an_mcap_cut_short_decodes_up_to_the_cut(cli, exported, tmp_path):

@@ -495,3 +495,21 @@ def test_a_servo_answers_in_order_so_an_older_question_is_closed_by_a_later_answ
 def test_a_sync_servo_that_never_answers_is_missing_not_out_of_order():
     stream = [monitor_sync(0, 5, 1), monitor_rsp(0), monitor_rsp(1), Gap(101), *ping(2)]
     assert fired(stream) == {"resp.missing": [1]}
+
+
+# -- an answer that came damaged --------------------------------------------------
+def _damaged(frame: bytes, at: int) -> bytes:
+    at %= len(frame)
+    return frame[:at] + bytes((frame[at] ^ 0x10,)) + frame[at + 1:]
+
+
+@pytest.mark.parametrize("at", [5, 4, -1])  # a data byte, the servo id, the checksum itself
+def test_an_answer_with_a_bad_checksum_where_one_was_due_is_answered_damaged(at):
+    ask, answer = cmd("read_position", servo_id=1), rsp("read_position", servo_id=1, position=900)
+    later = cmd("read_position", servo_id=1)
+    # on a silent bus: the damaged answer 0.5 ms after the command, the next command 7 ms after it
+    evs = events([ask, Late(0.5), _damaged(answer, at), Gap(7), later, Late(0.5), answer])
+    assert evs[1].request_in == 1 and evs[0].response_in == [2]
+    rules = [f.rule for e in evs for f in e.findings]
+    assert rules == ["frame.checksum"], rules  # no resp.missing, no resp.collision on the next command
+    assert "the answer to frame 1 came damaged" in evs[1].findings[0].message

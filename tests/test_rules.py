@@ -11,8 +11,8 @@ from typing import NamedTuple
 
 import pytest
 
-from analyzer.analysis import analyze
-from analyzer.model import Chunk
+from analyzer.analysis import Analyzer, analyze
+from analyzer.model import ESTIMATED, Chunk
 from analyzer.options import MS, Options
 from analyzer.pipeline import char_ns, decode
 from analyzer.rules import RULES
@@ -303,10 +303,10 @@ def test_levels_option_changes_severity_or_switches_a_rule_off():
 
 
 # -- frames ------------------------------------------------------------------
-def test_checksum_on_a_damaged_response_leaves_its_command_unanswered():
+def test_a_damaged_response_answers_its_command():
     got = fired([cmd("read_position", servo_id=1), bad_checksum(rsp("read_position", servo_id=1, position=5)),
                  Gap(101), *ping(2)])
-    assert got == {"frame.checksum": [2], "resp.missing": [1]}
+    assert got == {"frame.checksum": [2]}  # answered, damaged: not also missing
 
 
 def test_truncated_at_the_end_of_the_capture_is_the_capture_edge():
@@ -496,13 +496,24 @@ def test_timing_thresholds_are_options():
     assert fired(split, gap_chars=6) == {}
 
 
-def test_pauses_inside_frames_from_serial_reads_must_exceed_the_read_jitter():
-    # Times from serial reads: a frame split over two reads shows host and adapter delays.
-    short = [Split(cmd("ping", servo_id=1), 2, 1.0), rsp("ping", servo_id=1)]
-    long = [Split(cmd("ping", servo_id=1), 2, 6.0), rsp("ping", servo_id=1)]
-    assert fired(short, quality="exact") == {"timing.intra_frame_gap": [1]}
-    assert fired(short, quality="estimated") == {}
-    assert fired(long, quality="estimated") == {"timing.intra_frame_gap": [1]}
+def test_a_pause_inside_a_frame_from_serial_reads_is_a_finding_only_beyond_its_bounds():
+    ping1, pong = cmd("ping", servo_id=1), rsp("ping", servo_id=1)
+
+    def run(look_ns: int) -> Analyzer:
+        # ping split over two reads 3 ms apart; the port was last seen empty `look_ns` after the first
+        t = START + 10 * MS
+        chunks = [Chunk(t, ping1[:3], prev_ns=t - MS), Chunk(t + 3 * MS, ping1[3:], prev_ns=t + look_ns),
+                  Chunk(t + 4 * MS, pong, prev_ns=t + 3 * MS)]
+        a = Analyzer(Options(), ESTIMATED)
+        found = [f.rule for item in decode(chunks) for ev in a.feed(item) for f in ev.findings]
+        found += [f.rule for ev in a.flush() for f in ev.findings]
+        a.found = found
+        return a
+
+    certain = run(2 * MS)  # silent for 2 ms at least: the pause is certain
+    assert certain.found == ["timing.intra_frame_gap"] and not certain.undecided
+    unsure = run(0)  # the second read could have had its bytes at any time in the 3 ms
+    assert unsure.found == [] and unsure.undecided["timing.intra_frame_gap"].count == 1
 
 
 def test_timing_rules_stay_quiet_without_times():

@@ -511,7 +511,7 @@ def test_pcapng_writer_round_trip(tmp_path):
             writer.write(chunk)
         writer.flush()
     capture, chunks, warnings = read_all(path)
-    assert (capture.format, capture.timing) == ("pcapng", ESTIMATED)
+    assert (capture.format, capture.timing) == ("pcapng", EXACT)  # no read's bounds: the stamps are the bytes' times
     assert chunks == sent
     assert warnings == []
 
@@ -860,7 +860,7 @@ def test_classic_pcap_is_read_in_either_byte_order_and_resolution(tmp_path, orde
         path = tmp_path / name
         path.write_bytes(classic(order, magic, per_second, [(3, 5, PING, None), (3, per_second - 1, PONG, None)]))
         capture, chunks, warnings = read_all(path)
-        assert (capture.format, capture.timing, warnings) == ("pcapng", ESTIMATED, [])
+        assert (capture.format, capture.timing, warnings) == ("pcapng", EXACT, [])
         scale = 10**9 // per_second
         assert chunks == [Chunk(3 * 10**9 + 5 * scale, PING), Chunk(4 * 10**9 - scale, PONG)]
 
@@ -1247,3 +1247,16 @@ def test_a_gzip_on_a_pipe_is_decoded_as_it_comes(monkeypatch):
     assert got and got[0][1].data.startswith(PING), "the first read waited for the end of the pipe"
     capture, first = got[0]
     assert b"".join(c.data for c in [first, *capture.chunks]) == PING * 3 + PONG
+
+
+def test_a_recordings_reads_keep_their_bounds_through_pcapng(tmp_path):
+    path = tmp_path / "reads.pcapng"
+    sent = [Chunk(1_000_000_000 + i * 3_000_000, PING if i % 2 else PONG, prev_ns=1_000_000_000 + i * 3_000_000 - 2_500_000,
+                  latency_ns=1_000_000) for i in range(50)]
+    with open(path, "wb") as f:
+        writer = PcapngWriter(f, ["ttyUSB0"])
+        for chunk in sent:
+            writer.write(chunk)
+    capture, chunks, warnings = read_all(path)
+    assert (capture.format, capture.timing, warnings) == ("pcapng", ESTIMATED, [])
+    assert chunks == sent

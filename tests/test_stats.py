@@ -102,7 +102,7 @@ def jittery(tmp_path):
 def test_polling_numbers_match_the_decode(cli):
     doc = run_json(cli, POLLING)
     expect = independent(decoded_records(cli, POLLING))
-    assert doc["timing"] == "estimated" and doc["baud"] == BAUD
+    assert doc["timing"] == "exact" and doc["baud"] == BAUD
     assert (doc["frames"], doc["junk_bytes"]) == (60, 0)
     assert_counts(doc, expect)
     assert {(c["cmd"], c["commands"], c["responses"]) for c in doc["commands"]} == {

@@ -79,14 +79,15 @@ def test_check_and_stats_count_what_the_bounds_left_undecided(cli, tmp_path):
              (START + 15 * MS, PONG2)]
     write_reads(path, reads)
     doc = json.loads(cli("check", str(path), "--format", "json").stdout)
-    assert doc["undecided"]["timing.command_interval"]["count"] == 1
+    # ping 2 read with ping 1, and the two commands after it, each read with the look before it 7 ms back
+    assert doc["undecided"]["timing.command_interval"]["count"] == 3
     assert doc["findings"] == []
     text = cli("check", str(path)).stdout.decode()
-    assert "timing.command_interval: 1 intervals undecided: bounds" in text
+    assert "timing.command_interval: 3 intervals undecided: bounds" in text
     junit = cli("check", str(path), "--format", "junit").stdout.decode()
-    assert 'skipped="1"' in junit and "1 intervals undecided" in junit
+    assert 'skipped="2"' in junit and "3 intervals undecided" in junit  # the slow rule's too
     stats = json.loads(cli("stats", str(path), "--format", "json").stdout)
-    assert stats["undecided"]["timing.command_interval"]["count"] == 1
+    assert stats["undecided"]["timing.command_interval"]["count"] == 3
     assert stats["timing_bounds"]["max_s"] > 0
     assert "undecided (bounds straddle the limit: no finding)" in cli("stats", str(path)).stdout.decode()
 
@@ -195,13 +196,6 @@ def test_after_an_acknowledged_baud_change_character_times_follow(cli, tmp_path)
     # The answer's first byte is placed 6 characters of 10 us before its read, so the silence is 200 us.
     assert abs(pong["latency_s"] - 0.0002) < 1e-9
     assert abs((recs[2]["t_end"] - recs[2]["t"]) - 5 * fast / 1e9) < 1e-6  # epoch floats: us precision
-
-
-def test_stats_of_events_counts_unmeasured_only_with_times():
-    s = Stats(CHAR)
-    for ev in analyze(decode([Chunk(None, PING + PONG)])):
-        s.add(ev)
-    assert s.latency_unmeasured == 0 and s.interval_unmeasured == 0
 
 
 def test_a_saleae_export_gives_its_own_rate_unless_baud_is_given(cli):

@@ -127,13 +127,19 @@ def formats() -> list[tuple[str, str]]:
     return [(m.NAME, m.DESCRIPTION) for m in _LISTED]
 
 
+def _with_latency(chunks: Iterator[Chunk], latency_ns: int) -> Iterator[Chunk]:
+    for chunk in chunks:
+        yield chunk if chunk.prev_ns is None else chunk._replace(latency_ns=latency_ns)
+
+
 def open_capture(path: str, *, warn: Callable[[str], None] = _ignore, baud: int = 115200,
                  duration_s: float | None = None, follow: bool = False, latency_ns: int | None = None) -> Capture:
     """Open a capture file, stdin for "-", or a live serial port, and pick its format. Raises CaptureError.
 
     `baud`, `duration_s` and `latency_ns` apply to a port: its line rate, when to stop reading, and its
-    adapter's latency (None: serial_port.default_latency_ns). With `follow`, a file is read as it
-    is written (sources.follow), until Ctrl-C or `duration_s`.
+    adapter's latency (None: serial_port.default_latency_ns). `latency_ns` also replaces the latency a
+    recording kept for its reads (an adapter found to hold bytes longer). With `follow`, a file is read
+    as it is written (sources.follow), until Ctrl-C or `duration_s`.
     """
     if path != "-" and serial_port.is_port(path):
         try:
@@ -168,6 +174,8 @@ def open_capture(path: str, *, warn: Callable[[str], None] = _ignore, baud: int 
         rate = module.baud(head) if hasattr(module, "baud") else None
         names = module.interfaces(head) if hasattr(module, "interfaces") else None
         chunks = module.read(stream, warn, name=label)
+        if latency_ns is not None:
+            chunks = _with_latency(chunks, latency_ns)
     except BaseException as e:
         if path != "-":
             file.close()

@@ -131,6 +131,7 @@ class ViewApp(App[None]):
         self.rates = Rates(self.index, baud)
         self.builder = Builder(self.index, capture, self.options, warn=self.warnings.append,
                                on_event=self.stats.add)
+        self.stats.stats.undecided = self.builder.chain.analyzer.undecided  # what the bounds leave undecided
         self.error: str | None = None  # why the capture stopped early
         self.crash: Exception | None = None  # a bug in the view, which ended it
         self.filter_text = ""
