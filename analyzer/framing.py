@@ -94,6 +94,9 @@ TAKEN = bytes(_taken)
 
 Bounds = tuple[int, int, int, int, int, int, int, int, int]  # model.Chunk.bounds
 
+# Reads that crowd more bytes than the rate carries: that many, and that share, and it is the rate.
+CROWDED_MIN, CROWDED_SHARE = 10, 0.1
+
 # Outcomes of looking at a header.
 NEED, GOOD, SUSPECT, CUT, FALSE = range(5)
 Look = tuple[int, int, int | None, int | None, bool]  # state, end, cmd_id, length, checksum_ok
@@ -122,6 +125,7 @@ class Splitter:
         self._given_bounds: list[Bounds | None] = []  # a frame's own, where the chunk is one frame with them
         self._next_lo: int | None = None  # the earliest time the stream's next byte can have
         self.crowded = 0  # reads holding more bytes than fit at char_ns since the one before them
+        self.timed_reads = 0
         self.fit_ns: int | None = None  # the longest character time all reads so far fit
         # each such chunk's floor: no byte of it is placed before the last byte of the one before
         self._floors: list[int | None] = []
@@ -198,6 +202,7 @@ class Splitter:
             since = t_ns - lo + ch
             self._next_lo = lo + n * ch
         if since is not None:
+            self.timed_reads += 1
             fit = since // n
             if self.fit_ns is None or fit < self.fit_ns:
                 self.fit_ns = fit
@@ -248,10 +253,11 @@ class Splitter:
     def bytes_do_not_fit(self, baud: int, latency: bool) -> str | None:
         """What to say when reads held more bytes than `baud` carries between their stamps: the
         rate is wrong (they fit the rate named) or, from serial reads, the adapter held them back."""
-        if not self.crowded or self.fit_ns is None:
-            return None
+        if self.fit_ns is None or self.crowded < max(CROWDED_MIN, self.timed_reads * CROWDED_SHARE):
+            return None  # a few: a clock's resolution, a burst a host handed over at once
         fits = fitting_rate(self.fit_ns)
-        rate = f"they fit {fits} baud: try --baud {fits}" if fits else "they fit no standard rate"
+        rate = (f"they need {fits} baud or more: try --baud {fits}, or the bus's own rate" if fits
+                else "they fit no rate of the servos")
         held = ", or the adapter holds bytes back longer than --latency says" if latency else ""
         return (f"{_channel(self.channel)}{self.crowded} read{'s' if self.crowded > 1 else ''} held more bytes "
                 f"than {baud} baud carries since the one before; {rate}{held}")

@@ -266,7 +266,8 @@ class FrameIndex:
         interval = self.width("interval", i) - 1
         if interval >= 0:
             ev.interval_ns = interval
-            ev.interval_lo_ns, ev.interval_hi_ns = interval - self.width("int_lo", i), interval + self.width("int_hi", i)
+            ev.interval_lo_ns = interval - self.width("int_lo", i)
+            ev.interval_hi_ns = interval + self.width("int_hi", i)
         ev.findings = list(self.findings.get(n, ()))
         return ev
 

@@ -14,7 +14,7 @@ from dissectors import Cmd, DataId, dissect
 
 from .analysis import Analyzer
 from .framing import Splitter, split
-from .model import COMMAND, RESPONSE, Chunk, Decoded, Event, Frame, Junk, Tick
+from .model import COMMAND, ESTIMATED, RESPONSE, Chunk, Decoded, Event, Frame, Junk, Tick
 from .options import DEFAULT_BAUD, Options, char_ns
 from .sources import Capture, CaptureError
 
@@ -38,8 +38,11 @@ class BaudWatch:
 
 
 def decode(chunks: Iterable[Chunk], *, baud: int = DEFAULT_BAUD, warn: Callable[[str], None] | None = None,
-           on_baud: Callable[[int, Decoded], None] | None = None) -> Iterator[Decoded | Junk | Tick]:
-    splitters: list[Splitter] = []
+           on_baud: Callable[[int, Decoded], None] | None = None,
+           splitters: list[Splitter] | None = None) -> Iterator[Decoded | Junk | Tick]:
+    """Frames decoded, junk and ticks; `splitters`, when given, gets the splitter of each channel."""
+    if splitters is None:
+        splitters = []
     watch = BaudWatch()
     write_data = Cmd.WRITE_DATA  # looked up once: an enum member's look-up costs about 70 ns on Python 3.11
     for item in split(chunks, char_ns=char_ns(baud), on_splitter=splitters.append, warn=warn):
@@ -151,11 +154,16 @@ class Chain:
     def records(self) -> Iterator[tuple[Decoded | Junk | Tick | None, list[Event]]]:
         baud = self.options.baud
         analyzer = self.analyzer
-        for item in decode(self._load.count(self._chunks()), baud=baud, warn=self.warn, on_baud=self._on_baud):
+        splitters: list[Splitter] = []
+        for item in decode(self._load.count(self._chunks()), baud=baud, warn=self.warn, on_baud=self._on_baud,
+                           splitters=splitters):
             yield item, analyzer.feed(item)
         yield None, analyzer.flush()  # the end: what was still waiting
-        if self.options.baud == baud and (too_fast := self._load.warning(baud)):
-            self.warn(f"{self.capture.name}: {too_fast}")
+        if self.options.baud == baud:
+            reads = self.capture.timing == ESTIMATED
+            crowded = [m for sp in splitters if (m := sp.bytes_do_not_fit(baud, latency=reads))]
+            for message in crowded or filter(None, [self._load.warning(baud)]):
+                self.warn(f"{self.capture.name}: {message}")
 
     def events(self) -> Iterator[Event]:
         for _, evs in self.records():

@@ -771,10 +771,10 @@ def test_reads_that_hold_more_than_the_rate_carries_are_counted_with_the_rate_th
     ping = build("command", "ping", servo_id=1)
     sp = Splitter(char_ns=char_ns(115200))
     t = T0
-    for _ in range(5):
+    for _ in range(20):
         t += len(ping) * char_ns(1_000_000)  # back to back at 1 Mbaud, read at 115200
         sp.feed(ping, t)
     sp.flush()
-    assert sp.crowded == 4
-    assert "try --baud 1000000" in sp.bytes_do_not_fit(115200, latency=False)
+    assert sp.crowded == 19
+    assert "they need 1000000 baud or more: try --baud 1000000" in sp.bytes_do_not_fit(115200, latency=False)
 

@@ -163,11 +163,24 @@ def test_no_warning_when_time_only_goes_forward(cli):
 def test_a_baud_the_bytes_do_not_fit_is_a_warning(cli):
     for command in ("decode", "check", "stats"):
         result = cli(command, "captures/polling.pcapng", "--baud", "9600")
-        assert (b"servoshark: warning: captures/polling.pcapng: 615 bytes came in 0.204094 s, more than 9600 baud "
-                b"can carry: --baud is probably not the bus's rate") in result.stderr, command
+        assert (b"servoshark: warning: captures/polling.pcapng: 59 reads held more bytes than 9600 baud carries "
+                b"since the one before; they need 115200 baud or more: try --baud 115200") in result.stderr, command
     stats = cli("stats", "captures/polling.pcapng", "--baud", "300").stdout.decode()
     assert "more than the line can carry: --baud is probably not the bus's rate" in stats
     assert b"baud" not in cli("stats", "captures/polling.pcapng", "--baud", "115200").stderr
+
+
+def test_a_1_mbaud_capture_read_at_115200_is_told_the_rate_it_fits(tmp_path, cli):
+    # every frame its own block, command and answer back to back at 1 Mbaud, 2 ms apart: a quiet bus
+    path = tmp_path / "fast.pcapng"
+    fast = char_ns(1_000_000)
+    write_pcapng(path, [(START + i * 2 * MS + k * len(PING) * fast, frame)
+                        for i in range(40) for k, frame in enumerate((PING, PONG))])
+    for command in ("stats", "check", "decode"):
+        err = cli(command, str(path)).stderr.decode()
+        assert "they need 1000000 baud or more: try --baud 1000000" in err, (command, err)
+        assert "serial read" not in err
+    assert b"baud" not in cli("stats", str(path), "--baud", "1000000").stderr
 
 
 def test_a_short_burst_is_not_taken_for_a_wrong_baud(tmp_path, cli):
