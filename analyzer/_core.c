@@ -245,6 +245,101 @@ release_buf:
     return result;
 }
 
+#ifndef _WIN32
+#include <errno.h>
+#include <sys/select.h>
+#include <time.h>
+#include <unistd.h>
+
+#define SS_READ_SIZE 65536
+
+static long long ss_now(void)
+{
+    struct timespec ts;
+
+    clock_gettime(CLOCK_MONOTONIC, &ts);  /* time.monotonic_ns()'s clock */
+    return (long long)ts.tv_sec * 1000000000LL + ts.tv_nsec;
+}
+
+/* read_stamped's loop, with no Python in it: it runs with the GIL released, so that a stamp is
+ * the read's own time, not the time the thread got the interpreter back. Returns the bytes read,
+ * 0 when wait_ns passed with none or the port said it had some and had none (t1 tells), or -1
+ * with errno. */
+static ssize_t ss_read_stamped(int fd, long long poll_ns, long long wait_ns, char *buf, long long *quiet,
+                               long long *t1, long long *t2)
+{
+    long long start = ss_now(), tb;
+    fd_set set;
+    struct timeval tv;
+    ssize_t n;
+    int r;
+
+    for (;;) {
+        tb = ss_now();
+        FD_ZERO(&set);
+        FD_SET(fd, &set);
+        tv.tv_sec = (time_t)(poll_ns / 1000000000LL);
+        tv.tv_usec = (suseconds_t)(poll_ns % 1000000000LL / 1000);
+        r = select(fd + 1, &set, NULL, NULL, &tv);
+        if (r < 0) {
+            if (errno == EINTR)
+                continue;
+            return -1;
+        }
+        if (r == 0) {
+            *quiet = tb + poll_ns;  /* the wait ended no earlier, with the port still empty */
+            if (ss_now() - start >= wait_ns)
+                return 0;
+            continue;
+        }
+        *t1 = ss_now();
+        n = read(fd, buf, SS_READ_SIZE);
+        *t2 = ss_now();
+        if (n < 0 && (errno == EAGAIN || errno == EWOULDBLOCK || errno == EINTR))
+            continue;  /* taken by another reader of the port between the select and the read */
+        return n;
+    }
+}
+
+static PyObject *read_stamped(PyObject *module, PyObject *const *args, Py_ssize_t nargs)
+{
+    long long poll_ns, wait_ns, quiet = -1, t1 = 0, t2 = 0;
+    long fd;
+    ssize_t n;
+    char *buf;
+    PyObject *result;
+
+    (void)module;
+    if (ss_nargs("read_stamped", nargs, 3) < 0)
+        return NULL;
+    fd = PyLong_AsLong(args[0]);
+    poll_ns = PyLong_AsLongLong(args[1]);
+    wait_ns = PyLong_AsLongLong(args[2]);
+    if (PyErr_Occurred())
+        return NULL;
+    if (fd < 0 || fd >= FD_SETSIZE) {
+        PyErr_Format(PyExc_ValueError, "file descriptor %ld is out of range for select()", fd);
+        return NULL;
+    }
+    if (poll_ns <= 0 || wait_ns < 0) {
+        PyErr_SetString(PyExc_ValueError, "poll_ns must be positive and wait_ns not negative");
+        return NULL;
+    }
+    if ((buf = PyMem_RawMalloc(SS_READ_SIZE)) == NULL)
+        return PyErr_NoMemory();
+    Py_BEGIN_ALLOW_THREADS
+    n = ss_read_stamped((int)fd, poll_ns, wait_ns, buf, &quiet, &t1, &t2);
+    Py_END_ALLOW_THREADS
+    if (n < 0) {
+        PyMem_RawFree(buf);
+        return PyErr_SetFromErrno(PyExc_OSError);
+    }
+    result = Py_BuildValue("(y#LLL)", buf, (Py_ssize_t)n, quiet, t1, t2);
+    PyMem_RawFree(buf);
+    return result;
+}
+#endif
+
 static PyObject *checksum(PyObject *module, PyObject *arg)
 {
     Py_buffer data;
@@ -266,6 +361,11 @@ static PyMethodDef methods[] = {
      "epb_scan(buf, pos, big_endian, limit, /)\n--\n\n"
      "Up to limit consecutive pcapng Enhanced Packet Blocks from buf[pos] on (see analyzer.core)."},
     {"checksum", checksum, METH_O, "checksum(data, /)\n--\n\nsum(data) % 256."},
+#ifndef _WIN32
+    {"read_stamped", (PyCFunction)(void (*)(void))read_stamped, METH_FASTCALL,
+     "read_stamped(fd, poll_ns, wait_ns, /)\n--\n\n"
+     "One read of a port with its stamps, taken with the GIL released (see analyzer.core)."},
+#endif
     {NULL, NULL, 0, NULL},
 };
 

@@ -4,6 +4,7 @@
   header, a length the command takes at once, a good checksum.
 - `epb_scan`: the pcapng reader's over a run of Enhanced Packet Blocks (sources/pcapng.py).
 - `checksum`: a frame's checksum, the sum of its bytes modulo 256.
+- `read_stamped`: one read of a live port with the stamps that bound its bytes' times.
 
 Each scan stops at the first thing that is not plain and says where; the careful code
 decides it from there. The Python twins below are the definition: the compiled functions
@@ -16,7 +17,9 @@ compiler at install) or SERVOSHARK_PURE is set to anything but "" or "0".
 from __future__ import annotations
 
 import os
+import select
 import struct
+import time
 from collections.abc import Callable
 from operator import index
 from types import ModuleType
@@ -26,6 +29,7 @@ Bytes = bytes | bytearray | memoryview
 TAKEN_SIZE = 2 * 65536  # [row][cmd_id][length]: row 0 commands (12 4C), row 1 responses (05 1C)
 EPB = 6
 MAX_BLOCK = 16 * 1024 * 1024  # the reader's limit; a longer block is corruption, not taken here
+READ_SIZE = 65536  # read_stamped's most bytes a read
 _EPB_MIN = 32  # block type, two lengths, interface, two time words, two packet lengths
 # type, length, iface, high, low, captured, original length
 _EPB_HEAD = {False: struct.Struct("<7I"), True: struct.Struct(">7I")}
@@ -88,6 +92,32 @@ def py_epb_scan(buf: Bytes, pos: int, big_endian: bool, limit: int, /) -> tuple[
     return packets, pos
 
 
+def py_read_stamped(fd: int, poll_ns: int, wait_ns: int, /) -> tuple[bytes, int, int, int]:
+    """One read of a port and its stamps, on time.monotonic_ns()'s clock: (data, quiet, t1, t2).
+
+    Waits in looks of poll_ns for bytes; `quiet` is the end of the last look that found none (-1
+    for none), an earliest time for what comes next. With bytes: t1 before the read, t2 after it;
+    b"" with t1 0 when wait_ns passed first, b"" with t1 set when the port said it had bytes and
+    had none (it went away). The compiled twin takes the stamps with the GIL released, so that a
+    busy interpreter does not make them late.
+    """
+    now = time.monotonic_ns
+    start, quiet = now(), -1
+    while True:
+        t_b = now()
+        if not select.select([fd], [], [], poll_ns / 1e9)[0]:
+            quiet = t_b + poll_ns  # the wait ended no earlier, with the port still empty
+            if now() - start >= wait_ns:
+                return b"", quiet, 0, 0
+            continue
+        t1 = now()
+        try:
+            data = os.read(fd, READ_SIZE)
+        except BlockingIOError:
+            continue  # taken by another reader of the port between the select and the read
+        return data, quiet, t1, now()
+
+
 def py_checksum(data: Bytes, /) -> int:
     """sum(data) % 256."""
     total: int = sum(data)
@@ -109,10 +139,12 @@ compiled = _compiled()  # the extension module in use, or None
 frame_ends: Callable[[Bytes, int, Bytes], list[int]]
 epb_scan: Callable[[Bytes, int, bool, int], tuple[list[tuple[int, int, bytes]], int]]
 checksum: Callable[[Bytes], int]
+read_stamped: Callable[[int, int, int], tuple[bytes, int, int, int]]
 if compiled is not None:
     BACKEND = "compiled"
     frame_ends, epb_scan, checksum = compiled.frame_ends, compiled.epb_scan, compiled.checksum
+    read_stamped = getattr(compiled, "read_stamped", py_read_stamped)  # not on Windows
 else:
     BACKEND = "python"
-    frame_ends, epb_scan, checksum = py_frame_ends, py_epb_scan, py_checksum
+    frame_ends, epb_scan, checksum, read_stamped = py_frame_ends, py_epb_scan, py_checksum, py_read_stamped
 IN_USE = "compiled core" if compiled is not None else "pure-Python core"  # for --version

@@ -23,6 +23,7 @@ import pytest
 import serial
 from serial import rfc2217
 
+from analyzer import core
 from analyzer.cli import main
 from analyzer.sources import autobaud, serial_port
 from dissectors import build
@@ -77,6 +78,8 @@ class Syscalls:
 
         monkeypatch.setattr(fcntl, "ioctl", ioctl)
         monkeypatch.setattr(os, "read", read)
+        # The compiled read calls read(2) from C, out of sight: the pure twin's os.read is counted.
+        monkeypatch.setattr(core, "read_stamped", core.py_read_stamped)
         monkeypatch.setattr(os, "write", write)
         monkeypatch.setattr(os, "open", open_)
 

@@ -10,7 +10,6 @@ import pytest
 from analyzer.analysis import analyze
 from analyzer.model import ESTIMATED, Chunk
 from analyzer.options import MS, Options
-from analyzer.output.stats import Stats
 from analyzer.pipeline import char_ns, decode
 from analyzer.sources.pcapng import PcapngWriter
 from dissectors import build

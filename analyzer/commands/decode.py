@@ -17,6 +17,7 @@ from .argtypes import positive_int
 from .common import add_analysis_args, add_capture_args, consume, open_events, port_lost
 
 if TYPE_CHECKING:
+    from analyzer.bounds import Undecided
     from analyzer.filters import Predicate
     from analyzer.model import Event
     from analyzer.output.pcapng import FrameWriter
@@ -155,6 +156,16 @@ def _sink(args: argparse.Namespace, out: TextIO, columns: dict[str, Any]) -> Sin
     return sink(out, verbose=args.verbose, hex=args.hex, time_format=args.time_format)
 
 
+def _undecided(undecided: dict[str, Undecided]) -> str:
+    """`; undecided: timing.command_interval 412 (bounds 0.800-2.100 ms wide)`: what the rules could not tell."""
+    if not undecided:
+        return ""
+    cases = ", ".join(f"{rule} {u.count}" for rule, u in undecided.items())
+    narrowest = min(u.narrowest for u in undecided.values())
+    widest = max(u.widest for u in undecided.values())
+    return f"; undecided: {cases} (bounds {narrowest / 1e6:.3f}-{widest / 1e6:.3f} ms wide)"
+
+
 def _writer(path: str, warn: Callable[[str], None], interfaces: tuple[str, ...] | None = None) -> FrameWriter:
     from analyzer.output.pcapng import FrameWriter  # only with -w
 
@@ -253,7 +264,8 @@ def _do_decode(args: argparse.Namespace) -> int:
     summary = (f"{capture.name}: {plural(counts['frames'], 'frame')}, {plural(counts['junk'], 'junk run')}, "
                f"{plural(counts['findings'], 'finding')}"
                + (f", {counts['shown']} shown" if keep is not None else "")
-               + (f", {plural(live.bytes, 'byte')}" if live is not None else ""))
+               + (f", {plural(live.bytes, 'byte')}" if live is not None else "")
+               + _undecided(chain.analyzer.undecided))
     if args.quiet:
         print(summary, file=sys.stderr if args.write == "-" else sys.stdout)
     elif live is not None:

@@ -31,7 +31,6 @@ import heapq
 import os
 import queue
 import re
-import select
 import signal
 import stat
 import sys
@@ -51,7 +50,7 @@ TIMING = ESTIMATED
 READ_TIMEOUT_S = 0.02  # how long a read waits for a first byte: bounds how late a stop is noticed
 POLL_S = 0.0005  # a POSIX port's wait: a wait that finds it empty bounds the next bytes' times to after it
 POLL_NS = round(POLL_S * 1e9)
-READ_SIZE = 65536
+WAIT_NS = round(READ_TIMEOUT_S * 1e9)  # a POSIX port's read returns at least this often, to see a stop
 TTY_BUFFER = 4096  # Linux's line discipline holds this much; more waits in the driver until it has room
 TICK_NS = 50_000_000  # an idle port still tells the pipeline that time passes
 HOLD_NS = 20_000_000  # how long a read of one line of a tap may be queued after a later read of the other
@@ -256,19 +255,15 @@ class LiveCapture:
 
     def _select_loop(self, fd: int, channel: int, prev: int, latency_ns: int) -> None:
         """A POSIX port: each read is bounded by the look before it that found the port empty,
-        or by the start of the read before it, which took all there was."""
-        wall, now = self.clock_offset_ns, time.monotonic_ns
+        or by the start of the read before it, which took all there was (core.read_stamped)."""
+        from analyzer.core import read_stamped
+
+        wall = self.clock_offset_ns
         while not self._stop.is_set():
-            t_b = now()
-            if not select.select([fd], [], [], POLL_S)[0]:
-                prev = t_b + POLL_NS  # the wait ended no earlier, with the port still empty
-                continue
-            t1 = now()
-            try:
-                data = os.read(fd, READ_SIZE)
-            except BlockingIOError:
-                continue  # taken by another reader of the port between the select and the read
-            t2 = now()
+            data, quiet, t1, t2 = read_stamped(fd, POLL_NS, WAIT_NS)
+            prev = max(prev, quiet)
+            if not t1:
+                continue  # nothing came for WAIT_NS: see whether to stop
             if not data:
                 raise serial.SerialException("device reports readiness to read but returned no data")
             self._q.put(Chunk(wall + t2, data, channel, prev_ns=wall + prev, latency_ns=latency_ns))
