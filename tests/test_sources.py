@@ -1252,7 +1252,8 @@ def test_a_gzip_on_a_pipe_is_decoded_as_it_comes(monkeypatch):
 def test_a_recordings_reads_keep_their_bounds_through_pcapng(tmp_path):
     path = tmp_path / "reads.pcapng"
     stamps = [1_000_000_000 + i * 3_000_000 for i in range(50)]
-    sent = [Chunk(t, PING if i % 2 else PONG, prev_ns=t - 2_500_000, latency_ns=1_000_000) for i, t in enumerate(stamps)]
+    sent = [Chunk(t, PING if i % 2 else PONG, prev_ns=t - 2_500_000, latency_ns=1_000_000)
+            for i, t in enumerate(stamps)]
     with open(path, "wb") as f:
         writer = PcapngWriter(f, ["ttyUSB0"])
         for chunk in sent:

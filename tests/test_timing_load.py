@@ -4,10 +4,9 @@ The virtual bus at 1 Mbaud with two CPU hogs beside it, a scripted master at 8 m
 4, 3 and 1 ms. A live `decode` reads sniffer 1 and a live `check` sniffer 2 while the sim
 writes its wire log, whose times are the bus's own (sim/bus.py: it stalls its wire rather than
 deliver a byte late, and logs what it delivered when). Then, for each timing rule:
-- every timing finding of the live decode is one the wire log has, on the same frames;
-- the wire's violations the live decode did not find are no more than it counted undecided
-  (bounds that straddle the limit); for the 3 ms master it finds at least 80 % of them;
-- the live check finds no more of each than the wire log has.
+- every timing finding of the live decode and check is one the wire log has, on the same frames;
+- the wire's violations the live decode and check did not find are no more than each counted
+  undecided (bounds that straddle the limit); for the 3 ms master they find at least 80 % of them.
 The numbers are printed (pytest -s) for the record.
 """
 from __future__ import annotations
@@ -30,7 +29,6 @@ BAUD = 1_000_000
 SERVOS = (0, 1, 2)
 HOG = "while True: pass"
 KEEP = 0.8  # of a 3 ms master's interval violations, found for certain
-LATENCY = [a for a in __import__("os").environ.get("LAT", "").split() if a]
 
 
 def records(jsonl: bytes) -> tuple[list[bytes], Counter[tuple[str, tuple[int, ...]]]]:
@@ -69,8 +67,8 @@ def test_live_timing_findings_under_load_are_the_wires(tmp_path, cli, interval_m
     try:
         with servoshark_sim(tmp_path, "--servos", ",".join(map(str, SERVOS)), "--baud", str(BAUD), "--seed", "3",
                             "--sniffers", "2", "--wire-log", str(wire_log), duration=seconds + 120) as sim:
-            live = start("decode", sim.sniffer, "--baud", str(BAUD), "--format", "jsonl", *LATENCY)
-            chk = start("check", sim.info["sniffer 2"], "--baud", str(BAUD), "--format", "json", *LATENCY)
+            live = start("decode", sim.sniffer, "--baud", str(BAUD), "--format", "jsonl")
+            chk = start("check", sim.info["sniffer 2"], "--baud", str(BAUD), "--format", "json")
             try:
                 wait_for_open(live, sim.sniffer)
                 wait_for_open(chk, sim.info["sniffer 2"])
@@ -92,21 +90,22 @@ def test_live_timing_findings_under_load_are_the_wires(tmp_path, cli, interval_m
     summary = live_err.decode().splitlines()[-1]
     left = undecided(summary)
 
-    false = found - on_wire
-    wire_n, found_n, checked = per_rule(on_wire), per_rule(found & on_wire), per_rule(
-        Counter({(f["rule"], tuple(f["frames"])): 1 for f in json.loads(chk_out)["findings"]
-                 if f["rule"].startswith("timing.")}))
-    check_undecided = {r: u["count"] for r, u in json.loads(chk_out)["undecided"].items()}
-    print(json.loads(chk_out)["undecided"], json.loads(chk_out)["timing_bounds"])
+    report = json.loads(chk_out)
+    assert report["frames"] == len(wire_raws)  # sniffer 2 saw the same bus, numbered the same
+    checked_found = Counter((f["rule"], tuple(f["frames"])) for f in report["findings"]
+                            if f["rule"].startswith("timing."))
+    false = (found - on_wire) + (checked_found - on_wire)
+    wire_n, found_n, checked = per_rule(on_wire), per_rule(found & on_wire), per_rule(checked_found)
+    check_undecided = {r: u["count"] for r, u in report["undecided"].items()}
     print(f"\n{interval_ms} ms master, {seconds} s, 1 Mbaud, two CPU hogs: {len(wire_raws)} frames; per rule "
           "(wire / live decode found / undecided / live check found, undecided): " + "; ".join(
               f"{rule} {wire_n[rule]} / {found_n[rule]} / {left.get(rule, 0)} / {checked[rule]}, "
               f"{check_undecided.get(rule, 0)}"
               for rule in sorted(set(wire_n) | set(left) | set(checked) | set(check_undecided))))
     assert not false, f"live timing findings the wire log does not have: {dict(false)}"
-    for rule, n in wire_n.items():
+    for rule, n in wire_n.items():  # what was not found was not decidable
         assert n - found_n[rule] <= left.get(rule, 0), (rule, n, found_n[rule], left)
-        assert checked[rule] <= n, (rule, checked[rule], n)
-    assert all(checked[rule] <= wire_n[rule] for rule in checked), (checked, wire_n)
+        assert n - checked[rule] <= check_undecided.get(rule, 0), (rule, n, checked[rule], check_undecided)
     if interval_ms == 3:
-        assert found_n["timing.command_interval"] >= KEEP * wire_n["timing.command_interval"] > 0, (found_n, wire_n)
+        for got in (found_n, checked):
+            assert got["timing.command_interval"] >= KEEP * wire_n["timing.command_interval"] > 0, (got, wire_n)

@@ -33,7 +33,6 @@ The line rate is `baud` for the whole run; the servos keep a baud-rate write
 """
 from __future__ import annotations
 
-import ctypes
 import errno
 import os
 import random
@@ -43,6 +42,7 @@ import time
 from collections.abc import Callable, Sequence
 from typing import BinaryIO
 
+from analyzer.prompt import wake_on_time
 from analyzer.sources.pcapng import PcapngWriter
 
 from .faults import Faults, FaultSpec
@@ -52,7 +52,6 @@ from .servo import SimServo
 
 MAX_WAIT_S = 0.02  # wake up at least this often to see a stop request
 HANGUP_PAUSE_NS = 10_000_000  # after EIO (no program has the slave open), look again this much later
-PR_SET_TIMERSLACK = 29  # <linux/prctl.h>
 STALL_NS = 100_000  # something due this long ago holds the wire instead: a reader sees the pause the log has
 
 
@@ -120,7 +119,7 @@ class Bus:
     # -- the loop ----------------------------------------------------------
     def _run(self) -> None:
         try:
-            _wake_on_time()
+            wake_on_time()
             self._loop()
         except BaseException as e:  # reported by whoever watches the bus
             self.error = e
@@ -215,15 +214,6 @@ class Bus:
                 raise
             n = 0
         self.dropped[name] += len(data) - n
-
-
-def _wake_on_time() -> None:
-    """Linux: wake this thread at its select() timeout, not up to 50 us after (the default timer
-    slack), which with the loop's own work would stall the wire at many a byte."""
-    try:
-        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_TIMERSLACK, 1, 0, 0, 0)
-    except (OSError, AttributeError):  # no libc to load, or no prctl in it: not Linux
-        pass
 
 
 def sniffer_name(i: int) -> str:

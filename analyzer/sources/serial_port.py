@@ -48,7 +48,7 @@ from analyzer.model import ESTIMATED, Chunk
 NAME = "serial"
 TIMING = ESTIMATED
 READ_TIMEOUT_S = 0.02  # how long a read waits for a first byte: bounds how late a stop is noticed
-POLL_S = 0.0005  # a POSIX port's wait: a wait that finds it empty bounds the next bytes' times to after it
+POLL_S = 0.00025  # a POSIX port's wait: a wait that finds it empty bounds the next bytes' times to after it
 POLL_NS = round(POLL_S * 1e9)
 WAIT_NS = round(READ_TIMEOUT_S * 1e9)  # a POSIX port's read returns at least this often, to see a stop
 TTY_BUFFER = 4096  # Linux's line discipline holds this much; more waits in the driver until it has room
@@ -257,7 +257,9 @@ class LiveCapture:
         """A POSIX port: each read is bounded by the look before it that found the port empty,
         or by the start of the read before it, which took all there was (core.read_stamped)."""
         from analyzer.core import read_stamped
+        from analyzer.prompt import wake_on_time
 
+        wake_on_time()  # each late wake-up would widen the bounds
         wall = self.clock_offset_ns
         while not self._stop.is_set():
             data, quiet, t1, t2 = read_stamped(fd, POLL_NS, WAIT_NS)
