@@ -176,16 +176,19 @@ def test_soak_record_and_live_check_lose_nothing_and_stay_flat(tmp_path, cli, se
           f"{summary['commands']} commands ({summary['missing']} answers later than the master's timeout); "
           + "; ".join(f"{n} RSS {v[0]} -> {v[-1]} kB (min {min(v)}, max {max(v)})" for n, v in rss.items())
           + "; CPU " + ", ".join(f"{n} {c:.1f} %" for n, c in cpu.items())
-          + f"; live check: {fired or 'nothing'}; the wire log: {on_wire or 'nothing'}")
+          + f"; live check: {fired or 'nothing'}; the wire log: {on_wire or 'nothing'}; live undecided: "
+          + ("; ".join(line.strip() for line in report.splitlines() if " undecided: " in line) or "none"))
 
     # Memory: flat after the warm-up.
     for name, samples in rss.items():
         assert len(samples) >= 3, samples
         assert max(samples) <= min(samples) * (1 + RSS_SLACK), (name, samples)
 
-    # Every finding about the protocol is the master's. The timing rules are not compared: live
-    # times are serial reads stamped by the host, and on a busy machine a read stamped late
-    # moves an interval by milliseconds, which the wire log's own times do not show (the
-    # report above prints both).
+    # Every finding about the protocol is the master's, and every timing finding is one the wire has:
+    # live times are bounds, and a rule decides only beyond them (tests/test_timing_load.py matches
+    # them one by one).
     assert counts(fired, timing=False) == counts(on_wire, timing=False), f"live: {fired}; on the wire: {on_wire}"
+    wire_timing = counts(on_wire)
+    assert all(n <= wire_timing.get(rule, 0) for rule, n in counts(fired).items() if rule.startswith("timing.")), \
+        f"live: {fired}; on the wire: {on_wire}"
     assert chk.returncode == (1 if any(sev == "error" for sev, _, _ in fired.values()) else 0), chk_err.decode()

@@ -62,7 +62,8 @@ class Extent:
         """`estimated (bounds 0.050-1.200 ms wide)`: the timing quality with the widths seen."""
         if self.widths is None or self.widths == (0, 0):
             return quality
-        return f"{quality} (bounds {self.widths[0] / 1e6:.3f}-{self.widths[1] / 1e6:.3f} ms wide)"
+        bounds = f"bounds {self.widths[0] / 1e6:.3f}-{self.widths[1] / 1e6:.3f} ms wide"
+        return f"{quality[:-1]}; {bounds})" if quality.endswith(")") else f"{quality} ({bounds})"
 
     def widths_json(self) -> dict[str, float] | None:
         return None if self.widths is None else {"min_s": self.widths[0] / 1e9, "max_s": self.widths[1] / 1e9}

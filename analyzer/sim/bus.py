@@ -18,7 +18,7 @@ One thread moves bytes between the ptys and the Line: it waits on the master
 side with select(), reads what the client wrote, and writes what is due.
 Each byte is released at its wire time (when its last bit is sent). The Line
 runs in a time of its own, the bus clock less `offset_ns`: when the thread
-wakes, or gets to a write, more than STALL_NS (0.1 ms) after something was
+wakes, or gets to a write, more than STALL_NS (0.5 ms) after something was
 due, the bus stalls rather than deliver late: the offset grows by the
 lateness and the line goes on from where it was. So no byte reaches a pty
 before its time in the wire log, nor more than STALL_NS after it, and a frame
@@ -52,7 +52,10 @@ from .servo import SimServo
 
 MAX_WAIT_S = 0.02  # wake up at least this often to see a stop request
 HANGUP_PAUSE_NS = 10_000_000  # after EIO (no program has the slave open), look again this much later
-STALL_NS = 100_000  # something due this long ago holds the wire instead: a reader sees the pause the log has
+# Something due this long ago holds the wire instead: a reader sees the pause the log has. Within a
+# pty's latency (sources/serial_port.py PTY_LATENCY_NS, 1 ms), so a reader's bounds hold for what is
+# delivered late by less; large enough that a busy host's every hiccup does not cut a frame.
+STALL_NS = 500_000
 
 
 class WireLogError(Exception):
