@@ -247,6 +247,7 @@ release_buf:
 
 #ifndef _WIN32
 #include <errno.h>
+#include <sys/ioctl.h>
 #include <sys/select.h>
 #include <time.h>
 #include <unistd.h>
@@ -272,7 +273,7 @@ static ssize_t ss_read_stamped(int fd, long long poll_ns, long long wait_ns, cha
     fd_set set;
     struct timeval tv;
     ssize_t n;
-    int r;
+    int r, waiting;
 
     for (;;) {
         tb = ss_now();
@@ -287,6 +288,8 @@ static ssize_t ss_read_stamped(int fd, long long poll_ns, long long wait_ns, cha
             return -1;
         }
         if (r == 0) {
+            if (ioctl(fd, FIONREAD, &waiting) == 0 && waiting > 0)
+                continue;  /* a wait that ended with bytes there after all (see the Python twin) */
             *quiet = tb + poll_ns;  /* the wait ended no earlier, with the port still empty */
             if (ss_now() - start >= wait_ns)
                 return 0;

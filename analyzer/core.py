@@ -106,6 +106,8 @@ def py_read_stamped(fd: int, poll_ns: int, wait_ns: int, /) -> tuple[bytes, int,
     while True:
         t_b = now()
         if not select.select([fd], [], [], poll_ns / 1e9)[0]:
+            if _waiting(fd):
+                continue  # a wait that timed out with bytes there after all: no proof of silence
             quiet = t_b + poll_ns  # the wait ended no earlier, with the port still empty
             if now() - start >= wait_ns:
                 return b"", quiet, 0, 0
@@ -116,6 +118,19 @@ def py_read_stamped(fd: int, poll_ns: int, wait_ns: int, /) -> tuple[bytes, int,
         except BlockingIOError:
             continue  # taken by another reader of the port between the select and the read
         return data, quiet, t1, now()
+
+
+def _waiting(fd: int) -> bool:
+    """Bytes wait to be read (FIONREAD): a select() that timed out while its process was stopped
+    and continued can say the port is empty when it is not."""
+    import fcntl  # POSIX only, as the ports read this way are
+    import termios
+
+    try:
+        (count,) = struct.unpack("i", fcntl.ioctl(fd, termios.FIONREAD, b"\0\0\0\0"))
+    except OSError:
+        return False
+    return bool(count > 0)
 
 
 def py_checksum(data: Bytes, /) -> int:

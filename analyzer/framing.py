@@ -94,6 +94,7 @@ TAKEN = bytes(_taken)
 
 Bounds = tuple[int, int, int, int, int, int, int, int, int]  # model.Chunk.bounds
 
+HELD_NS = 1_000_000_000  # how long before its stamp the first read of a capture may have been held, at most
 # Reads that crowd more bytes than the rate carries: that many, and that share, and it is the rate.
 CROWDED_MIN, CROWDED_SHARE = 10, 0.1
 
@@ -197,9 +198,15 @@ class Splitter:
             since = None if floor is None else t_ns - floor
         else:
             lo = prev_ns - latency_ns
-            if self._next_lo is not None and self._next_lo > lo:
-                lo = self._next_lo
             since = t_ns - lo + ch
+            packed = t_ns - (n - 1) * ch  # the latest its first byte can be
+            if lo > packed:
+                # More bytes than fit since the look before it: the adapter held them longer than its
+                # latency, so that look bounds nothing. Only the bytes before them do (the first
+                # read of a capture: a second before its stamp).
+                lo = min(self._next_lo, packed) if self._next_lo is not None else packed - HELD_NS
+            elif self._next_lo is not None and self._next_lo > lo:
+                lo = min(self._next_lo, packed)
             self._next_lo = lo + n * ch
         if since is not None:
             self.timed_reads += 1

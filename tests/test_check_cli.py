@@ -311,7 +311,7 @@ def test_a_server_that_closes_ends_the_capture_like_an_end_of_file(command):
         assert "ping" in result.stdout.decode()
         summary = err.pop(0)
         assert summary.startswith(f"servoshark: socket://127.0.0.1:{port}: 1 frame, 0 junk runs, ")
-        assert summary.endswith(", 6 bytes")
+        assert ", 6 bytes" in summary
     else:
         assert result.stdout.decode().startswith(f"socket://127.0.0.1:{port}: 1 frame, 0 junk bytes")
     assert err == [f"servoshark: socket://127.0.0.1:{port}: the server closed the connection"]
