@@ -130,16 +130,19 @@ class FrameIndex:
             flags = ((CHECKSUM_OK if f.checksum_ok else CHECKSUM_BAD if f.checksum_ok is False else 0)
                      | (TRUNCATED if f.truncated else 0) | (MALFORMED if item.malformed else 0)
                      | (0 if item.documented else UNDOCUMENTED) | (AT_END if f.at_end else 0))
-            if f.t_ns is not None and f.t_end_ns is not None:
+            t, te = f.t_ns, f.t_end_ns
+            # A sample clock's frames (width 0, no pause) leave the width columns unmade.
+            if self.widths or f.gap_hi_ns or (t is not None and not (
+                    f.t_lo_ns == f.t_hi_ns == t and f.end_lo_ns == f.end_hi_ns == te)):
                 put = self._put
-                put("t_lo", i, f.t_ns - (f.t_lo_ns if f.t_lo_ns is not None else f.t_ns))
-                put("t_hi", i, (f.t_hi_ns if f.t_hi_ns is not None else f.t_ns) - f.t_ns)
-                put("end_lo", i, f.t_end_ns - (f.end_lo_ns if f.end_lo_ns is not None else f.t_end_ns))
-                put("end_hi", i, (f.end_hi_ns if f.end_hi_ns is not None else f.t_end_ns) - f.t_end_ns)
-            put_gap = self._put
-            put_gap("gap", i, f.gap_ns)
-            put_gap("gap_lo", i, f.gap_lo_ns)
-            put_gap("gap_hi", i, f.gap_hi_ns)
+                if t is not None and te is not None:
+                    put("t_lo", i, t - (f.t_lo_ns if f.t_lo_ns is not None else t))
+                    put("t_hi", i, (f.t_hi_ns if f.t_hi_ns is not None else t) - t)
+                    put("end_lo", i, te - (f.end_lo_ns if f.end_lo_ns is not None else te))
+                    put("end_hi", i, (f.end_hi_ns if f.end_hi_ns is not None else te) - te)
+                put("gap", i, f.gap_ns)
+                put("gap_lo", i, f.gap_lo_ns)
+                put("gap_hi", i, f.gap_hi_ns)
             self.cmd_id.append(_NONE if f.cmd_id is None else f.cmd_id)
             self.servo.append(_NONE if item.servo is None else item.servo)
             self.length.append(_NONE if f.length is None else f.length)

@@ -175,7 +175,8 @@ def test_live_decode_of_a_port_by_a_link_that_goes_then_the_port(tmp_path):
     assert proc.returncode == 1, err
     errors = error_lines(err)
     assert len(errors) == 1 and errors[0].startswith(f"servoshark: error: {link}: ") and "unplugged" in errors[0]
-    records = [json.loads(line) for line in out.splitlines()]
+    # Findings may follow a frame: the two bursts are 10 to 50 ms apart, a pause between commands.
+    records = [r for r in map(json.loads, out.splitlines()) if r["type"] != "finding"]
     assert [r["n"] for r in records] == list(range(1, 13)) and all(r["type"] == "frame" for r in records)
     assert bytes.fromhex("".join(r["raw"] for r in records)) == traffic(3) + traffic(3, seed=8)
 

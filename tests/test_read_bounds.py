@@ -178,7 +178,8 @@ def _sysfs(root, name: str, device: str | None, latency_timer: str | None = None
 ])
 def test_default_latency_by_the_kind_of_port(tmp_path, name, device, timer, expect_ms):
     sysfs = _sysfs(tmp_path, name, device, timer)
-    assert serial_port.default_latency_ns(f"/dev/{name}", sysfs) == expect_ms * MS
+    # a path of that name that is nothing on this machine (its /dev may have a link of the name)
+    assert serial_port.default_latency_ns(str(tmp_path / "dev" / name), sysfs) == expect_ms * MS
 
 
 def test_default_latency_of_a_pty_a_url_and_a_port_sysfs_does_not_know(tmp_path):
