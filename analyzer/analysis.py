@@ -17,7 +17,7 @@ from collections.abc import Iterable, Iterator, Sequence
 from dissectors import Cmd
 
 from .bounds import Undecided
-from .model import COMMAND, Decoded, Event, Finding, Frame, Junk, Tick, earliest, latest
+from .model import COMMAND, Decoded, Event, Finding, Frame, Junk, Tick
 from .options import SEVERITIES, Options
 from .pairing import Expectation, Pairer
 from .rules import (
@@ -52,6 +52,7 @@ class Analyzer:
         self.state = BusState()
         self.pairer = Pairer(self.state, timeout_ns=self.options.timeout_ns, char_ns=self.options.char_ns)
         self.undecided: dict[str, Undecided] = {}  # rule id -> the cases its bounds left undecided
+        self._gap_limit = self.options.gap_chars * self.options.char_ns  # a pause inside a frame beyond this
         self._prev_command: Frame | None = None
         self.rules = active_rules(self.options)
         self._tables: dict[tuple[str, int | None, bool, int], list[Rule]] = {}
@@ -65,6 +66,7 @@ class Analyzer:
         """Follow a baud-rate change on the bus: character times from here on are at `baud`."""
         self.options.baud = baud
         self.pairer.char_ns = self.options.char_ns
+        self._gap_limit = self.options.gap_chars * self.options.char_ns
 
     def feed(self, item: Decoded | Junk | Tick) -> list[Event]:
         pairer = self.pairer
@@ -123,8 +125,11 @@ class Analyzer:
                 x.prev_command = a
                 if t is not None and a.t_ns is not None:
                     x.interval_ns = ev.interval_ns = t - a.t_ns
-                    lo = ev.interval_lo_ns = earliest(f) - latest(a)
-                    hi = ev.interval_hi_ns = latest(f) - earliest(a)
+                    # The bounds inline (model.earliest, latest): this runs for every command.
+                    lo = ev.interval_lo_ns = (t if f.t_lo_ns is None else f.t_lo_ns) - (
+                        a.t_ns if a.t_hi_ns is None else a.t_hi_ns)
+                    hi = ev.interval_hi_ns = (t if f.t_hi_ns is None else f.t_hi_ns) - (
+                        a.t_ns if a.t_lo_ns is None else a.t_lo_ns)
                     if lo < o.interval_min_ns:
                         signals |= FAST
                     if hi > o.interval_max_ns:
@@ -152,7 +157,7 @@ class Analyzer:
                     signals |= LATE
             if x.paired is None:
                 signals |= UNPAIRED
-        clean = f.checksum_ok is True and not (f.gap_hi_ns > o.gap_chars * o.char_ns or d.malformed) and d.documented
+        clean = f.checksum_ok is True and not (f.gap_hi_ns > self._gap_limit or d.malformed) and d.documented
         self._run(self._for(f.kind, f.cmd_id, not clean, signals), x, ev)
         self.state.update(d)
         return self._drain()

@@ -158,7 +158,11 @@ class Splitter:
                 self._went_back(floor - t_ns)
                 t_ns = floor  # a host clock stepped back: keep byte times in order
             self._last_t = t_ns
-        lo = self._low(len(data), t_ns, floor, prev_ns, latency_ns)
+        if prev_ns is None and t_ns is not None and floor is not None:
+            lo = None  # a sample clock: the stamps are the bytes' times, after the last read's
+            self._fit(t_ns - floor, len(data))
+        else:
+            lo = self._low(len(data), t_ns, floor, prev_ns, latency_ns)
         if not self._buf:
             # Nothing pending and the chunk is whole good frames (a pcapng block or a serial read
             # of a healthy bus): they are what the hunt would find, without its bookkeeping.
@@ -186,36 +190,35 @@ class Splitter:
                      gap, base, False, t_lo, t_hi, end_lo, end_hi, gap_lo, gap_hi)
 
     def _low(self, n: int, t_ns: int | None, floor: int | None, prev_ns: int | None, latency_ns: int) -> int | None:
-        """The earliest time of a chunk's first byte: after the look before it, less the adapter's
-        latency, and a character after the earliest of the byte before it. Tells the reads whose
-        bytes cannot fit since the one before (`crowded`), and the character time they all fit."""
+        """The earliest time of a serial read's first byte: after the look before it, less the
+        adapter's latency, and a character after the earliest of the byte before it."""
         ch = self.char_ns
-        if t_ns is None:
-            self._next_lo = None
+        if t_ns is None or prev_ns is None:
+            if t_ns is None:
+                self._next_lo = None
             return None
-        if prev_ns is None:
-            lo = None  # a sample clock: the stamps are the bytes' times
-            since = None if floor is None else t_ns - floor
-        else:
-            lo = prev_ns - latency_ns
-            since = t_ns - lo + ch
-            packed = t_ns - (n - 1) * ch  # the latest its first byte can be
-            if lo > packed:
-                # More bytes than fit since the look before it: the adapter held them longer than its
-                # latency, so that look bounds nothing. Only the bytes before them do (the first
-                # read of a capture: a second before its stamp).
-                lo = min(self._next_lo, packed) if self._next_lo is not None else packed - HELD_NS
-            elif self._next_lo is not None and self._next_lo > lo:
-                lo = min(self._next_lo, packed)
-            self._next_lo = lo + n * ch
-        if since is not None:
-            self.timed_reads += 1
-            fit = since // n
-            if self.fit_ns is None or fit < self.fit_ns:
-                self.fit_ns = fit
-            if fit < ch:
-                self.crowded += 1
+        lo = prev_ns - latency_ns
+        self._fit(t_ns - lo + ch, n)
+        packed = t_ns - (n - 1) * ch  # the latest its first byte can be
+        if lo > packed:
+            # More bytes than fit since the look before it: the adapter held them longer than its
+            # latency, so that look bounds nothing. Only the bytes before them do (the first read
+            # of a capture: a second before its stamp).
+            lo = min(self._next_lo, packed) if self._next_lo is not None else packed - HELD_NS
+        elif self._next_lo is not None and self._next_lo > lo:
+            lo = min(self._next_lo, packed)
+        self._next_lo = lo + n * ch
         return lo
+
+    def _fit(self, since: int, n: int) -> None:
+        """n bytes came in `since`: count the reads that hold more than the rate carries, and the
+        character time they all fit (bytes_do_not_fit)."""
+        self.timed_reads += 1
+        fit = since // n
+        if self.fit_ns is None or fit < self.fit_ns:
+            self.fit_ns = fit
+        if fit < self.char_ns:
+            self.crowded += 1
 
     def _whole(self, data: bytes, t_ns: int | None, floor: int | None, lo: int | None,
                ends: list[int]) -> list[Frame | Junk]:

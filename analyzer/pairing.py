@@ -29,7 +29,7 @@ from __future__ import annotations
 
 from dissectors import REGISTRY, Cmd, lookup
 
-from .model import Decoded, Event, earliest, end_bounds, latest
+from .model import Decoded, Event
 from .state import BROADCAST, BusState
 
 # Why an expectation closed unanswered.
@@ -233,11 +233,14 @@ class Pairer:
         responses.append(f.n)
         ev.request_in = cmd.n
         c = e.request.frame
-        if f.t_ns is not None and c.t_end_ns is not None:
-            lo, hi = end_bounds(c)
+        t, te = f.t_ns, c.t_end_ns
+        if t is not None and te is not None:
+            # The bounds inline (model.earliest, latest, end_bounds): this runs for every answer.
             ch = self.char_ns
-            silence_lo, silence_hi = max(0, earliest(f) - ch - hi), max(0, latest(f) - ch - lo)
-            ev.latency_ns = min(max(f.t_ns - ch - c.t_end_ns, silence_lo), silence_hi)
+            silence_lo = (t if f.t_lo_ns is None else f.t_lo_ns) - ch - (te if c.end_hi_ns is None else c.end_hi_ns)
+            silence_hi = (t if f.t_hi_ns is None else f.t_hi_ns) - ch - (te if c.end_lo_ns is None else c.end_lo_ns)
+            silence_lo, silence_hi = max(0, silence_lo), max(0, silence_hi)
+            ev.latency_ns = min(max(t - ch - te, silence_lo), silence_hi)
             ev.latency_lo_ns, ev.latency_hi_ns = silence_lo, silence_hi
         if not e.fixed and not damaged:
             self.state.servo(e.servo).answers_optional = True

@@ -67,13 +67,19 @@ def _frame_line(ev: Event, d: Decoded) -> str:
     req = "null" if ev.request_in is None else ev.request_in
     resp = "null" if ev.response_in is None else f"[{', '.join(map(str, ev.response_in))}]"
     found = _dumps([x.rule for x in ev.findings]) if ev.findings else "[]"
-    return (f'{{"type": "frame", "n": {f.n}, "t": {_t(f.t_ns)}, "t_lo": {_t(f.t_lo_ns)}, "t_hi": {_t(f.t_hi_ns)}, '
-            f'"t_end": {_t(f.t_end_ns)}, "t_end_lo": {_t(f.end_lo_ns)}, "t_end_hi": {_t(f.end_hi_ns)}, '
+    return (f'{{"type": "frame", "n": {f.n}, {_bounded("t", f.t_ns, f.t_lo_ns, f.t_hi_ns)}, '
+            f'{_bounded("t_end", f.t_end_ns, f.end_lo_ns, f.end_hi_ns)}, '
             f'"channel": {f.channel}, {tail}, "request_in": {req}, "response_in": {resp}, '
-            f'"latency_s": {_t(ev.latency_ns)}, "latency_s_lo": {_t(ev.latency_lo_ns)}, '
-            f'"latency_s_hi": {_t(ev.latency_hi_ns)}, "interval_s": {_t(ev.interval_ns)}, '
-            f'"interval_s_lo": {_t(ev.interval_lo_ns)}, "interval_s_hi": {_t(ev.interval_hi_ns)}, '
+            f'{_bounded("latency_s", ev.latency_ns, ev.latency_lo_ns, ev.latency_hi_ns)}, '
+            f'{_bounded("interval_s", ev.interval_ns, ev.interval_lo_ns, ev.interval_hi_ns)}, '
             f'"findings": {found}}}')
+
+
+def _bounded(key: str, value: int | None, lo: int | None, hi: int | None) -> str:
+    """`"key": v, "key_lo": lo, "key_hi": hi`, each number written once where they are one (a sample clock's)."""
+    v = _t(value)
+    return (f'"{key}": {v}, "{key}_lo": {v if lo == value else _t(lo)}, '
+            f'"{key}_hi": {v if hi == value else _t(hi)}')
 
 
 def lines(ev: Event) -> list[str]:

@@ -33,7 +33,8 @@ class Extent:
         self.timed_bytes = 0  # of the records with a time: what the bus load is of
         self.first_ns: int | None = None
         self.last_ns: int | None = None
-        self.widths: tuple[int, int] | None = None  # the narrowest and widest bounds of a frame's start
+        self.narrowest: int | None = None  # the narrowest and widest bounds of a frame's start, None before one
+        self.widest = 0
 
     def add(self, item: Decoded | Junk) -> None:
         if isinstance(item, Decoded):
@@ -41,8 +42,11 @@ class Extent:
             self.frames += 1
             lo, hi = item.frame.t_lo_ns, item.frame.t_hi_ns
             if lo is not None and hi is not None:
-                w, seen = hi - lo, self.widths
-                self.widths = (w, w) if seen is None else (min(seen[0], w), max(seen[1], w))
+                w = hi - lo
+                if self.narrowest is None or w < self.narrowest:
+                    self.narrowest = w
+                if w > self.widest:
+                    self.widest = w
         else:
             rec = item
             self.junk_bytes += len(item.raw)
@@ -60,13 +64,13 @@ class Extent:
 
     def timing(self, quality: str) -> str:
         """`estimated (bounds 0.050-1.200 ms wide)`: the timing quality with the widths seen."""
-        if self.widths is None or self.widths == (0, 0):
+        if self.narrowest is None or not self.widest:
             return quality
-        bounds = f"bounds {self.widths[0] / 1e6:.3f}-{self.widths[1] / 1e6:.3f} ms wide"
+        bounds = f"bounds {self.narrowest / 1e6:.3f}-{self.widest / 1e6:.3f} ms wide"
         return f"{quality[:-1]}; {bounds})" if quality.endswith(")") else f"{quality} ({bounds})"
 
     def widths_json(self) -> dict[str, float] | None:
-        return None if self.widths is None else {"min_s": self.widths[0] / 1e9, "max_s": self.widths[1] / 1e9}
+        return None if self.narrowest is None else {"min_s": self.narrowest / 1e9, "max_s": self.widest / 1e9}
 
     @property
     def duration_ns(self) -> int | None:
