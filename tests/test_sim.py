@@ -642,3 +642,31 @@ def test_a_link_in_use_is_not_taken(cli, tmp_path):
     err = result.stderr.decode().strip().splitlines()
     assert result.returncode == 2 and len(err) == 1 and "in use" in err[0]
     assert os.readlink(busy) == "/dev/null"
+
+
+def test_a_signal_while_the_sim_waits_ends_it_every_time(tmp_path):
+    # SIGTERM lands wherever the main thread is; a handler that sets the Event the main thread
+    # waits on hung the sim for good when it landed inside that wait (about one signal in 50).
+    for _ in range(10):
+        proc = subprocess.Popen([sys.executable, "-m", "analyzer", "sim", "--duration", "60"], cwd=ROOT,
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        try:
+            read_banner(proc)
+            time.sleep(random.uniform(0, 0.25))
+            proc.send_signal(signal.SIGTERM)
+            proc.wait(timeout=10)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+            proc.communicate()
+        assert proc.returncode == 0
+
+
+def test_the_wire_log_is_on_disk_within_a_second_of_the_bytes(tmp_path):
+    log = tmp_path / "wire.pcapng"
+    with servoshark_sim(tmp_path, "--wire-log", str(log), "--master", "polling", duration=60) as sim:
+        time.sleep(2.5)
+        # the sim still runs: what the file holds now is what a kill would leave
+        assert sim.proc.poll() is None
+        packets = list(open_capture(str(log)).chunks)
+        assert len(packets) > 10

@@ -171,7 +171,9 @@ def run_until_stopped(stop: threading.Event, duration: float | None, bus: Bus,
         left = 0.2 if end is None else end - time.monotonic()
         if left <= 0:
             break
-        stop.wait(min(0.2, left))
+        # Not stop.wait: the signal handler sets `stop` in this thread, and an Event's wait holds
+        # the lock its set takes, so a signal during the wait would hang here for good.
+        time.sleep(min(0.2, left))
         check(bus, master)
 
 

@@ -44,6 +44,7 @@ from typing import BinaryIO
 
 from analyzer.prompt import wake_on_time
 from analyzer.sources.pcapng import PcapngWriter
+from dissectors import REGISTRY
 
 from .faults import Faults, FaultSpec
 from .line import Line, Run
@@ -51,6 +52,7 @@ from .ptys import Pty
 from .servo import SimServo
 
 MAX_WAIT_S = 0.02  # wake up at least this often to see a stop request
+FLUSH_NS = 1_000_000_000  # the wire log is flushed this often
 HANGUP_PAUSE_NS = 10_000_000  # after EIO (no program has the slave open), look again this much later
 # Something due this long ago holds the wire instead: a reader sees the pause the log has. Within a
 # pty's latency (sources/serial_port.py PTY_LATENCY_NS, 1 ms), so a reader's bounds hold for what is
@@ -69,6 +71,7 @@ class Bus:
         rng = random.Random(seed)
         self._wire_log = None if wire_log is None else PcapngWriter(wire_log, ("bus",))
         self._wire_log_name = getattr(wire_log, "name", "the wire log")
+        self._flushed_ns = clock()
         self._wall_ns = time.time_ns() - clock()  # the bus clock to the wall clock
         self.line = Line(servos, baud=baud, rng=random.Random(rng.getrandbits(64)),
                          faults=Faults(faults, random.Random(rng.getrandbits(64))) if faults else None)
@@ -99,6 +102,10 @@ class Bus:
 
     # -- lifetime ----------------------------------------------------------
     def start(self) -> Bus:
+        # Every dissector compiled now: the first command of a kind compiled in the bus thread
+        # would hold the wire for milliseconds.
+        for spec in REGISTRY.values():
+            spec.parser  # noqa: B018  # the property compiles and keeps it
         self._thread = threading.Thread(target=self._run, name="servoshark-bus", daemon=True)
         self._thread.start()
         return self
@@ -155,6 +162,17 @@ class Bus:
             if to_sniffer:
                 offsets = [self._release(fd, to_sniffer, name, now) for fd, name in sniffers]
                 self._log_wire(to_sniffer, offsets[0] if offsets else self.offset_ns)
+            if self._wire_log is not None and clock_now - self._flushed_ns >= FLUSH_NS:
+                self._flush_log(clock_now)
+
+    def _flush_log(self, now: int) -> None:
+        """Every second: a sim killed or hung leaves a wire log of all but its last second."""
+        assert self._wire_log is not None
+        try:
+            self._wire_log.flush()
+        except OSError as e:
+            raise WireLogError(f"{self._wire_log_name}: cannot write: {e.strerror or e}") from None
+        self._flushed_ns = now
 
     def _next_due(self) -> int | None:
         """The line time of the next thing due: a byte, a response, a receive timeout."""
