@@ -342,8 +342,8 @@ def test_sigkill_leaves_files_that_read_to_the_last_flush(tmp_path, kind):
         p.close()
     assert proc.returncode == -signal.SIGKILL
     assert pcapng_bytes(pcapng) == (data, [])  # whole blocks, though it has no end-of-capture block
-    if TSHARK:
-        assert tshark_reads(pcapng) >= 2
+    if TSHARK:  # every packet written, as many as our reader finds (one read may have taken it all)
+        assert tshark_reads(pcapng) == sum(1 for c in open_capture(str(pcapng)).chunks if c.data) >= 1
     assert mcap_ends_at_a_record(mcap) > 3
     topics, ended = mcap_stream(mcap)  # no summary, no footer: read as a stream up to the end
     assert mcap_raw(topics) == data and ended is not None
