@@ -6,9 +6,10 @@ every chunk bounds on its bytes' times (model.Chunk): its last byte came by `t_n
 right after the read returned, and its first after `prev_ns - latency_ns`, where `prev_ns`
 is the last moment the port was known to hold none of the chunk's bytes.
 
-On a POSIX port the thread waits in select() itself, POLL_S at a time: a wait that times out
-proves the port empty at its end, so the next bytes came after it; a read takes all there is,
-so bytes not in it came after it started. Other ports (pyserial URLs, Windows) are read with
+On a POSIX port the thread waits in select() itself, POLL_S at a time (core.read_stamped, in C
+with the interpreter let go; PURE_POLL_NS in its Python twin): a wait that times out proves the
+port empty at its end, so the next bytes came after it; a read takes all there is, so bytes not
+in it came after it started. The thread asks to wake on time (analyzer.prompt). Other ports (pyserial URLs, Windows) are read with
 `read(max(1, in_waiting))`, stamped before and after. pyserial's inter_byte_timeout does not
 work on POSIX, so pauses are found from these stamps, not from it.
 
@@ -50,6 +51,7 @@ TIMING = ESTIMATED
 READ_TIMEOUT_S = 0.02  # how long a read waits for a first byte: bounds how late a stop is noticed
 POLL_S = 0.00025  # a POSIX port's wait: a wait that finds it empty bounds the next bytes' times to after it
 POLL_NS = round(POLL_S * 1e9)
+PURE_POLL_NS = 2_000_000  # the same, without the compiled core
 WAIT_NS = round(READ_TIMEOUT_S * 1e9)  # a POSIX port's read returns at least this often, to see a stop
 TTY_BUFFER = 4096  # Linux's line discipline holds this much; more waits in the driver until it has room
 TICK_NS = 50_000_000  # an idle port still tells the pipeline that time passes
@@ -256,13 +258,16 @@ class LiveCapture:
     def _select_loop(self, fd: int, channel: int, prev: int, latency_ns: int) -> None:
         """A POSIX port: each read is bounded by the look before it that found the port empty,
         or by the start of the read before it, which took all there was (core.read_stamped)."""
-        from analyzer.core import read_stamped
+        from analyzer.core import py_read_stamped, read_stamped
         from analyzer.prompt import wake_on_time
 
         wake_on_time()  # each late wake-up would widen the bounds
+        # The pure-Python twin takes the interpreter at every look: looking as often would slow the
+        # program that reads (a view, an analysis), so it looks less often, and its bounds are wider.
+        poll = PURE_POLL_NS if read_stamped is py_read_stamped else POLL_NS
         wall = self.clock_offset_ns
         while not self._stop.is_set():
-            data, quiet, t1, t2 = read_stamped(fd, POLL_NS, WAIT_NS)
+            data, quiet, t1, t2 = read_stamped(fd, poll, WAIT_NS)
             prev = max(prev, quiet)
             if not t1:
                 continue  # nothing came for WAIT_NS: see whether to stop
