@@ -9,9 +9,10 @@ is the last moment the port was known to hold none of the chunk's bytes.
 On a POSIX port the thread waits in select() itself, POLL_S at a time (core.read_stamped, in C
 with the interpreter let go; PURE_POLL_NS in its Python twin): a wait that times out proves the
 port empty at its end, so the next bytes came after it; a read takes all there is, so bytes not
-in it came after it started. The thread asks to wake on time (analyzer.prompt). Other ports (pyserial URLs, Windows) are read with
-`read(max(1, in_waiting))`, stamped before and after. pyserial's inter_byte_timeout does not
-work on POSIX, so pauses are found from these stamps, not from it.
+in it came after it started. The thread asks to wake on time (analyzer.prompt). Other ports
+(pyserial URLs, Windows) are read with `read(max(1, in_waiting))`, stamped before and after.
+pyserial's inter_byte_timeout does not work on POSIX, so pauses are found from these stamps,
+not from it.
 
 `latency_ns`, how long the adapter may hold a byte before the host can read it
 (default_latency_ns; --latency overrides it):
