@@ -20,6 +20,8 @@ from collections import Counter
 
 import pytest
 
+from analyzer import core
+
 from conftest import ROOT
 from livebus import start, stop, wait_for_open
 from test_sim import servoshark_sim
@@ -28,7 +30,9 @@ from test_soak import MASTER
 BAUD = 1_000_000
 SERVOS = (0, 1, 2)
 HOG = "while True: pass"
-KEEP = 0.8  # of a 3 ms master's interval violations, found for certain
+# Of a 3 ms master's interval violations, those found for certain: the compiled core looks at the
+# port every 0.25 ms; its pure-Python twin every 2 ms, so its bounds are wider (sources/serial_port.py).
+KEEP = 0.8 if core.read_stamped is not core.py_read_stamped else 0.5
 
 
 def records(jsonl: bytes) -> tuple[list[bytes], Counter[tuple[str, tuple[int, ...]]]]:
