@@ -71,7 +71,10 @@ def test_live_timing_findings_under_load_are_the_wires(tmp_path, cli, interval_m
     try:
         with servoshark_sim(tmp_path, "--servos", ",".join(map(str, SERVOS)), "--baud", str(BAUD), "--seed", "3",
                             "--sniffers", "2", "--wire-log", str(wire_log), duration=seconds + 120) as sim:
-            live = start("decode", sim.sniffer, "--baud", str(BAUD), "--format", "jsonl")
+            # Into a file: a pipe read only at the end would fill, and hold the decode back.
+            live_file = open(tmp_path / "live.jsonl", "wb")  # noqa: SIM115  # closed below
+            live = subprocess.Popen([sys.executable, "-m", "analyzer", "decode", sim.sniffer, "--baud", str(BAUD),
+                                     "--format", "jsonl"], cwd=ROOT, stdout=live_file, stderr=subprocess.PIPE)
             chk = start("check", sim.info["sniffer 2"], "--baud", str(BAUD), "--format", "json")
             try:
                 wait_for_open(live, sim.sniffer)
@@ -82,8 +85,10 @@ def test_live_timing_findings_under_load_are_the_wires(tmp_path, cli, interval_m
                 assert master.returncode == 0, master.stderr.decode()
                 time.sleep(1)  # the last answers reach the readers
             finally:
-                live_out, live_err = stop(live)
-                chk_out, chk_err = stop(chk)
+                _, live_err = stop(live, timeout=60)
+                live_file.close()
+                chk_out, chk_err = stop(chk, timeout=60)
+                live_out = (tmp_path / "live.jsonl").read_bytes()
     finally:
         for hog in hogs:
             hog.kill()
