@@ -15,12 +15,14 @@ import json
 import re
 import subprocess
 import sys
+import threading
 import time
 from collections import Counter
 
 import pytest
 
 from analyzer import core
+from analyzer.prompt import wake_on_time
 
 from conftest import ROOT
 from livebus import start, stop, wait_for_open
@@ -33,6 +35,15 @@ HOG = "while True: pass"
 # Of a 3 ms master's interval violations, those found for certain: the compiled core looks at the
 # port every 0.25 ms; its pure-Python twin every 2 ms, so its bounds are wider (sources/serial_port.py).
 KEEP = 0.8 if core.read_stamped is not core.py_read_stamped else 0.5
+
+
+def realtime_allowed() -> bool:
+    """Whether a thread may take real-time priority here (analyzer.prompt), tried in a thread of its own."""
+    got: list[bool] = []
+    t = threading.Thread(target=lambda: got.append(wake_on_time()))
+    t.start()
+    t.join()
+    return got[0]
 
 
 def records(jsonl: bytes) -> tuple[list[bytes], Counter[tuple[str, tuple[int, ...]]]]:
@@ -66,6 +77,9 @@ def per_rule(found: Counter[tuple[str, tuple[int, ...]]]) -> Counter[str]:
     *(pytest.param(ms, 60, marks=pytest.mark.slow, id=f"{ms}ms-60s") for ms in (8, 4, 3, 1)),
 ])
 def test_live_timing_findings_under_load_are_the_wires(tmp_path, cli, interval_ms, seconds):
+    if not realtime_allowed():
+        pytest.skip("the wire log is the bus's truth under load only at real-time priority, which this host "
+                    "does not give (root, CAP_SYS_NICE or an rtprio limit)")
     wire_log = tmp_path / "wire.pcapng"
     hogs = [subprocess.Popen([sys.executable, "-c", HOG]) for _ in range(2)]
     try:

@@ -196,6 +196,9 @@ def summary(bus: Bus, master: ScriptedMaster | None) -> None:
     if bus.stalls:
         times = "once" if bus.stalls == 1 else f"{bus.stalls} times"
         parts.append(f"the wire stalled {times}, {bus.stalled_ns / MS:.1f} ms in all (the host was busy)")
+    if not bus.realtime:
+        parts.append("no real-time priority (root or an rtprio limit gives it): on a busy host the wire log's "
+                     "times can be early by the host's delays")
     unread = {k: v for k, v in bus.dropped.items() if v}
     if unread:
         parts.append("not read: " + ", ".join(f"{v} bytes on the {k} pty" for k, v in unread.items()))

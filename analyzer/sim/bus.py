@@ -92,6 +92,9 @@ class Bus:
         self.sniffer = self.sniffers[0]
         self.dropped = {"master": 0, **{sniffer_name(i): 0 for i in range(sniffers)}}  # bytes no reader took
         self.error: BaseException | None = None
+        # Whether the bus thread got real-time priority: without it a busy host can hold it up between
+        # its last look at the clock and a write, and the pty get bytes later than the wire log says.
+        self.realtime = False
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._hangup: dict[int, int] = {}  # fd -> no reads before this time
@@ -129,7 +132,7 @@ class Bus:
     # -- the loop ----------------------------------------------------------
     def _run(self) -> None:
         try:
-            wake_on_time()
+            self.realtime = wake_on_time()
             self._loop()
         except BaseException as e:  # reported by whoever watches the bus
             self.error = e
