@@ -422,9 +422,12 @@ def _n_on_an_empty_list(source: str, filter_text: str | None = None) -> None:
                     await filtered(app, pilot)
                 assert len(app.frame_list.shown) == 0
                 await pilot.press("n", "N", "n")
-                await pilot.pause()
+                for _ in range(50):  # a busy machine may take a few frames to show both
+                    await pilot.pause(0.02)
+                    said = [n.message for n in app._notifications]
+                    if "no further finding" in said and "no finding before this one" in said:
+                        break
                 assert app.is_running and app.crash is None
-                said = [n.message for n in app._notifications]
                 assert "no further finding" in said and "no finding before this one" in said
         finally:
             app.stop()
