@@ -422,7 +422,7 @@ def _n_on_an_empty_list(source: str, filter_text: str | None = None) -> None:
                     await filtered(app, pilot)
                 assert len(app.frame_list.shown) == 0
                 await pilot.press("n", "N", "n")
-                for _ in range(50):  # a busy machine may take a few frames to show both
+                for _ in range(250):  # a busy machine may take a while to show both
                     await pilot.pause(0.02)
                     said = [n.message for n in app._notifications]
                     if "no further finding" in said and "no finding before this one" in said:
