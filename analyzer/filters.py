@@ -92,6 +92,7 @@ filter around it, on one line.
 from __future__ import annotations
 
 import difflib
+import functools
 import math
 import operator
 import re
@@ -172,6 +173,8 @@ RECORD_TESTS: dict[str, Predicate] = {
     "response": lambda r: r.get("dir") == "response",
     "finding": lambda r: bool(r.get("findings")),
 }
+# The key each record test reads.
+_TESTED = {"frame": "type", "junk": "type", "command": "dir", "response": "dir", "finding": "findings"}
 
 _CONTAINERS = ("fields", "units")
 _OR, _AND, _NOT = ("||", "or"), ("&&", "and"), ("!", "not")
@@ -274,14 +277,25 @@ class _Literal(NamedTuple):
 
 @dataclass(frozen=True, slots=True)
 class _Node:
-    """A compiled test and, when it differs from `not test`, its negation (`!x` on a bare name)."""
+    """A compiled test and, when it differs from `not test`, its negation (`!x` on a bare name).
+
+    The shape is kept for the filter over the index's columns (colfilter.py): a test names the one
+    key of a record it reads; a chain keeps its parts, and whether `!` inverts it.
+    """
 
     test: Predicate
     negated: Predicate | None = None
+    name: str | None = None  # a test: the record's key it reads
+    parts: tuple[_Node, ...] = ()  # a chain: its tests, `||` (decisive True) or `&&`
+    decisive: bool = False
+    inverted: bool = False  # under `!`
+    # A comparison: its relation, value and the types it compares with (as in _compare).
+    compare: tuple[Callable[[Any, Any], bool], Any, frozenset[type]] | None = None
 
     def negate(self) -> _Node:
         test, negated = self.test, self.negated
-        return _Node(negated if negated is not None else lambda r: not test(r), test)
+        flipped = negated if negated is not None else lambda r: not test(r)
+        return _Node(flipped, test, self.name, self.parts, self.decisive, not self.inverted, self.compare)
 
 
 def _number(text: str, column: int) -> object:
@@ -539,21 +553,21 @@ def _kind(name: str) -> Kind | None:
     return bare.get(name)
 
 
-def _present(get: Callable[[Record], Any]) -> _Node:
+def _present(get: Callable[[Record], Any], name: str) -> _Node:
     """A bare name that is not a boolean: the field is there (a list: not empty), as in Wireshark."""
     def there(r: Record) -> bool:
         v = get(r)
         return v is not MISSING and v is not None and v != []
 
-    return _Node(there, lambda r: not there(r))
+    return _Node(there, lambda r: not there(r), name)
 
 
-def _truthy(get: Callable[[Record], Any]) -> _Node:
+def _truthy(get: Callable[[Record], Any], name: str) -> _Node:
     def falsy(r: Record) -> bool:
         v = get(r)
         return v is not MISSING and not v
 
-    return _Node(lambda r: bool(get(r)), falsy)
+    return _Node(lambda r: bool(get(r)), falsy, name)
 
 
 def _chain(nodes: list[_Node], decisive: bool) -> _Node:
@@ -571,7 +585,7 @@ def _chain(nodes: list[_Node], decisive: bool) -> _Node:
                 return decisive
         return not decisive
 
-    return _Node(test)
+    return _Node(test, parts=tuple(nodes), decisive=decisive)
 
 
 def _check(name: str, kind: Kind, lit: _Literal, named: bool = True) -> None:
@@ -605,7 +619,7 @@ class _Parser:
         self.depth = 0  # parentheses open around the current position
         self.getters: dict[str, Callable[[Record], Any]] = {}  # one a name, however often it is used
 
-    def parse(self) -> Predicate:
+    def parse(self) -> _Node:
         if self._peek().kind == "end":
             raise FilterError("empty filter", 1)
         node = self._or(None)
@@ -614,7 +628,7 @@ class _Parser:
             if self._at(")"):
                 raise FilterError("unmatched ')'", tok.column)
             raise FilterError(f"expected '&&', '||' or end of filter, found {_quote(tok.text)}", tok.column)
-        return node.test
+        return node
 
     def _peek(self) -> _Token:
         return self.tokens[self.pos]
@@ -684,7 +698,7 @@ class _Parser:
         if name in RECORD_TESTS:
             if self._at(*_RELATIONS, *_WORD_RELATIONS, "contains", "in"):
                 raise FilterError(f"{_quote(name)} is a record test and cannot be compared", self._peek().column)
-            return _Node(RECORD_TESTS[name])
+            return _Node(RECORD_TESTS[name], name=_TESTED[name])
         self._check_name(name, tok.column)
         get = self.getters.get(name) or self.getters.setdefault(name, getter(name))
         kind = _kind(name)
@@ -693,26 +707,27 @@ class _Parser:
             rel, lit = _WORD_RELATIONS.get(op.text, op.text), self._value(op)
             if kind is BYTES:
                 lit = _as_bytes(name, lit)
+            compare = (_RELATIONS[rel], lit.value, _types(lit.value))
             if kind is None:
-                return _Node(_compare(get, rel, lit))
+                return _Node(_compare(get, rel, lit), name=name, compare=compare)
             # Names in no order (commands) compare as text, a bound need not be one of them.
             _check(name, kind, lit, named=rel in ("==", "!=") or kind.ordered)
             if kind.ordered and rel not in ("==", "!="):
-                return _Node(_member(get, _ranked(kind, rel, lit), []))
-            return _Node(_compare(get, rel, lit))
+                return _Node(_member(get, _ranked(kind, rel, lit), []), name=name)
+            return _Node(_compare(get, rel, lit), name=name, compare=compare)
         if self._at("contains"):
             op = self._advance()
             lit = self._value(op)
             if kind is BYTES:
-                return _Node(_contains_bytes(get, _as_bytes(name, lit)))
+                return _Node(_contains_bytes(get, _as_bytes(name, lit)), name=name)
             if kind is not None and kind.many:
                 _check(name, kind, lit)
             elif kind is not None and kind.types != _STR:
                 raise FilterError(f"{name} is {kind}; 'contains' needs a string or a list", op.column)
-            return _Node(_contains(get, lit))
+            return _Node(_contains(get, lit), name=name)
         if self._at("in"):
-            return _Node(self._set(get, self._advance(), name, kind))
-        return _truthy(get) if kind is None or (kind.types == _BOOL and not kind.many) else _present(get)
+            return _Node(self._set(get, self._advance(), name, kind), name=name)
+        return _truthy(get, name) if kind is None or (kind.types == _BOOL and not kind.many) else _present(get, name)
 
     def _check_name(self, name: str, column: int) -> None:
         if self.known is None:
@@ -785,7 +800,16 @@ def compile_filter(text: str, known_fields: Iterable[str] | None = None) -> Pred
     """
     known = None if known_fields is None else frozenset(known_fields)
     try:
-        return _Parser(text, known).parse()
+        node = _Parser(text, known).parse()
     except FilterError as e:
         e.text = text
         raise
+    keep = functools.partial(node.test)  # called at C speed, and it can carry the plan
+    keep.plan = node  # type: ignore[attr-defined]
+    return keep
+
+
+def plan_of(keep: Predicate) -> _Node | None:
+    """The compiled shape of a filter from compile_filter (None for any other predicate)."""
+    plan = getattr(keep, "plan", None)
+    return plan if isinstance(plan, _Node) else None

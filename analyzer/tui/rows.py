@@ -12,6 +12,8 @@ from collections.abc import Callable
 from datetime import datetime
 from typing import Any, NamedTuple
 
+from analyzer.colfilter import BLOCK, select
+from analyzer.filters import plan_of
 from analyzer.index import FINDINGS, FrameIndex
 from analyzer.model import Decoded, Event
 from analyzer.output.records import filter_record
@@ -110,9 +112,15 @@ def run_filter(index: FrameIndex, keep: Callable[[dict[str, Any]], bool], shown:
     matches, i, last = shown.matches, 0, time.monotonic()
     if matches is None:
         raise ValueError("run_filter needs a Shown of matches to fill")
+    plan = plan_of(keep)
     while not stop.is_set():
         done = index.done
         upto = index.analysed
+        while plan is not None and i < upto and not stop.is_set():  # on the columns, a block at a time
+            end = min(upto, i + BLOCK)
+            matches.extend(select(index, plan, i, end))
+            i = shown.seen = end
+            progress()
         while i < upto and not stop.is_set():
             if keep(filter_record(index.event(i))):
                 matches.append(i)
