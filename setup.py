@@ -2,4 +2,4 @@
 install goes on and analyzer.core uses its Python twins (`servoshark --version` says which)."""
 from setuptools import Extension, setup
 
-setup(ext_modules=[Extension("analyzer._core", ["analyzer/_core.c"], optional=True)])
+setup(ext_modules=[Extension("analyzer._core", ["analyzer/_core.c"], depends=["analyzer/_envelope.h"], optional=True)])

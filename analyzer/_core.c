@@ -15,6 +15,8 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include "_envelope.h" /* the packet envelope, from dissectors/envelope.py */
+
 #define SS_TAKEN_SIZE 131072u     /* [row][cmd_id][length], row 0 commands, row 1 responses */
 #define SS_EPB 6u                 /* Enhanced Packet Block */
 #define SS_EPB_MIN 32u            /* type, length, interface, two time words, two lengths, length */
@@ -23,31 +25,6 @@
 #define SS_OPT_CUSTOM 2989u       /* pcapng's custom option, binary and copyable */
 
 /* The end of the fast-path frame at h (always > h), or 0 where there is none. */
-static size_t ss_frame_end(const uint8_t *d, size_t n, size_t h, const uint8_t *taken)
-{
-    size_t row, length, i;
-    unsigned sum = 0;
-
-    if (h > n || n - h < 4)
-        return 0;
-    if (d[h] == 0x12 && d[h + 1] == 0x4C)
-        row = 0;
-    else if (d[h] == 0x05 && d[h + 1] == 0x1C)
-        row = 65536;
-    else
-        return 0;
-    length = d[h + 3];
-    if (n - h < 5 + length)
-        return 0;
-    if (!taken[row + ((size_t)d[h + 2] << 8) + length])
-        return 0;
-    for (i = h; i < h + 4 + length; i++)
-        sum += d[i];
-    if ((sum & 0xFF) != d[h + 4 + length])
-        return 0;
-    return h + 5 + length;
-}
-
 static unsigned ss_checksum(const uint8_t *d, size_t n)
 {
     unsigned sum = 0;
@@ -55,7 +32,30 @@ static unsigned ss_checksum(const uint8_t *d, size_t n)
 
     for (i = 0; i < n; i++)
         sum += d[i];
-    return sum & 0xFF;
+    return sum % SS_MODULUS;
+}
+
+/* The end of the fast-path frame at h (always > h), or 0 where there is none. */
+static size_t ss_frame_end(const uint8_t *d, size_t n, size_t h, const uint8_t *taken)
+{
+    size_t row, length;
+
+    if (h > n || n - h < SS_HEAD)
+        return 0;
+    if (d[h] == SS_COMMAND_0 && d[h + 1] == SS_COMMAND_1)
+        row = 0;
+    else if (d[h] == SS_RESPONSE_0 && d[h + 1] == SS_RESPONSE_1)
+        row = 65536;
+    else
+        return 0;
+    length = d[h + 3];
+    if (n - h < SS_HEAD + 1 + length)
+        return 0;
+    if (!taken[row + ((size_t)d[h + 2] << 8) + length])
+        return 0;
+    if (ss_checksum(d + h, SS_HEAD + length) != d[h + SS_HEAD + length])
+        return 0;
+    return h + SS_HEAD + 1 + length;
 }
 
 static uint32_t ss_word(const uint8_t *p, int big)
@@ -363,7 +363,7 @@ static PyMethodDef methods[] = {
     {"epb_scan", (PyCFunction)(void (*)(void))epb_scan, METH_FASTCALL,
      "epb_scan(buf, pos, big_endian, limit, /)\n--\n\n"
      "Up to limit consecutive pcapng Enhanced Packet Blocks from buf[pos] on (see analyzer.core)."},
-    {"checksum", checksum, METH_O, "checksum(data, /)\n--\n\nsum(data) % 256."},
+    {"checksum", checksum, METH_O, "checksum(data, /)\n--\n\nThe checksum of data (dissectors/envelope.py)."},
 #ifndef _WIN32
     {"read_stamped", (PyCFunction)(void (*)(void))read_stamped, METH_FASTCALL,
      "read_stamped(fd, poll_ns, wait_ns, /)\n--\n\n"

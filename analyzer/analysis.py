@@ -15,6 +15,7 @@ from collections import deque
 from collections.abc import Iterable, Iterator, Sequence
 
 from dissectors import Cmd
+from dissectors.envelope import BROADCAST
 
 from .bounds import Undecided
 from .model import COMMAND, Decoded, Event, Finding, Frame, Junk, Tick
@@ -41,7 +42,7 @@ from .rules import (
     Rule,
     ended_early,
 )
-from .state import BROADCAST, BusState
+from .state import BusState
 
 SYNC = Cmd.SYNC  # looked up once: an enum member's look-up costs about 70 ns
 

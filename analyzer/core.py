@@ -3,7 +3,7 @@
 - `frame_ends`: the splitter's fast path over a run of frames (framing.py): complete, a
   header, a length the command takes at once, a good checksum.
 - `epb_scan`: the pcapng reader's over a run of Enhanced Packet Blocks (sources/pcapng.py).
-- `checksum`: a frame's checksum, the sum of its bytes modulo 256.
+- `checksum`: a frame's checksum (dissectors/envelope.py).
 - `read_stamped`: one read of a live port with the stamps that bound its bytes' times.
 
 Each scan stops at the first thing that is not plain and says where; the careful code
@@ -40,6 +40,8 @@ OPT_CUSTOM = 2989  # pcapng's custom option, binary and copyable: where a record
 
 def py_frame_ends(data: Bytes, pos: int, taken: Bytes, /) -> list[int]:
     """The end offsets of the consecutive fast-path frames from data[pos] on (none: [])."""
+    from dissectors.envelope import COMMAND_HEADER, OVERHEAD, RESPONSE_HEADER, checksum  # not at --version
+
     pos = index(pos)
     n = len(data)
     if not 0 <= pos <= n:
@@ -49,16 +51,16 @@ def py_frame_ends(data: Bytes, pos: int, taken: Bytes, /) -> list[int]:
     ends = []
     h = pos
     while h + 4 <= n:
-        first, second = data[h], data[h + 1]
-        if first == 0x12 and second == 0x4C:
+        pair = data[h : h + 2]
+        if pair == COMMAND_HEADER:
             row = 0
-        elif first == 0x05 and second == 0x1C:
+        elif pair == RESPONSE_HEADER:
             row = 65536
         else:
             break
         length = data[h + 3]
-        end = h + 5 + length
-        if end > n or not taken[row + (data[h + 2] << 8) + length] or sum(data[h : end - 1]) & 0xFF != data[end - 1]:
+        end = h + OVERHEAD + length
+        if end > n or not taken[row + (data[h + 2] << 8) + length] or checksum(data[h : end - 1]) != data[end - 1]:
             break
         ends.append(end)
         h = end
@@ -134,9 +136,10 @@ def _waiting(fd: int) -> bool:
 
 
 def py_checksum(data: Bytes, /) -> int:
-    """sum(data) % 256."""
-    total: int = sum(data)
-    return total & 0xFF
+    """The checksum of `data` (envelope.checksum, positional only as the compiled one)."""
+    from dissectors.envelope import checksum  # here, not at --version, which imports this module
+
+    return checksum(data)
 
 
 def _compiled() -> ModuleType | None:

@@ -32,6 +32,7 @@ from difflib import SequenceMatcher
 from itertools import pairwise
 from typing import Any, TextIO
 
+from dissectors.envelope import BROADCAST
 from dissectors.fields import FIELDS, Field
 
 from .model import COMMAND, Chunk, Decoded, Event, Finding, Junk
@@ -493,7 +494,7 @@ def describe(what: Label) -> str:
     if data is not None:
         text += f" {data}"
     if servo is not None:
-        text += f" servo {'all' if servo == 0xFF else servo}"
+        text += f" servo {'all' if servo == BROADCAST else servo}"
     return text
 
 

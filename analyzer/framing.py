@@ -1,13 +1,6 @@
 """The resynchronising splitter: a byte stream in, Frames and Junk out.
 
-Frame layout (section 3)::
-
-    +-------+-------+--------+--------+-------------+----------+
-    | 12 4C | cmd_id| length | [lo hi]| content ... | checksum |   command
-    | 05 1C |       |        |        |             |          |   response
-    +-------+-------+--------+--------+-------------+----------+
-    checksum = sum(every byte before it) % 256; length 0xFF announces a u16
-    length in the next two bytes (the extended form, for large sync packets).
+The frame's envelope (headers, lengths, checksum) is dissectors/envelope.py's.
 
 A candidate frame at a header is taken at once when it is complete, its checksum
 is good and its length is one its command can have. Anything else is judged on
@@ -63,33 +56,34 @@ from collections.abc import Callable, Iterable, Iterator
 from itertools import accumulate, count
 
 from dissectors import REGISTRY
+from dissectors.envelope import EXTENDED, EXTENDED_HEAD, HEAD, HEADERS, KIND_OF, MAX_SHORT_LENGTH, MODULUS
 from dissectors.units import BAUD_CODES
 
 from .core import TAKEN_SIZE, checksum, frame_ends
-from .model import CAPTURE_END, CAPTURE_START, COMMAND, FALSE_HEADER, NOISE, RESPONSE, Chunk, Frame, Junk, Tick
+from .model import CAPTURE_END, CAPTURE_START, COMMAND, FALSE_HEADER, NOISE, Chunk, Frame, Junk, Tick
 from .options import char_ns
 
-HEADER = re.compile(b"\x12\x4c|\x05\x1c")
-FIRST_HEADER_BYTES = (0x12, 0x05)
+HEADER = re.compile(b"|".join(re.escape(h) for h in HEADERS.values()))
+FIRST_HEADER_BYTES = tuple(KIND_OF)
 MAX_JUNK = 4096
-UNKNOWN_MAX_LENGTH = 0xFE
-SHORT_SUM = 4 + 0xFF  # the bytes a checksum covers at most in a frame with a one-byte length
-_LOW_BYTE = (0xFF).__and__
+UNKNOWN_MAX_LENGTH = MAX_SHORT_LENGTH
+SHORT_SUM = HEAD + EXTENDED  # the bytes a checksum covers at most in a frame with a one-byte length
+_WRAP = MODULUS.__rmod__  # a running sum, as the checksum takes it
 
 # (kind byte, cmd_id) -> (longest believable length, allowed lengths or None, extended form allowed)
 _LIMITS = {
-    (0x12 if kind == COMMAND else 0x05, cmd): (spec.max_length, spec.lengths, spec.extended)
+    (HEADERS[kind][0], cmd): (spec.max_length, spec.lengths, spec.extended)
     for (kind, cmd), spec in REGISTRY.items()
 }
-_KIND = {0x12: COMMAND, 0x05: RESPONSE}
-MAX_FRAME = 6 + max(longest for longest, _, _ in _LIMITS.values()) + 1  # header, extended length, content, checksum
+_KIND = KIND_OF
+MAX_FRAME = EXTENDED_HEAD + max(longest for longest, _, _ in _LIMITS.values()) + 1  # head, content, checksum
 # The lengths taken at once, as one table for core.frame_ends: row (0 command, 1 response) * 65536
 # + cmd_id * 256 + length; zero for unknown commands and extended forms, which take the careful path.
 _taken = bytearray(TAKEN_SIZE)
 for (_b, _cmd), (_longest, _lengths, _ext) in _LIMITS.items():
     if not _ext:
         for _length in _lengths if _lengths is not None else range(_longest + 1):
-            _taken[(0 if _b == 0x12 else 65536) + _cmd * 256 + _length] = 1
+            _taken[(0 if KIND_OF[_b] == COMMAND else 65536) + _cmd * 256 + _length] = 1
 TAKEN = bytes(_taken)
 
 Bounds = tuple[int, int, int, int, int, int, int, int, int]  # model.Chunk.bounds
@@ -369,12 +363,12 @@ class Splitter:
             return (CUT if n - h >= 2 else FALSE), n, (buf[h + 2] if n - h > 2 else None), None, False
         cmd, length = buf[h + 2], buf[h + 3]
         longest, lengths, extended = _LIMITS.get((buf[h], cmd), (UNKNOWN_MAX_LENGTH, None, False))
-        head = 4
-        if length == 0xFF and extended:
-            if h + 6 > n:
+        head = HEAD
+        if length == EXTENDED and extended:
+            if h + EXTENDED_HEAD > n:
                 return (CUT if final else NEED), n, cmd, None, False
-            length, head = buf[h + 4] | buf[h + 5] << 8, 6
-        if length > longest and head == 6:
+            length, head = buf[h + 4] | buf[h + 5] << 8, EXTENDED_HEAD
+        if length > longest and head == EXTENDED_HEAD:
             return FALSE, 0, cmd, length, False  # an extended length no sync can have: not waited for
         end = h + head + length + 1
         if end > n:
@@ -395,7 +389,7 @@ class Splitter:
         return length in lengths if lengths is not None else length <= longest
 
     def _checksum(self, a: int, b: int) -> int:
-        """sum(buf[a:b]) % 256. A short span is added up there and then (no more work than the fast
+        """The checksum of buf[a:b]. A short span is added up there and then (no more work than the fast
         path's, and less overhead); a long one, which only an extended length claims, from the
         running sums, so that overlapping candidates add each byte up once."""
         if b - a <= SHORT_SUM:
@@ -414,9 +408,9 @@ class Splitter:
                 del sums[:drop]
                 start += drop
                 self._sums_at += drop
-            sums[-1:] = bytes(map(_LOW_BYTE, accumulate(self._buf[top:b], initial=sums[-1])))
+            sums[-1:] = bytes(map(_WRAP, accumulate(self._buf[top:b], initial=sums[-1])))
             self.steps += b - top
-        return (sums[b - start] - sums[a - start]) & 0xFF
+        return (sums[b - start] - sums[a - start]) % MODULUS
 
     def _inner(self, h: int, end: int, final: bool) -> int | None:
         """The first good frame starting in (h, end): its offset, -1 for none, None to wait.

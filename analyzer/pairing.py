@@ -28,9 +28,10 @@ first, with its bounds from those of the two bytes' times (DESIGN "Byte times").
 from __future__ import annotations
 
 from dissectors import REGISTRY, Cmd, lookup
+from dissectors.envelope import BROADCAST
 
 from .model import Decoded, Event
-from .state import BROADCAST, BusState
+from .state import BusState
 
 # Why an expectation closed unanswered.
 TIMEOUT, SUPERSEDED, AGED, END = "timeout", "superseded", "aged", "end"

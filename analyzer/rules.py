@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, TypeVar, cast
 
 from dissectors import REGISTRY, Cmd, DataId
+from dissectors.envelope import BROADCAST, EXTENDED, EXTENDED_HEAD, HEAD, OVERHEAD, checksum
 from dissectors.syncasync import SYNC_LENGTHS
 from dissectors.units import BAUD_CODES, DATA_IDS, STOP_MODES
 
@@ -19,7 +20,7 @@ from .bounds import Undecided, ms, straddled
 from .model import CAPTURE_END, CAPTURE_START, EDGE_JUNK, Decoded, Event, Frame, Junk, earliest, end_bounds, latest
 from .options import Options
 from .pairing import END, Expectation, owed
-from .state import BROADCAST, MOVES, RELEASED, BusState
+from .state import MOVES, RELEASED, BusState
 
 # What a rule looks at: frames that are not clean (a bad checksum, malformed, unknown or
 # undocumented, a pause inside; clean frames, the bulk of a capture, skip these rules),
@@ -172,7 +173,7 @@ def _checksum(x: FrameFacts) -> Result:
     f = x.d.frame
     if f.checksum_ok is False:
         answers = "" if x.paired is None else f": the answer to frame {x.paired.command.n} came damaged"
-        return f"checksum 0x{f.raw[-1]:02x}, the bytes sum to 0x{sum(f.raw[:-1]) & 0xFF:02x}{answers}"
+        return f"checksum 0x{f.raw[-1]:02x}, the bytes sum to 0x{checksum(f.raw[:-1]):02x}{answers}"
     return None
 
 
@@ -201,7 +202,8 @@ def _undocumented(x: FrameFacts) -> Result:
 
 
 def _cut(f: Frame) -> str:
-    need = "" if f.length is None else f" of {f.length + 5 + (2 if len(f.raw) > 5 and f.raw[3] == 0xFF else 0)}"
+    extended = EXTENDED_HEAD - HEAD if len(f.raw) > 5 and f.raw[3] == EXTENDED else 0
+    need = "" if f.length is None else f" of {f.length + OVERHEAD + extended}"
     return f"only {len(f.raw)}{need} bytes"
 
 

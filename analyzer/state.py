@@ -9,9 +9,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from analyzer.model import COMMAND, Decoded
+from dissectors.envelope import BROADCAST
 from dissectors.ids import Cmd, DataId, StopMode
 
-BROADCAST = 0xFF
 # Commands that move a servo (sections 6-8, 10-12): after one it holds its position.
 MOVES = frozenset((Cmd.SINGLE_TURN_BASIC, Cmd.SINGLE_TURN_TIME, Cmd.SINGLE_TURN_SPEED,
                    Cmd.MULTI_TURN_BASIC, Cmd.MULTI_TURN_TIME, Cmd.MULTI_TURN_SPEED))

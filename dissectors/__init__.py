@@ -14,7 +14,9 @@ from construct import ConstructError, Container, FormatField, ListContainer, Ren
 from analyzer.model import Decoded, Frame
 
 from . import basic, modes, position, syncasync, vendor
-from .common import EXTENDED, Spec, envelope
+from .common import Spec
+from .envelope import EXTENDED
+from .envelope import envelope as _envelope  # the name `envelope` is the module
 from .fields import names
 from .ids import Cmd, DataId, StopMode
 from .units import UNIT_KEYS
@@ -140,7 +142,7 @@ def build(kind: str, cmd: int | str, fields: dict[str, Any] | None = None, /, **
     values = _wire({**(fields or {}), **kw})
     length = spec.content_length(values) if spec.content_length else None
     content = spec.struct.build(values, length=length)
-    return envelope(kind, cmd_id, content)
+    return _envelope(kind, cmd_id, content)
 
 
 # The Python type `dissect` gives a field of each Wireshark type (bytes as hex, records as a list).

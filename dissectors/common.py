@@ -1,8 +1,6 @@
-"""What every dissector shares: the packet envelope, the checksum, the Spec record.
+"""What every dissector shares: the Spec record and the document's field types.
 
-Packet (section 3): header(2) cmd_id(1) length(1) content(length) checksum(1),
-checksum = sum of every byte before it, mod 256. A length byte of 0xFF is
-followed by the real length as u16 little endian (ERRATA "Beyond the document").
+The packet envelope around a layout (header, length, checksum) is envelope.py's.
 """
 from __future__ import annotations
 
@@ -13,31 +11,12 @@ from typing import Any
 
 from construct import Construct, FormatField, Int8ul, Int16sl, Int16ul, Int32sl, Int32ul, Renamed, Struct
 
+from .envelope import MAX_EXTENDED_LENGTH, MAX_SHORT_LENGTH
 from .fields import FIELDS, Field, Slot, slots
 from .units import derive, deriver
 
-COMMAND_HEADER = b"\x12\x4c"
-RESPONSE_HEADER = b"\x05\x1c"
-HEADERS = {"command": COMMAND_HEADER, "response": RESPONSE_HEADER}
-EXTENDED = 0xFF  # length byte announcing a u16 length
-
 # Field types, by the document's names for them (section 4).
 u8, u16, i16, u32, i32 = Int8ul, Int16ul, Int16sl, Int32ul, Int32sl
-
-
-def checksum(data: bytes) -> int:
-    return sum(data) & 0xFF
-
-
-def envelope(kind: str, cmd_id: int, content: bytes, *, extended: bool | None = None) -> bytes:
-    """A whole frame around `content`; the extended length form when it is needed or asked for."""
-    n = len(content)
-    if extended or (extended is None and n >= EXTENDED):
-        head = HEADERS[kind] + bytes((cmd_id, EXTENDED)) + struct.pack("<H", n)
-    else:
-        head = HEADERS[kind] + bytes((cmd_id, n))
-    body = head + content
-    return body + bytes((checksum(body),))
 
 
 def _flat(st: Struct) -> tuple[struct.Struct, tuple[str, ...]] | None:
@@ -89,7 +68,8 @@ class Spec:
         if self.fields is not None:
             object.__setattr__(self, "units", deriver(self.fields))
         if not self.max_length:
-            longest = max(self.lengths) if self.lengths else (0xFFFF if self.extended else 0xFE)
+            short_or_long = MAX_EXTENDED_LENGTH if self.extended else MAX_SHORT_LENGTH
+            longest = max(self.lengths) if self.lengths else short_or_long
             object.__setattr__(self, "max_length", longest)
 
     def parser(self) -> Construct:

@@ -27,7 +27,7 @@ from analyzer.sources import open_capture
 from analyzer.sources.pcapng import PcapngWriter
 from analyzer.synth import polling
 from dissectors import REGISTRY, build
-from dissectors.common import envelope
+from dissectors.envelope import envelope
 
 from conftest import ROOT
 

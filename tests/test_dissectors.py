@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 from analyzer.framing import split
 from analyzer.model import COMMAND, RESPONSE, Chunk, Frame
 from dissectors import REGISTRY, Cmd, DataId, StopMode, build, dissect, field_names, lookup, parse_content
-from dissectors.common import checksum, envelope
+from dissectors.envelope import checksum, envelope
 from dissectors.syncasync import SYNC_INNER, SYNC_LENGTHS
 from dissectors.units import BAUD_CODES, DATA_IDS, STATUS_BITS, STOP_MODES, derive, status_flags, temperature_c
 

@@ -29,7 +29,7 @@ from analyzer.output.records import body
 from analyzer.sources import pcapng
 from analyzer.sources.pcapng import PcapngWriter
 from dissectors import REGISTRY, dissect
-from dissectors.common import envelope
+from dissectors.envelope import envelope
 
 from conftest import ROOT
 

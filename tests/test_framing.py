@@ -12,7 +12,7 @@ from analyzer.framing import MAX_FRAME, MAX_JUNK, Splitter, split
 from analyzer.model import COMMAND, RESPONSE, Chunk, Frame, Junk
 from analyzer.options import char_ns
 from dissectors import REGISTRY, build, dissect
-from dissectors.common import checksum, envelope
+from dissectors.envelope import checksum, envelope
 from dissectors.syncasync import SYNC_INNER, SYNC_LENGTHS, SYNC_MAX_LENGTH
 from dissectors.units import DATA_IDS
 

@@ -14,7 +14,7 @@ from analyzer.output.summary import HEX_BYTES, hexdump, spans, summary
 from analyzer.pipeline import decode
 from analyzer.sources import open_capture
 from dissectors import REGISTRY, build
-from dissectors.common import envelope
+from dissectors.envelope import envelope
 from dissectors.syncasync import SYNC_INNER, SYNC_LENGTHS
 from dissectors.units import NO_DATA_POSITION
 

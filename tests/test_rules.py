@@ -17,7 +17,7 @@ from analyzer.options import MS, Options
 from analyzer.pipeline import char_ns, decode
 from analyzer.rules import RULES
 from dissectors import build
-from dissectors.common import envelope
+from dissectors.envelope import envelope
 
 CHAR = char_ns(115200)
 START = 1_700_000_000_000_000_000

@@ -46,7 +46,8 @@ def test_record_on_the_sniffer_captures_what_the_master_and_servos_said(tmp_path
     # command and, where its latency could be measured, comes after it.
     responses = [f for f in frames if f["dir"] == "response"]
     assert all(f["request_in"] == f["n"] - 1 for f in responses), [(f["n"], f["request_in"]) for f in responses]
-    assert all(f["latency_s"] is None or f["latency_s"] > 0 for f in responses), [f["latency_s"] for f in responses]
+    # (0 where the bounds, clamped at no silence, left no more: a read stamped late)
+    assert all(f["latency_s"] is None or f["latency_s"] >= 0 for f in responses), [f["latency_s"] for f in responses]
     assert cli("check", str(out)).returncode == 0
 
 

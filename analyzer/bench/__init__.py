@@ -36,6 +36,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from analyzer.core import BACKEND
+from dissectors.envelope import COMMAND, RESPONSE, envelope
 
 from ..options import char_ns
 
@@ -53,18 +54,13 @@ WORST = bytes.fromhex("124c19ffe50e")
 
 
 # -- the capture ---------------------------------------------------------------------------
-def _frame(header: bytes, cmd_id: int, content: bytes) -> bytes:
-    body = header + bytes((cmd_id, len(content))) + content
-    return body + bytes((sum(body) & 0xFF,))
-
-
 def frames(count: int, seed: int = 1) -> Iterator[tuple[int, bytes]]:
     """(time of the last byte, frame) of a master polling SERVOS: data monitor and read
     position in turn, each answered after TURNAROUND_NS, field values at random."""
     rng = random.Random(seed)
     ch = char_ns(BAUD)
     monitor, position = struct.Struct("<BHHHHBlh"), struct.Struct("<Bh")
-    asks = {s: (_frame(b"\x12\x4c", 0x16, bytes((s,))), _frame(b"\x12\x4c", 0x0A, bytes((s,)))) for s in SERVOS}
+    asks = {s: (envelope(COMMAND, 0x16, bytes((s,))), envelope(COMMAND, 0x0A, bytes((s,)))) for s in SERVOS}
     pos = {s: rng.randint(-900, 900) for s in SERVOS}
     t = 1_700_000_000_000_000_000
     made = 0
@@ -74,12 +70,12 @@ def frames(count: int, seed: int = 1) -> Iterator[tuple[int, bytes]]:
             pos[s] = max(-1800, min(1800, pos[s] + rng.randint(-15, 15)))
             if cycle % 2 == 0:
                 ask = asks[s][0]
-                answer = _frame(b"\x05\x1c", 0x16, monitor.pack(
+                answer = envelope(RESPONSE, 0x16, monitor.pack(
                     s, 7800 + rng.randint(-40, 40), rng.randint(0, 120), rng.randint(0, 900),
                     1836 + rng.randint(-20, 20), 0, pos[s], 0))
             else:
                 ask = asks[s][1]
-                answer = _frame(b"\x05\x1c", 0x0A, position.pack(s, pos[s]))
+                answer = envelope(RESPONSE, 0x0A, position.pack(s, pos[s]))
             ask_end = t + (len(ask) - 1) * ch
             yield ask_end, ask
             yield ask_end + TURNAROUND_NS + len(answer) * ch, answer

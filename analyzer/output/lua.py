@@ -27,6 +27,7 @@ from analyzer.framing import MAX_FRAME, MAX_JUNK, UNKNOWN_MAX_LENGTH
 from analyzer.rules import RULES
 from dissectors import REGISTRY
 from dissectors.common import Spec
+from dissectors.envelope import EXTENDED, HEADERS, MODULUS
 from dissectors.fields import (
     ADC_RANGE,
     BITS_KEY,
@@ -111,7 +112,7 @@ def _slots(slots: tuple[Slot, ...], spec: Spec) -> list[dict[str, Any]]:
 
 
 def _specs() -> dict[int, dict[int, dict[str, Any]]]:
-    out: dict[int, dict[int, dict[str, Any]]] = {0x12: {}, 0x05: {}}
+    out: dict[int, dict[int, dict[str, Any]]] = {h[0]: {} for h in HEADERS.values()}
     for (kind, cmd_id), spec in sorted(REGISTRY.items()):
         check = None
         if spec.check is not None:
@@ -119,7 +120,7 @@ def _specs() -> dict[int, dict[int, dict[str, Any]]]:
         elif kind == "response" and cmd_id == 0x03:
             check = "data_width"
         own = {name: _field(f) for name, f in (spec.fields or {}).items()}
-        out[0x12 if kind == "command" else 0x05][cmd_id] = {
+        out[HEADERS[kind][0]][cmd_id] = {
             "name": spec.name, "title": spec.title, "section": spec.section, "documented": spec.documented,
             "lengths": None if spec.lengths is None else {n: True for n in sorted(spec.lengths)},
             "longest": spec.max_length, "extended": spec.extended, "flat": spec.flat is not None,
@@ -200,6 +201,9 @@ def _tables() -> str:
         f"local WTAP_ENCAP_USER0 = {WTAP_ENCAP_USER0}",
         f"local MAX_JUNK, MAX_FRAME, UNKNOWN_MAX_LENGTH = {MAX_JUNK}, {MAX_FRAME}, {UNKNOWN_MAX_LENGTH}",
         f"local NO_DATA_POSITION = {NO_DATA_POSITION}",
+        f"local HEADER2 = {_lua({h[0]: h[1] for h in HEADERS.values()})}",
+        f"local KIND = {_lua({h[0]: kind for kind, h in HEADERS.items()})}",
+        f"local EXTENDED, MODULUS = {EXTENDED}, {MODULUS}",
         f"local NTC_B, NTC_T0_K, ADC_RANGE = {NTC_B}, {NTC_T0_K}, {ADC_RANGE}",
         f"local BITS_KEY = {_lua(BITS_KEY)}",
         f"local STATUS_BITS = {_lua(list(STATUS_BITS))}",
@@ -236,8 +240,6 @@ proto.experts = expert_list
 local f_interface = Field.new("frame.interface_id")
 
 local band = bit32.band
-local HEADER2 = {[0x12] = 0x4c, [0x05] = 0x1c}
-local KIND = {[0x12] = "command", [0x05] = "response"}
 local NEED, GOOD, SUSPECT, CUT, FALSE = 0, 1, 2, 3, 4
 
 -- The splitter of analyzer/framing.py, with the same decisions. Positions are 0-based
@@ -268,7 +270,7 @@ local function look(st, h, final)
     local cmd, length = byte(st, h + 2), byte(st, h + 3)
     local longest, lengths, extended, known = limits(st, h, cmd)
     local head = 4
-    if length == 0xFF and extended then
+    if length == EXTENDED and extended then
         if h + 6 > n then return final and CUT or NEED, n, cmd, nil, false end
         length, head = byte(st, h + 4) + 256 * byte(st, h + 5), 6
     end
@@ -277,7 +279,7 @@ local function look(st, h, final)
     if e > n then return final and CUT or NEED, e, cmd, length, false end
     local sum = 0
     for i = h + 1, e - 1 do sum = sum + st.buf:byte(i) end
-    local ok = sum % 256 == byte(st, e - 1)
+    local ok = sum % MODULUS == byte(st, e - 1)
     local allowed
     if lengths then allowed = lengths[length] == true else allowed = length <= longest and known end
     return (ok and allowed) and GOOD or SUSPECT, e, cmd, length, ok
@@ -617,7 +619,7 @@ local function show_frame(rec, t, tree)
     end
     local head = 4
     if len > 3 then
-        if raw:byte(4) == 0xFF and spec and spec.extended and len >= 6 then head = 6 end
+        if raw:byte(4) == EXTENDED and spec and spec.extended and len >= 6 then head = 6 end
         node:add_le(F.length, t(3, head - 3), rec.length or raw:byte(4))
     end
     local values = {}
@@ -658,9 +660,9 @@ local function show_frame(rec, t, tree)
         else
             local sum = 0
             for i = 1, len - 1 do sum = sum + raw:byte(i) end
-            item:append_text(string.format(" [incorrect, should be 0x%02x]", sum % 256))
+            item:append_text(string.format(" [incorrect, should be 0x%02x]", sum % MODULUS))
             item:add_proto_expert_info(X["frame.checksum"],
-                string.format("checksum 0x%02x, the bytes sum to 0x%02x", raw:byte(len), sum % 256))
+                string.format("checksum 0x%02x, the bytes sum to 0x%02x", raw:byte(len), sum % MODULUS))
         end
     end
     if spec then node:add(F.documented, spec.documented):set_generated() end

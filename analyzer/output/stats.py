@@ -15,6 +15,7 @@ from typing import Any, TextIO
 from analyzer.bounds import Undecided, undecided_line
 from analyzer.model import COMMAND, NONE, Decoded, Event, Frame, Junk
 from analyzer.rules import RULES, UNDECIDED_NOUNS
+from dissectors.envelope import BROADCAST
 
 from .summary import plural
 
@@ -230,7 +231,7 @@ def _timing(doc: dict[str, Any]) -> str:
 def _servo(servo: int | None) -> str:
     if servo is None:
         return "none (sync, async, unknown, cut off)"
-    return "255 (broadcast)" if servo == 0xFF else str(servo)
+    return "255 (broadcast)" if servo == BROADCAST else str(servo)
 
 
 def _table(head: tuple[str, ...], rows: list[tuple[object, ...]]) -> list[str]:

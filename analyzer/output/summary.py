@@ -7,6 +7,7 @@ from typing import Any
 
 from analyzer.model import Decoded, Junk
 from dissectors import header_length
+from dissectors.envelope import checksum
 from dissectors.fields import ENVELOPE, FIELDS, Field, value_field
 from dissectors.fields import spans as layout_spans
 
@@ -145,7 +146,7 @@ def tree(d: Decoded) -> list[str]:
         lines.append(f"    Length: {f.length}")
     lines += _tree_fields(d.fields, d.units, "    ", _table(d))
     if not f.truncated:
-        state = "correct" if f.checksum_ok else f"incorrect, should be 0x{sum(f.raw[:-1]) & 0xFF:02x}"
+        state = "correct" if f.checksum_ok else f"incorrect, should be 0x{checksum(f.raw[:-1]):02x}"
         lines.append(f"    Checksum: 0x{f.raw[-1]:02x} [{state}]")
     for m in marks(d):
         lines.append(f"    [{m}]")

@@ -7,6 +7,7 @@ from typing import Any, Protocol, TextIO
 from analyzer.bounds import ms
 from analyzer.model import Decoded, Event
 from dissectors import basic, modes, position, syncasync, vendor
+from dissectors.envelope import BROADCAST
 
 from .summary import hexdump, marks, summary, tree
 
@@ -103,7 +104,7 @@ class TextSink:
             return
         f = item.frame
         rel, delta = self._times(f.t_ns)
-        servo = "all" if item.servo == 0xFF else ("" if item.servo is None else str(item.servo))
+        servo = "all" if item.servo == BROADCAST else ("" if item.servo is None else str(item.servo))
         # Info, pairing and marks in one column, whichever of them there is.
         rules = dict.fromkeys(x.rule for x in ev.findings if x.rule not in _SHOWN)
         text = " ".join([x for x in (summary(item), pairing(ev)) if x] + [f"[{m}]" for m in [*marks(item), *rules]])

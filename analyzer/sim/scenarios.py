@@ -17,9 +17,8 @@ from collections.abc import Iterator, Sequence
 from typing import Any, NamedTuple
 
 from dissectors import BY_NAME, DataId, StopMode, build
+from dissectors.envelope import BROADCAST
 from dissectors.syncasync import SYNC_LENGTHS
-
-BROADCAST = 0xFF
 
 
 class Send(NamedTuple):

@@ -52,8 +52,9 @@ from collections.abc import Callable
 from functools import partial
 from typing import Any
 
-from analyzer.state import BROADCAST, DAMPING, HOLDING, MOVES, RELEASED, STOP_STATES
+from analyzer.state import DAMPING, HOLDING, MOVES, RELEASED, STOP_STATES
 from dissectors import REGISTRY, Cmd, DataId, build
+from dissectors.envelope import BROADCAST
 from dissectors.syncasync import SYNC_INNER
 
 from . import profile

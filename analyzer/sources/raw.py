@@ -5,6 +5,7 @@ from collections.abc import Callable, Iterator
 from typing import BinaryIO
 
 from analyzer.model import NONE, Chunk
+from dissectors.envelope import HEADERS
 
 NAME = "raw"
 DESCRIPTION = "raw binary, the bytes as they were on the wire (no time)"
@@ -16,7 +17,7 @@ BLOCK = 64 * 1024
 
 def sniff(head: bytes) -> bool:
     """A frame header somewhere in the head. The registry asks last, so text formats win."""
-    return b"\x12\x4c" in head or b"\x05\x1c" in head
+    return any(h in head for h in HEADERS.values())
 
 
 def read(stream: BinaryIO, warn: Callable[[str], None], name: str = "-") -> Iterator[Chunk]:

@@ -19,6 +19,7 @@ from analyzer.model import Decoded, Event
 from analyzer.output.records import filter_record
 from analyzer.output.summary import marks, summary
 from analyzer.output.text import _SHOWN, color_of, pairing
+from dissectors.envelope import BROADCAST
 
 DIR = {"command": "cmd", "response": "rsp"}
 TIME_MODES = ("relative", "absolute", "delta", "epoch")
@@ -43,7 +44,7 @@ def render(ev: Event) -> Row:
     # Info, pairing and marks, as the text listing writes them.
     rules = dict.fromkeys(f.rule for f in ev.findings if f.rule not in _SHOWN)
     info = " ".join([x for x in (summary(item), pairing(ev)) if x] + [f"[{m}]" for m in [*marks(item), *rules]])
-    servo = "all" if item.servo == 0xFF else ("" if item.servo is None else str(item.servo))
+    servo = "all" if item.servo == BROADCAST else ("" if item.servo is None else str(item.servo))
     return Row(DIR[item.frame.kind], servo, item.name, info, level, color_of(ev))
 
 

@@ -29,7 +29,7 @@ from analyzer.output.summary import hexdump, summary, tree
 from analyzer.pipeline import decode
 from analyzer.sources import MAX_NS, MIN_NS, CaptureError, open_capture
 from dissectors import dissect, field_names
-from dissectors.common import envelope
+from dissectors.envelope import envelope
 
 ROOT = Path(__file__).resolve().parents[2]
 CORPUS = Path(__file__).resolve().parent / "corpus"
