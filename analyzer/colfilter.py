@@ -14,7 +14,6 @@ once, and `itertools.compress` turns it back into row numbers.
 from __future__ import annotations
 
 import functools
-import struct
 from collections.abc import Callable, Hashable, Iterable
 from itertools import compress, repeat
 from typing import Any
@@ -310,7 +309,7 @@ def _field(b: _Block, name: str) -> tuple[Keys, Value, Callable[[Any], dict[str,
     at: dict[int, tuple[Callable[..., tuple[Any, ...]], int, int] | None] = {}
     for (kind_name, cmd_id), spec in REGISTRY.items():
         if name in _field_names(spec):
-            pos = _offset(spec, name)
+            pos = spec.flat_field(name)
             at[KINDS.index(kind_name) << 16 | cmd_id] = None if pos is None else (
                 pos[0].unpack_from, 4 + pos[1], 5 + _flat_size(spec))
     ix, lo, hi = b.ix, b.lo, b.hi
@@ -339,16 +338,3 @@ def _flat_size(spec: Spec) -> int:
     assert spec.flat is not None
     size: int = spec.flat[0].size
     return size
-
-
-def _offset(spec: Spec, name: str) -> tuple[struct.Struct, int] | None:
-    """(a struct of the field alone, its offset in the content) in a flat layout; None if not flat."""
-    if spec.flat is None or spec.extended:
-        return None
-    st, names = spec.flat
-    fmt = st.format
-    order, codes = fmt[0], fmt[1:]
-    if order not in "<>=!@" or not codes.isalpha() or len(codes) != len(names):
-        return None  # counts or padding in the format: not one code a field
-    k = names.index(name)
-    return struct.Struct(order + codes[k]), struct.calcsize(order + codes[:k])

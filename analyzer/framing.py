@@ -54,6 +54,7 @@ import re
 from bisect import bisect_right
 from collections.abc import Callable, Iterable, Iterator
 from itertools import accumulate, count
+from typing import Protocol
 
 from dissectors import REGISTRY
 from dissectors.envelope import EXTENDED, EXTENDED_HEAD, HEAD, HEADERS, KIND_OF, MAX_SHORT_LENGTH, MODULUS
@@ -87,6 +88,13 @@ for (_b, _cmd), (_longest, _lengths, _ext) in _LIMITS.items():
 TAKEN = bytes(_taken)
 
 Bounds = tuple[int, int, int, int, int, int, int, int, int]  # model.Chunk.bounds
+
+
+class LaneLike(Protocol):
+    """lane.Lane, as split() sees it."""
+
+    def ready(self, sp: Splitter) -> bool: ...
+    def run(self, chunk: Chunk, chunks: Iterator[Chunk], sp: Splitter) -> list[Chunk]: ...
 
 HELD_NS = 1_000_000_000  # how long before its stamp the first read of a capture may have been held, at most
 # Reads that crowd more bytes than the rate carries: that many, and that share, and it is the rate.
@@ -622,14 +630,24 @@ def _channel(channel: int) -> str:
 
 
 def split(chunks: Iterable[Chunk], *, char_ns: int = 0, on_splitter: Callable[[Splitter], None] | None = None,
-          warn: Callable[[str], None] | None = None) -> Iterator[Frame | Junk | Tick]:
+          warn: Callable[[str], None] | None = None, lane: LaneLike | None = None) -> Iterator[Frame | Junk | Tick]:
     """Frames and junk of a whole capture; one splitter per channel, numbered in one sequence.
 
-    An empty chunk with a time (an idle live port) comes out as a Tick.
+    An empty chunk with a time (an idle live port) comes out as a Tick. A `lane` (lane.py) is
+    offered each chunk read when the pass is through everything before it; what it takes
+    never comes out here.
     """
     numbers = count(1)
     splitters: dict[int, Splitter] = {}
-    for chunk in chunks:
+    chunks = iter(chunks)
+    back: list[Chunk] = []  # chunks the lane looked at and left to this path, in order
+    while True:
+        if back:
+            chunk, offer = back.pop(0), False
+        elif (chunk := next(chunks, None)) is None:  # type: ignore[assignment]
+            break
+        else:
+            offer = lane is not None
         if not chunk.data:
             if chunk.t_ns is not None:
                 yield Tick(chunk.t_ns)
@@ -640,6 +658,10 @@ def split(chunks: Iterable[Chunk], *, char_ns: int = 0, on_splitter: Callable[[S
                                                      warn=warn)
             if on_splitter:
                 on_splitter(sp)
+        if offer and lane is not None and lane.ready(sp):
+            # Everything before this chunk is through the whole pass (the consumer asked for more).
+            back = lane.run(chunk, chunks, sp)
+            continue
         yield from sp.feed(chunk.data, chunk.t_ns, chunk.start, chunk.prev_ns, chunk.latency_ns, chunk.bounds)
     for sp in splitters.values():
         yield from sp.flush()

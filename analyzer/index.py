@@ -24,18 +24,21 @@ import time
 from array import array
 from collections import OrderedDict
 from collections.abc import Callable, Iterable, Iterator
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from dissectors import dissect
 
-from .model import COMMAND, JUNK_REASONS, RESPONSE, Chunk, Decoded, Event, Finding, Frame, Junk, Tick
+from .model import RECORD_KINDS, Chunk, Decoded, Event, Finding, Frame, Junk, Tick
 from .options import DEFAULT_BAUD, Options
 from .pipeline import Chain
 from .sources import Capture
 from .state import BusState
 
+if TYPE_CHECKING:
+    from .lane import Lane
+
 # Record kinds (column `kind`): a frame's direction, or a junk run's reason.
-KINDS = (COMMAND, RESPONSE, *JUNK_REASONS)
+KINDS = RECORD_KINDS
 _KIND = {k: i for i, k in enumerate(KINDS)}
 JUNK_KINDS = 2  # kind >= this is junk
 
@@ -324,16 +327,30 @@ class Builder:
 
     def __init__(self, index: FrameIndex, capture: Capture, options: Options | None = None, *,
                  warn: Callable[[str], None] = lambda m: None,
-                 on_event: Callable[[Event], None] | None = None) -> None:
+                 on_event: Callable[[Event], None] | None = None,
+                 on_rows: Callable[[FrameIndex, int, int], None] | None = None, lane: bool = True) -> None:
         self.index = index
         # The chain reads the capture through the index, which keeps its bytes.
         options = options or Options(baud=capture.baud or DEFAULT_BAUD)  # a capture's own rate, else the default
         self.chain = Chain(dataclasses.replace(capture, chunks=index.tee(capture.chunks)), options, warn)
         self.on_event = on_event
+        # The plain lane (lane.py) writes runs of plain pairs with no Event: whoever counts events
+        # counts those records from the columns, with on_rows(index, lo, hi).
+        self.on_rows = on_rows
+        # Not on a port or a file still being written: a run waits in the source for its next
+        # chunk, and what it took would show only as a checkpoint or the run ends.
+        live = capture.live is not None or capture.followed is not None
+        self.lane = lane and not live and (on_event is None or on_rows is not None)
         self._stop = threading.Event()
+        self._lane: Lane | None = None
         # Set by a reader once it has shown the first batch: until then the pass waits (a second at
         # most), so the reader's first screen does not compete with it for the interpreter.
         self.shown = threading.Event()
+
+    @property
+    def taken(self) -> int:
+        """Records the plain lane wrote."""
+        return 0 if self._lane is None else self._lane.taken
 
     @property
     def error(self) -> str | None:
@@ -346,7 +363,24 @@ class Builder:
         index, on_event, stop = self.index, self.on_event, self._stop
         add, complete = index.add, index.complete
         since, last, told = 0, time.monotonic(), (0, 0)
-        for item, events in self.chain.records():
+
+        def rows(lo: int, hi: int) -> None:  # what the lane wrote
+            nonlocal since, last, told
+            if self.on_rows is not None:
+                self.on_rows(index, lo, hi)
+            since += hi - lo
+            if on_batch is not None and (since >= every or time.monotonic() - last >= period_s):
+                on_batch()
+                if told == (0, 0):
+                    self.shown.wait(FIRST_SHOW_S)
+                told = (index.count, index.analysed)
+                since, last = 0, time.monotonic()
+
+        from .lane import Lane  # here: lane imports this module
+
+        lane = Lane(index, self.chain.analyzer, stopped=stop.is_set, on_rows=rows, every=every) if self.lane else None
+        self._lane = lane
+        for item, events in self.chain.records(lane):
             if stop.is_set():
                 break
             if item is not None and not isinstance(item, Tick):

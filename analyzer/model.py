@@ -123,6 +123,8 @@ def bounds_of(f: Frame) -> tuple[int, int, int, int, int, int, int, int, int]:
 # first byte of a header, and then the capture ended.
 NOISE, FALSE_HEADER, CAPTURE_START, CAPTURE_END = "noise", "false_header", "capture_start", "capture_end"
 JUNK_REASONS = (NOISE, FALSE_HEADER, CAPTURE_START, CAPTURE_END)
+# What a record is: a frame's direction or a junk run's reason (the frame index's `kind` column).
+RECORD_KINDS = (COMMAND, RESPONSE, *JUNK_REASONS)
 EDGE_JUNK = frozenset((CAPTURE_START, CAPTURE_END))  # the capture's edges, not the bus's fault
 
 

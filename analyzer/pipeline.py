@@ -13,7 +13,7 @@ from collections.abc import Callable, Iterable, Iterator
 from dissectors import Cmd, DataId, dissect
 
 from .analysis import Analyzer
-from .framing import Splitter, split
+from .framing import LaneLike, Splitter, split
 from .model import COMMAND, ESTIMATED, RESPONSE, Chunk, Decoded, Event, Frame, Junk, Tick
 from .options import DEFAULT_BAUD, Options, char_ns
 from .sources import Capture, CaptureError
@@ -38,14 +38,14 @@ class BaudWatch:
 
 
 def decode(chunks: Iterable[Chunk], *, baud: int = DEFAULT_BAUD, warn: Callable[[str], None] | None = None,
-           on_baud: Callable[[int, Decoded], None] | None = None,
-           splitters: list[Splitter] | None = None) -> Iterator[Decoded | Junk | Tick]:
+           on_baud: Callable[[int, Decoded], None] | None = None, splitters: list[Splitter] | None = None,
+           lane: LaneLike | None = None) -> Iterator[Decoded | Junk | Tick]:
     """Frames decoded, junk and ticks; `splitters`, when given, gets the splitter of each channel."""
     if splitters is None:
         splitters = []
     watch = BaudWatch()
     write_data = Cmd.WRITE_DATA  # looked up once: an enum member's look-up costs about 70 ns on Python 3.11
-    for item in split(chunks, char_ns=char_ns(baud), on_splitter=splitters.append, warn=warn):
+    for item in split(chunks, char_ns=char_ns(baud), on_splitter=splitters.append, warn=warn, lane=lane):
         if not isinstance(item, Frame):
             yield item
             continue
@@ -151,12 +151,13 @@ class Chain:
         self.error: str | None = None
         self._load = LineLoad()
 
-    def records(self) -> Iterator[tuple[Decoded | Junk | Tick | None, list[Event]]]:
+    def records(self, lane: LaneLike | None = None) -> Iterator[tuple[Decoded | Junk | Tick | None, list[Event]]]:
+        """With a `lane` (lane.py, the index's), the plain runs it takes go straight into its index."""
         baud = self.options.baud
         analyzer = self.analyzer
         splitters: list[Splitter] = []
         for item in decode(self._load.count(self._chunks()), baud=baud, warn=self.warn, on_baud=self._on_baud,
-                           splitters=splitters):
+                           splitters=splitters, lane=lane):
             yield item, analyzer.feed(item)
         yield None, analyzer.flush()  # the end: what was still waiting
         if self.options.baud == baud:

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any, TypeVar, cast
 from dissectors import REGISTRY, Cmd, DataId
 from dissectors.envelope import BROADCAST, EXTENDED, EXTENDED_HEAD, HEAD, OVERHEAD, checksum
 from dissectors.syncasync import SYNC_LENGTHS
-from dissectors.units import BAUD_CODES, DATA_IDS, STOP_MODES
+from dissectors.units import BAUD_CODES, DATA_IDS, STATUS_BITS, STOP_MODES
 
 from .bounds import Undecided, ms, straddled
 from .model import CAPTURE_END, CAPTURE_START, EDGE_JUNK, Decoded, Event, Frame, Junk, earliest, end_bounds, latest
@@ -98,14 +98,17 @@ class Rule:
     check: Callable[[Facts], Result]
     needs_time: bool = False  # looks only at times: silent on a capture without them
     needs: int = 0  # on commands and responses: called only when one of these SIGNALS is set (0: always)
+    # (field, mask): has something to say only of a frame whose field has one of these bits set, so
+    # that a frame with none is plain to it (lane.py takes such frames in bulk)
+    bits: tuple[str, int] | None = None
 
 
 RULES: dict[str, Rule] = {}
 
 
 def rule(id: str, severity: str, section: str, description: str, on: str | tuple[str, ...] = FRAME,
-         cmds: Collection[int] | None = None, needs_time: bool = False, needs: tuple[str, ...] = ()
-         ) -> Callable[[Callable[[F], Result]], Callable[[F], Result]]:
+         cmds: Collection[int] | None = None, needs_time: bool = False, needs: tuple[str, ...] = (),
+         bits: tuple[str, int] | None = None) -> Callable[[Callable[[F], Result]], Callable[[F], Result]]:
     def register(check: Callable[[F], Result]) -> Callable[[F], Result]:
         ons = frozenset((on,) if isinstance(on, str) else on)
         mask = 0
@@ -113,7 +116,7 @@ def rule(id: str, severity: str, section: str, description: str, on: str | tuple
             mask |= 1 << SIGNALS.index(signal)
         # The analysis gives each rule the Facts its `on` promises (FrameFacts, JunkFacts).
         RULES[id] = Rule(id, severity, section, description, ons, None if cmds is None else frozenset(cmds),
-                         cast("Callable[[Facts], Result]", check), needs_time, mask)
+                         cast("Callable[[Facts], Result]", check), needs_time, mask, bits)
         return check
 
     return register
@@ -553,14 +556,18 @@ def _failure(x: FrameFacts) -> Result:
     return None
 
 
+_NOT_PROTECTION = ("executing", "execution_error")
+_PROTECTION = sum(1 << b for b, name in enumerate(STATUS_BITS) if name not in _NOT_PROTECTION)
+
+
 @rule("servo.protection", "warning", "appendix A",
       "status bits for stall, over/under-voltage, overcurrent, overpower, overtemperature", on=RESPONSE,
-      cmds=(Cmd.DATA_MONITOR, Cmd.READ_DATA))
+      cmds=(Cmd.DATA_MONITOR, Cmd.READ_DATA), bits=("status", _PROTECTION))
 def _protection(x: FrameFacts) -> Result:
     flags = x.d.units.get("status_flags")
     if not flags:
         return None
-    raised = [f for f in flags if f not in ("executing", "execution_error")]
+    raised = [f for f in flags if f not in _NOT_PROTECTION]
     s = x.state.servos.get(x.d.servo) if x.d.servo is not None else None
     before = set(s.status_flags) if s else set()
     new = [f for f in raised if f not in before]  # report when a protection starts, not every poll

@@ -84,6 +84,18 @@ class Spec:
         own = self.fields
         return own[name] if own is not None and name in own else FIELDS[name]
 
+    def flat_field(self, name: str) -> tuple[struct.Struct, int] | None:
+        """(a struct of the field alone, its offset in the content) in a flat layout of one code a
+        field; None when the layout is not that, or has no such field."""
+        if self.flat is None or self.extended:
+            return None
+        st, names = self.flat
+        order, codes = st.format[0], st.format[1:]
+        if order not in "<>=!@" or not codes.isalpha() or len(codes) != len(names) or name not in names:
+            return None  # counts or padding in the format: not one code a field
+        k = names.index(name)
+        return struct.Struct(order + codes[k]), struct.calcsize(order + codes[:k])
+
 
 def ack_struct() -> Struct:
     """The optional action response of section 6.3: id, result (0x01 success, 0x00 failure)."""

@@ -7,17 +7,22 @@ always show the same numbers.
 from __future__ import annotations
 
 import json
+import operator
 from array import array
 from bisect import bisect_right
 from collections import Counter
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
 from analyzer.bounds import Undecided, undecided_line
-from analyzer.model import COMMAND, NONE, Decoded, Event, Frame, Junk
+from analyzer.model import COMMAND, NONE, RECORD_KINDS, Decoded, Event, Frame, Junk
 from analyzer.rules import RULES, UNDECIDED_NOUNS
+from dissectors import REGISTRY
 from dissectors.envelope import BROADCAST
 
 from .summary import plural
+
+if TYPE_CHECKING:
+    from analyzer.index import FrameIndex
 
 # Histogram bucket edges in ns: a 1-2-5 series from 1 us to 100 s, so bus timings of any scale read at a glance.
 EDGES = tuple(m * 10**e for e in range(3, 11) for m in (1, 2, 5)) + (10**11,)
@@ -145,6 +150,36 @@ class Stats:
             self.latency.add(ev.latency_ns)
         if f.kind == COMMAND and not f.truncated and ev.interval_ns is not None:
             self.interval.add(ev.interval_ns)  # start to start, as analysis measured it (section 1.3)
+
+    def add_rows(self, index: FrameIndex, lo: int, hi: int) -> None:
+        """Records lo..hi-1 of `index` as the plain lane wrote them (lane.py), counted from the
+        columns as `add` counts their events: timed frames of width 0, whole, with no findings,
+        a command with its answer's latency on the answer."""
+        if hi <= lo:
+            return
+        e = self.extent
+        e.frames += hi - lo
+        if e.narrowest is None or e.narrowest > 0:
+            e.narrowest = 0
+        size = sum(index.size[lo:hi])
+        e.bytes += size
+        e.timed_bytes += size
+        t = index.t[lo:hi]
+        first, last = min(t), max(map(operator.add, t, index.dur[lo:hi]))
+        if e.first_ns is None or first < e.first_ns:
+            e.first_ns = first
+        if e.last_ns is None or last > e.last_ns:
+            e.last_ns = last
+        kinds = index.kind[lo:hi]
+        for (cmd_id, kind), count in Counter(zip(index.cmd_id[lo:hi], kinds, strict=True)).items():
+            name = REGISTRY[(RECORD_KINDS[kind], cmd_id)].name
+            self.per_command[(cmd_id, name, RECORD_KINDS[kind])] += count
+        for (servo, kind), count in Counter(zip(index.servo[lo:hi], kinds, strict=True)).items():
+            self.per_servo[(servo, RECORD_KINDS[kind])] += count
+        self.latency.values.extend(filter((-1).__ne__, index.latency[lo:hi]))
+        intervals = index.widths.get("interval")
+        if intervals is not None:
+            self.interval.values.extend(map((-1).__add__, filter(None, intervals[lo:hi])))
 
     def document(self, capture: str, timing: str, baud: int) -> dict[str, Any]:
         """The numbers, as `stats --format json` prints them."""

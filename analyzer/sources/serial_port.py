@@ -50,7 +50,9 @@ from analyzer.model import ESTIMATED, Chunk
 NAME = "serial"
 TIMING = ESTIMATED
 READ_TIMEOUT_S = 0.02  # how long a read waits for a first byte: bounds how late a stop is noticed
-POLL_S = 0.00025  # a POSIX port's wait: a wait that finds it empty bounds the next bytes' times to after it
+# A POSIX port's wait: a wait that finds it empty bounds the next bytes' times to after it. At
+# 0.25 ms, with the reader at real-time priority on two cores, a view took seconds to see a key.
+POLL_S = 0.0005
 POLL_NS = round(POLL_S * 1e9)
 PURE_POLL_NS = 2_000_000  # the same, without the compiled core
 WAIT_NS = round(READ_TIMEOUT_S * 1e9)  # a POSIX port's read returns at least this often, to see a stop

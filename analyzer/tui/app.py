@@ -130,7 +130,7 @@ class ViewApp(App[None]):
         self.stats = LiveStats(self.options.char_ns)
         self.rates = Rates(self.index, baud)
         self.builder = Builder(self.index, capture, self.options, warn=self.warnings.append,
-                               on_event=self.stats.add)
+                               on_event=self.stats.add, on_rows=self.stats.add_rows)
         self.stats.stats.undecided = self.builder.chain.analyzer.undecided  # what the bounds leave undecided
         self.error: str | None = None  # why the capture stopped early
         self.crash: Exception | None = None  # a bug in the view, which ended it

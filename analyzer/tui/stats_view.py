@@ -8,6 +8,7 @@ from textual.app import ComposeResult
 from textual.containers import VerticalScroll
 from textual.widgets import Static
 
+from analyzer.index import FrameIndex
 from analyzer.model import Event
 from analyzer.output.stats import Stats, write_text
 
@@ -22,6 +23,11 @@ class LiveStats:
     def add(self, ev: Event) -> None:
         with self._lock:
             self.stats.add(ev)
+
+    def add_rows(self, index: FrameIndex, lo: int, hi: int) -> None:
+        """The records the plain lane wrote (no Event: Stats.add_rows counts them from the columns)."""
+        with self._lock:
+            self.stats.add_rows(index, lo, hi)
 
     def text(self, capture: str, timing: str, baud: int) -> str:
         with self._lock:

@@ -1,0 +1,326 @@
+"""The plain lane: runs of a healthy poll taken into the frame index in bulk, not a record at a time.
+
+Most of a capture is one question and its answer, again and again: a read or a ping to one
+servo, answered at once, each frame a block of its own (pcapng from `export`, the sim, a
+tap that stamps its bytes). For such a pair the careful path (splitter, dissector, analysis,
+index) makes a Frame, a Decoded, an Event and a Facts refill each, and finds nothing. The
+lane takes the pair straight from its two chunks into the index's columns, with what
+analysis would have added (pairing, latency, interval), and stops at the first record
+that is anything else: that record, and all after it until the lane can start again,
+take the careful path.
+
+The lane starts only where the careful path has nothing pending (no bytes in the
+splitter, no answer expected, no async write armed), so it ends with the analysis
+and the index in the state the careful path would have left them:
+- the splitter's stream offset, frame numbers, last time and read-fit counts;
+- the pairer's counts, the last command (analysis's `prev_command`), the capture's extent;
+- the bus state, replayed at the end of each slice from the last answer of each servo and
+  command (a read changes nothing but a servo's readings, the last of each wins), so the
+  index's checkpoints every CHECKPOINT records are the careful path's.
+A pair is plain when no rule has anything to say of it: the commands whose clean frames
+raise no rule at all (analysis._for with no signals), no signal raised (an interval
+inside the limits, an answer inside the timeout and the latency limit, no broadcast).
+
+tests/test_lane.py holds the lane to the careful path on every capture the tests know.
+"""
+from __future__ import annotations
+
+import copy
+from collections.abc import Callable, Iterator
+from itertools import islice
+
+from dissectors import REGISTRY, Cmd, Spec
+from dissectors.envelope import BROADCAST, COMMAND_HEADER, HEAD, OVERHEAD, RESPONSE_HEADER, checksum
+
+from .analysis import Analyzer
+from .framing import Splitter
+from .index import CHECKPOINT, CHECKSUM_OK, FrameIndex
+from .model import COMMAND, RESPONSE, Chunk, Decoded, Event
+from .pairing import ECHO_DATA_ID
+from .state import BusState
+
+# Commands that change a servo or the bus (state._command follows them), or that a baud watch reads.
+_ACTING = frozenset((Cmd.ASYNC_WRITE, Cmd.ASYNC_ACTIVATE, Cmd.WRITE_DATA, Cmd.SYNC, Cmd.STOP, Cmd.DAMPING,
+                     Cmd.SINGLE_TURN_BASIC, Cmd.SINGLE_TURN_TIME, Cmd.SINGLE_TURN_SPEED, Cmd.MULTI_TURN_BASIC,
+                     Cmd.MULTI_TURN_TIME, Cmd.MULTI_TURN_SPEED, Cmd.RESET_LOOP, Cmd.SET_ORIGIN))
+_U32 = 0xFFFFFFFF
+_I32 = 0x7FFFFFFF
+
+
+Guard = tuple[Callable[..., tuple[int, ...]], int, int]  # unpack_from, the field's offset in the frame, bits
+
+
+def plain_commands(analyzer: Analyzer) -> dict[int, tuple[int, int, tuple[Guard, ...]]]:
+    """cmd_id -> (command frame size, answer frame size, guards) of the questions the lane takes.
+
+    A clean frame of these is looked at by no rule, or only by rules with `bits`: an answer with
+    one of those bits set in its field is not plain (its guards say so)."""
+    out: dict[int, tuple[int, int, tuple[Guard, ...]]] = {}
+    for (kind, cmd_id), ask in REGISTRY.items():
+        answer = REGISTRY.get((RESPONSE, cmd_id))
+        if kind != COMMAND or answer is None or cmd_id in _ACTING or cmd_id in ECHO_DATA_ID:
+            continue
+        if ask.response != "fixed" or not (ask.documented and answer.documented):
+            continue
+        if not (_servo_first(ask) and _servo_first(answer)):
+            continue
+        if analyzer._for(COMMAND, cmd_id, False, 0):
+            continue  # a rule looks at every clean one
+        guards = []
+        for r in analyzer._for(RESPONSE, cmd_id, False, 0):
+            bits = r.bits
+            at = None if bits is None else answer.flat_field(bits[0])
+            if bits is None or at is None:
+                break  # a rule looks at every clean answer
+            guards.append((at[0].unpack_from, HEAD + at[1], bits[1]))
+        else:
+            assert ask.flat is not None and answer.flat is not None  # _servo_first says so
+            out[cmd_id] = (OVERHEAD + ask.flat[0].size, OVERHEAD + answer.flat[0].size, tuple(guards))
+    return out
+
+
+def _servo_first(spec: Spec) -> bool:
+    """A flat layout of one fixed size whose first field is the servo id, a byte."""
+    at = spec.flat_field("servo_id")
+    return at is not None and at[1] == 0 and at[0].size == 1 and spec.flat is not None and spec.flat[0].size < 0xFF
+
+
+class Lane:
+    """Takes plain pairs from a capture's chunks into `index` (see the module's docstring).
+
+    Each pair is readable in the index as soon as it is written (a source may keep the lane
+    waiting for the next chunk). `stopped()` is asked at each checkpoint (every CHECKPOINT
+    records): the lane hands the rest back, so that the pass sees its stop. `on_rows(lo, hi)` is
+    told of the records written, every `every` of them and at the end of a run (the TUI counts
+    its statistics from the columns, and tells its reader)."""
+
+    def __init__(self, index: FrameIndex, analyzer: Analyzer, *, stopped: Callable[[], bool] = lambda: False,
+                 on_rows: Callable[[int, int], None] | None = None, every: int = CHECKPOINT) -> None:
+        self.index = index
+        self.analyzer = analyzer
+        self.plain = plain_commands(analyzer)
+        self.stopped = stopped
+        self.on_rows = on_rows
+        self.every = min(every, CHECKPOINT)  # records between two calls of on_rows, at most
+        self.told = 0  # records on_rows has been told of
+        self.taken = 0  # records the lane wrote
+
+    def ready(self, sp: Splitter) -> bool:
+        """Can a run start at the next chunk: nothing pending anywhere, a time to go on from?"""
+        a = self.analyzer
+        return (bool(self.plain) and not sp._buf and sp._last_t is not None and not a._queue and not a.pairer.open
+                and not a.state.async_armed and self.index.count == self.index.analysed)
+
+    def run(self, chunk: Chunk, chunks: Iterator[Chunk], sp: Splitter) -> list[Chunk]:
+        """Take plain pairs from `chunk` on. Returns the chunks looked at and not taken, in order,
+        for the careful path: empty when the chunks ended inside the run."""
+        ix, a = self.index, self.analyzer
+        o, pairer = a.options, a.pairer
+        plain = self.plain
+        ch, lat_ch = sp.char_ns, pairer.char_ns
+        timeout, lat_max = o.timeout_ns, o.latency_max_ns
+        int_min, int_max = o.interval_min_ns, o.interval_max_ns
+        channel = sp.channel
+        prev = a._prev_command
+        prev_t = prev_lo = prev_hi = None
+        if prev is not None and prev.t_ns is not None:
+            prev_t = prev.t_ns
+            prev_lo = prev_t if prev.t_lo_ns is None else prev.t_lo_ns
+            prev_hi = prev_t if prev.t_hi_ns is None else prev.t_hi_ns
+        floor = sp._last_t
+        assert floor is not None  # ready() says so
+        offset, size, t_col, dur, chan, kind, flags = ix.offset, ix.size, ix.t, ix.dur, ix.channel, ix.kind, ix.flags
+        cmd_col, servo_col, length_col, pair, responses, latency = (
+            ix.cmd_id, ix.servo, ix.length, ix.pair, ix.responses, ix.latency)
+        put, odd = ix._put, ix._odd
+        s = _Slice(self, sp, ix.count)
+        base, i = sp._base, ix.count
+        fit, crowded, reads = sp.fit_ns, 0, 0
+        back: list[Chunk] = []
+        ask: Chunk | None = chunk
+        while ask is not None:
+            data = ask.data
+            n = len(data)
+            # The question: a chunk of one whole plain command, timed after the one before.
+            if (ask.channel != channel or ask.prev_ns is not None or ask.start or ask.bounds is not None
+                    or (t_end := ask.t_ns) is None or t_end < floor or n < OVERHEAD or data[:2] != COMMAND_HEADER):
+                back = [ask]
+                break
+            sizes = plain.get(data[2])
+            if sizes is None or n != sizes[0] or data[3] != n - OVERHEAD or checksum(data[:-1]) != data[-1] \
+                    or (servo := data[HEAD]) == BROADCAST:
+                back = [ask]
+                break
+            t = max(t_end - (n - 1) * ch, floor)
+            interval = int_lo = int_hi = -1
+            if prev_t is not None:
+                assert prev_lo is not None and prev_hi is not None
+                interval, int_lo, int_hi = t - prev_t, t - prev_hi, t - prev_lo
+                if int_lo < int_min or int_hi > int_max:
+                    back = [ask]  # too soon, or too late within a burst: the rules have something to say
+                    break
+            answer = next(chunks, None)
+            if answer is None:
+                back = [ask]
+                break
+            data_r = answer.data
+            m = len(data_r)
+            r_end = answer.t_ns
+            if (answer.channel != channel or answer.prev_ns is not None or answer.start or answer.bounds is not None
+                    or r_end is None or r_end < t_end or m != sizes[1] or data_r[:2] != RESPONSE_HEADER
+                    or data_r[2] != data[2] or data_r[3] != m - OVERHEAD or data_r[HEAD] != servo
+                    or checksum(data_r[:-1]) != data_r[-1]):
+                back = [ask, answer]  # the answer is not plain: both take the careful path
+                break
+            if sizes[2] and any(unpack(data_r, at)[0] & bits for unpack, at, bits in sizes[2]):
+                back = [ask, answer]  # a rule has something to say of this answer
+                break
+            rt = max(r_end - (m - 1) * ch, t_end)
+            silence = rt - lat_ch - t_end
+            lat = silence if silence > 0 else 0
+            if rt > t_end + timeout or lat > lat_max:
+                back = [ask, answer]
+                break
+            # Both plain: into the columns, as FrameIndex.add and complete would write them.
+            if i % CHECKPOINT == 0:
+                if self.stopped():
+                    back = [ask, answer]
+                    break
+                s.checkpoint()
+            if i - self.told >= self.every:
+                s.tell(i)
+            cmd_id = data[2]
+            for at, nb, tt, te, k in ((base, n, t, t_end, 0), (base + n, m, rt, r_end, 1)):
+                if k and (i + 1) % CHECKPOINT == 0:
+                    s.ask(servo)  # the command is in the state the answer's checkpoint keeps
+                    s.checkpoint()
+                offset.append(at)
+                size.append(nb)
+                t_col.append(tt)
+                if 0 <= te - tt < _U32:
+                    dur.append(te - tt)
+                else:
+                    odd[("dur", i + k + 1)] = te
+                    dur.append(_U32)
+                chan.append(channel)
+                kind.append(k)
+                flags.append(CHECKSUM_OK)
+                cmd_col.append(cmd_id)
+                servo_col.append(servo)
+                length_col.append(nb - OVERHEAD)
+            pair.append(i + 2)
+            responses.append(1)
+            latency.append(-1)
+            pair.append(i + 1)
+            responses.append(-1)
+            if lat < _I32:
+                latency.append(lat)
+            else:
+                odd[("latency", i + 2)] = lat
+                latency.append(-1)
+            if interval >= 0:
+                put("interval", i, interval + 1)
+                if int_lo != interval:  # the command before was a serial read's: its bounds have width
+                    put("int_lo", i, interval - int_lo)
+                if int_hi != interval:
+                    put("int_hi", i, int_hi - interval)
+            for since, nb in ((t_end - floor, n), (r_end - t_end, m)):
+                f = since // nb
+                if fit is None or f < fit:
+                    fit = f
+                crowded += f < ch
+                reads += 1
+            s.last_cmd = i
+            s.ask(servo)
+            s.answer(servo, cmd_id, i + 1)
+            s.end = r_end if s.end is None or r_end > s.end else s.end
+            prev_t = prev_lo = prev_hi = t
+            floor = r_end
+            base += n + m
+            i += 2
+            ix.count = i  # readable: its columns are written
+            ix.analysed = i
+            ask = next(chunks, None)
+        s.counts(base, floor, fit, crowded, reads)
+        s.close(i)
+        return back
+
+
+class _Slice:
+    """What a run wrote since it began, and how to leave everything as the careful path would."""
+
+    def __init__(self, lane: Lane, sp: Splitter, start: int) -> None:
+        self.lane, self.sp, self.start = lane, sp, start
+        lane.told = start  # what came before took the careful path: its events were counted
+        self.last_cmd = -1
+        self.end = lane.analyzer._facts.end_ns  # the capture's last byte so far
+        # The servos asked, in order, and (servo, cmd_id) -> the record of its last answer: for the
+        # analysis's state (the whole run) and the index's (since its last checkpoint).
+        self.asked: dict[int, None] = {}
+        self.answers: dict[tuple[int, int], int] = {}
+        self._ix_asked: dict[int, None] = {}
+        self._ix_answers: dict[tuple[int, int], int] = {}
+        self._counts = (sp._base, sp._last_t, sp.fit_ns, 0, 0)
+
+    def ask(self, servo: int) -> None:
+        self.asked[servo] = self._ix_asked[servo] = None
+
+    def answer(self, servo: int, cmd_id: int, i: int) -> None:
+        self.answers[(servo, cmd_id)] = self._ix_answers[(servo, cmd_id)] = i
+
+    def tell(self, i: int) -> None:
+        """on_rows of the records written since it was last told, up to i."""
+        lane = self.lane
+        if i > lane.told:
+            told, lane.told = lane.told, i
+            if lane.on_rows is not None:
+                lane.on_rows(told, i)
+
+    def counts(self, base: int, floor: int, fit: int | None, crowded: int, reads: int) -> None:
+        self._counts = (base, floor, fit, crowded, reads)
+
+    def checkpoint(self) -> None:
+        """The index's state before the record about to be written, kept as FrameIndex.add keeps it."""
+        ix = self.lane.index
+        _replay(ix._state, ix, self._ix_asked, self._ix_answers)
+        self._ix_asked, self._ix_answers = {}, {}
+        ix._checkpoints.append(copy.deepcopy(ix._state))
+
+    def close(self, i: int) -> None:
+        lane, sp = self.lane, self.sp
+        ix, a = lane.index, lane.analyzer
+        taken = i - self.start
+        if not taken:
+            return
+        base, floor, fit, crowded, reads = self._counts
+        sp._base, sp._last_t, sp.fit_ns = base, floor, fit
+        sp.crowded += crowded
+        sp.timed_reads += reads
+        next(islice(sp._numbers, taken - 1, taken), None)  # the numbers the lane's records took
+        pairer = a.pairer
+        pairer.records += taken
+        pairer.commands += taken // 2
+        x = a._facts
+        if x.start_ns is None:
+            x.start_ns = ix.t[self.start]
+        x.end_ns = a._unanswered.end_ns = self.end
+        _replay(ix._state, ix, self._ix_asked, self._ix_answers)
+        _replay(a.state, ix, self.asked, self.answers)
+        last = ix.item(self.last_cmd)
+        assert isinstance(last, Decoded)
+        a._prev_command = last.frame
+        pairer.last_command = Event(last)
+        lane.taken += taken
+        ix.count = ix.analysed = i
+        self.tell(i)
+
+
+def _replay(state: BusState, ix: FrameIndex, asked: dict[int, None], answers: dict[tuple[int, int], int]) -> None:
+    """The bus state after some plain pairs: the servos asked become known, in order, then each
+    servo and command's last answer, in the order they came (each overwrites what it reads)."""
+    for servo in asked:
+        state.servo(servo)
+    for i in sorted(answers.values()):
+        d = ix.item(i)
+        assert isinstance(d, Decoded)
+        state.update(d)
