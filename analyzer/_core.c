@@ -14,6 +14,7 @@
 
 #include <stddef.h>
 #include <stdint.h>
+#include <string.h>
 
 #include "_envelope.h" /* the packet envelope, from dissectors/envelope.py */
 
@@ -356,6 +357,269 @@ static PyObject *checksum(PyObject *module, PyObject *arg)
     return PyLong_FromUnsignedLong(sum);
 }
 
+/* -- the plain lane (analyzer/lane.py) ----------------------------------------------------- */
+
+#define SS_PLAIN_ROW 32u        /* a cmd_id's entry in the plain table (lane.plain_table) */
+#define SS_LANE_PARAMS 12
+#define SS_U32 0xFFFFFFFFLL
+#define SS_I32 0x7FFFFFFFLL
+
+typedef struct {
+    long long channel, ch, lat_ch, timeout, lat_max, int_min, int_max, floor, has_prev, prev_t, base, i;
+} ss_lane;
+
+typedef struct {  /* one chunk's parts, as the lane reads them */
+    const uint8_t *d;
+    size_t n;
+    long long t;
+} ss_chunk;
+
+static uint16_t ss_u16(const uint8_t *p) { return (uint16_t)(p[0] | p[1] << 8); }
+static uint32_t ss_u32(const uint8_t *p) { return (uint32_t)p[0] | (uint32_t)p[1] << 8 | (uint32_t)p[2] << 16 | (uint32_t)p[3] << 24; }
+
+/* A chunk the lane can take: a tuple of model.Chunk's fields, bytes on the lane's channel, not a
+ * start stamp, no serial read's bounds, no frame's own bounds, a time. 0: no; -1: an error. */
+static int ss_lane_chunk(PyObject *c, long long channel, ss_chunk *out)
+{
+    PyObject *t, *data, *ch;
+    int overflow;
+
+    if (!PyTuple_Check(c) || PyTuple_GET_SIZE(c) < 7)
+        return 0;
+    t = PyTuple_GET_ITEM(c, 0);
+    data = PyTuple_GET_ITEM(c, 1);
+    ch = PyTuple_GET_ITEM(c, 2);
+    if (!PyLong_Check(t) || !PyBytes_CheckExact(data) || !PyLong_Check(ch)
+            || PyTuple_GET_ITEM(c, 3) != Py_False || PyTuple_GET_ITEM(c, 4) != Py_None
+            || PyTuple_GET_ITEM(c, 6) != Py_None)
+        return 0;
+    if (PyLong_AsLongLongAndOverflow(ch, &overflow) != channel || overflow)
+        return 0;
+    out->t = PyLong_AsLongLongAndOverflow(t, &overflow);
+    if (overflow || (out->t == -1 && PyErr_Occurred()))
+        return overflow ? 0 : -1;
+    out->d = (const uint8_t *)PyBytes_AS_STRING(data);
+    out->n = (size_t)PyBytes_GET_SIZE(data);
+    return 1;
+}
+
+/* One whole frame of kind (its header's two bytes) h0 h1, of this size and cmd_id (any: -1). */
+static int ss_lane_frame(const ss_chunk *c, int h0, int h1, size_t size)
+{
+    return c->n == size && c->n >= SS_OVERHEAD && c->d[0] == h0 && c->d[1] == h1
+        && c->d[3] == c->n - SS_OVERHEAD && ss_checksum(c->d, c->n - 1) == c->d[c->n - 1];
+}
+
+typedef struct {
+    char *buf;
+    size_t len, cap;
+} ss_out;
+
+static int ss_put(ss_out *o, const void *v, size_t size)
+{
+    if (o->len + size > o->cap) {
+        size_t cap = o->cap ? o->cap * 2 : 4096;
+        char *b;
+        while (cap < o->len + size)
+            cap *= 2;
+        if ((b = PyMem_Realloc(o->buf, cap)) == NULL) {
+            PyErr_NoMemory();
+            return -1;
+        }
+        o->buf = b;
+        o->cap = cap;
+    }
+    memcpy(o->buf + o->len, v, size);
+    o->len += size;
+    return 0;
+}
+
+enum { C_OFFSET, C_SIZE, C_T, C_DUR, C_CMD, C_SERVO, C_LENGTH, C_LATENCY, C_INTERVAL, C_PAIR, C_COLUMNS };
+
+static PyObject *lane_pairs(PyObject *module, PyObject *const *args, Py_ssize_t nargs)
+{
+    PyObject *chunks, *ask, *answer = NULL, *result = NULL, *cols = NULL;
+    Py_buffer plain;
+    ss_lane p;
+    long long *fields = &p.channel, room, k = 0, fit = -1, crowded = 0, reads = 0, end = -1;
+    int ended = 0, ok, c;
+    ss_out out[C_COLUMNS];
+
+    (void)module;
+    if (ss_nargs("lane_pairs", nargs, 5) < 0)
+        return NULL;
+    chunks = args[0];
+    if (!PyIter_Check(chunks)) {
+        PyErr_SetString(PyExc_TypeError, "chunks must be an iterator");
+        return NULL;
+    }
+    if (!PyTuple_Check(args[3]) || PyTuple_GET_SIZE(args[3]) != SS_LANE_PARAMS) {
+        PyErr_Format(PyExc_TypeError, "params must be a tuple of %d ints", SS_LANE_PARAMS);
+        return NULL;
+    }
+    for (c = 0; c < SS_LANE_PARAMS; c++) {
+        fields[c] = PyLong_AsLongLong(PyTuple_GET_ITEM(args[3], c));
+        if (fields[c] == -1 && PyErr_Occurred())
+            return NULL;
+    }
+    room = PyLong_AsLongLong(args[4]);
+    if (room == -1 && PyErr_Occurred())
+        return NULL;
+    if (PyObject_GetBuffer(args[2], &plain, PyBUF_SIMPLE) < 0)
+        return NULL;
+    if (plain.len != 256 * SS_PLAIN_ROW) {
+        PyErr_Format(PyExc_ValueError, "plain must be %u bytes, not %zd", 256 * SS_PLAIN_ROW, plain.len);
+        PyBuffer_Release(&plain);
+        return NULL;
+    }
+    memset(out, 0, sizeof out);
+    ask = args[1];
+    Py_INCREF(ask);
+    while (k < room) {
+        ss_chunk q, a;
+        const uint8_t *row;
+        long long t, rt, lat, interval = 0, f;
+        int32_t v32;
+        uint32_t u32;
+        int16_t v16;
+        int64_t v64;
+        unsigned g;
+
+        if ((ok = ss_lane_chunk(ask, p.channel, &q)) <= 0) {
+            if (ok < 0)
+                goto fail;
+            break;
+        }
+        if (q.n < SS_OVERHEAD || q.t < p.floor)
+            break;
+        row = (const uint8_t *)plain.buf + q.d[2] * SS_PLAIN_ROW;
+        if (!ss_u16(row) || !ss_lane_frame(&q, SS_COMMAND_0, SS_COMMAND_1, ss_u16(row)) || q.d[SS_HEAD] == SS_BROADCAST)
+            break;
+        t = q.t - (long long)(q.n - 1) * p.ch;
+        if (t < p.floor)
+            t = p.floor;
+        if (p.has_prev) {
+            interval = t - p.prev_t;
+            if (interval < p.int_min || interval > p.int_max || interval + 1 >= SS_I32)
+                break;
+        }
+        if ((answer = PyIter_Next(chunks)) == NULL) {
+            if (PyErr_Occurred())
+                goto fail;
+            break;  /* the chunks ended after the question: it takes the careful path */
+        }
+        if ((ok = ss_lane_chunk(answer, p.channel, &a)) <= 0) {
+            if (ok < 0)
+                goto fail;
+            break;
+        }
+        if (a.t < q.t || !ss_lane_frame(&a, SS_RESPONSE_0, SS_RESPONSE_1, ss_u16(row + 2)) || a.d[2] != q.d[2]
+                || a.d[SS_HEAD] != q.d[SS_HEAD])
+            break;
+        for (g = 0; g < row[4]; g++) {  /* a rule's bits= in a field of the answer */
+            const uint8_t *guard = row + 8 + 8 * g;
+            size_t at = ss_u16(guard), width = guard[2];
+            uint32_t value = width == 1 ? a.d[at] : width == 2 ? ss_u16(a.d + at) : ss_u32(a.d + at);
+            if (value & ss_u32(guard + 4))
+                break;
+        }
+        if (g < row[4])
+            break;
+        rt = a.t - (long long)(a.n - 1) * p.ch;
+        if (rt < q.t)
+            rt = q.t;
+        lat = rt - p.lat_ch - q.t;
+        if (lat < 0)
+            lat = 0;
+        if (rt > q.t + p.timeout || lat > p.lat_max || lat >= SS_I32 || q.t - t >= SS_U32 || a.t - rt >= SS_U32)
+            break;
+        /* Both plain: their rows, as FrameIndex.add and complete write them. */
+        v64 = p.base;
+        ok = ss_put(&out[C_OFFSET], &v64, 8);
+        v64 = p.base + (long long)q.n;
+        ok |= ss_put(&out[C_OFFSET], &v64, 8);
+        u32 = (uint32_t)q.n;
+        ok |= ss_put(&out[C_SIZE], &u32, 4);
+        u32 = (uint32_t)a.n;
+        ok |= ss_put(&out[C_SIZE], &u32, 4);
+        v64 = t;
+        ok |= ss_put(&out[C_T], &v64, 8);
+        v64 = rt;
+        ok |= ss_put(&out[C_T], &v64, 8);
+        u32 = (uint32_t)(q.t - t);
+        ok |= ss_put(&out[C_DUR], &u32, 4);
+        u32 = (uint32_t)(a.t - rt);
+        ok |= ss_put(&out[C_DUR], &u32, 4);
+        v16 = q.d[2];
+        ok |= ss_put(&out[C_CMD], &v16, 2) | ss_put(&out[C_CMD], &v16, 2);
+        v16 = q.d[SS_HEAD];
+        ok |= ss_put(&out[C_SERVO], &v16, 2) | ss_put(&out[C_SERVO], &v16, 2);
+        v32 = (int32_t)(q.n - SS_OVERHEAD);
+        ok |= ss_put(&out[C_LENGTH], &v32, 4);
+        v32 = (int32_t)(a.n - SS_OVERHEAD);
+        ok |= ss_put(&out[C_LENGTH], &v32, 4);
+        v32 = -1;
+        ok |= ss_put(&out[C_LATENCY], &v32, 4);
+        v32 = (int32_t)lat;
+        ok |= ss_put(&out[C_LATENCY], &v32, 4);
+        v32 = p.has_prev ? (int32_t)(interval + 1) : 0;
+        ok |= ss_put(&out[C_INTERVAL], &v32, 4);
+        v32 = 0;
+        ok |= ss_put(&out[C_INTERVAL], &v32, 4);
+        v32 = (int32_t)(p.i + 2);
+        ok |= ss_put(&out[C_PAIR], &v32, 4);
+        v32 = (int32_t)(p.i + 1);
+        ok |= ss_put(&out[C_PAIR], &v32, 4);
+        if (ok)
+            goto fail;
+        f = (q.t - p.floor) / (long long)q.n;  /* the read fits (Splitter._fit) */
+        if (fit < 0 || f < fit)
+            fit = f;
+        crowded += f < p.ch;
+        f = (a.t - q.t) / (long long)a.n;
+        if (f < fit)
+            fit = f;
+        crowded += f < p.ch;
+        reads += 2;
+        if (a.t > end)
+            end = a.t;
+        p.has_prev = 1;
+        p.prev_t = t;
+        p.floor = a.t;
+        p.base += (long long)(q.n + a.n);
+        p.i += 2;
+        k++;
+        Py_CLEAR(answer);
+        Py_DECREF(ask);
+        if ((ask = PyIter_Next(chunks)) == NULL) {
+            if (PyErr_Occurred())
+                goto fail;
+            ended = 1;
+            break;
+        }
+    }
+    if ((cols = PyTuple_New(C_COLUMNS)) == NULL)
+        goto fail;
+    for (c = 0; c < C_COLUMNS; c++) {
+        PyObject *b = PyBytes_FromStringAndSize(out[c].buf ? out[c].buf : "", (Py_ssize_t)out[c].len);
+        if (b == NULL)
+            goto fail;
+        PyTuple_SET_ITEM(cols, c, b);
+    }
+    result = Py_BuildValue("(LOOLLLLLLLiN)", k, ended ? Py_None : ask, answer ? answer : Py_None, p.floor,
+                           p.prev_t, p.base, fit, crowded, reads, end, ended, cols);
+    cols = NULL;  /* the result holds it (N) */
+fail:
+    Py_XDECREF(cols);
+    if (!ended)
+        Py_XDECREF(ask);
+    Py_XDECREF(answer);
+    for (c = 0; c < C_COLUMNS; c++)
+        PyMem_Free(out[c].buf);
+    PyBuffer_Release(&plain);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"frame_ends", (PyCFunction)(void (*)(void))frame_ends, METH_FASTCALL,
      "frame_ends(data, pos, taken, /)\n--\n\n"
@@ -364,6 +628,9 @@ static PyMethodDef methods[] = {
      "epb_scan(buf, pos, big_endian, limit, /)\n--\n\n"
      "Up to limit consecutive pcapng Enhanced Packet Blocks from buf[pos] on (see analyzer.core)."},
     {"checksum", checksum, METH_O, "checksum(data, /)\n--\n\nThe checksum of data (dissectors/envelope.py)."},
+    {"lane_pairs", (PyCFunction)(void (*)(void))lane_pairs, METH_FASTCALL,
+     "lane_pairs(chunks, ask, plain, params, room, /)\n--\n\n"
+     "Up to room plain pairs from ask and the chunks after it, as columns (see analyzer.lane)."},
 #ifndef _WIN32
     {"read_stamped", (PyCFunction)(void (*)(void))read_stamped, METH_FASTCALL,
      "read_stamped(fd, poll_ns, wait_ns, /)\n--\n\n"

@@ -5,3 +5,5 @@
 #define SS_RESPONSE_1 0x1C
 #define SS_HEAD 4
 #define SS_MODULUS 256
+#define SS_OVERHEAD 5
+#define SS_BROADCAST 0xFF

@@ -94,11 +94,12 @@ class FrameIndex:
     def tee(self, chunks: Iterable[Chunk]) -> Iterator[Chunk]:
         """The chunks, unchanged, with their bytes kept: a record's offset points into them."""
         streams = self.streams
+        channel, s = -1, bytearray()  # the last chunk's channel and stream, looked up again on a change
         for c in chunks:
             if c.data:
-                s = streams.get(c.channel)
-                if s is None:
-                    s = streams[c.channel] = bytearray()
+                if c.channel != channel:
+                    channel = c.channel
+                    s = streams.get(channel) or streams.setdefault(channel, bytearray())
                 s += c.data
             yield c
 
@@ -378,7 +379,10 @@ class Builder:
 
         from .lane import Lane  # here: lane imports this module
 
-        lane = Lane(index, self.chain.analyzer, stopped=stop.is_set, on_rows=rows, every=every) if self.lane else None
+        lane = None
+        if self.lane:
+            lane = Lane(index, self.chain.analyzer, stopped=stop.is_set, on_rows=rows, every=every,
+                        whole=self.chain.capture.whole)
         self._lane = lane
         for item, events in self.chain.records(lane):
             if stop.is_set():

@@ -26,12 +26,16 @@ tests/test_lane.py holds the lane to the careful path on every capture the tests
 from __future__ import annotations
 
 import copy
+import struct
+from array import array
 from collections.abc import Callable, Iterator
 from itertools import islice
+from typing import Any
 
 from dissectors import REGISTRY, Cmd, Spec
 from dissectors.envelope import BROADCAST, COMMAND_HEADER, HEAD, OVERHEAD, RESPONSE_HEADER, checksum
 
+from . import core
 from .analysis import Analyzer
 from .framing import Splitter
 from .index import CHECKPOINT, CHECKSUM_OK, FrameIndex
@@ -45,9 +49,28 @@ _ACTING = frozenset((Cmd.ASYNC_WRITE, Cmd.ASYNC_ACTIVATE, Cmd.WRITE_DATA, Cmd.SY
                      Cmd.MULTI_TURN_TIME, Cmd.MULTI_TURN_SPEED, Cmd.RESET_LOOP, Cmd.SET_ORIGIN))
 _U32 = 0xFFFFFFFF
 _I32 = 0x7FFFFFFF
+# The compiled lane writes the index's columns as native ints of these sizes; elsewhere, the Python one.
+_SIZES = {"q": 8, "I": 4, "h": 2, "i": 4, "H": 2, "B": 1}
+_FAST = core.compiled is not None and all(array(code).itemsize == n for code, n in _SIZES.items())
+_PLAIN_ROW = 32  # a cmd_id's entry in the compiled lane's table
+_FLAGS2 = array("H", [CHECKSUM_OK, CHECKSUM_OK]).tobytes()  # a pair's `flags`
+_RESPONSES2 = array("h", [1, -1]).tobytes()  # and its `responses`
 
 
-Guard = tuple[Callable[..., tuple[int, ...]], int, int]  # unpack_from, the field's offset in the frame, bits
+def plain_table(plain: dict[int, tuple[int, int, tuple[Guard, ...]]]) -> bytes:
+    """The compiled lane's view of `plain`: per cmd_id the two frame sizes, then its guards (at most
+    two, of one, two or four bytes: a command with others is left to the Python loop)."""
+    table = bytearray(256 * _PLAIN_ROW)
+    for cmd_id, (ask, answer, guards) in plain.items():
+        if len(guards) > 2 or any(st.size not in (1, 2, 4) for st, _, _ in guards):
+            continue
+        struct.pack_into("<HHB", table, cmd_id * _PLAIN_ROW, ask, answer, len(guards))
+        for g, (st, at, bits) in enumerate(guards):
+            struct.pack_into("<HBxI", table, cmd_id * _PLAIN_ROW + 8 + 8 * g, at, st.size, bits)
+    return bytes(table)
+
+
+Guard = tuple[struct.Struct, int, int]  # the field's struct, its offset in the frame, the bits
 
 
 def plain_commands(analyzer: Analyzer) -> dict[int, tuple[int, int, tuple[Guard, ...]]]:
@@ -72,7 +95,7 @@ def plain_commands(analyzer: Analyzer) -> dict[int, tuple[int, int, tuple[Guard,
             at = None if bits is None else answer.flat_field(bits[0])
             if bits is None or at is None:
                 break  # a rule looks at every clean answer
-            guards.append((at[0].unpack_from, HEAD + at[1], bits[1]))
+            guards.append((at[0], HEAD + at[1], bits[1]))
         else:
             assert ask.flat is not None and answer.flat is not None  # _servo_first says so
             out[cmd_id] = (OVERHEAD + ask.flat[0].size, OVERHEAD + answer.flat[0].size, tuple(guards))
@@ -95,7 +118,8 @@ class Lane:
     its statistics from the columns, and tells its reader)."""
 
     def __init__(self, index: FrameIndex, analyzer: Analyzer, *, stopped: Callable[[], bool] = lambda: False,
-                 on_rows: Callable[[int, int], None] | None = None, every: int = CHECKPOINT) -> None:
+                 on_rows: Callable[[int, int], None] | None = None, every: int = CHECKPOINT,
+                 whole: bool = False) -> None:
         self.index = index
         self.analyzer = analyzer
         self.plain = plain_commands(analyzer)
@@ -103,6 +127,12 @@ class Lane:
         self.on_rows = on_rows
         self.every = min(every, CHECKPOINT)  # records between two calls of on_rows, at most
         self.told = 0  # records on_rows has been told of
+        # The compiled lane (core.lane_pairs) takes runs between checkpoints; this loop, the rest. It
+        # shows what it took only as it returns: so only on a `whole` capture, whose chunks never keep
+        # it waiting (this loop shows each pair at once).
+        compiled = getattr(core.compiled, "lane_pairs", None) if _FAST and whole else None
+        self.fast: Callable[..., tuple[Any, ...]] | None = compiled
+        self.table = plain_table(self.plain)
         self.taken = 0  # records the lane wrote
 
     def ready(self, sp: Splitter) -> bool:
@@ -138,7 +168,29 @@ class Lane:
         fit, crowded, reads = sp.fit_ns, 0, 0
         back: list[Chunk] = []
         ask: Chunk | None = chunk
+        pulled: Chunk | None = None  # an answer the compiled lane read and left to this loop
+        fast = self.fast
         while ask is not None:
+            if fast is not None and pulled is None and (prev_t is None or prev_lo == prev_t == prev_hi):
+                # The compiled lane, up to the next checkpoint: it stops at what this loop must see.
+                room = (CHECKPOINT - i % CHECKPOINT) // 2 if i % CHECKPOINT else 0
+                room = min(room, max(1, (self.every - (i - self.told) + 1) // 2))  # and to the next on_rows
+                if room:
+                    params = (channel, ch, lat_ch, timeout, lat_max, int_min, int_max, floor, prev_t is not None,
+                              prev_t or 0, base, i)
+                    k, nxt, pulled, floor, got_t, base, got_fit, got_crowded, got_reads, got_end, ended, cols = fast(
+                        chunks, ask, self.table, params, room)
+                    if k:
+                        i = self._write(s, i, k, channel, cols)
+                        prev_t = prev_lo = prev_hi = got_t
+                        fit = got_fit if fit is None or got_fit < fit else fit
+                        crowded += got_crowded
+                        reads += got_reads
+                        s.end = got_end if s.end is None or got_end > s.end else s.end
+                    if ended:
+                        ask = None
+                        break
+                    ask = nxt  # this loop looks at it (and at `pulled`, when the lane read its answer)
             data = ask.data
             n = len(data)
             # The question: a chunk of one whole plain command, timed after the one before.
@@ -159,7 +211,7 @@ class Lane:
                 if int_lo < int_min or int_hi > int_max:
                     back = [ask]  # too soon, or too late within a burst: the rules have something to say
                     break
-            answer = next(chunks, None)
+            answer, pulled = (pulled, None) if pulled is not None else (next(chunks, None), None)
             if answer is None:
                 back = [ask]
                 break
@@ -172,7 +224,7 @@ class Lane:
                     or checksum(data_r[:-1]) != data_r[-1]):
                 back = [ask, answer]  # the answer is not plain: both take the careful path
                 break
-            if sizes[2] and any(unpack(data_r, at)[0] & bits for unpack, at, bits in sizes[2]):
+            if sizes[2] and any(st.unpack_from(data_r, at)[0] & bits for st, at, bits in sizes[2]):
                 back = [ask, answer]  # a rule has something to say of this answer
                 break
             rt = max(r_end - (m - 1) * ch, t_end)
@@ -246,6 +298,40 @@ class Lane:
         return back
 
 
+    def _write(self, s: _Slice, i: int, k: int, channel: int, cols: tuple[bytes, ...]) -> int:
+        """Append the k pairs the compiled lane wrote as columns, from record i; the next record."""
+        ix = self.index
+        offset, size, t, dur, cmd_id, servo, length, latency, interval, pair = cols
+        ix.offset.frombytes(offset)
+        ix.size.frombytes(size)
+        ix.t.frombytes(t)
+        ix.dur.frombytes(dur)
+        ix.channel.frombytes(bytes((channel,)) * (2 * k))
+        ix.kind.frombytes(b"\x00\x01" * k)
+        ix.flags.frombytes(_FLAGS2 * k)
+        ix.cmd_id.frombytes(cmd_id)
+        ix.servo.frombytes(servo)
+        ix.length.frombytes(length)
+        ix.pair.frombytes(pair)
+        ix.responses.frombytes(_RESPONSES2 * k)
+        ix.latency.frombytes(latency)
+        col = ix.widths.get("interval")
+        if col is None:
+            col = ix.widths["interval"] = array("i")
+        if len(col) < i:
+            col.frombytes(bytes(4 * (i - len(col))))
+        del col[i:]
+        col.frombytes(interval)
+        end = i + 2 * k
+        servos, cmds = ix.servo[i:end:2], ix.cmd_id[i + 1:end:2]
+        s.ask_all(dict.fromkeys(servos), dict(zip(zip(servos, cmds, strict=True), range(i + 1, end, 2), strict=True)))
+        s.last_cmd = end - 2
+        ix.count = ix.analysed = end
+        if end - self.told >= self.every:
+            s.tell(end)
+        return end
+
+
 class _Slice:
     """What a run wrote since it began, and how to leave everything as the careful path would."""
 
@@ -264,6 +350,13 @@ class _Slice:
 
     def ask(self, servo: int) -> None:
         self.asked[servo] = self._ix_asked[servo] = None
+
+    def ask_all(self, asked: dict[int, None], answers: dict[tuple[int, int], int]) -> None:
+        """`ask` and `answer` for many pairs at once: the servos asked, each (servo, cmd_id)'s last answer."""
+        self.asked.update(asked)
+        self._ix_asked.update(asked)
+        self.answers.update(answers)
+        self._ix_answers.update(answers)
 
     def answer(self, servo: int, cmd_id: int, i: int) -> None:
         self.answers[(servo, cmd_id)] = self._ix_answers[(servo, cmd_id)] = i

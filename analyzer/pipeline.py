@@ -68,13 +68,18 @@ class LineLoad:
         self.last: Chunk | None = None
 
     def count(self, chunks: Iterable[Chunk]) -> Iterator[Chunk]:
-        for chunk in chunks:
-            if chunk.data and chunk.t_ns is not None:
-                self.bytes += len(chunk.data)
-                if self.first is None:
-                    self.first = chunk
-                self.last = chunk
-            yield chunk
+        # Counted in locals, kept in the attributes as the pass goes on and when it ends.
+        total, first, last = self.bytes, self.first, self.last
+        try:
+            for chunk in chunks:
+                if chunk.t_ns is not None and chunk.data:
+                    total += len(chunk.data)
+                    if first is None:
+                        first = self.first = chunk
+                    last = chunk
+                yield chunk
+        finally:
+            self.bytes, self.last = total, last
 
     SLACK_NS = 100_000_000  # what a host, an adapter or a socket may hold back and hand over at once
 
@@ -126,7 +131,8 @@ def forwards(chunks: Iterable[Chunk], name: str, warn: Callable[[str], None]) ->
                 yield chunk._replace(t_ns=None)
                 break
             last[channel] = t
-        offsets[channel] = offsets.get(channel, 0) + len(chunk.data)
+        if chunk.data:
+            offsets[channel] = offsets.get(channel, 0) + len(chunk.data)
         yield chunk
     for chunk in chunks:  # from there on, untimed
         yield chunk if chunk.t_ns is None else chunk._replace(t_ns=None)

@@ -53,5 +53,6 @@ def c_header() -> str:
         "/* Written by dissectors/envelope.py c_header(); tests/test_envelope.py holds it to it. */\n"
         f"#define SS_COMMAND_0 0x{COMMAND_HEADER[0]:02X}\n#define SS_COMMAND_1 0x{COMMAND_HEADER[1]:02X}\n"
         f"#define SS_RESPONSE_0 0x{RESPONSE_HEADER[0]:02X}\n#define SS_RESPONSE_1 0x{RESPONSE_HEADER[1]:02X}\n"
-        f"#define SS_HEAD {HEAD}\n#define SS_MODULUS {MODULUS}\n"
+        f"#define SS_HEAD {HEAD}\n#define SS_MODULUS {MODULUS}\n#define SS_OVERHEAD {OVERHEAD}\n"
+        f"#define SS_BROADCAST 0x{BROADCAST:02X}\n"
     )

@@ -9,6 +9,7 @@ import random
 
 import pytest
 
+from analyzer import lane as lane_module
 from analyzer.index import CHECKPOINT, Builder, FrameIndex
 from analyzer.model import ESTIMATED, EXACT, Chunk
 from analyzer.options import Options
@@ -27,23 +28,35 @@ BAUD = 1_000_000
 
 
 class Pass:
-    def __init__(self, capture: Capture, lane: bool, options: Options | None = None) -> None:
+    """One pass into a FrameIndex: the careful path alone, or with the lane (its Python loop alone,
+    or with the compiled one where it was built)."""
+
+    def __init__(self, capture: Capture, lane: bool, options: Options | None = None, compiled: bool = True) -> None:
         self.index = FrameIndex()
         self.warnings: list[str] = []
         self.stats = Stats((options or Options(baud=BAUD)).char_ns)
         self.builder = Builder(self.index, capture, options or Options(baud=capture.baud or BAUD),
                                warn=self.warnings.append, on_event=self.stats.add,
                                on_rows=self.stats.add_rows if lane else None, lane=lane)
-        self.builder.run()
+        was, lane_module._FAST = lane_module._FAST, lane_module._FAST and compiled
+        try:
+            self.builder.run()
+        finally:
+            lane_module._FAST = was
 
     def records(self) -> list[str]:
         return [line for i in range(len(self.index)) for line in lines(self.index.event(i))]
 
 
 def _same(make, options: Options | None = None) -> Pass:
-    """Both passes over the capture `make()` opens; the lane's, once shown to agree."""
+    """The passes over the capture `make()` opens; the lane's, once shown to agree."""
     fast, careful = Pass(make(), True, options), Pass(make(), False, options)
     assert fast.records() == careful.records()
+    if lane_module._FAST:  # the compiled lane was used: its Python loop alone must agree too
+        python = Pass(make(), True, options, compiled=False)
+        assert python.records() == fast.records()
+        assert python.index._checkpoints == fast.index._checkpoints
+        assert python.builder.taken == fast.builder.taken
     ix, ref = fast.index, careful.index
     assert ix.count == ix.analysed == ref.count and ix.done
     assert ix._checkpoints == ref._checkpoints
@@ -59,7 +72,7 @@ def _same(make, options: Options | None = None) -> Pass:
 
 
 def _capture(chunks: list[Chunk], timing: str = EXACT) -> Capture:
-    return Capture("synthetic", "synthetic", timing, iter(chunks))
+    return Capture("synthetic", "synthetic", timing, iter(chunks), whole=True)  # as a file on disk is
 
 
 def _poll(cycles: int, servos=(1, 2, 3), **kw) -> list[Chunk]:
@@ -179,3 +192,22 @@ def _ordered(chunks: list[Chunk]) -> list[Chunk]:
             c = c._replace(t_ns=last)
         out.append(c)
     return out
+
+
+@pytest.mark.skipif(not lane_module._FAST, reason="the compiled core was not built")
+def test_the_compiled_lane_refuses_what_is_not_a_chunk_and_bad_arguments():
+    from analyzer.core import compiled
+
+    table = bytes(256 * lane_module._PLAIN_ROW)
+    params = (0,) * 12
+    weird = [None, 3, (), (1, 2), ("t", b"", 0, False, None, 0, None), (1 << 80, b"\x12\x4c", 0, False, None, 0, None),
+             (5, bytearray(b"\x12\x4c\x0a\x01\x01\x62"), 0, False, None, 0, None)]
+    for ask in weird:
+        k, nxt, pulled, *_ = compiled.lane_pairs(iter([]), ask, table, params, 10)
+        assert k == 0 and nxt is ask and pulled is None
+    with pytest.raises(TypeError):
+        compiled.lane_pairs([], weird[0], table, params, 1)  # not an iterator
+    with pytest.raises(ValueError):
+        compiled.lane_pairs(iter([]), None, b"short", params, 1)
+    with pytest.raises(TypeError):
+        compiled.lane_pairs(iter([]), None, table, (0,) * 3, 1)

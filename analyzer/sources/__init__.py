@@ -10,7 +10,9 @@ it yields `Chunk`s as it reads and never holds a whole file.
 from __future__ import annotations
 
 import io
+import os
 import re
+import stat
 import sys
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -99,6 +101,9 @@ class Capture:
     live: LiveCapture | None = field(default=None, repr=False, compare=False)  # a serial port
     followed: FollowedFile | None = field(default=None, repr=False, compare=False)  # a file still being written
     file_id: FileId | None = None  # the file read (standard input's too) or the port, which no output may be
+    # Its chunks come as fast as they are asked for, to the end: a file on disk, not a port, a pipe or
+    # a file followed (whose next chunk may keep a reader waiting).
+    whole: bool = False
 
     def stop(self) -> None:
         """End the reading of a live port or a followed file at once, from any thread: what was
@@ -185,7 +190,8 @@ def open_capture(path: str, *, warn: Callable[[str], None] = _ignore, baud: int 
     # Closing the reader's stream closes the file under it; stdin stays open.
     owned = None if path == "-" else stream
     return Capture(path, module.NAME, timing, _guarded(chunks, owned, label), rate, names, owned,
-                   followed=file if isinstance(file, FollowedFile) else None, file_id=stream_id(file))
+                   followed=file if isinstance(file, FollowedFile) else None, file_id=stream_id(file),
+                   whole=not follow and _regular(file))
 
 
 def _pick(head: bytes, path: str, label: str) -> ModuleType:
@@ -259,6 +265,14 @@ def _guarded(chunks: Iterator[Chunk], stream: BinaryIO | None, label: str) -> It
         raise CaptureError(f"{label}: {_os_reason(e)}") from None
     finally:
         _close(stream)
+
+
+def _regular(file: BinaryIO) -> bool:
+    """A regular file on disk (stdin too, when it is redirected from one)."""
+    try:
+        return stat.S_ISREG(os.fstat(file.fileno()).st_mode)
+    except (OSError, AttributeError, ValueError):  # no descriptor: a stream made in memory
+        return False
 
 
 def _close(stream: BinaryIO | None) -> None:

@@ -182,19 +182,23 @@ def _packets(stream: BinaryIO, head: bytes, warn: Callable[[str], None], name: s
             if several is not None and not unsupported:
                 # The bulk: runs of EPBs on the section's USER0 interfaces, taken at once.
                 first, run = blocks.run(_RUN)
+                # Per interface of the run: (its units a second, half of one, its offset in ns, channel),
+                # or None for one not taken here; looked up once, not for every packet.
+                clocks: dict[int, tuple[int, int, int, int] | None] = {}
                 for i, (iface_id, ticks, data) in enumerate(run):
-                    interface = interfaces[iface_id] if iface_id < len(interfaces) else None
-                    if interface is None or interface.linktype != LINKTYPE_USER0:
-                        t_ns = None
-                    else:
-                        per_second = interface.per_second
-                        t_ns = (ticks * _NS + per_second // 2) // per_second + interface.offset_s * _NS
-                    if t_ns is None or not MIN_NS <= t_ns <= MAX_NS:
+                    if iface_id not in clocks:
+                        interface = interfaces[iface_id] if iface_id < len(interfaces) else None
+                        clocks[iface_id] = None if interface is None or interface.linktype != LINKTYPE_USER0 \
+                            else (interface.per_second, interface.per_second // 2, interface.offset_s * _NS,
+                                  iface_id + 1 if several or iface_id else 0)
+                    clock = clocks[iface_id]
+                    t_ns = None if clock is None else (ticks * _NS + clock[1]) // clock[0] + clock[2]
+                    if clock is None or t_ns is None or not MIN_NS <= t_ns <= MAX_NS:
                         # Anything else is the block-by-block path's to say: back to this block.
                         blocks.skip_to(blocks.offset_of(first, i))
                         break
                     count += 1
-                    yield Chunk(t_ns, data, iface_id + 1 if several or iface_id else 0)
+                    yield Chunk(t_ns, data, clock[3])
             try:
                 offset, order, btype, body = next(blocks)
             except StopIteration:
