@@ -147,6 +147,8 @@ class Analyzer:
         else:
             if f.checksum_ok is not None:
                 x.paired, x.ahead, x.meanwhile, closed = pairer.response(ev, d)
+                if x.paired is not None and not x.paired.fixed and f.checksum_ok:
+                    self.state.answered(x.paired.servo)  # pairing finds the facts, the state keeps them
                 if closed:
                     self._closed(closed)
                 if x.ahead:

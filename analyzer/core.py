@@ -16,6 +16,7 @@ compiler at install) or SERVOSHARK_PURE is set to anything but "" or "0".
 """
 from __future__ import annotations
 
+import functools
 import os
 import select
 import struct
@@ -40,8 +41,7 @@ OPT_CUSTOM = 2989  # pcapng's custom option, binary and copyable: where a record
 
 def py_frame_ends(data: Bytes, pos: int, taken: Bytes, /) -> list[int]:
     """The end offsets of the consecutive fast-path frames from data[pos] on (none: [])."""
-    from dissectors.envelope import COMMAND_HEADER, OVERHEAD, RESPONSE_HEADER, checksum  # not at --version
-
+    COMMAND_HEADER, RESPONSE_HEADER, OVERHEAD, checksum = _envelope()
     pos = index(pos)
     n = len(data)
     if not 0 <= pos <= n:
@@ -137,9 +137,16 @@ def _waiting(fd: int) -> bool:
 
 def py_checksum(data: Bytes, /) -> int:
     """The checksum of `data` (envelope.checksum, positional only as the compiled one)."""
-    from dissectors.envelope import checksum  # here, not at --version, which imports this module
+    return _envelope()[3](data)
 
-    return checksum(data)
+
+@functools.cache
+def _envelope() -> tuple[bytes, bytes, int, Callable[[Bytes], int]]:
+    """What the twins take from dissectors/envelope.py, imported at their first call: not at
+    --version, which imports this module and no dissector."""
+    from dissectors import envelope as e
+
+    return e.COMMAND_HEADER, e.RESPONSE_HEADER, e.OVERHEAD, e.checksum
 
 
 def _compiled() -> ModuleType | None:

@@ -21,7 +21,10 @@ A pair is plain when no rule has anything to say of it: the commands whose clean
 raise no rule at all (analysis._for with no signals), no signal raised (an interval
 inside the limits, an answer inside the timeout and the latency limit, no broadcast).
 
-tests/test_lane.py holds the lane to the careful path on every capture the tests know.
+The compiled core's lane_pairs takes the runs between two checkpoints, on a capture read
+whole from disk; this module's loop takes the rest, and is the definition. tests/test_lane.py
+holds both to the careful path on every capture the tests know, every edge the lane must stop
+at, and random polls.
 """
 from __future__ import annotations
 
@@ -57,6 +60,9 @@ _FLAGS2 = array("H", [CHECKSUM_OK, CHECKSUM_OK]).tobytes()  # a pair's `flags`
 _RESPONSES2 = array("h", [1, -1]).tobytes()  # and its `responses`
 
 
+Guard = tuple[struct.Struct, int, int]  # the field's struct, its offset in the frame, the bits
+
+
 def plain_table(plain: dict[int, tuple[int, int, tuple[Guard, ...]]]) -> bytes:
     """The compiled lane's view of `plain`: per cmd_id the two frame sizes, then its guards (at most
     two, of one, two or four bytes: a command with others is left to the Python loop)."""
@@ -68,9 +74,6 @@ def plain_table(plain: dict[int, tuple[int, int, tuple[Guard, ...]]]) -> bytes:
         for g, (st, at, bits) in enumerate(guards):
             struct.pack_into("<HBxI", table, cmd_id * _PLAIN_ROW + 8 + 8 * g, at, st.size, bits)
     return bytes(table)
-
-
-Guard = tuple[struct.Struct, int, int]  # the field's struct, its offset in the frame, the bits
 
 
 def plain_commands(analyzer: Analyzer) -> dict[int, tuple[int, int, tuple[Guard, ...]]]:

@@ -243,8 +243,6 @@ class Pairer:
             silence_lo, silence_hi = max(0, silence_lo), max(0, silence_hi)
             ev.latency_ns = min(max(t - ch - te, silence_lo), silence_hi)
             ev.latency_lo_ns, ev.latency_hi_ns = silence_lo, silence_hi
-        if not e.fixed and not damaged:
-            self.state.servo(e.servo).answers_optional = True
         last = self.last_command
         meanwhile = last if last is not cmd and last is not None and last not in e.owed_by else None
         older = [x for x in self.open if x.servo == e.servo and x.seq < e.seq] if self.open else []

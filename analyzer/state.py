@@ -158,5 +158,9 @@ class BusState:
             if data_id == DataId.RESPONSE_SWITCH:
                 s.answers_optional = value == 1
 
+    def answered(self, servo_id: int) -> None:
+        """An optional answer came whole from the servo: its response switch is on."""
+        self.servo(servo_id).answers_optional = True
+
     def mark_missing(self, servo_id: int) -> None:
         self.servo(servo_id).online = False

@@ -86,7 +86,7 @@ def frames(count: int, seed: int = 1) -> Iterator[tuple[int, bytes]]:
         cycle += 1
 
 
-def write_capture(path: Path, count: int) -> None:
+def write_capture(path: Path, count: int, seed: int = 1) -> None:
     """A pcapng of `count` frames, one Enhanced Packet Block each, link type USER0, ns times."""
     shb = struct.pack("<IIIHHq", 0x0A0D0D0A, 28, 0x1A2B3C4D, 1, 0, -1) + struct.pack("<I", 28)
     tsresol = struct.pack("<HHB3x", 9, 1, 9)  # if_tsresol 10^-9
@@ -96,7 +96,7 @@ def write_capture(path: Path, count: int) -> None:
     with open(path, "wb") as f:
         f.write(shb + idb)
         out = []
-        for t_ns, data in frames(count):
+        for t_ns, data in frames(count, seed):
             pad = -len(data) % 4
             total = 32 + len(data) + pad
             out.append(head.pack(6, total, 0, t_ns >> 32, t_ns & 0xFFFFFFFF, len(data), len(data)) + data
@@ -271,11 +271,11 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def _capture(folder: Path, count: int) -> Path:
-    path = folder / f"polling-{count}.pcapng"
+def _capture(folder: Path, count: int, seed: int = 1) -> Path:
+    path = folder / (f"polling-{count}.pcapng" if seed == 1 else f"polling-{count}-{seed}.pcapng")
     if not path.exists():
         print(f"writing {path.name}...", flush=True)
-        write_capture(path, count)
+        write_capture(path, count, seed)
     return path
 
 
@@ -317,10 +317,13 @@ def _report(args: argparse.Namespace, folder: Path) -> None:
             print(f"  view: failed: {out.stderr.strip().splitlines()[-1:]}")
         else:
             r = json.loads(out.stdout)
-            print(f"  view of {r['records']:,} frames: first rows {r['first_paint_s']:.2f} s, whole index "
-                  f"{r['indexed_s']:.1f} s ({r['records'] / r['indexed_s']:,.0f} frames/s), "
-                  f"filter {VIEW_FILTER!r} {r['filter_s']:.1f} s ({r['matches']:,} match), "
+            print(f"  view of {r['records']:,} frames (wall seconds): first rows {r['first_paint_s']:.2f} s, whole "
+                  f"index {r['indexed_s']:.2f} s ({r['records'] / r['indexed_s']:,.0f} frames/s), "
+                  f"filter {VIEW_FILTER!r} {r['filter_s']:.2f} s ({r['matches']:,} match), "
                   f"peak RSS {r['peak_rss_mib']:.0f} MiB")
+        other = _capture(folder, args.view_frames, seed=2)  # the same poll, other field values
+        print(_line(f"diff of two {args.view_frames:,}-frame captures", args.view_frames,
+                    run(servoshark("diff", str(view_path), str(other)))))
     if args.big_frames:
         big = _capture(folder, args.big_frames)
         print(f"streaming {args.big_frames:,} frames ({big.stat().st_size / 1e6:.0f} MB), once each:")
