@@ -62,16 +62,17 @@ class _Block:
             return 0
         if not node.parts:
             return self._test(node, cand)
+        parts = sorted(node.parts, key=_cost)  # the cheap parts first: the dear ones see fewer rows
         if node.decisive:  # a || b || ...: each part over the rows not yet in
             out, rest = 0, cand
-            for part in node.parts:
+            for part in parts:
                 got = self.node(part, rest)
                 out, rest = out | got, rest ^ got
                 if not rest:
                     break
         else:  # a && b && ...: each part over the rows still in
             out = cand
-            for part in node.parts:
+            for part in parts:
                 out = self.node(part, out)
                 if not out:
                     break
@@ -83,8 +84,12 @@ class _Block:
             return self._by_record(node, cand)
         keys, value, wrap = source
         one = _answer(node, value, wrap)
-        if keys is _EACH:  # a value a row: no two alike to share an answer
-            table = bytes(map(one, range(self.lo, self.hi)))
+        if keys is _EACH:  # a value a row: no two alike to share an answer; only the candidates asked
+            out = bytearray(self.n)
+            lo = self.lo
+            for k in compress(range(self.n), cand.to_bytes(self.n, "little")):
+                out[k] = one(lo + k)
+            table = bytes(out)
         else:
             truth = {k: one(k) for k in set(keys())}
             if len(truth) == 1:
@@ -109,6 +114,25 @@ class _Block:
             if test(r):
                 out[k] = 1
         return int.from_bytes(out, "little")
+
+
+# What a test costs a row, roughly: decided per distinct value of a column; a value a row from the
+# columns or the bytes; units derived from a frame's fields; the whole record.
+_CATEGORICAL = frozenset(("type", "dir", "reason", "channel", "cmd_id", "servo", "cmd", "length", "checksum_ok",
+                          "truncated", "documented", "malformed", "findings", SEVERITY))
+
+
+def _cost(node: _Node) -> int:
+    if node.parts:
+        return max(map(_cost, node.parts))
+    name = node.name
+    if name is None:
+        return 3
+    if name in _CATEGORICAL:
+        return 0
+    if name in RECORD_KEYS or name.startswith("fields.") or name not in UNIT_KEYS and not name.startswith("units."):
+        return 1
+    return 2
 
 
 def _EACH() -> Iterable[Hashable]:
@@ -195,7 +219,46 @@ def _source(b: _Block, name: str) -> tuple[Keys, Value, Callable[[Any], dict[str
         return _field(b, key)
     if not dot and name not in RECORD_KEYS and name not in UNIT_KEYS:
         return _field(b, name)
+    if dot and container == "units" or not dot and name not in RECORD_KEYS:
+        return _derived(b, key if dot else name, bare=not dot)
     return None
+
+
+def _derived(b: _Block, name: str, bare: bool) -> tuple[Keys, Value, Callable[[Any], dict[str, Any]]]:
+    """A unit (or, `bare`, a field else a unit, as filters.getter looks), from a whole frame of a flat
+    layout: its fields unpacked and its units derived, as the dissector does, once per content."""
+    ix = b.ix
+    kinds, cmds, flags, size = ix.kind, ix.cmd_id, ix.flags, ix.size
+    streams, offset, channel = ix.streams, ix.offset, ix.channel
+    layouts: dict[int, tuple[Any, tuple[str, ...], int, Callable[[dict[str, Any]], dict[str, Any]]] | None] = {}
+    seen: dict[tuple[int, bytes], Any] = {}  # (layout, content) -> its value: a poll repeats its answers
+    bad = TRUNCATED | MALFORMED
+
+    def value(i: int) -> Any:
+        k = kinds[i]
+        if k >= JUNK_KINDS:
+            return MISSING
+        key = k << 16 | cmds[i] & 0xFFFF
+        if key not in layouts:
+            spec = REGISTRY.get((KINDS[k], cmds[i]))
+            layouts[key] = None if spec is None or spec.flat is None or spec.extended else (
+                spec.flat[0], spec.flat[1], 5 + spec.flat[0].size, spec.units)
+        layout = layouts[key]
+        if layout is None or flags[i] & bad or size[i] != layout[2]:
+            return ROW  # unknown (no units), not flat, or not whole: its record says
+        at = offset[i] + 4
+        content = bytes(streams[channel[i]][at:at + layout[0].size])
+        got = seen.get((key, content), ())
+        if got == ():
+            fields = dict(zip(layout[1], layout[0].unpack(content), strict=True))
+            got = fields.get(name, MISSING) if bare else MISSING
+            if got is MISSING:
+                got = layout[3](fields).get(name, MISSING)
+            if len(seen) < 65536:
+                seen[(key, content)] = got
+        return got
+
+    return _EACH, value, lambda v: {} if v is MISSING else {"units": {name: v}}
 
 
 def _name(kind: int, cmd_id: int) -> str:

@@ -34,6 +34,8 @@ FILTERS = [
     "data_id == 0x24", "value > 3", "!(frame && !(servo == 2 || servo != 5))", "!!response", "position != 7",
     "request_in > 3 && !(response_in)", "t_lo < 1e12", "t_end > 0 || t_hi", "!interval_s", "turns >= 0",
     "!(cmd == read_position) && !(!checksum_ok)", "fields.data_id == 5",
+    "position_deg > 50", "units.position_deg < 0", "voltage_v < 7.8", "status_flags contains stall", "!status_flags",
+    "temperature_c >= 30", "data_name", "baud", "units.turns", "value_v > 1",
 ]
 
 
