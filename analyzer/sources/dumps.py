@@ -20,7 +20,7 @@ import datetime
 import re
 from collections.abc import Callable, Iterator
 
-from analyzer.sources import checked_ns, quoted, seconds_to_ns
+from analyzer.sources.common import checked_ns, quoted, seconds_to_ns
 
 # An offset: 4 to 16 digits (Wireshark writes 4, od 6 or 7, hexdump and xxd 8), xxd's colon after it.
 _OFFSET = re.compile(r"\s*([0-9a-f]{4,16}):?(?:\s+|$)", re.IGNORECASE)

@@ -11,7 +11,7 @@ import zlib
 from collections.abc import Callable
 from typing import TYPE_CHECKING, BinaryIO
 
-from analyzer.sources import CaptureError
+from analyzer.sources.common import CaptureError
 
 if TYPE_CHECKING:
     from _typeshed import WriteableBuffer

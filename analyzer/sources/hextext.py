@@ -15,7 +15,7 @@ from typing import BinaryIO
 
 from analyzer.model import ESTIMATED, NONE, Chunk
 from analyzer.output.summary import plural
-from analyzer.sources import CaptureError, quoted, seconds_to_ns
+from analyzer.sources.common import CaptureError, quoted, seconds_to_ns
 from analyzer.sources.dumps import Clock, Dump, Refused, starts_dump
 
 NAME = "hex"

@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, BinaryIO
 
 from analyzer.model import ESTIMATED, EXACT, NONE, Chunk
 from analyzer.output.summary import plural
-from analyzer.sources import MAX_NS, MIN_NS, CaptureError
+from analyzer.sources.common import MAX_NS, MIN_NS, CaptureError
 
 if TYPE_CHECKING:
     from mcap.records import Chunk as McapChunk

@@ -37,7 +37,7 @@ from typing import BinaryIO
 from analyzer.core import OPT_CUSTOM, epb_scan
 from analyzer.model import ESTIMATED, EXACT, Chunk
 from analyzer.output.summary import plural
-from analyzer.sources import MAX_NS, MIN_NS, OUT_OF_RANGE, CaptureError, checked_ns
+from analyzer.sources.common import MAX_NS, MIN_NS, OUT_OF_RANGE, CaptureError, checked_ns
 
 NAME = "pcapng"
 DESCRIPTION = "pcapng, link type USER0 (147) or Wireshark upper-PDU (252), one packet a serial read"

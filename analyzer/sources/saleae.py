@@ -40,7 +40,7 @@ from statistics import median_low
 from typing import BinaryIO
 
 from analyzer.model import EXACT, Chunk
-from analyzer.sources import CaptureError, checked_ns, quoted, seconds_to_ns
+from analyzer.sources.common import CaptureError, checked_ns, quoted, seconds_to_ns
 from dissectors.units import BAUD_CODES
 
 NAME = "saleae"
