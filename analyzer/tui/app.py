@@ -137,6 +137,7 @@ class ViewApp(App[None]):
         self.filter_text = ""
         self._filter_stop = threading.Event()
         self._generation = 0
+        self._grown = 0.0  # when the list was last resized to the index
         self._shown_analysed: int | None = None  # the selected record, if shown before its analysis came
         self.started = time.monotonic()
         self._tab_shown = 0.0
@@ -206,8 +207,14 @@ class ViewApp(App[None]):
 
     def on_indexed(self, _: Indexed) -> None:
         fl = self.frame_list
-        if self.filter_text == "":
+        now = time.monotonic()
+        # While a file is indexed and the list does not follow its tail, the rows added are below
+        # the screen: the list (its scrollbar) is resized once a second, as a repaint of it takes
+        # the interpreter from the indexing.
+        if self.filter_text == "" and (fl.follow or self.growing or self.index.done or now - self._grown >= 1.0
+                                       or len(fl.shown) <= fl.size.height):
             fl.grow()
+            self._grown = now
         if self.first_paint_s is None and self.index.count:
             self.call_after_refresh(self._painted)
         if self.index.done and self.indexed_s is None:
