@@ -338,8 +338,8 @@ class Builder:
         # The plain lane (lane.py) writes runs of plain pairs with no Event: whoever counts events
         # counts those records from the columns, with on_rows(index, lo, hi).
         self.on_rows = on_rows
-        # Not on a port or a file still being written: a run waits in the source for its next
-        # chunk, and what it took would show only as a checkpoint or the run ends.
+        # Not on a port or a file still being written: a run waits in the source for its next chunk,
+        # and its reader is told (on_batch) only every `every` records the lane wrote.
         live = capture.live is not None or capture.followed is not None
         self.lane = lane and not live and (on_event is None or on_rows is not None)
         self._stop = threading.Event()
