@@ -194,3 +194,22 @@ def test_the_pass_waits_for_its_first_batch_to_be_shown():
     builder.shown.set()
     worker.join(5)
     assert not worker.is_alive() and index.count == 60 and index.done
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_the_servos_tab_counts_frames_and_errors_per_servo_as_the_records_say(name):
+    from analyzer.tui.servos import counts
+
+    index = _index(name)
+    want: dict[int, list[int]] = {}
+    for i in range(len(index)):
+        ev = index.event(i)
+        servo = getattr(ev.item, "servo", None)
+        if servo is None:
+            continue
+        frame = ev.item.frame
+        erroneous = frame.checksum_ok is False or any(f.severity == "error" for f in ev.findings)
+        n, bad = want.setdefault(servo, [0, 0])
+        want[servo] = [n + 1, bad + erroneous]
+        got = counts(index, i)
+        assert got == {s: tuple(v) for s, v in want.items()} and list(got) == list(want), i

@@ -1,6 +1,9 @@
 """The Servos tab: a row per servo seen, as of the selected record, with sparklines; Enter filters to one."""
 from __future__ import annotations
 
+from collections import Counter
+from itertools import compress
+
 from textual.binding import Binding
 from textual.message import Message
 from textual.widgets import DataTable
@@ -9,6 +12,7 @@ from analyzer.index import CHECKSUM_BAD, ERRORS, FrameIndex
 from analyzer.model import Decoded
 from analyzer.state import BusState
 
+_ERRONEOUS = ERRORS | CHECKSUM_BAD
 BARS = "▁▂▃▄▅▆▇█"
 POINTS = 24  # sparkline width
 LOOK_BACK = 20_000  # records searched back for a servo's samples
@@ -60,16 +64,11 @@ def answered_after(index: FrameIndex, upto: int, servo: int, since: int) -> bool
 
 def counts(index: FrameIndex, upto: int) -> dict[int, tuple[int, int]]:
     """Frames and erroneous frames per servo, records 0..upto."""
-    frames: dict[int, int] = {}
-    errors: dict[int, int] = {}
-    sv, flags = index.servo, index.flags
-    for i in range(upto + 1):
-        s = sv[i]
-        if s >= 0:
-            frames[s] = frames.get(s, 0) + 1
-            if flags[i] & (ERRORS | CHECKSUM_BAD):
-                errors[s] = errors.get(s, 0) + 1
-    return {s: (n, errors.get(s, 0)) for s, n in frames.items()}
+    # Counted over the columns, in C: a Python loop a record took half a second on 1M records.
+    servos = index.servo[:upto + 1]
+    frames = Counter(servos)
+    errors = Counter(compress(servos, map(_ERRONEOUS.__and__, index.flags[:upto + 1])))
+    return {s: (n, errors.get(s, 0)) for s, n in frames.items() if s >= 0}  # in the order first seen
 
 
 def _t(index: FrameIndex, t_ns: int | None) -> str:
