@@ -41,7 +41,7 @@ OPT_CUSTOM = 2989  # pcapng's custom option, binary and copyable: where a record
 
 def py_frame_ends(data: Bytes, pos: int, taken: Bytes, /) -> list[int]:
     """The end offsets of the consecutive fast-path frames from data[pos] on (none: [])."""
-    COMMAND_HEADER, RESPONSE_HEADER, OVERHEAD, checksum = _envelope()
+    (c0, c1), (r0, r1), overhead, checksum = _envelope()
     pos = index(pos)
     n = len(data)
     if not 0 <= pos <= n:
@@ -51,15 +51,15 @@ def py_frame_ends(data: Bytes, pos: int, taken: Bytes, /) -> list[int]:
     ends = []
     h = pos
     while h + 4 <= n:
-        pair = data[h : h + 2]
-        if pair == COMMAND_HEADER:
+        first, second = data[h], data[h + 1]
+        if first == c0 and second == c1:
             row = 0
-        elif pair == RESPONSE_HEADER:
+        elif first == r0 and second == r1:
             row = 65536
         else:
             break
         length = data[h + 3]
-        end = h + OVERHEAD + length
+        end = h + overhead + length
         if end > n or not taken[row + (data[h + 2] << 8) + length] or checksum(data[h : end - 1]) != data[end - 1]:
             break
         ends.append(end)

@@ -76,7 +76,6 @@ _LIMITS = {
     (HEADERS[kind][0], cmd): (spec.max_length, spec.lengths, spec.extended)
     for (kind, cmd), spec in REGISTRY.items()
 }
-_KIND = KIND_OF
 MAX_FRAME = EXTENDED_HEAD + max(longest for longest, _, _ in _LIMITS.values()) + 1  # head, content, checksum
 # The lengths taken at once, as one table for core.frame_ends: row (0 command, 1 response) * 65536
 # + cmd_id * 256 + length; zero for unknown commands and extended forms, which take the careful path.
@@ -188,7 +187,7 @@ class Splitter:
         t, t_lo, t_hi, te, end_lo, end_hi, gap, gap_lo, gap_hi = bounds
         base = self._base
         self._base = base + len(data)
-        return Frame(next(self._numbers), t, te, data, _KIND[data[0]], data[2], data[3], True, self.channel, False,
+        return Frame(next(self._numbers), t, te, data, KIND_OF[data[0]], data[2], data[3], True, self.channel, False,
                      gap, base, False, t_lo, t_hi, end_lo, end_hi, gap_lo, gap_hi)
 
     def _low(self, n: int, t_ns: int | None, floor: int | None, prev_ns: int | None, latency_ns: int) -> int | None:
@@ -222,6 +221,14 @@ class Splitter:
         if fit < self.char_ns:
             self.crowded += 1
 
+    def _fits(self, fit: int, crowded: int, reads: int) -> None:
+        """What `_fit` counts of `reads` reads, `crowded` of them, the narrowest fitting `fit`
+        (the compiled lane's, which counts them itself)."""
+        self.timed_reads += reads
+        self.crowded += crowded
+        if self.fit_ns is None or fit < self.fit_ns:
+            self.fit_ns = fit
+
     def _whole(self, data: bytes, t_ns: int | None, floor: int | None, lo: int | None,
                ends: list[int]) -> list[Frame | Junk]:
         """The frames of a chunk that is exactly `ends`' frames, with nothing pending before it:
@@ -248,7 +255,7 @@ class Splitter:
                     lo_first, lo_end = min(lo_first, hi), min(lo_end, hi_end)
                     t, te = min(max(t, lo_first), hi), min(max(te, lo_end), hi_end)
                     bounds = (lo_first, hi, lo_end, hi_end)
-            out.append(Frame(next(numbers), t, te, data[h:end], _KIND[data[h]], data[h + 2], data[h + 3], True,
+            out.append(Frame(next(numbers), t, te, data[h:end], KIND_OF[data[h]], data[h + 2], data[h + 3], True,
                              channel, False, 0, base + h, False, *bounds))
             h = end
         self._base = base + n
@@ -510,7 +517,7 @@ class Splitter:
             te, end_lo, end_hi = self._bounds(end - 1, last)
             gap, gap_lo, gap_hi = self._gap(first, last) if first != last else (0, 0, 0)
         self._out.append(
-            Frame(next(self._numbers), t, te, bytes(buf[h:end]), _KIND[buf[h]], cmd, length, ok, self.channel,
+            Frame(next(self._numbers), t, te, bytes(buf[h:end]), KIND_OF[buf[h]], cmd, length, ok, self.channel,
                   truncated, gap, fs, at_end, t_lo, t_hi, end_lo, end_hi, gap_lo, gap_hi)
         )
         self._pos = end
@@ -539,7 +546,7 @@ class Splitter:
                 continue
             t, t_lo, t_hi = self._bounds(h, k)
             te, end_lo, end_hi = self._bounds(end - 1, k)
-            out.append(Frame(next(numbers), t, te, bytes(buf[h:end]), _KIND[buf[h]], buf[h + 2], buf[h + 3], True,
+            out.append(Frame(next(numbers), t, te, bytes(buf[h:end]), KIND_OF[buf[h]], buf[h + 2], buf[h + 3], True,
                              channel, False, 0, base + h, False, t_lo, t_hi, end_lo, end_hi))
             h = self._pos = end
 

@@ -99,7 +99,7 @@ class FrameIndex:
             if c.data:
                 if c.channel != channel:
                     channel = c.channel
-                    s = streams.get(channel) or streams.setdefault(channel, bytearray())
+                    s = streams.setdefault(channel, bytearray())
                 s += c.data
             yield c
 
@@ -365,17 +365,23 @@ class Builder:
         add, complete = index.add, index.complete
         since, last, told = 0, time.monotonic(), (0, 0)
 
-        def rows(lo: int, hi: int) -> None:  # what the lane wrote
+        def batch() -> None:
+            """Tell the reader after `every` records, or `period_s` after it was last told, of what came."""
             nonlocal since, last, told
+            if on_batch is not None and (since >= every or time.monotonic() - last >= period_s):
+                if (index.count, index.analysed) != told:
+                    on_batch()
+                    if told == (0, 0):
+                        self.shown.wait(FIRST_SHOW_S)
+                    told = (index.count, index.analysed)
+                since, last = 0, time.monotonic()
+
+        def rows(lo: int, hi: int) -> None:  # what the lane wrote
+            nonlocal since
             if self.on_rows is not None:
                 self.on_rows(index, lo, hi)
             since += hi - lo
-            if on_batch is not None and (since >= every or time.monotonic() - last >= period_s):
-                on_batch()
-                if told == (0, 0):
-                    self.shown.wait(FIRST_SHOW_S)
-                told = (index.count, index.analysed)
-                since, last = 0, time.monotonic()
+            batch()
 
         from .lane import Lane  # here: lane imports this module
 
@@ -394,13 +400,7 @@ class Builder:
                 complete(ev)
                 if on_event is not None:
                     on_event(ev)
-            if on_batch is not None and (since >= every or time.monotonic() - last >= period_s):
-                if (index.count, index.analysed) != told:
-                    on_batch()
-                    if told == (0, 0):
-                        self.shown.wait(FIRST_SHOW_S)
-                    told = (index.count, index.analysed)
-                since, last = 0, time.monotonic()
+            batch()
         index.done = True
         if on_batch is not None:
             on_batch()

@@ -29,18 +29,20 @@ at, and random polls.
 from __future__ import annotations
 
 import copy
+import operator
 import struct
 from array import array
 from collections.abc import Callable, Iterator
-from itertools import islice
+from itertools import compress, islice
 from typing import Any
 
 from dissectors import REGISTRY, Cmd, Spec
-from dissectors.envelope import BROADCAST, COMMAND_HEADER, HEAD, OVERHEAD, RESPONSE_HEADER, checksum
+from dissectors.envelope import BROADCAST, HEAD, KIND_OF, OVERHEAD
 
 from . import core
 from .analysis import Analyzer
-from .framing import Splitter
+from .core import frame_ends
+from .framing import TAKEN, Splitter
 from .index import CHECKPOINT, CHECKSUM_OK, FrameIndex
 from .model import COMMAND, RESPONSE, Chunk, Decoded, Event
 from .pairing import ECHO_DATA_ID
@@ -168,7 +170,6 @@ class Lane:
         put, odd = ix._put, ix._odd
         s = _Slice(self, sp, ix.count)
         base, i = sp._base, ix.count
-        fit, crowded, reads = sp.fit_ns, 0, 0
         back: list[Chunk] = []
         ask: Chunk | None = chunk
         pulled: Chunk | None = None  # an answer the compiled lane read and left to this loop
@@ -186,9 +187,7 @@ class Lane:
                     if k:
                         i = self._write(s, i, k, channel, cols)
                         prev_t = prev_lo = prev_hi = got_t
-                        fit = got_fit if fit is None or got_fit < fit else fit
-                        crowded += got_crowded
-                        reads += got_reads
+                        sp._fits(got_fit, got_crowded, got_reads)
                         s.end = got_end if s.end is None or got_end > s.end else s.end
                     if ended:
                         ask = None
@@ -198,12 +197,12 @@ class Lane:
             n = len(data)
             # The question: a chunk of one whole plain command, timed after the one before.
             if (ask.channel != channel or ask.prev_ns is not None or ask.start or ask.bounds is not None
-                    or (t_end := ask.t_ns) is None or t_end < floor or n < OVERHEAD or data[:2] != COMMAND_HEADER):
+                    or (t_end := ask.t_ns) is None or t_end < floor or frame_ends(data, 0, TAKEN) != [n]
+                    or KIND_OF[data[0]] != COMMAND):
                 back = [ask]
                 break
             sizes = plain.get(data[2])
-            if sizes is None or n != sizes[0] or data[3] != n - OVERHEAD or checksum(data[:-1]) != data[-1] \
-                    or (servo := data[HEAD]) == BROADCAST:
+            if sizes is None or n != sizes[0] or (servo := data[HEAD]) == BROADCAST:
                 back = [ask]
                 break
             t = max(t_end - (n - 1) * ch, floor)
@@ -222,9 +221,8 @@ class Lane:
             m = len(data_r)
             r_end = answer.t_ns
             if (answer.channel != channel or answer.prev_ns is not None or answer.start or answer.bounds is not None
-                    or r_end is None or r_end < t_end or m != sizes[1] or data_r[:2] != RESPONSE_HEADER
-                    or data_r[2] != data[2] or data_r[3] != m - OVERHEAD or data_r[HEAD] != servo
-                    or checksum(data_r[:-1]) != data_r[-1]):
+                    or r_end is None or r_end < t_end or m != sizes[1] or frame_ends(data_r, 0, TAKEN) != [m]
+                    or KIND_OF[data_r[0]] != RESPONSE or data_r[2] != data[2] or data_r[HEAD] != servo):
                 back = [ask, answer]  # the answer is not plain: both take the careful path
                 break
             if sizes[2] and any(st.unpack_from(data_r, at)[0] & bits for st, at, bits in sizes[2]):
@@ -247,8 +245,7 @@ class Lane:
             cmd_id = data[2]
             for at, nb, tt, te, k in ((base, n, t, t_end, 0), (base + n, m, rt, r_end, 1)):
                 if k and (i + 1) % CHECKPOINT == 0:
-                    s.ask(servo)  # the command is in the state the answer's checkpoint keeps
-                    s.checkpoint()
+                    s.checkpoint()  # between the pair's two records: the command is in the state it keeps
                 offset.append(at)
                 size.append(nb)
                 t_col.append(tt)
@@ -279,15 +276,8 @@ class Lane:
                     put("int_lo", i, interval - int_lo)
                 if int_hi != interval:
                     put("int_hi", i, int_hi - interval)
-            for since, nb in ((t_end - floor, n), (r_end - t_end, m)):
-                f = since // nb
-                if fit is None or f < fit:
-                    fit = f
-                crowded += f < ch
-                reads += 1
-            s.last_cmd = i
-            s.ask(servo)
-            s.answer(servo, cmd_id, i + 1)
+            sp._fit(t_end - floor, n)  # each read's fit, as Splitter.feed counts it
+            sp._fit(r_end - t_end, m)
             s.end = r_end if s.end is None or r_end > s.end else s.end
             prev_t = prev_lo = prev_hi = t
             floor = r_end
@@ -296,8 +286,7 @@ class Lane:
             ix.count = i  # readable: its columns are written
             ix.analysed = i
             ask = next(chunks, None)
-        s.counts(base, floor, fit, crowded, reads)
-        s.close(i)
+        s.close(i, base, floor)
         return back
 
 
@@ -326,9 +315,6 @@ class Lane:
         del col[i:]
         col.frombytes(interval)
         end = i + 2 * k
-        servos, cmds = ix.servo[i:end:2], ix.cmd_id[i + 1:end:2]
-        s.ask_all(dict.fromkeys(servos), dict(zip(zip(servos, cmds, strict=True), range(i + 1, end, 2), strict=True)))
-        s.last_cmd = end - 2
         ix.count = ix.analysed = end
         if end - self.told >= self.every:
             s.tell(end)
@@ -341,28 +327,8 @@ class _Slice:
     def __init__(self, lane: Lane, sp: Splitter, start: int) -> None:
         self.lane, self.sp, self.start = lane, sp, start
         lane.told = start  # what came before took the careful path: its events were counted
-        self.last_cmd = -1
         self.end = lane.analyzer._facts.end_ns  # the capture's last byte so far
-        # The servos asked, in order, and (servo, cmd_id) -> the record of its last answer: for the
-        # analysis's state (the whole run) and the index's (since its last checkpoint).
-        self.asked: dict[int, None] = {}
-        self.answers: dict[tuple[int, int], int] = {}
-        self._ix_asked: dict[int, None] = {}
-        self._ix_answers: dict[tuple[int, int], int] = {}
-        self._counts = (sp._base, sp._last_t, sp.fit_ns, 0, 0)
-
-    def ask(self, servo: int) -> None:
-        self.asked[servo] = self._ix_asked[servo] = None
-
-    def ask_all(self, asked: dict[int, None], answers: dict[tuple[int, int], int]) -> None:
-        """`ask` and `answer` for many pairs at once: the servos asked, each (servo, cmd_id)'s last answer."""
-        self.asked.update(asked)
-        self._ix_asked.update(asked)
-        self.answers.update(answers)
-        self._ix_answers.update(answers)
-
-    def answer(self, servo: int, cmd_id: int, i: int) -> None:
-        self.answers[(servo, cmd_id)] = self._ix_answers[(servo, cmd_id)] = i
+        self._replayed = start  # the run's records the index's own state has taken (its checkpoints)
 
     def tell(self, i: int) -> None:
         """on_rows of the records written since it was last told, up to i."""
@@ -372,26 +338,22 @@ class _Slice:
             if lane.on_rows is not None:
                 lane.on_rows(told, i)
 
-    def counts(self, base: int, floor: int, fit: int | None, crowded: int, reads: int) -> None:
-        self._counts = (base, floor, fit, crowded, reads)
-
     def checkpoint(self) -> None:
         """The index's state before the record about to be written, kept as FrameIndex.add keeps it."""
         ix = self.lane.index
-        _replay(ix._state, ix, self._ix_asked, self._ix_answers)
-        self._ix_asked, self._ix_answers = {}, {}
+        upto = len(ix.kind)
+        _replay(ix._state, ix, self._replayed, upto)
+        self._replayed = upto
         ix._checkpoints.append(copy.deepcopy(ix._state))
 
-    def close(self, i: int) -> None:
+    def close(self, i: int, base: int, floor: int) -> None:
+        """The run wrote records start..i-1, ending at stream offset `base` and time `floor`."""
         lane, sp = self.lane, self.sp
         ix, a = lane.index, lane.analyzer
         taken = i - self.start
         if not taken:
             return
-        base, floor, fit, crowded, reads = self._counts
-        sp._base, sp._last_t, sp.fit_ns = base, floor, fit
-        sp.crowded += crowded
-        sp.timed_reads += reads
+        sp._base, sp._last_t = base, floor
         next(islice(sp._numbers, taken - 1, taken), None)  # the numbers the lane's records took
         pairer = a.pairer
         pairer.records += taken
@@ -400,9 +362,9 @@ class _Slice:
         if x.start_ns is None:
             x.start_ns = ix.t[self.start]
         x.end_ns = a._unanswered.end_ns = self.end
-        _replay(ix._state, ix, self._ix_asked, self._ix_answers)
-        _replay(a.state, ix, self.asked, self.answers)
-        last = ix.item(self.last_cmd)
+        _replay(ix._state, ix, self._replayed, i)
+        _replay(a.state, ix, self.start, i)
+        last = ix.item(i - 2)  # a run ends with a whole pair: its command
         assert isinstance(last, Decoded)
         a._prev_command = last.frame
         pairer.last_command = Event(last)
@@ -411,11 +373,15 @@ class _Slice:
         self.tell(i)
 
 
-def _replay(state: BusState, ix: FrameIndex, asked: dict[int, None], answers: dict[tuple[int, int], int]) -> None:
-    """The bus state after some plain pairs: the servos asked become known, in order, then each
-    servo and command's last answer, in the order they came (each overwrites what it reads)."""
-    for servo in asked:
+def _replay(state: BusState, ix: FrameIndex, lo: int, hi: int) -> None:
+    """The bus state after the plain pairs of records lo..hi-1: the servos asked become known, in
+    order, then each servo and command's last answer, in the order they came (a read changes nothing
+    but a servo's readings, and each answer overwrites what it reads)."""
+    kinds, servos = ix.kind[lo:hi], ix.servo[lo:hi]
+    for servo in dict.fromkeys(compress(servos, map(operator.not_, kinds))):
         state.servo(servo)
+    answers = dict(zip(zip(compress(servos, kinds), compress(ix.cmd_id[lo:hi], kinds), strict=True),
+                       compress(range(lo, hi), kinds), strict=True))
     for i in sorted(answers.values()):
         d = ix.item(i)
         assert isinstance(d, Decoded)

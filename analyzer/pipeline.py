@@ -68,18 +68,18 @@ class LineLoad:
         self.last: Chunk | None = None
 
     def count(self, chunks: Iterable[Chunk]) -> Iterator[Chunk]:
-        # Counted in locals, kept in the attributes as the pass goes on and when it ends.
+        # Counted in locals (a chunk's attribute writes cost more than the count), kept when it ends.
         total, first, last = self.bytes, self.first, self.last
         try:
             for chunk in chunks:
                 if chunk.t_ns is not None and chunk.data:
                     total += len(chunk.data)
                     if first is None:
-                        first = self.first = chunk
+                        first = chunk
                     last = chunk
                 yield chunk
         finally:
-            self.bytes, self.last = total, last
+            self.bytes, self.first, self.last = total, first, last
 
     SLACK_NS = 100_000_000  # what a host, an adapter or a socket may hold back and hand over at once
 
