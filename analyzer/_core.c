@@ -374,8 +374,6 @@ typedef struct {  /* one chunk's parts, as the lane reads them */
     long long t;
 } ss_chunk;
 
-static uint16_t ss_u16(const uint8_t *p) { return (uint16_t)(p[0] | p[1] << 8); }
-static uint32_t ss_u32(const uint8_t *p) { return (uint32_t)p[0] | (uint32_t)p[1] << 8 | (uint32_t)p[2] << 16 | (uint32_t)p[3] << 24; }
 
 /* A chunk the lane can take: a tuple of model.Chunk's fields, bytes on the lane's channel, not a
  * start stamp, no serial read's bounds, no frame's own bounds, a time. 0: no; -1: an error. */
@@ -403,11 +401,10 @@ static int ss_lane_chunk(PyObject *c, long long channel, ss_chunk *out)
     return 1;
 }
 
-/* One whole frame of kind (its header's two bytes) h0 h1, of this size and cmd_id (any: -1). */
-static int ss_lane_frame(const ss_chunk *c, int h0, int h1, size_t size)
+/* One whole fast-path frame (ss_frame_end) of the kind whose header starts with h0, of this size. */
+static int ss_lane_frame(const ss_chunk *c, int h0, size_t size, const uint8_t *taken)
 {
-    return c->n == size && c->n >= SS_OVERHEAD && c->d[0] == h0 && c->d[1] == h1
-        && c->d[3] == c->n - SS_OVERHEAD && ss_checksum(c->d, c->n - 1) == c->d[c->n - 1];
+    return c->n == size && c->d[0] == h0 && ss_frame_end(c->d, c->n, 0, taken) == c->n;
 }
 
 typedef struct {
@@ -439,36 +436,46 @@ enum { C_OFFSET, C_SIZE, C_T, C_DUR, C_CMD, C_SERVO, C_LENGTH, C_LATENCY, C_INTE
 static PyObject *lane_pairs(PyObject *module, PyObject *const *args, Py_ssize_t nargs)
 {
     PyObject *chunks, *ask, *answer = NULL, *result = NULL, *cols = NULL;
-    Py_buffer plain;
+    Py_buffer plain, taken;
     ss_lane p;
     long long *fields = &p.channel, room, k = 0, fit = -1, crowded = 0, reads = 0, end = -1;
     int ended = 0, ok, c;
     ss_out out[C_COLUMNS];
 
     (void)module;
-    if (ss_nargs("lane_pairs", nargs, 5) < 0)
+    if (ss_nargs("lane_pairs", nargs, 6) < 0)
         return NULL;
     chunks = args[0];
     if (!PyIter_Check(chunks)) {
         PyErr_SetString(PyExc_TypeError, "chunks must be an iterator");
         return NULL;
     }
-    if (!PyTuple_Check(args[3]) || PyTuple_GET_SIZE(args[3]) != SS_LANE_PARAMS) {
+    if (!PyTuple_Check(args[4]) || PyTuple_GET_SIZE(args[4]) != SS_LANE_PARAMS) {
         PyErr_Format(PyExc_TypeError, "params must be a tuple of %d ints", SS_LANE_PARAMS);
         return NULL;
     }
     for (c = 0; c < SS_LANE_PARAMS; c++) {
-        fields[c] = PyLong_AsLongLong(PyTuple_GET_ITEM(args[3], c));
+        fields[c] = PyLong_AsLongLong(PyTuple_GET_ITEM(args[4], c));
         if (fields[c] == -1 && PyErr_Occurred())
             return NULL;
     }
-    room = PyLong_AsLongLong(args[4]);
+    room = PyLong_AsLongLong(args[5]);
     if (room == -1 && PyErr_Occurred())
         return NULL;
     if (PyObject_GetBuffer(args[2], &plain, PyBUF_SIMPLE) < 0)
         return NULL;
     if (plain.len != 256 * SS_PLAIN_ROW) {
         PyErr_Format(PyExc_ValueError, "plain must be %u bytes, not %zd", 256 * SS_PLAIN_ROW, plain.len);
+        PyBuffer_Release(&plain);
+        return NULL;
+    }
+    if (PyObject_GetBuffer(args[3], &taken, PyBUF_SIMPLE) < 0) {
+        PyBuffer_Release(&plain);
+        return NULL;
+    }
+    if (taken.len != SS_TAKEN_SIZE) {
+        PyErr_Format(PyExc_ValueError, "taken must be %u bytes, not %zd", SS_TAKEN_SIZE, taken.len);
+        PyBuffer_Release(&taken);
         PyBuffer_Release(&plain);
         return NULL;
     }
@@ -493,7 +500,7 @@ static PyObject *lane_pairs(PyObject *module, PyObject *const *args, Py_ssize_t 
         if (q.n < SS_OVERHEAD || q.t < p.floor)
             break;
         row = (const uint8_t *)plain.buf + q.d[2] * SS_PLAIN_ROW;
-        if (!ss_u16(row) || !ss_lane_frame(&q, SS_COMMAND_0, SS_COMMAND_1, ss_u16(row)) || q.d[SS_HEAD] == SS_BROADCAST)
+        if (!ss_half(row, 0) || !ss_lane_frame(&q, SS_COMMAND_0, ss_half(row, 0), taken.buf) || q.d[SS_HEAD] == SS_BROADCAST)
             break;
         t = q.t - (long long)(q.n - 1) * p.ch;
         if (t < p.floor)
@@ -513,14 +520,14 @@ static PyObject *lane_pairs(PyObject *module, PyObject *const *args, Py_ssize_t 
                 goto fail;
             break;
         }
-        if (a.t < q.t || !ss_lane_frame(&a, SS_RESPONSE_0, SS_RESPONSE_1, ss_u16(row + 2)) || a.d[2] != q.d[2]
+        if (a.t < q.t || !ss_lane_frame(&a, SS_RESPONSE_0, ss_half(row + 2, 0), taken.buf) || a.d[2] != q.d[2]
                 || a.d[SS_HEAD] != q.d[SS_HEAD])
             break;
         for (g = 0; g < row[4]; g++) {  /* a rule's bits= in a field of the answer */
             const uint8_t *guard = row + 8 + 8 * g;
-            size_t at = ss_u16(guard), width = guard[2];
-            uint32_t value = width == 1 ? a.d[at] : width == 2 ? ss_u16(a.d + at) : ss_u32(a.d + at);
-            if (value & ss_u32(guard + 4))
+            size_t at = ss_half(guard, 0), width = guard[2];
+            uint32_t value = width == 1 ? a.d[at] : width == 2 ? ss_half(a.d + at, 0) : ss_word(a.d + at, 0);
+            if (value & ss_word(guard + 4, 0))
                 break;
         }
         if (g < row[4])
@@ -616,6 +623,7 @@ fail:
     Py_XDECREF(answer);
     for (c = 0; c < C_COLUMNS; c++)
         PyMem_Free(out[c].buf);
+    PyBuffer_Release(&taken);
     PyBuffer_Release(&plain);
     return result;
 }
@@ -629,7 +637,7 @@ static PyMethodDef methods[] = {
      "Up to limit consecutive pcapng Enhanced Packet Blocks from buf[pos] on (see analyzer.core)."},
     {"checksum", checksum, METH_O, "checksum(data, /)\n--\n\nThe checksum of data (dissectors/envelope.py)."},
     {"lane_pairs", (PyCFunction)(void (*)(void))lane_pairs, METH_FASTCALL,
-     "lane_pairs(chunks, ask, plain, params, room, /)\n--\n\n"
+     "lane_pairs(chunks, ask, plain, taken, params, room, /)\n--\n\n"
      "Up to room plain pairs from ask and the chunks after it, as columns (see analyzer.lane)."},
 #ifndef _WIN32
     {"read_stamped", (PyCFunction)(void (*)(void))read_stamped, METH_FASTCALL,

@@ -183,7 +183,7 @@ class Lane:
                     params = (channel, ch, lat_ch, timeout, lat_max, int_min, int_max, floor, prev_t is not None,
                               prev_t or 0, base, i)
                     k, nxt, pulled, floor, got_t, base, got_fit, got_crowded, got_reads, got_end, ended, cols = fast(
-                        chunks, ask, self.table, params, room)
+                        chunks, ask, self.table, TAKEN, params, room)
                     if k:
                         i = self._write(s, i, k, channel, cols)
                         prev_t = prev_lo = prev_hi = got_t

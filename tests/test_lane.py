@@ -197,17 +197,18 @@ def _ordered(chunks: list[Chunk]) -> list[Chunk]:
 @pytest.mark.skipif(not lane_module._FAST, reason="the compiled core was not built")
 def test_the_compiled_lane_refuses_what_is_not_a_chunk_and_bad_arguments():
     from analyzer.core import compiled
+    from analyzer.framing import TAKEN
 
     table = bytes(256 * lane_module._PLAIN_ROW)
     params = (0,) * 12
     weird = [None, 3, (), (1, 2), ("t", b"", 0, False, None, 0, None), (1 << 80, b"\x12\x4c", 0, False, None, 0, None),
              (5, bytearray(b"\x12\x4c\x0a\x01\x01\x62"), 0, False, None, 0, None)]
     for ask in weird:
-        k, nxt, pulled, *_ = compiled.lane_pairs(iter([]), ask, table, params, 10)
+        k, nxt, pulled, *_ = compiled.lane_pairs(iter([]), ask, table, TAKEN, params, 10)
         assert k == 0 and nxt is ask and pulled is None
     with pytest.raises(TypeError):
-        compiled.lane_pairs([], weird[0], table, params, 1)  # not an iterator
+        compiled.lane_pairs([], weird[0], table, TAKEN, params, 1)  # not an iterator
     with pytest.raises(ValueError):
-        compiled.lane_pairs(iter([]), None, b"short", params, 1)
+        compiled.lane_pairs(iter([]), None, b"short", TAKEN, params, 1)
     with pytest.raises(TypeError):
-        compiled.lane_pairs(iter([]), None, table, (0,) * 3, 1)
+        compiled.lane_pairs(iter([]), None, table, TAKEN, (0,) * 3, 1)
