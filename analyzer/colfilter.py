@@ -4,9 +4,10 @@ A compiled filter keeps its shape (filters._Node). Each test reads one key of a 
 index's columns give that key's value, the test is run once per distinct value, on a record of
 that one key, and the answers are spread over the block in C (`bytes(map(...))`, `translate`), so
 the columns' answer is the record's by construction. A flat layout's field is unpacked from the
-capture's bytes at its offset. What the columns do not give (raw bytes, units, a malformed
-frame's reason, a field of a layout that is not flat, or of a frame not whole) is tested on the
-whole record, and only for the rows the rest of the filter let through.
+capture's bytes at its offset, a unit derived from those fields, `raw` read from the bytes. What
+the columns do not give (a malformed frame's reason, a field or unit of a layout that is not flat,
+or of a frame not whole) is tested on the whole record, and only for the rows the rest of the
+filter let through; a chain tests its cheap parts first.
 
 A row set is a Python int with a byte per row (1: in): `&`, `|` and `^` run over a million rows at
 once, and `itertools.compress` turns it back into row numbers.

@@ -44,6 +44,7 @@ JUNK_KINDS = 2  # kind >= this is junk
 
 # Bits of column `flags`.
 (CHECKSUM_OK, CHECKSUM_BAD, TRUNCATED, MALFORMED, UNDOCUMENTED, FINDINGS, ERRORS, AT_END) = (1 << b for b in range(8))
+ERRONEOUS = ERRORS | CHECKSUM_BAD  # a record the views count as an error: a finding of one, or a bad checksum
 # Columns made on the first record that needs them (a sample clock's bounds have width 0): how far
 # the bounds of a frame's times and of a response's latency are from their values, a frame's pause.
 # "interval" is a command's interval plus 1 (0: none).

@@ -68,6 +68,19 @@ class Extent:
         if last is not None and (self.last_ns is None or last > self.last_ns):
             self.last_ns = last
 
+    def add_plain(self, frames: int, size: int, first: int, last: int) -> None:
+        """`add` of that many whole frames of `size` bytes in all, timed from `first` to `last` by a
+        sample clock (bounds of width 0): the plain lane's, counted from the index's columns."""
+        self.frames += frames
+        if self.narrowest is None or self.narrowest > 0:
+            self.narrowest = 0
+        self.bytes += size
+        self.timed_bytes += size
+        if self.first_ns is None or first < self.first_ns:
+            self.first_ns = first
+        if self.last_ns is None or last > self.last_ns:
+            self.last_ns = last
+
     def timing(self, quality: str) -> str:
         """`estimated (bounds 0.050-1.200 ms wide)`: the timing quality with the widths seen."""
         if self.narrowest is None or not self.widest:
@@ -157,19 +170,8 @@ class Stats:
         a command with its answer's latency on the answer."""
         if hi <= lo:
             return
-        e = self.extent
-        e.frames += hi - lo
-        if e.narrowest is None or e.narrowest > 0:
-            e.narrowest = 0
-        size = sum(index.size[lo:hi])
-        e.bytes += size
-        e.timed_bytes += size
         t = index.t[lo:hi]
-        first, last = min(t), max(map(operator.add, t, index.dur[lo:hi]))
-        if e.first_ns is None or first < e.first_ns:
-            e.first_ns = first
-        if e.last_ns is None or last > e.last_ns:
-            e.last_ns = last
+        self.extent.add_plain(hi - lo, sum(index.size[lo:hi]), min(t), max(map(operator.add, t, index.dur[lo:hi])))
         kinds = index.kind[lo:hi]
         for (cmd_id, kind), count in Counter(zip(index.cmd_id[lo:hi], kinds, strict=True)).items():
             name = REGISTRY[(RECORD_KINDS[kind], cmd_id)].name

@@ -192,8 +192,8 @@ def _packets(stream: BinaryIO, head: bytes, warn: Callable[[str], None], name: s
                             else (interface.per_second, interface.per_second // 2, interface.offset_s * _NS,
                                   iface_id + 1 if several or iface_id else 0)
                     clock = clocks[iface_id]
-                    t_ns = None if clock is None else (ticks * _NS + clock[1]) // clock[0] + clock[2]
-                    if clock is None or t_ns is None or not MIN_NS <= t_ns <= MAX_NS:
+                    t_ns = 0 if clock is None else (ticks * _NS + clock[1]) // clock[0] + clock[2]
+                    if clock is None or not MIN_NS <= t_ns <= MAX_NS:
                         # Anything else is the block-by-block path's to say: back to this block.
                         blocks.skip_to(blocks.offset_of(first, i))
                         break

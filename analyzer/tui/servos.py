@@ -8,11 +8,10 @@ from textual.binding import Binding
 from textual.message import Message
 from textual.widgets import DataTable
 
-from analyzer.index import CHECKSUM_BAD, ERRORS, FrameIndex
+from analyzer.index import ERRONEOUS, FrameIndex
 from analyzer.model import Decoded
 from analyzer.state import BusState
 
-_ERRONEOUS = ERRORS | CHECKSUM_BAD
 BARS = "▁▂▃▄▅▆▇█"
 POINTS = 24  # sparkline width
 LOOK_BACK = 20_000  # records searched back for a servo's samples
@@ -67,7 +66,7 @@ def counts(index: FrameIndex, upto: int) -> dict[int, tuple[int, int]]:
     # Counted over the columns, in C: a Python loop a record took half a second on 1M records.
     servos = index.servo[:upto + 1]
     frames = Counter(servos)
-    errors = Counter(compress(servos, map(_ERRONEOUS.__and__, index.flags[:upto + 1])))
+    errors = Counter(compress(servos, map(ERRONEOUS.__and__, index.flags[:upto + 1])))
     return {s: (n, errors.get(s, 0)) for s, n in frames.items() if s >= 0}  # in the order first seen
 
 

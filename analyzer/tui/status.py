@@ -7,9 +7,7 @@ from typing import Any
 from rich.text import Text
 from textual.widget import Widget
 
-from analyzer.index import CHECKSUM_BAD, ERRORS, FrameIndex
-
-_ERRONEOUS = ERRORS | CHECKSUM_BAD
+from analyzer.index import ERRONEOUS, FrameIndex
 
 
 class Rates:
@@ -30,7 +28,7 @@ class Rates:
         index, flags, size = self.index, self.index.flags, self.index.size
         upto, count = index.analysed, index.count
         # On the columns, in C: a million records are counted here in a few ms.
-        self.errors += sum(map(bool, map(_ERRONEOUS.__and__, flags[self._checked:upto])))
+        self.errors += sum(map(bool, map(ERRONEOUS.__and__, flags[self._checked:upto])))
         self._bytes += sum(size[self._summed:count])
         self._checked, self._summed = upto, count
         self._window.append((now, count, self._bytes))
