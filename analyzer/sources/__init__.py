@@ -30,7 +30,6 @@ if TYPE_CHECKING:
     from _typeshed import WriteableBuffer
 
 
-
 _LISTED = (raw, hextext, pcapng, saleae, mcap)
 # Strong magic first, then hex text; raw's sniff (a header anywhere) is weak and yields to a suffix.
 _SNIFFED = (mcap, pcapng, saleae, hextext)
